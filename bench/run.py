@@ -565,6 +565,8 @@ def render_md(result: dict[str, Any], scen: list[Scenario]) -> str:
         f"transform-tree {meta['versions']['transform-tree'] or 'absent'}, "
         f"numpy {meta['versions']['numpy']}. "
         f"{'QUICK run. ' if meta['quick'] else ''}"
+        f"Load average before/after: {meta['loadavg_before'][0]:.2f}/"
+        f"{meta['loadavg_after'][0]:.2f}. "
         f"Scalar: {meta['repeats']} x {meta['n_scalar']:,} calls; batch: "
         f"{meta['repeats']} x {meta['n_batches']} batches of {BATCH_N:,} stamps. "
         "Median [min-max] over repeats; ratio = shmtf time / transform-tree time, paired "
@@ -729,6 +731,7 @@ def main(argv: list[str] | None = None) -> int:
         except Exception as e:
             skipped["transform-tree"] = f"transform-tree not importable ({e})"
 
+    load_before = os.getloadavg()
     tag = f"{os.getpid()}"
     writers: dict[str, Writer] = {}
     buf = tree = None
@@ -792,6 +795,8 @@ def main(argv: list[str] | None = None) -> int:
             "n_batches": n_batches,
             "batch_n": BATCH_N,
             "reader_pid": os.getpid(),
+            "loadavg_before": list(load_before),
+            "loadavg_after": list(os.getloadavg()),
             "chain": list(chain.FRAMES),
             "cache_time_ns": chain.CACHE_TIME_NS,
             "write_seconds": chain.WRITE_SECONDS,
