@@ -1,0 +1,115 @@
+"""One read-only mapping per segment per process, shared by every Buffer.
+
+An ``Attachment`` is what Buffers hold. When the writer restarts it creates a
+new incarnation of the segment and marks the old one superseded; the next
+lookup that notices swaps the attachment's reader for one on the new segment,
+for every Buffer at once.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+from shmtf import _core
+from shmtf.errors import SegmentCorruptError, SegmentNotFoundError
+from shmtf.naming import normalize_segment_name
+from shmtf.segment import Mapping, open_segment
+
+__all__ = ["Attachment", "attach"]
+
+_POLL_S = 0.005
+
+
+class Attachment:
+    """A segment name and the reader currently mapped for it."""
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+        self.reader: _core.Reader | None = None
+        self._mapping: Mapping | None = None
+        self._lock = threading.Lock()
+        self.users = 0
+
+    def connect(self, timeout: float) -> _core.Reader:
+        """Map the segment, waiting up to ``timeout`` seconds for a writer to create it."""
+        deadline = time.monotonic() + timeout
+        while True:
+            try:
+                return self._try_connect()
+            except (SegmentNotFoundError, _NotReadyError) as exc:
+                if time.monotonic() >= deadline:
+                    if isinstance(exc, _NotReadyError):
+                        raise SegmentNotFoundError(str(exc)) from None
+                    raise SegmentNotFoundError(
+                        f"{exc} (waited {timeout:g} s)" if timeout else str(exc)
+                    ) from None
+                time.sleep(_POLL_S)
+
+    def _try_connect(self) -> _core.Reader:
+        with self._lock:
+            if self.reader is not None and self.reader.state() != _core.STATE_SUPERSEDED:
+                return self.reader
+            mapping = open_segment(self.name)
+            try:
+                if mapping.map[:8] != b"SHMTFSEG":
+                    raise _NotReadyError(f"segment {self.name!r} is still being created by its writer")
+                reader = _core.Reader(mapping.map)
+            except BaseException:
+                mapping.close()
+                raise
+            if reader.state() == _core.STATE_SUPERSEDED:
+                reader.release()
+                mapping.close()
+                raise _NotReadyError(f"segment {self.name!r} is being replaced by a new writer")
+            old, old_mapping = self.reader, self._mapping
+            self.reader, self._mapping = reader, mapping
+        if old is not None:
+            old.release()
+        if old_mapping is not None:
+            old_mapping.close()
+        return reader
+
+    def reconnect(self, timeout: float = 2.0) -> _core.Reader:
+        """Re-attach after the writer restarted (the current segment is superseded)."""
+        return self.connect(timeout)
+
+    def close(self) -> None:
+        """Unmap (once the last Buffer using it is closed)."""
+        with self._lock:
+            if self.reader is not None:
+                self.reader.release()
+            if self._mapping is not None:
+                self._mapping.close()
+            self.reader, self._mapping = None, None
+
+
+class _NotReadyError(SegmentCorruptError):
+    """The segment exists but its writer has not finished creating it."""
+
+
+_registry: dict[str, Attachment] = {}
+_registry_lock = threading.Lock()
+
+
+def attach(name: str | None, timeout: float) -> Attachment:
+    """Return this process's attachment for segment ``name``, mapping it if needed."""
+    full = normalize_segment_name(name)
+    with _registry_lock:
+        att = _registry.get(full)
+        if att is None:
+            att = _registry[full] = Attachment(full)
+    att.connect(timeout)
+    with _registry_lock:
+        att.users += 1
+    return att
+
+
+def detach(att: Attachment) -> None:
+    """Release one user of an attachment; unmap when none is left."""
+    with _registry_lock:
+        att.users -= 1
+        if att.users > 0:
+            return
+        _registry.pop(att.name, None)
+    att.close()

@@ -1,0 +1,126 @@
+"""A consistent look at what a segment holds: header, writer health, frames.
+
+This is what ``shmtf-dump`` prints and what a health check reads. It maps the
+segment read-only and never disturbs the writer.
+"""
+
+from __future__ import annotations
+
+import enum
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+from shmtf import _core
+from shmtf.segment import open_segment
+
+__all__ = ["STALE_AFTER_S", "FrameInfo", "SegmentSnapshot", "WriterStatus", "snapshot"]
+
+#: A writer whose heartbeat is older than this is reported stale (it beats at 20 Hz).
+STALE_AFTER_S = 1.0
+
+
+class WriterStatus(str, enum.Enum):
+    """What the header says about the writer."""
+
+    ALIVE = "alive"            # open, heartbeat fresh
+    STALE = "stale"            # open, but no heartbeat for STALE_AFTER_S: crashed or hung
+    CLOSED = "closed"          # shut down cleanly; the data is its last
+    SUPERSEDED = "superseded"  # a newer writer replaced this segment
+    STARTING = "starting"      # still formatting the segment
+
+
+@dataclass(frozen=True)
+class FrameInfo:
+    """One frame's bookkeeping, read under its seqlock.
+
+    ``parent`` is the parent of the newest sample (None for a frame known only
+    as a parent). Times are integer nanoseconds; a static frame's stamps are
+    reported as tf2 does, as 0.
+    """
+
+    name: str
+    parent: str | None
+    kind: str  # "dynamic", "static", or "none" (known only as a parent)
+    count: int
+    newest_ns: int
+    oldest_ns: int
+    authority: str
+    inserts: int
+    last_insert_mono_ns: int
+
+    @property
+    def is_static(self) -> bool:
+        """Whether the frame came from /tf_static."""
+        return self.kind == "static"
+
+    @property
+    def span_ns(self) -> int:
+        """newest - oldest: tf2's buffer_length, in nanoseconds."""
+        return 0 if self.is_static else self.newest_ns - self.oldest_ns
+
+    @property
+    def rate_hz(self) -> float:
+        """tf2's rate: samples over max(span, 100 µs)."""
+        return self.count * 1e9 / max(self.span_ns, 100_000) if self.count else 0.0
+
+
+@dataclass(frozen=True)
+class SegmentSnapshot:
+    """The header and every frame of a segment, at one moment."""
+
+    name: str
+    mapped_size: int
+    header: dict[str, Any]
+    frames: list[FrameInfo] = field(default_factory=list)
+    taken_mono_ns: int = 0
+
+    @property
+    def heartbeat_age_s(self) -> float:
+        """Seconds since the writer's last heartbeat (CLOCK_MONOTONIC, shared by the host)."""
+        return max(0.0, (self.taken_mono_ns - int(self.header["heartbeat_mono_ns"])) / 1e9)
+
+    @property
+    def status(self) -> WriterStatus:
+        """The writer's health as the header tells it."""
+        state = int(self.header["state"])
+        if state == _core.STATE_SUPERSEDED:
+            return WriterStatus.SUPERSEDED
+        if state == _core.STATE_CLOSED:
+            return WriterStatus.CLOSED
+        if state == _core.STATE_INITIALIZING:
+            return WriterStatus.STARTING
+        return WriterStatus.STALE if self.heartbeat_age_s > STALE_AFTER_S else WriterStatus.ALIVE
+
+    @property
+    def writer_time_ns(self) -> int:
+        """The writer's current ROS time (system or sim), as of its last heartbeat."""
+        return int(self.header["writer_time_ns"])
+
+    def age_s(self, frame: FrameInfo) -> float | None:
+        """Age of a frame's newest sample against the writer's clock (None for static frames)."""
+        if frame.is_static or frame.count == 0:
+            return None
+        return (self.writer_time_ns - frame.newest_ns) / 1e9
+
+
+def snapshot(name: str | None = None) -> SegmentSnapshot:
+    """Map segment ``name`` read-only and read everything once.
+
+    Raises:
+        SegmentNotFoundError: the segment does not exist.
+        SegmentVersionError: it has another format version.
+        SegmentCorruptError: it is not a valid shmtf segment.
+    """
+    mapping = open_segment(name)
+    try:
+        reader = _core.Reader(mapping.map)
+        try:
+            frames = [FrameInfo(**f) for f in reader.frames()]
+            header = dict(reader.header())
+            taken = time.monotonic_ns()
+        finally:
+            reader.release()
+        return SegmentSnapshot(mapping.name, len(mapping.map), header, frames, taken)
+    finally:
+        mapping.close()

@@ -1,0 +1,17 @@
+"""Build the C11 core of shmtf (``shmtf._core``); everything else is declared in pyproject.toml."""
+
+import numpy
+from setuptools import Extension, setup
+
+setup(
+    ext_modules=[
+        Extension(
+            "shmtf._core",
+            sources=["shmtf/core/module.c", "shmtf/core/segment.c", "shmtf/core/lookup.c",
+                     "shmtf/core/store.c", "shmtf/core/cdr.c"],
+            include_dirs=["shmtf/core", numpy.get_include()],
+            define_macros=[("NPY_NO_DEPRECATED_API", "NPY_1_7_API_VERSION")],
+            extra_compile_args=["-std=c11", "-O2", "-Wall", "-Wextra", "-Wno-missing-field-initializers"],
+        )
+    ],
+)

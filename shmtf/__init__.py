@@ -1,0 +1,50 @@
+"""shmtf: a shared-memory transform cache for ROS 2.
+
+One writer per host subscribes to ``/tf`` and ``/tf_static`` and writes every
+transform into a POSIX shared-memory segment; every process answers its own
+lookups from that segment with tf2's semantics, without a TransformListener.
+
+>>> from shmtf import Buffer
+>>> buf = Buffer()                                   # doctest: +SKIP
+>>> t = buf.lookup("map", "base_link")               # doctest: +SKIP
+>>> t.translation, t.rotation                        # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+from shmtf._core import Transform
+from shmtf.errors import (
+    ConnectivityException,
+    ExtrapolationException,
+    InvalidArgumentException,
+    LookupException,
+    SegmentContendedError,
+    SegmentCorruptError,
+    SegmentError,
+    SegmentNotFoundError,
+    SegmentVersionError,
+    TimeoutException,
+    TransformException,
+    WriterRunningError,
+)
+from shmtf.reader.buffer import Buffer
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "Buffer",
+    "ConnectivityException",
+    "ExtrapolationException",
+    "InvalidArgumentException",
+    "LookupException",
+    "SegmentContendedError",
+    "SegmentCorruptError",
+    "SegmentError",
+    "SegmentNotFoundError",
+    "SegmentVersionError",
+    "TimeoutException",
+    "Transform",
+    "TransformException",
+    "WriterRunningError",
+    "__version__",
+]

@@ -1,0 +1,602 @@
+/*
+ * Lookups: reading frames under their seqlock, tf2's getLatestCommonTime and
+ * walkToTopParent, and tf2's quaternion and matrix arithmetic.
+ *
+ * The algorithm follows tf2 (ROS 2 Jazzy) step for step so that results,
+ * error kinds and the stamps quoted in error messages are the same; the
+ * arithmetic is done in the same order so that results agree to rounding.
+ */
+#include <math.h>
+
+#include "lookup.h"
+
+/* ---------------------------------------------------------------- math */
+
+static void quat_mul(const double a[4], const double b[4], double out[4]) {
+    double r[4];
+    r[0] = a[3] * b[0] + a[0] * b[3] + a[1] * b[2] - a[2] * b[1];
+    r[1] = a[3] * b[1] + a[1] * b[3] + a[2] * b[0] - a[0] * b[2];
+    r[2] = a[3] * b[2] + a[2] * b[3] + a[0] * b[1] - a[1] * b[0];
+    r[3] = a[3] * b[3] - a[0] * b[0] - a[1] * b[1] - a[2] * b[2];
+    memcpy(out, r, sizeof r);
+}
+
+/* tf2 quatRotate(q, v): (q * v) * q.inverse(), where inverse() is the conjugate. */
+static void quat_rotate(const double q[4], const double v[3], double out[3]) {
+    double qv[4] = {
+        q[3] * v[0] + q[1] * v[2] - q[2] * v[1],
+        q[3] * v[1] + q[2] * v[0] - q[0] * v[2],
+        q[3] * v[2] + q[0] * v[1] - q[1] * v[0],
+        -q[0] * v[0] - q[1] * v[1] - q[2] * v[2],
+    };
+    double inv[4] = {-q[0], -q[1], -q[2], q[3]};
+    double r[4];
+    quat_mul(qv, inv, r);
+    out[0] = r[0];
+    out[1] = r[1];
+    out[2] = r[2];
+}
+
+/* tf2 Matrix3x3::setRotation */
+static void matrix_from_quat(const double q[4], double m[9]) {
+    double d = q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3];
+    double s = 2.0 / d;
+    double xs = q[0] * s, ys = q[1] * s, zs = q[2] * s;
+    double wx = q[3] * xs, wy = q[3] * ys, wz = q[3] * zs;
+    double xx = q[0] * xs, xy = q[0] * ys, xz = q[0] * zs;
+    double yy = q[1] * ys, yz = q[1] * zs, zz = q[2] * zs;
+    m[0] = 1.0 - (yy + zz); m[1] = xy - wz;         m[2] = xz + wy;
+    m[3] = xy + wz;         m[4] = 1.0 - (xx + zz); m[5] = yz - wx;
+    m[6] = xz - wy;         m[7] = yz + wx;         m[8] = 1.0 - (xx + yy);
+}
+
+/* tf2 Matrix3x3::getRotation */
+static void quat_from_matrix(const double m[9], double q[4]) {
+    double trace = m[0] + m[4] + m[8];
+    double temp[4];
+    if (trace > 0.0) {
+        double s = sqrt(trace + 1.0);
+        temp[3] = s * 0.5;
+        s = 0.5 / s;
+        temp[0] = (m[7] - m[5]) * s;
+        temp[1] = (m[2] - m[6]) * s;
+        temp[2] = (m[3] - m[1]) * s;
+    } else {
+        int i = m[0] < m[4] ? (m[4] < m[8] ? 2 : 1) : (m[0] < m[8] ? 2 : 0);
+        int j = (i + 1) % 3;
+        int k = (i + 2) % 3;
+        double s = sqrt(m[i * 3 + i] - m[j * 3 + j] - m[k * 3 + k] + 1.0);
+        temp[i] = s * 0.5;
+        s = 0.5 / s;
+        temp[3] = (m[k * 3 + j] - m[j * 3 + k]) * s;
+        temp[j] = (m[j * 3 + i] + m[i * 3 + j]) * s;
+        temp[k] = (m[k * 3 + i] + m[i * 3 + k]) * s;
+    }
+    memcpy(q, temp, sizeof temp);
+}
+
+void xform_identity(xform_t *x) {
+    static const double t0[3] = {0, 0, 0}, q0[4] = {0, 0, 0, 1};
+    xform_from_tq(x, t0, q0);
+}
+
+void xform_from_tq(xform_t *x, const double t[3], const double q[4]) {
+    memcpy(x->t, t, sizeof x->t);
+    matrix_from_quat(q, x->m);
+    quat_from_matrix(x->m, x->q);
+}
+
+void xform_compose(const xform_t *a, const xform_t *b, xform_t *out) {
+    xform_t r;
+    for (int i = 0; i < 3; i++) {
+        for (int j = 0; j < 3; j++) {
+            r.m[i * 3 + j] = a->m[i * 3 + 0] * b->m[0 * 3 + j] + a->m[i * 3 + 1] * b->m[1 * 3 + j] +
+                             a->m[i * 3 + 2] * b->m[2 * 3 + j];
+        }
+    }
+    xform_apply(a, b->t, r.t);
+    quat_from_matrix(r.m, r.q);
+    *out = r;
+}
+
+void xform_apply(const xform_t *x, const double p[3], double out[3]) {
+    double r[3];
+    for (int i = 0; i < 3; i++)
+        r[i] = x->m[i * 3 + 0] * p[0] + x->m[i * 3 + 1] * p[1] + x->m[i * 3 + 2] * p[2] + x->t[i];
+    memcpy(out, r, sizeof r);
+}
+
+/* tf2 Quaternion::slerp constants: theta = angleShortestPath / 2, with tf2Acos clamping. */
+static void slerp_prepare(cursor_t *c) {
+    const double *a = c->lo.q, *b = c->hi.q;
+    double dot = a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3];
+    double s = sqrt((a[0] * a[0] + a[1] * a[1] + a[2] * a[2] + a[3] * a[3]) *
+                    (b[0] * b[0] + b[1] * b[1] + b[2] * b[2] + b[3] * b[3]));
+    double x = (dot < 0 ? -dot : dot) / s;
+    if (x < -1.0) x = -1.0;
+    if (x > 1.0) x = 1.0;
+    c->theta = acos(x) * 2.0 / 2.0;
+    c->sign = dot < 0 ? -1.0 : 1.0;
+    c->slerp_same = (c->theta == 0.0);
+    c->inv_sin = c->slerp_same ? 0.0 : 1.0 / sin(c->theta);
+}
+
+/* tf2 TimeCache::interpolate between the cursor's bracket (lo older, hi newer). */
+static void interpolate(const cursor_t *c, int64_t time, sample_t *out) {
+    const sample_t *one = &c->lo, *two = &c->hi;
+    double ratio = (double)(time - one->stamp) / (double)(two->stamp - one->stamp);
+    double s = 1.0 - ratio;
+    for (int i = 0; i < 3; i++) out->t[i] = s * one->t[i] + ratio * two->t[i];
+    if (c->slerp_same) {
+        memcpy(out->q, one->q, sizeof out->q);
+    } else {
+        double s0 = sin((1.0 - ratio) * c->theta);
+        double s1 = sin(ratio * c->theta);
+        for (int i = 0; i < 4; i++) out->q[i] = (one->q[i] * s0 + c->sign * two->q[i] * s1) * c->inv_sin;
+    }
+    out->stamp = one->stamp;
+    out->parent = one->parent;
+}
+
+/* ---------------------------------------------------------------- frame reads */
+
+void walk_ctx_init(walk_ctx_t *ctx, const seg_t *seg) {
+    ctx->seg = seg;
+    ctx->frame_count = ld32_acq(seg->base + H_FRAME_COUNT);
+    ctx->ncur = 0;
+    ctx->next_evict = 0;
+}
+
+void walk_ctx_refresh(walk_ctx_t *ctx) { ctx->frame_count = ld32_acq(ctx->seg->base + H_FRAME_COUNT); }
+
+static cursor_t *cursor_for(walk_ctx_t *ctx, uint32_t id) {
+    for (int i = 0; i < ctx->ncur; i++)
+        if (ctx->cur[i].id == id) return &ctx->cur[i];
+    cursor_t *c;
+    if (ctx->ncur < SHMTF_NCURSORS) {
+        c = &ctx->cur[ctx->ncur++];
+    } else {
+        c = &ctx->cur[ctx->next_evict];
+        ctx->next_evict = (ctx->next_evict + 1) % SHMTF_NCURSORS;
+    }
+    c->id = id;
+    c->valid = 0;
+    return c;
+}
+
+/* A parent id is valid if it names a published frame; the count may have grown since the snapshot. */
+static int parent_ok(walk_ctx_t *ctx, uint32_t parent) {
+    if (parent <= ctx->frame_count) return 1;
+    uint32_t fc = ld32_acq(ctx->seg->base + H_FRAME_COUNT);
+    if (fc > ctx->seg->max_frames) return 0;
+    ctx->frame_count = fc;
+    return parent <= fc;
+}
+
+static inline int64_t stamp_at(const seg_t *s, uint8_t *fr, uint32_t start, uint32_t i) {
+    return (int64_t)ld64(seg_slot(s, fr, ring_pos(s, start, i)) + S_STAMP);
+}
+static inline void sample_at(const seg_t *s, uint8_t *fr, uint32_t start, uint32_t i, sample_t *out) {
+    sample_load(seg_slot(s, fr, ring_pos(s, start, i)), out);
+}
+
+/*
+ * tf2 TimeCache::getData (and StaticCache::getData) for frame `id` at `time`.
+ * On GD_OK `out` holds the (interpolated) sample and its parent. On an
+ * extrapolation status, t1 receives the buffer stamp quoted by tf2.
+ */
+static int frame_get(walk_ctx_t *ctx, uint32_t id, int64_t time, sample_t *out, int64_t *t1) {
+    const seg_t *s = ctx->seg;
+    uint8_t *fr = seg_frame(s, id - 1);
+    cursor_t *c = cursor_for(ctx, id);
+    if (c->valid && ld64_acq(fr + F_SEQ) == c->seq) {
+        if (c->kind == KIND_STATIC) {
+            *out = c->lo;
+            out->stamp = time;
+            return GD_OK;
+        }
+        if (c->has_hi && time >= c->lo.stamp && time < c->hi.stamp && !(c->lo_is_oldest && time == c->lo.stamp)) {
+            if (c->lo.parent == c->hi.parent) interpolate(c, time, out);
+            else *out = c->lo;
+            return GD_OK;
+        }
+    }
+    c->valid = 0;
+    for (uint32_t attempt = 0; attempt < SHMTF_SEQLOCK_RETRIES; attempt++) {
+        uint64_t seq = seq_read_begin(fr);
+        if (seq & 1) {
+            cpu_relax();
+            continue;
+        }
+        uint32_t kind = ld32(fr + F_KIND);
+        int status = GD_OK;
+        int bracket = 0;
+        if (kind == KIND_NONE) {
+            status = GD_NO_CACHE;
+        } else if (kind == KIND_STATIC) {
+            if (ld32(fr + F_COUNT) == 0) status = GD_EMPTY;
+            else sample_load(seg_slot(s, fr, 0), &c->lo);
+        } else if (kind == KIND_DYNAMIC) {
+            uint32_t start = ld32(fr + F_START), count = ld32(fr + F_COUNT);
+            if (start >= s->ring_capacity || count > s->ring_capacity) {
+                status = GD_CORRUPT;
+            } else if (count == 0) {
+                status = GD_EMPTY;
+            } else if (time == 0) {
+                sample_at(s, fr, start, count - 1, &c->lo);
+            } else if (count == 1) {
+                sample_at(s, fr, start, 0, &c->lo);
+                if (c->lo.stamp != time) {
+                    status = GD_EXTRAP_ONLY;
+                    *t1 = c->lo.stamp;
+                }
+            } else {
+                int64_t newest = stamp_at(s, fr, start, count - 1), oldest = stamp_at(s, fr, start, 0);
+                if (time == newest) {
+                    sample_at(s, fr, start, count - 1, &c->lo);
+                } else if (time == oldest) {
+                    sample_at(s, fr, start, 0, &c->lo);
+                } else if (time > newest) {
+                    status = GD_EXTRAP_FUTURE;
+                    *t1 = newest;
+                } else if (time < oldest) {
+                    status = GD_EXTRAP_PAST;
+                    *t1 = oldest;
+                } else {
+                    /* largest i with stamp(i) <= time; oldest < time < newest so 0 <= i <= count-2 */
+                    uint32_t lo = 0, hi = count - 1;
+                    while (hi - lo > 1) {
+                        uint32_t mid = lo + (hi - lo) / 2;
+                        if (stamp_at(s, fr, start, mid) <= time) lo = mid;
+                        else hi = mid;
+                    }
+                    sample_at(s, fr, start, lo, &c->lo);
+                    sample_at(s, fr, start, lo + 1, &c->hi);
+                    c->lo_is_oldest = (lo == 0);
+                    bracket = 1;
+                }
+            }
+        } else {
+            status = GD_CORRUPT;
+        }
+        if (seq_read_retry(fr, seq)) continue;
+        /* consistent from here on */
+        if (status != GD_OK) return status;
+        if (!parent_ok(ctx, c->lo.parent) || (bracket && !parent_ok(ctx, c->hi.parent))) return GD_CORRUPT;
+        c->kind = kind;
+        c->seq = seq;
+        c->has_hi = bracket;
+        c->valid = 1;
+        if (kind == KIND_STATIC) {
+            *out = c->lo;
+            out->stamp = time;
+        } else if (bracket) {
+            if (c->lo.stamp >= c->hi.stamp) return GD_CORRUPT; /* stamps must increase */
+            slerp_prepare(c);
+            if (c->lo.parent == c->hi.parent) interpolate(c, time, out);
+            else *out = c->lo;
+        } else {
+            c->valid = 0; /* a single sample is not a reusable bracket */
+            *out = c->lo;
+        }
+        return GD_OK;
+    }
+    return GD_CONTENDED;
+}
+
+int frame_latest(walk_ctx_t *ctx, uint32_t id, int64_t *stamp, uint32_t *parent) {
+    const seg_t *s = ctx->seg;
+    uint8_t *fr = seg_frame(s, id - 1);
+    for (uint32_t attempt = 0; attempt < SHMTF_SEQLOCK_RETRIES; attempt++) {
+        uint64_t seq = seq_read_begin(fr);
+        if (seq & 1) {
+            cpu_relax();
+            continue;
+        }
+        uint32_t kind = ld32(fr + F_KIND);
+        int status = GD_OK;
+        int64_t st = 0;
+        uint32_t par = 0;
+        if (kind == KIND_NONE) {
+            status = GD_NO_CACHE;
+        } else if (kind == KIND_STATIC) {
+            if (ld32(fr + F_COUNT) != 0) par = ld32(seg_slot(s, fr, 0) + S_PARENT);
+        } else if (kind == KIND_DYNAMIC) {
+            uint32_t start = ld32(fr + F_START), count = ld32(fr + F_COUNT);
+            if (start >= s->ring_capacity || count > s->ring_capacity) {
+                status = GD_CORRUPT;
+            } else if (count > 0) {
+                uint8_t *slot = seg_slot(s, fr, ring_pos(s, start, count - 1));
+                st = (int64_t)ld64(slot + S_STAMP);
+                par = ld32(slot + S_PARENT);
+            }
+        } else {
+            status = GD_CORRUPT;
+        }
+        if (seq_read_retry(fr, seq)) continue;
+        if (status == GD_OK && !parent_ok(ctx, par)) status = GD_CORRUPT;
+        *stamp = st;
+        *parent = par;
+        return status;
+    }
+    return GD_CONTENDED;
+}
+
+/* ---------------------------------------------------------------- the walk */
+
+typedef struct {
+    sample_t st;
+    double src_t[3], src_q[4], tgt_t[3], tgt_q[4];
+} accum_t;
+
+static void accum_init(accum_t *a) {
+    memset(a, 0, sizeof *a);
+    a->src_q[3] = 1.0;
+    a->tgt_q[3] = 1.0;
+}
+
+static void accum_step(accum_t *a, int source) {
+    double *vec = source ? a->src_t : a->tgt_t;
+    double *quat = source ? a->src_q : a->tgt_q;
+    double r[3];
+    quat_rotate(a->st.q, vec, r);
+    for (int i = 0; i < 3; i++) vec[i] = r[i] + a->st.t[i];
+    quat_mul(a->st.q, quat, quat);
+}
+
+enum walk_ending { END_IDENTITY, END_TARGET_PARENT_OF_SOURCE, END_SOURCE_PARENT_OF_TARGET, END_FULL };
+
+static void accum_finalize(const accum_t *a, int end, xform_t *out) {
+    double rt[3] = {0, 0, 0}, rq[4] = {0, 0, 0, 1};
+    if (end == END_TARGET_PARENT_OF_SOURCE) {
+        memcpy(rt, a->src_t, sizeof rt);
+        memcpy(rq, a->src_q, sizeof rq);
+    } else if (end == END_SOURCE_PARENT_OF_TARGET || end == END_FULL) {
+        double inv_q[4] = {-a->tgt_q[0], -a->tgt_q[1], -a->tgt_q[2], a->tgt_q[3]};
+        double neg_t[3] = {-a->tgt_t[0], -a->tgt_t[1], -a->tgt_t[2]};
+        double inv_t[3];
+        quat_rotate(inv_q, neg_t, inv_t);
+        if (end == END_SOURCE_PARENT_OF_TARGET) {
+            memcpy(rt, inv_t, sizeof rt);
+            memcpy(rq, inv_q, sizeof rq);
+        } else {
+            double r[3];
+            quat_rotate(inv_q, a->src_t, r);
+            for (int i = 0; i < 3; i++) rt[i] = r[i] + inv_t[i];
+            quat_mul(inv_q, a->src_q, rq);
+        }
+    }
+    xform_from_tq(out, rt, rq);
+}
+
+static int fail_frame(walk_err_t *err, int gd, uint32_t id) {
+    err->code = gd == GD_CORRUPT ? WALK_CORRUPT : WALK_CONTENDED;
+    err->frame = id;
+    return err->code;
+}
+
+/* tf2 BufferCore::getLatestCommonTime */
+static int latest_common_time(walk_ctx_t *ctx, uint32_t target, uint32_t source, int64_t *time,
+                              walk_err_t *err) {
+    enum { MAXC = SHMTF_MAX_GRAPH_DEPTH + 2 };
+    static _Thread_local int64_t lct_time[MAXC];
+    static _Thread_local uint32_t lct_parent[MAXC];
+    uint32_t n = 0;
+    int64_t stamp;
+    uint32_t parent;
+    int64_t common = INT64_MAX;
+    uint32_t frame = source, depth = 0;
+    while (frame != 0) {
+        int gd = frame_latest(ctx, frame, &stamp, &parent);
+        if (gd == GD_NO_CACHE) break;
+        if (gd != GD_OK) return fail_frame(err, gd, frame);
+        if (parent == 0) break;
+        if (stamp != 0 && stamp < common) common = stamp;
+        lct_time[n] = stamp;
+        lct_parent[n] = parent;
+        n++;
+        frame = parent;
+        if (frame == target) {
+            *time = common == INT64_MAX ? 0 : common;
+            return WALK_OK;
+        }
+        ++depth;
+        if (depth > SHMTF_MAX_GRAPH_DEPTH) return err->code = WALK_LOOP;
+    }
+    frame = target;
+    depth = 0;
+    common = INT64_MAX;
+    uint32_t common_parent = 0;
+    for (;;) {
+        int gd = frame_latest(ctx, frame, &stamp, &parent);
+        if (gd == GD_NO_CACHE) break;
+        if (gd != GD_OK) return fail_frame(err, gd, frame);
+        if (parent == 0) break;
+        if (stamp != 0 && stamp < common) common = stamp;
+        int found = 0;
+        for (uint32_t i = 0; i < n; i++) {
+            if (lct_parent[i] == parent) {
+                found = 1;
+                break;
+            }
+        }
+        if (found) {
+            common_parent = parent;
+            break;
+        }
+        frame = parent;
+        if (frame == source) {
+            *time = common == INT64_MAX ? 0 : common;
+            return WALK_OK;
+        }
+        ++depth;
+        if (depth > SHMTF_MAX_GRAPH_DEPTH) return err->code = WALK_LOOP;
+    }
+    if (common_parent == 0) return err->code = WALK_CONNECTIVITY;
+    for (uint32_t i = 0; i < n; i++) {
+        if (lct_time[i] != 0 && lct_time[i] < common) common = lct_time[i];
+        if (lct_parent[i] == common_parent) break;
+    }
+    *time = common == INT64_MAX ? 0 : common;
+    return WALK_OK;
+}
+
+static int extrapolation(walk_err_t *err, int gd, int64_t t0, int64_t t1) {
+    err->code = WALK_EXTRAPOLATION;
+    err->gd = gd;
+    err->t0 = t0;
+    err->t1 = t1;
+    return WALK_EXTRAPOLATION;
+}
+
+/* tf2 BufferCore::walkToTopParent with a TransformAccum. */
+int shmtf_lookup(walk_ctx_t *ctx, uint32_t target, uint32_t source, int64_t time, xform_t *out,
+                 int64_t *time_out, walk_err_t *err) {
+    err->code = WALK_OK;
+    err->gd = GD_EMPTY;
+    if (source == target) {
+        xform_identity(out);
+        *time_out = time;
+        return WALK_OK;
+    }
+    if (time == 0) {
+        int rc = latest_common_time(ctx, target, source, &time, err);
+        if (rc != WALK_OK) return rc;
+    }
+    *time_out = time;
+    accum_t acc;
+    accum_init(&acc);
+    uint32_t frame = source, top_parent = frame, depth = 0;
+    int maybe_extrapolated = 0;
+    int src_gd = GD_EMPTY;
+    int64_t src_t1 = 0;
+    while (frame != 0) {
+        int64_t t1 = 0;
+        int gd = frame_get(ctx, frame, time, &acc.st, &t1);
+        if (gd == GD_NO_CACHE) {
+            top_parent = frame;
+            break;
+        }
+        if (gd == GD_CORRUPT || gd == GD_CONTENDED) return fail_frame(err, gd, frame);
+        uint32_t parent = gd == GD_OK ? acc.st.parent : 0;
+        if (parent == 0) {
+            top_parent = frame;
+            maybe_extrapolated = 1;
+            src_gd = gd;
+            src_t1 = t1;
+            break;
+        }
+        if (frame == target) {
+            accum_finalize(&acc, END_TARGET_PARENT_OF_SOURCE, out);
+            return WALK_OK;
+        }
+        accum_step(&acc, 1);
+        top_parent = frame;
+        frame = parent;
+        ++depth;
+        if (depth > SHMTF_MAX_GRAPH_DEPTH) return err->code = WALK_LOOP;
+    }
+    frame = target;
+    depth = 0;
+    while (frame != top_parent) {
+        int64_t t1 = 0;
+        int gd = frame_get(ctx, frame, time, &acc.st, &t1);
+        if (gd == GD_NO_CACHE) break;
+        if (gd == GD_CORRUPT || gd == GD_CONTENDED) return fail_frame(err, gd, frame);
+        uint32_t parent = gd == GD_OK ? acc.st.parent : 0;
+        if (parent == 0) return extrapolation(err, gd, time, t1);
+        if (frame == source) {
+            accum_finalize(&acc, END_SOURCE_PARENT_OF_TARGET, out);
+            return WALK_OK;
+        }
+        accum_step(&acc, 0);
+        frame = parent;
+        ++depth;
+        if (depth > SHMTF_MAX_GRAPH_DEPTH) return err->code = WALK_LOOP;
+    }
+    if (frame != top_parent) {
+        if (maybe_extrapolated) return extrapolation(err, src_gd, time, src_t1);
+        return err->code = WALK_CONNECTIVITY;
+    }
+    accum_finalize(&acc, END_FULL, out);
+    return WALK_OK;
+}
+
+/* ---------------------------------------------------------------- inspection */
+
+int frame_read_info(const seg_t *s, uint32_t id, frame_info_t *info) {
+    uint8_t *fr = seg_frame(s, id - 1);
+    for (uint32_t attempt = 0; attempt < SHMTF_SEQLOCK_RETRIES; attempt++) {
+        uint64_t seq = seq_read_begin(fr);
+        if (seq & 1) {
+            cpu_relax();
+            continue;
+        }
+        int status = GD_OK;
+        memset(info, 0, sizeof *info);
+        info->kind = ld32(fr + F_KIND);
+        info->inserts = ld64(fr + F_INSERTS);
+        info->last_insert_ns = ld64(fr + F_LAST_INSERT_NS);
+        info->auth_len = ld32(fr + F_AUTH_LEN);
+        if (info->auth_len >= SHMTF_AUTHORITY_CAPACITY) {
+            status = GD_CORRUPT;
+        } else {
+            for (uint32_t i = 0; i < info->auth_len; i++)
+                info->authority[i] = (char)atomic_load_explicit((_Atomic uint8_t *)(fr + F_AUTHORITY + i),
+                                                                memory_order_relaxed);
+        }
+        uint32_t start = ld32(fr + F_START), count = ld32(fr + F_COUNT);
+        if (info->kind == KIND_STATIC) {
+            info->count = count ? 1 : 0;
+            if (count) {
+                sample_load(seg_slot(s, fr, 0), &info->newest);
+                info->oldest = info->newest;
+            }
+        } else if (info->kind == KIND_DYNAMIC) {
+            if (start >= s->ring_capacity || count > s->ring_capacity) {
+                status = GD_CORRUPT;
+            } else {
+                info->count = count;
+                if (count) {
+                    sample_at(s, fr, start, count - 1, &info->newest);
+                    sample_at(s, fr, start, 0, &info->oldest);
+                }
+            }
+        } else if (info->kind != KIND_NONE) {
+            status = GD_CORRUPT;
+        }
+        if (seq_read_retry(fr, seq)) continue;
+        return status;
+    }
+    return GD_CONTENDED;
+}
+
+int frame_read_samples(const seg_t *s, uint32_t id, sample_t *out, uint32_t cap) {
+    uint8_t *fr = seg_frame(s, id - 1);
+    for (uint32_t attempt = 0; attempt < SHMTF_SEQLOCK_RETRIES; attempt++) {
+        uint64_t seq = seq_read_begin(fr);
+        if (seq & 1) {
+            cpu_relax();
+            continue;
+        }
+        uint32_t kind = ld32(fr + F_KIND);
+        uint32_t start = ld32(fr + F_START), count = ld32(fr + F_COUNT);
+        int n = 0;
+        int status = GD_OK;
+        if (kind == KIND_STATIC) {
+            if (count && cap) {
+                sample_load(seg_slot(s, fr, 0), &out[0]);
+                n = 1;
+            }
+        } else if (kind == KIND_DYNAMIC) {
+            if (start >= s->ring_capacity || count > s->ring_capacity) status = GD_CORRUPT;
+            else
+                for (uint32_t i = 0; i < count && i < cap; i++) sample_at(s, fr, start, i, &out[n++]);
+        } else if (kind != KIND_NONE) {
+            status = GD_CORRUPT;
+        }
+        if (seq_read_retry(fr, seq)) continue;
+        return status == GD_OK ? n : -status;
+    }
+    return -GD_CONTENDED;
+}

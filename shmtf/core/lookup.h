@@ -1,0 +1,94 @@
+/* tf2's lookup algorithm over a mapped segment: per-frame reads, the chain walk, the math. */
+#ifndef SHMTF_LOOKUP_H
+#define SHMTF_LOOKUP_H
+
+#include "segment.h"
+
+/* Result of a lookup: tf2::Transform, kept both as basis matrix and as quaternion. */
+typedef struct {
+    double t[3];
+    double q[4]; /* x, y, z, w: tf2's Matrix3x3::getRotation of m */
+    double m[9]; /* row-major basis */
+} xform_t;
+
+/* Status of reading one frame at one time (tf2 TimeCache::getData). */
+enum gd_status {
+    GD_OK = 0,
+    GD_NO_CACHE,      /* frame known only as a parent */
+    GD_EMPTY,         /* dynamic cache with no sample (after a clear) */
+    GD_EXTRAP_ONLY,   /* one sample, at another time */
+    GD_EXTRAP_FUTURE, /* after the newest sample */
+    GD_EXTRAP_PAST,   /* before the oldest sample */
+    GD_CORRUPT,       /* an index or length in the frame record is out of range */
+    GD_CONTENDED,     /* the frame's seqlock stayed busy past the retry bound */
+};
+
+/* Walk outcome codes, mapped to exceptions by the module. */
+enum walk_code {
+    WALK_OK = 0,
+    WALK_LOOP,          /* LookupException: the tree contains a loop */
+    WALK_CONNECTIVITY,  /* ConnectivityException */
+    WALK_EXTRAPOLATION, /* ExtrapolationException */
+    WALK_CORRUPT,       /* SegmentCorruptError */
+    WALK_CONTENDED,     /* SegmentContendedError */
+};
+
+typedef struct {
+    int code;
+    int gd;          /* for WALK_EXTRAPOLATION: which message (GD_EXTRAP_*, or GD_EMPTY: none) */
+    int64_t t0, t1;  /* requested time, buffer time for the message */
+    uint32_t frame;  /* id of the frame that was corrupt or contended */
+} walk_err_t;
+
+/* Per-frame read cache: the bracket last read for a frame, valid while its seq is unchanged. */
+typedef struct {
+    uint32_t id;
+    int valid;
+    uint64_t seq;
+    uint32_t kind;
+    int has_hi;
+    int lo_is_oldest;
+    sample_t lo, hi;
+    /* slerp constants for (lo, hi) */
+    int slerp_same;
+    double theta, inv_sin, sign;
+} cursor_t;
+
+#define SHMTF_NCURSORS 16
+
+typedef struct {
+    const seg_t *seg;
+    uint32_t frame_count; /* snapshot; re-read when a parent id is newer */
+    int ncur, next_evict;
+    cursor_t cur[SHMTF_NCURSORS];
+} walk_ctx_t;
+
+void walk_ctx_init(walk_ctx_t *ctx, const seg_t *seg);
+/* Re-read the frame count before reusing a context for a new lookup; cursors stay. */
+void walk_ctx_refresh(walk_ctx_t *ctx);
+
+/* tf2 BufferCore::lookupTransformImpl for compact ids (frame index + 1). */
+int shmtf_lookup(walk_ctx_t *ctx, uint32_t target, uint32_t source, int64_t time, xform_t *out,
+                 int64_t *time_out, walk_err_t *err);
+
+/* tf2 TimeCache::getLatestTimeAndParent; returns GD_OK, GD_NO_CACHE, GD_CORRUPT or GD_CONTENDED. */
+int frame_latest(walk_ctx_t *ctx, uint32_t id, int64_t *stamp, uint32_t *parent);
+
+/* A consistent copy of a frame record's bookkeeping, for inspection. */
+typedef struct {
+    uint32_t kind, count, auth_len;
+    uint64_t inserts, last_insert_ns;
+    sample_t newest, oldest;
+    char authority[SHMTF_AUTHORITY_CAPACITY];
+} frame_info_t;
+int frame_read_info(const seg_t *seg, uint32_t id, frame_info_t *info);
+/* Copy a frame's samples (oldest first); returns the count, or -GD_CORRUPT / -GD_CONTENDED. */
+int frame_read_samples(const seg_t *seg, uint32_t id, sample_t *out, uint32_t cap);
+
+/* The math, exactly as tf2 does it. */
+void xform_identity(xform_t *x);
+void xform_from_tq(xform_t *x, const double t[3], const double q[4]);
+void xform_compose(const xform_t *a, const xform_t *b, xform_t *out); /* a * b */
+void xform_apply(const xform_t *x, const double p[3], double out[3]);
+
+#endif

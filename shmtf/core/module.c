@@ -1,0 +1,1210 @@
+/*
+ * shmtf._core: the Python face of the C core.
+ *
+ *   Transform  a looked-up transform (numpy views on demand)
+ *   Reader     lookups over a read-only mapping
+ *   Writer     the single writer's inserts
+ *
+ * Exceptions are the classes of shmtf.errors, fetched at import, so that C and
+ * Python raise the same types.
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <numpy/arrayobject.h>
+#include <structmember.h>
+#include <stdlib.h>
+#include <time.h>
+
+#include "lookup.h"
+#include "store.h"
+
+static PyObject *E_Lookup, *E_Connectivity, *E_Extrapolation, *E_InvalidArgument, *E_Corrupt,
+    *E_Contended, *E_Superseded, *E_Version, *E_Malformed;
+
+static const char *const REASON_NAMES[SHMTF_N_REASONS] = {
+    "stored", "TF_SELF_TRANSFORM", "TF_NO_CHILD_FRAME_ID", "TF_NO_FRAME_ID", "TF_NAN_INPUT",
+    "TF_DENORMALIZED_QUATERNION", "TF_OLD_DATA", "TF_FRAME_CAPACITY", "TF_NAME_TOO_LONG", "TF_DUPLICATE",
+    "TF_MALFORMED_MESSAGE", "TF_RING_FULL", "reserved_12", "reserved_13", "reserved_14", "reserved_15"};
+
+static uint64_t mono_ns(void) {
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (uint64_t)ts.tv_sec * 1000000000ull + (uint64_t)ts.tv_nsec;
+}
+
+static int parse_stamp(PyObject *o, int64_t *out, const char *what) {
+    if (!PyLong_Check(o)) {
+        if (PyFloat_Check(o))
+            PyErr_Format(PyExc_TypeError,
+                         "%s must be integer nanoseconds (or rclpy Time), not float %R: shmtf does not guess "
+                         "whether a float means seconds or nanoseconds",
+                         what, o);
+        else
+            PyErr_Format(PyExc_TypeError, "%s must be integer nanoseconds, not %.100s", what, Py_TYPE(o)->tp_name);
+        return -1;
+    }
+    long long v = PyLong_AsLongLong(o);
+    if (v == -1 && PyErr_Occurred()) return -1;
+    *out = (int64_t)v;
+    return 0;
+}
+
+/* ================================================================ Transform */
+
+typedef struct {
+    PyObject_HEAD
+    double t[3];
+    double q[4];
+    int64_t stamp;
+    PyObject *frame_id;
+    PyObject *child_frame_id;
+    PyObject *t_arr, *q_arr;
+} TransformObject;
+
+static PyTypeObject TransformType;
+
+static PyObject *transform_new_from(const xform_t *x, int64_t stamp, PyObject *frame_id, PyObject *child) {
+    TransformObject *o = PyObject_New(TransformObject, &TransformType);
+    if (!o) return NULL;
+    memcpy(o->t, x->t, sizeof o->t);
+    memcpy(o->q, x->q, sizeof o->q);
+    o->stamp = stamp;
+    Py_INCREF(frame_id);
+    o->frame_id = frame_id;
+    Py_INCREF(child);
+    o->child_frame_id = child;
+    o->t_arr = o->q_arr = NULL;
+    return (PyObject *)o;
+}
+
+static void transform_dealloc(TransformObject *o) {
+    Py_XDECREF(o->frame_id);
+    Py_XDECREF(o->child_frame_id);
+    Py_XDECREF(o->t_arr);
+    Py_XDECREF(o->q_arr);
+    PyObject_Free(o);
+}
+
+static int read_doubles(PyObject *seq, double *out, Py_ssize_t n, const char *what) {
+    PyObject *fast = PySequence_Fast(seq, what);
+    if (!fast) return -1;
+    if (PySequence_Fast_GET_SIZE(fast) != n) {
+        PyErr_Format(PyExc_ValueError, "%s must have %zd elements", what, n);
+        Py_DECREF(fast);
+        return -1;
+    }
+    for (Py_ssize_t i = 0; i < n; i++) {
+        out[i] = PyFloat_AsDouble(PySequence_Fast_GET_ITEM(fast, i));
+        if (out[i] == -1.0 && PyErr_Occurred()) {
+            Py_DECREF(fast);
+            return -1;
+        }
+    }
+    Py_DECREF(fast);
+    return 0;
+}
+
+static PyObject *transform_tp_new(PyTypeObject *type, PyObject *args, PyObject *kw) {
+    static char *kwlist[] = {"translation", "rotation", "stamp_ns", "frame_id", "child_frame_id", NULL};
+    PyObject *tr, *rot, *stamp_o = NULL, *fid = NULL, *cid = NULL;
+    if (!PyArg_ParseTupleAndKeywords(args, kw, "OO|OUU", kwlist, &tr, &rot, &stamp_o, &fid, &cid)) return NULL;
+    (void)type;
+    xform_t x;
+    int64_t stamp = 0;
+    if (read_doubles(tr, x.t, 3, "translation") < 0 || read_doubles(rot, x.q, 4, "rotation") < 0) return NULL;
+    if (stamp_o && parse_stamp(stamp_o, &stamp, "stamp_ns") < 0) return NULL;
+    PyObject *empty = PyUnicode_FromString("");
+    PyObject *res = transform_new_from(&x, stamp, fid ? fid : empty, cid ? cid : empty);
+    Py_DECREF(empty);
+    return res;
+}
+
+static PyObject *vec_array(const double *v, npy_intp n) {
+    PyObject *a = PyArray_SimpleNew(1, &n, NPY_FLOAT64);
+    if (a) memcpy(PyArray_DATA((PyArrayObject *)a), v, (size_t)n * sizeof(double));
+    return a;
+}
+
+static PyObject *transform_translation(TransformObject *o, void *c) {
+    (void)c;
+    if (!o->t_arr && !(o->t_arr = vec_array(o->t, 3))) return NULL;
+    Py_INCREF(o->t_arr);
+    return o->t_arr;
+}
+static PyObject *transform_rotation(TransformObject *o, void *c) {
+    (void)c;
+    if (!o->q_arr && !(o->q_arr = vec_array(o->q, 4))) return NULL;
+    Py_INCREF(o->q_arr);
+    return o->q_arr;
+}
+static PyObject *transform_stamp(TransformObject *o, void *c) {
+    (void)c;
+    return PyLong_FromLongLong(o->stamp);
+}
+static PyObject *transform_frame_id(TransformObject *o, void *c) {
+    (void)c;
+    Py_INCREF(o->frame_id);
+    return o->frame_id;
+}
+static PyObject *transform_child(TransformObject *o, void *c) {
+    (void)c;
+    Py_INCREF(o->child_frame_id);
+    return o->child_frame_id;
+}
+
+static PyObject *transform_as_matrix(TransformObject *o, PyObject *unused) {
+    (void)unused;
+    xform_t x;
+    xform_from_tq(&x, o->t, o->q);
+    npy_intp dims[2] = {4, 4};
+    PyObject *a = PyArray_ZEROS(2, dims, NPY_FLOAT64, 0);
+    if (!a) return NULL;
+    double *d = PyArray_DATA((PyArrayObject *)a);
+    for (int i = 0; i < 3; i++) {
+        for (int j = 0; j < 3; j++) d[i * 4 + j] = x.m[i * 3 + j];
+        d[i * 4 + 3] = o->t[i];
+    }
+    d[15] = 1.0;
+    return a;
+}
+
+static PyObject *transform_repr(TransformObject *o) {
+    char buf[512];
+    snprintf(buf, sizeof buf, "translation=[%.9g, %.9g, %.9g], rotation=[%.9g, %.9g, %.9g, %.9g], stamp_ns=%lld",
+             o->t[0], o->t[1], o->t[2], o->q[0], o->q[1], o->q[2], o->q[3], (long long)o->stamp);
+    return PyUnicode_FromFormat("Transform(frame_id=%R, child_frame_id=%R, %s)", o->frame_id, o->child_frame_id,
+                                buf);
+}
+
+static PyObject *transform_reduce(TransformObject *o, PyObject *unused) {
+    (void)unused;
+    return Py_BuildValue("O((ddd)(dddd)LOO)", (PyObject *)Py_TYPE(o), o->t[0], o->t[1], o->t[2], o->q[0], o->q[1],
+                         o->q[2], o->q[3], (long long)o->stamp, o->frame_id, o->child_frame_id);
+}
+
+static PyGetSetDef transform_getset[] = {
+    {"translation", (getter)transform_translation, NULL, "(3,) float64: x, y, z in metres", NULL},
+    {"rotation", (getter)transform_rotation, NULL, "(4,) float64 unit quaternion x, y, z, w", NULL},
+    {"stamp_ns", (getter)transform_stamp, NULL, "time of the transform, integer nanoseconds", NULL},
+    {"frame_id", (getter)transform_frame_id, NULL, "target frame: the frame the result maps points into", NULL},
+    {"child_frame_id", (getter)transform_child, NULL, "source frame: the frame the points are given in", NULL},
+    {NULL}};
+
+static PyMethodDef transform_methods[] = {
+    {"as_matrix", (PyCFunction)transform_as_matrix, METH_NOARGS,
+     "4x4 homogeneous matrix that maps points in child_frame_id into frame_id."},
+    {"__reduce__", (PyCFunction)transform_reduce, METH_NOARGS, NULL},
+    {NULL}};
+
+static PyTypeObject TransformType = {
+    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "shmtf.Transform",
+    .tp_basicsize = sizeof(TransformObject),
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_doc = "A rigid transform from child_frame_id (source) into frame_id (target) at stamp_ns.\n\n"
+              "Transform(translation, rotation, stamp_ns=0, frame_id='', child_frame_id='')",
+    .tp_new = transform_tp_new,
+    .tp_dealloc = (destructor)transform_dealloc,
+    .tp_repr = (reprfunc)transform_repr,
+    .tp_getset = transform_getset,
+    .tp_methods = transform_methods,
+};
+
+/* ================================================================ Reader */
+
+typedef struct {
+    PyObject_HEAD
+    Py_buffer view;
+    int has_view;
+    seg_t seg;
+    PyObject *names; /* dict: name -> id */
+    PyObject *ids;   /* list: id - 1 -> name */
+    walk_ctx_t ctx;  /* cursors kept across scalar lookups (used under the GIL only) */
+} ReaderObject;
+
+static int reader_refresh(ReaderObject *r) {
+    uint32_t fc = ld32_acq(r->seg.base + H_FRAME_COUNT);
+    if (fc > r->seg.max_frames) {
+        PyErr_Format(E_Corrupt, "corrupt segment: frame count %u exceeds the capacity %u", fc, r->seg.max_frames);
+        return -1;
+    }
+    for (uint32_t id = (uint32_t)PyList_GET_SIZE(r->ids) + 1; id <= fc; id++) {
+        const uint8_t *fr = seg_frame(&r->seg, id - 1);
+        uint32_t n = ld32(fr + F_NAME_LEN);
+        if (n > r->seg.name_capacity) {
+            PyErr_Format(E_Corrupt, "corrupt segment: frame %u has a name length of %u bytes (capacity %u)", id, n,
+                         r->seg.name_capacity);
+            return -1;
+        }
+        PyObject *name = PyUnicode_DecodeUTF8((const char *)fr + F_NAME, n, "strict");
+        if (!name) {
+            PyErr_Clear();
+            PyErr_Format(E_Corrupt, "corrupt segment: frame %u has a name that is not UTF-8", id);
+            return -1;
+        }
+        PyObject *idv = PyLong_FromUnsignedLong(id);
+        int rc = idv ? PyDict_SetItem(r->names, name, idv) : -1;
+        if (rc == 0) rc = PyList_Append(r->ids, name);
+        Py_XDECREF(idv);
+        Py_DECREF(name);
+        if (rc < 0) return -1;
+    }
+    return 0;
+}
+
+/* frame id of a name, 0 if unknown, -1 on error */
+static long reader_find(ReaderObject *r, PyObject *name) {
+    PyObject *v = PyDict_GetItemWithError(r->names, name);
+    if (!v) {
+        if (PyErr_Occurred()) return -1;
+        if (reader_refresh(r) < 0) return -1;
+        v = PyDict_GetItemWithError(r->names, name);
+        if (!v) return PyErr_Occurred() ? -1 : 0;
+    }
+    return PyLong_AsLong(v);
+}
+
+static const char *reader_name(ReaderObject *r, uint32_t id) {
+    if (id == 0) return "NO_PARENT";
+    if (id > (uint32_t)PyList_GET_SIZE(r->ids) && reader_refresh(r) < 0) {
+        PyErr_Clear();
+        return "?";
+    }
+    if (id > (uint32_t)PyList_GET_SIZE(r->ids)) return "?";
+    const char *s = PyUnicode_AsUTF8(PyList_GET_ITEM(r->ids, id - 1));
+    return s ? s : "?";
+}
+
+static int reader_check_state(ReaderObject *r) {
+    if (!r->has_view) {
+        PyErr_SetString(PyExc_ValueError, "reader is released");
+        return -1;
+    }
+    if (ld32(r->seg.base + H_STATE) == STATE_SUPERSEDED) {
+        PyErr_SetString(E_Superseded, "the segment was replaced by a newer writer");
+        return -1;
+    }
+    return 0;
+}
+
+/* tf2 BufferCore::validateFrameId; returns the id, or 0 with an exception set */
+static uint32_t validate_frame(ReaderObject *r, PyObject *name, const char *arg) {
+    if (!PyUnicode_Check(name)) {
+        PyErr_Format(PyExc_TypeError, "%s must be str, not %.100s", arg, Py_TYPE(name)->tp_name);
+        return 0;
+    }
+    Py_ssize_t n = PyUnicode_GET_LENGTH(name);
+    if (n == 0) {
+        PyErr_Format(E_InvalidArgument,
+                     "Invalid argument \"\" passed to %s - in tf2 frame_ids cannot be empty", arg);
+        return 0;
+    }
+    if (PyUnicode_READ_CHAR(name, 0) == '/') {
+        PyErr_Format(E_InvalidArgument,
+                     "Invalid argument \"%U\" passed to %s - in tf2 frame_ids cannot start with a '/'", name, arg);
+        return 0;
+    }
+    long id = reader_find(r, name);
+    if (id < 0) return 0;
+    if (id == 0) {
+        PyErr_Format(E_Lookup, "\"%U\" passed to %s does not exist. ", name, arg);
+        return 0;
+    }
+    return (uint32_t)id;
+}
+
+static PyObject *all_frames_as_string(ReaderObject *r);
+
+static void format_seconds(char *buf, size_t n, int64_t ns) { snprintf(buf, n, "%.6f", (double)ns / 1e9); }
+
+/* The tf2 message for a failed walk, as a new str; exception class in *cls. */
+static PyObject *walk_message(ReaderObject *r, const walk_err_t *e, uint32_t target, uint32_t source,
+                              PyObject **cls) {
+    char a[64], b[64];
+    switch (e->code) {
+    case WALK_LOOP: {
+        *cls = E_Lookup;
+        PyObject *all = all_frames_as_string(r);
+        if (!all) return NULL;
+        PyObject *m = PyUnicode_FromFormat("The tf tree is invalid because it contains a loop.\n%U\n", all);
+        Py_DECREF(all);
+        return m;
+    }
+    case WALK_CONNECTIVITY:
+        *cls = E_Connectivity;
+        return PyUnicode_FromFormat("Could not find a connection between '%s' and '%s' because they are not part "
+                                    "of the same tree.Tf has two or more unconnected trees.",
+                                    reader_name(r, target), reader_name(r, source));
+    case WALK_EXTRAPOLATION: {
+        *cls = E_Extrapolation;
+        format_seconds(a, sizeof a, e->t0);
+        format_seconds(b, sizeof b, e->t1);
+        const char *chain = ", when looking up transform from frame [%s] to frame [%s]";
+        char head[256];
+        if (e->gd == GD_EXTRAP_ONLY)
+            snprintf(head, sizeof head, "Lookup would require extrapolation at time %s, but only time %s is in the buffer", a, b);
+        else if (e->gd == GD_EXTRAP_FUTURE)
+            snprintf(head, sizeof head, "Lookup would require extrapolation into the future.  Requested time %s but the latest data is at time %s", a, b);
+        else if (e->gd == GD_EXTRAP_PAST)
+            snprintf(head, sizeof head, "Lookup would require extrapolation into the past.  Requested time %s but the earliest data is at time %s", a, b);
+        else
+            head[0] = '\0';
+        PyObject *h = PyUnicode_FromString(head);
+        PyObject *t = h ? PyUnicode_FromFormat(chain, reader_name(r, source), reader_name(r, target)) : NULL;
+        PyObject *m = t ? PyUnicode_Concat(h, t) : NULL;
+        Py_XDECREF(h);
+        Py_XDECREF(t);
+        return m;
+    }
+    case WALK_CORRUPT:
+        *cls = E_Corrupt;
+        return PyUnicode_FromFormat("corrupt segment: frame '%s' (id %u) has an index or length out of range",
+                                    reader_name(r, e->frame), e->frame);
+    default:
+        *cls = E_Contended;
+        return PyUnicode_FromFormat("frame '%s' stayed locked by the writer for %u read attempts; the writer may "
+                                    "have died in the middle of a write",
+                                    reader_name(r, e->frame), SHMTF_SEQLOCK_RETRIES);
+    }
+}
+
+static void raise_walk(ReaderObject *r, const walk_err_t *e, uint32_t target, uint32_t source) {
+    PyObject *cls = NULL;
+    PyObject *m = walk_message(r, e, target, source, &cls);
+    if (m) {
+        PyErr_SetObject(cls, m);
+        Py_DECREF(m);
+    }
+}
+
+static int reader_init(ReaderObject *r, PyObject *args, PyObject *kw) {
+    static char *kwlist[] = {"buffer", NULL};
+    PyObject *buf;
+    if (!PyArg_ParseTupleAndKeywords(args, kw, "O", kwlist, &buf)) return -1;
+    if (PyObject_GetBuffer(buf, &r->view, PyBUF_SIMPLE) < 0) return -1;
+    r->has_view = 1;
+    uint32_t version = 0;
+    const char *why = seg_validate(&r->seg, r->view.buf, (uint64_t)r->view.len, &version);
+    if (why) {
+        if (version && version != SHMTF_FORMAT_VERSION)
+            PyErr_Format(E_Version, "segment has format version %u; this shmtf reads version %u", version,
+                         SHMTF_FORMAT_VERSION);
+        else
+            PyErr_Format(E_Corrupt, "not a usable shmtf segment: %s", why);
+        return -1;
+    }
+    walk_ctx_init(&r->ctx, &r->seg);
+    r->names = PyDict_New();
+    r->ids = PyList_New(0);
+    if (!r->names || !r->ids) return -1;
+    return reader_refresh(r);
+}
+
+static void reader_dealloc(ReaderObject *r) {
+    if (r->has_view) PyBuffer_Release(&r->view);
+    Py_XDECREF(r->names);
+    Py_XDECREF(r->ids);
+    Py_TYPE(r)->tp_free((PyObject *)r);
+}
+
+static PyObject *reader_release(ReaderObject *r, PyObject *unused) {
+    (void)unused;
+    if (r->has_view) {
+        PyBuffer_Release(&r->view);
+        r->has_view = 0;
+    }
+    Py_RETURN_NONE;
+}
+
+/* Identity lookups (target == source) short-circuit before validation, as in tf2. */
+static PyObject *identity_result(ReaderObject *r, PyObject *frame, int64_t time) {
+    xform_t x;
+    xform_identity(&x);
+    int64_t stamp = time;
+    if (time == 0) {
+        long id = reader_find(r, frame);
+        if (id < 0) return NULL;
+        if (id > 0) {
+            walk_ctx_t ctx;
+            walk_ctx_init(&ctx, &r->seg);
+            uint32_t parent;
+            int64_t latest;
+            if (frame_latest(&ctx, (uint32_t)id, &latest, &parent) == GD_OK) stamp = latest;
+        }
+    }
+    return transform_new_from(&x, stamp, frame, frame);
+}
+
+static int lookup_one(ReaderObject *r, walk_ctx_t *ctx, PyObject *target, PyObject *source, int64_t time,
+                      xform_t *out, int64_t *time_out) {
+    uint32_t tid = validate_frame(r, target, "lookupTransform argument target_frame");
+    if (!tid) return -1;
+    uint32_t sid = validate_frame(r, source, "lookupTransform argument source_frame");
+    if (!sid) return -1;
+    walk_err_t err;
+    if (shmtf_lookup(ctx, tid, sid, time, out, time_out, &err) != WALK_OK) {
+        raise_walk(r, &err, tid, sid);
+        return -1;
+    }
+    return 0;
+}
+
+static PyObject *reader_lookup(ReaderObject *r, PyObject *const *args, Py_ssize_t nargs) {
+    if (nargs != 3) {
+        PyErr_SetString(PyExc_TypeError, "lookup(target_frame, source_frame, time_ns)");
+        return NULL;
+    }
+    int64_t time;
+    if (reader_check_state(r) < 0 || parse_stamp(args[2], &time, "time") < 0) return NULL;
+    if (PyUnicode_Check(args[0]) && PyUnicode_Check(args[1]) && PyUnicode_Compare(args[0], args[1]) == 0)
+        return identity_result(r, args[0], time);
+    walk_ctx_refresh(&r->ctx);
+    xform_t x;
+    int64_t t_out;
+    if (lookup_one(r, &r->ctx, args[0], args[1], time, &x, &t_out) < 0) return NULL;
+    return transform_new_from(&x, t_out, args[0], args[1]);
+}
+
+/* tf2 lookupTransform(target, target_time, source, source_time, fixed) */
+static PyObject *reader_lookup_full(ReaderObject *r, PyObject *args) {
+    PyObject *target, *tt_o, *source, *st_o, *fixed;
+    if (!PyArg_ParseTuple(args, "OOOOO", &target, &tt_o, &source, &st_o, &fixed)) return NULL;
+    int64_t tt, st;
+    if (reader_check_state(r) < 0 || parse_stamp(tt_o, &tt, "target_time") < 0 ||
+        parse_stamp(st_o, &st, "source_time") < 0)
+        return NULL;
+    if (!validate_frame(r, target, "lookupTransform argument target_frame") ||
+        !validate_frame(r, source, "lookupTransform argument source_frame") ||
+        !validate_frame(r, fixed, "lookupTransform argument fixed_frame"))
+        return NULL;
+    walk_ctx_t ctx;
+    walk_ctx_init(&ctx, &r->seg);
+    xform_t a, b, out;
+    int64_t ta, tb;
+    if (PyUnicode_Compare(fixed, source) == 0) {
+        xform_identity(&a);
+        ta = st;
+    } else if (lookup_one(r, &ctx, fixed, source, st, &a, &ta) < 0) {
+        return NULL;
+    }
+    if (PyUnicode_Compare(target, fixed) == 0) {
+        xform_identity(&b);
+        tb = tt;
+    } else if (lookup_one(r, &ctx, target, fixed, tt, &b, &tb) < 0) {
+        return NULL;
+    }
+    (void)ta;
+    xform_compose(&b, &a, &out);
+    return transform_new_from(&out, tb, target, source);
+}
+
+/* tf2 BufferCore::canTransform: (ok, error message) without raising tf2 errors. */
+static PyObject *reader_can_transform(ReaderObject *r, PyObject *args) {
+    PyObject *target, *source, *time_o;
+    if (!PyArg_ParseTuple(args, "UUO", &target, &source, &time_o)) return NULL;
+    int64_t time;
+    if (reader_check_state(r) < 0 || parse_stamp(time_o, &time, "time") < 0) return NULL;
+    Py_ssize_t tn = PyUnicode_GET_LENGTH(target), sn = PyUnicode_GET_LENGTH(source);
+    if (tn == 0 || sn == 0 || PyUnicode_READ_CHAR(target, 0) == '/' || PyUnicode_READ_CHAR(source, 0) == '/')
+        return Py_BuildValue("(Os)", Py_False, "");
+    if (PyUnicode_Compare(target, source) == 0) return Py_BuildValue("(Os)", Py_True, "");
+    long tid = reader_find(r, target), sid = reader_find(r, source);
+    if (tid < 0 || sid < 0) return NULL;
+    if (tid == 0 || sid == 0) {
+        PyObject *m = PyUnicode_FromString("");
+        if (tid == 0) {
+            PyObject *p = PyUnicode_FromFormat("canTransform: target_frame %U does not exist.", target);
+            PyUnicode_Append(&m, p);
+            Py_XDECREF(p);
+        }
+        if (sid == 0) {
+            PyObject *p = PyUnicode_FromFormat("%scanTransform: source_frame %U does not exist.", tid == 0 ? " " : "",
+                                               source);
+            PyUnicode_Append(&m, p);
+            Py_XDECREF(p);
+        }
+        if (!m) return NULL;
+        PyObject *res = Py_BuildValue("(ON)", Py_False, m);
+        return res;
+    }
+    walk_ctx_t ctx;
+    walk_ctx_init(&ctx, &r->seg);
+    xform_t x;
+    int64_t t_out;
+    walk_err_t err;
+    if (shmtf_lookup(&ctx, (uint32_t)tid, (uint32_t)sid, time, &x, &t_out, &err) == WALK_OK)
+        return Py_BuildValue("(Os)", Py_True, "");
+    if (err.code == WALK_CORRUPT || err.code == WALK_CONTENDED) {
+        raise_walk(r, &err, (uint32_t)tid, (uint32_t)sid);
+        return NULL;
+    }
+    PyObject *cls;
+    PyObject *m = walk_message(r, &err, (uint32_t)tid, (uint32_t)sid, &cls);
+    if (!m) return NULL;
+    return Py_BuildValue("(ON)", Py_False, m);
+}
+
+static int get_vector(PyObject *o, Py_buffer *v, Py_ssize_t itemsize, int writable, const char *what) {
+    int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
+    if (PyObject_GetBuffer(o, v, flags) < 0) return -1;
+    if (v->itemsize != itemsize) {
+        PyErr_Format(PyExc_TypeError, "%s must hold %zd-byte items", what, itemsize);
+        PyBuffer_Release(v);
+        return -1;
+    }
+    return 0;
+}
+
+/*
+ * Batch lookups over many times. One walk context is kept across the batch, so
+ * frames whose sample bracket covers consecutive stamps are read once.
+ * mode 0: fill out_t (N,3) and out_q (N,4); mode 1: transform points (N,3) into out (N,3).
+ */
+static PyObject *batch(ReaderObject *r, PyObject *args, int mode) {
+    PyObject *target, *source, *stamps_o, *a_o, *b_o;
+    if (!PyArg_ParseTuple(args, "UUOOO", &target, &source, &stamps_o, &a_o, &b_o)) return NULL;
+    if (reader_check_state(r) < 0) return NULL;
+    Py_buffer sv, av, bv;
+    if (get_vector(stamps_o, &sv, 8, 0, "stamps_ns") < 0) return NULL;
+    if (get_vector(a_o, &av, 8, mode == 0, mode ? "points" : "translations") < 0) {
+        PyBuffer_Release(&sv);
+        return NULL;
+    }
+    if (get_vector(b_o, &bv, 8, 1, mode ? "out" : "rotations") < 0) {
+        PyBuffer_Release(&sv);
+        PyBuffer_Release(&av);
+        return NULL;
+    }
+    PyObject *result = NULL;
+    Py_ssize_t ns = sv.len / 8;
+    Py_ssize_t n = mode ? av.len / 24 : ns;
+    const int64_t *stamps = sv.buf;
+    int identity = PyUnicode_Compare(target, source) == 0;
+    uint32_t tid = 0, sid = 0;
+    if (mode == 0 && (av.len != ns * 24 || bv.len != ns * 32)) {
+        PyErr_SetString(PyExc_ValueError, "output arrays must be (N,3) and (N,4) for N stamps");
+        goto out;
+    }
+    if (mode == 1 && (bv.len != av.len || (ns != 1 && ns != n))) {
+        PyErr_SetString(PyExc_ValueError, "stamps_ns must hold one stamp or one per point");
+        goto out;
+    }
+    if (!identity) {
+        if (!(tid = validate_frame(r, target, "lookupTransform argument target_frame"))) goto out;
+        if (!(sid = validate_frame(r, source, "lookupTransform argument source_frame"))) goto out;
+    }
+    /* Another thread may release this reader while the GIL is dropped: hold the mapping. */
+    Py_buffer hold;
+    if (PyObject_GetBuffer(r->view.obj, &hold, PyBUF_SIMPLE) < 0) goto out;
+    seg_t seg = r->seg;
+    walk_ctx_t ctx;
+    walk_ctx_init(&ctx, &seg);
+    walk_err_t err = {.code = WALK_OK};
+    Py_ssize_t failed = -1;
+    double *oa = av.buf, *ob = bv.buf;
+    Py_BEGIN_ALLOW_THREADS;
+    xform_t x;
+    int64_t t_out, prev = 0;
+    int have_prev = 0;
+    Py_ssize_t steps = mode ? n : ns;
+    for (Py_ssize_t i = 0; i < steps; i++) {
+        int64_t stamp = stamps[ns == 1 ? 0 : i];
+        if (!have_prev || stamp != prev) {
+            if (identity) {
+                xform_identity(&x);
+            } else if (shmtf_lookup(&ctx, tid, sid, stamp, &x, &t_out, &err) != WALK_OK) {
+                failed = i;
+                break;
+            }
+            prev = stamp;
+            have_prev = 1;
+        }
+        if (mode == 0) {
+            memcpy(oa + 3 * i, x.t, sizeof x.t);
+            memcpy(ob + 4 * i, x.q, sizeof x.q);
+        } else {
+            xform_apply(&x, oa + 3 * i, ob + 3 * i);
+        }
+    }
+    Py_END_ALLOW_THREADS;
+    PyBuffer_Release(&hold);
+    if (failed >= 0) {
+        raise_walk(r, &err, tid, sid);
+        goto out;
+    }
+    result = Py_NewRef(Py_None);
+out:
+    PyBuffer_Release(&sv);
+    PyBuffer_Release(&av);
+    PyBuffer_Release(&bv);
+    return result;
+}
+
+static PyObject *reader_lookup_many(ReaderObject *r, PyObject *args) { return batch(r, args, 0); }
+static PyObject *reader_transform_points(ReaderObject *r, PyObject *args) { return batch(r, args, 1); }
+
+static PyObject *all_frames_as_string(ReaderObject *r) {
+    if (reader_refresh(r) < 0) return NULL;
+    PyObject *parts = PyList_New(0);
+    if (!parts) return NULL;
+    walk_ctx_t ctx;
+    walk_ctx_init(&ctx, &r->seg);
+    uint32_t fc = (uint32_t)PyList_GET_SIZE(r->ids);
+    for (uint32_t id = 1; id <= fc; id++) {
+        int64_t stamp;
+        uint32_t parent;
+        int gd = frame_latest(&ctx, id, &stamp, &parent);
+        if (gd == GD_NO_CACHE) continue;
+        if (gd != GD_OK) parent = 0;
+        PyObject *line = PyUnicode_FromFormat("Frame %U exists with parent %s.\n", PyList_GET_ITEM(r->ids, id - 1),
+                                              reader_name(r, parent));
+        if (!line || PyList_Append(parts, line) < 0) {
+            Py_XDECREF(line);
+            Py_DECREF(parts);
+            return NULL;
+        }
+        Py_DECREF(line);
+    }
+    PyObject *empty = PyUnicode_FromString("");
+    PyObject *res = empty ? PyUnicode_Join(empty, parts) : NULL;
+    Py_XDECREF(empty);
+    Py_DECREF(parts);
+    return res;
+}
+
+static PyObject *reader_all_frames_as_string(ReaderObject *r, PyObject *unused) {
+    (void)unused;
+    if (reader_check_state(r) < 0) return NULL;
+    return all_frames_as_string(r);
+}
+
+static PyObject *info_tuple(ReaderObject *r, uint32_t id, const frame_info_t *fi) {
+    const sample_t *nw = &fi->newest;
+    PyObject *parent = fi->count ? PyUnicode_FromString(reader_name(r, nw->parent)) : Py_NewRef(Py_None);
+    if (!parent) return NULL;
+    static const char *kinds[] = {"none", "dynamic", "static"};
+    return Py_BuildValue("{sOsNsssIsLsLss#sKsK}", "name", PyList_GET_ITEM(r->ids, id - 1), "parent", parent, "kind",
+                         kinds[fi->kind], "count", fi->count, "newest_ns", (long long)nw->stamp, "oldest_ns",
+                         (long long)fi->oldest.stamp, "authority", fi->authority, (Py_ssize_t)fi->auth_len,
+                         "inserts", (unsigned long long)fi->inserts, "last_insert_mono_ns",
+                         (unsigned long long)fi->last_insert_ns);
+}
+
+static PyObject *reader_frames(ReaderObject *r, PyObject *unused) {
+    (void)unused;
+    if (!r->has_view || reader_refresh(r) < 0) return NULL;
+    uint32_t fc = (uint32_t)PyList_GET_SIZE(r->ids);
+    PyObject *list = PyList_New(0);
+    for (uint32_t id = 1; list && id <= fc; id++) {
+        frame_info_t fi;
+        int gd = frame_read_info(&r->seg, id, &fi);
+        if (gd != GD_OK) {
+            walk_err_t e = {.code = gd == GD_CORRUPT ? WALK_CORRUPT : WALK_CONTENDED, .frame = id};
+            raise_walk(r, &e, 0, 0);
+            Py_DECREF(list);
+            return NULL;
+        }
+        if (gd == GD_OK && fi.kind != KIND_NONE && fi.count && !(fi.newest.parent <= fc)) {
+            reader_refresh(r);
+        }
+        PyObject *t = info_tuple(r, id, &fi);
+        if (!t || PyList_Append(list, t) < 0) {
+            Py_XDECREF(t);
+            Py_DECREF(list);
+            return NULL;
+        }
+        Py_DECREF(t);
+    }
+    return list;
+}
+
+static PyObject *reader_samples(ReaderObject *r, PyObject *name) {
+    if (!r->has_view) return NULL;
+    long id = reader_find(r, name);
+    if (id <= 0) {
+        if (id == 0) PyErr_Format(PyExc_KeyError, "no frame %R", name);
+        return NULL;
+    }
+    sample_t *buf = PyMem_Malloc(sizeof(sample_t) * r->seg.ring_capacity);
+    if (!buf) return PyErr_NoMemory();
+    int n = frame_read_samples(&r->seg, (uint32_t)id, buf, r->seg.ring_capacity);
+    if (n < 0) {
+        PyMem_Free(buf);
+        walk_err_t e = {.code = -n == GD_CORRUPT ? WALK_CORRUPT : WALK_CONTENDED, .frame = (uint32_t)id};
+        raise_walk(r, &e, 0, 0);
+        return NULL;
+    }
+    PyObject *list = PyList_New(n);
+    for (int i = 0; list && i < n; i++) {
+        sample_t *s = &buf[i];
+        PyObject *t = Py_BuildValue("(Ls(ddd)(dddd))", (long long)s->stamp, reader_name(r, s->parent), s->t[0],
+                                    s->t[1], s->t[2], s->q[0], s->q[1], s->q[2], s->q[3]);
+        if (!t) {
+            Py_CLEAR(list);
+            break;
+        }
+        PyList_SET_ITEM(list, i, t);
+    }
+    PyMem_Free(buf);
+    return list;
+}
+
+static PyObject *header_dict(const uint8_t *b) {
+    PyObject *rej = PyDict_New();
+    for (int i = 1; rej && i < SHMTF_N_REASONS; i++) {
+        if (strncmp(REASON_NAMES[i], "reserved", 8) == 0) continue;
+        PyObject *v = PyLong_FromUnsignedLongLong(ld64(b + H_REJECTED + 8 * i));
+        if (!v || PyDict_SetItemString(rej, REASON_NAMES[i], v) < 0) Py_CLEAR(rej);
+        Py_XDECREF(v);
+    }
+    if (!rej) return NULL;
+    return Py_BuildValue(
+        "{sIsKsIsIsIsIsLsKsIsIsKsKsLsIsIsKsKsKsKsN}", "format_version", ld32(b + H_VERSION), "segment_size",
+        (unsigned long long)ld64(b + H_SEGMENT_SIZE), "max_frames", ld32(b + H_MAX_FRAMES), "ring_capacity",
+        ld32(b + H_RING_CAPACITY), "name_capacity", ld32(b + H_NAME_CAPACITY), "frame_stride",
+        ld32(b + H_FRAME_STRIDE), "cache_time_ns", (long long)ld64(b + H_CACHE_TIME), "incarnation",
+        (unsigned long long)ld64(b + H_INCARNATION), "writer_pid", ld32(b + H_WRITER_PID), "state",
+        ld32_acq(b + H_STATE), "created_realtime_ns", (unsigned long long)ld64(b + H_CREATED_NS),
+        "heartbeat_mono_ns", (unsigned long long)ld64(b + H_HEARTBEAT_NS), "writer_time_ns",
+        (long long)ld64(b + H_WRITER_TIME_NS), "clock_kind", ld32(b + H_CLOCK_KIND), "frame_count",
+        ld32_acq(b + H_FRAME_COUNT), "stored", (unsigned long long)ld64(b + H_STORED), "overwritten",
+        (unsigned long long)ld64(b + H_OVERWRITTEN), "clears", (unsigned long long)ld64(b + H_CLEARS), "messages",
+        (unsigned long long)ld64(b + H_MESSAGES), "rejected", rej);
+}
+
+static PyObject *reader_header(ReaderObject *r, PyObject *unused) {
+    (void)unused;
+    if (!r->has_view) {
+        PyErr_SetString(PyExc_ValueError, "reader is released");
+        return NULL;
+    }
+    return header_dict(r->seg.base);
+}
+
+static PyObject *reader_names(ReaderObject *r, PyObject *unused) {
+    (void)unused;
+    if (!r->has_view || reader_refresh(r) < 0) return NULL;
+    return PyList_GetSlice(r->ids, 0, PyList_GET_SIZE(r->ids));
+}
+
+static PyObject *reader_state(ReaderObject *r, PyObject *unused) {
+    (void)unused;
+    if (!r->has_view) Py_RETURN_NONE;
+    return PyLong_FromUnsignedLong(ld32_acq(r->seg.base + H_STATE));
+}
+
+static PyObject *reader_clock(ReaderObject *r, PyObject *unused) {
+    (void)unused;
+    if (!r->has_view) {
+        PyErr_SetString(PyExc_ValueError, "reader is released");
+        return NULL;
+    }
+    const uint8_t *b = r->seg.base;
+    return Py_BuildValue("(KLI)", (unsigned long long)ld64(b + H_HEARTBEAT_NS), (long long)ld64(b + H_WRITER_TIME_NS),
+                         ld32(b + H_CLOCK_KIND));
+}
+
+static PyObject *reader_incarnation(ReaderObject *r, void *c) {
+    (void)c;
+    return PyLong_FromUnsignedLongLong(r->seg.incarnation);
+}
+
+static PyMethodDef reader_methods[] = {
+    {"lookup", (PyCFunction)(void (*)(void))reader_lookup, METH_FASTCALL,
+     "lookup(target, source, time_ns) -> Transform"},
+    {"lookup_full", (PyCFunction)reader_lookup_full, METH_VARARGS,
+     "lookup_full(target, target_time, source, source_time, fixed) -> Transform"},
+    {"can_transform", (PyCFunction)reader_can_transform, METH_VARARGS,
+     "can_transform(target, source, time_ns) -> (bool, str)"},
+    {"lookup_many", (PyCFunction)reader_lookup_many, METH_VARARGS,
+     "lookup_many(target, source, stamps_int64, out_t_Nx3, out_q_Nx4)"},
+    {"transform_points", (PyCFunction)reader_transform_points, METH_VARARGS,
+     "transform_points(target, source, stamps_int64 (1 or N), points_Nx3, out_Nx3)"},
+    {"all_frames_as_string", (PyCFunction)reader_all_frames_as_string, METH_NOARGS, NULL},
+    {"frames", (PyCFunction)reader_frames, METH_NOARGS, "per-frame bookkeeping, in frame id order"},
+    {"samples", (PyCFunction)reader_samples, METH_O, "samples(name) -> [(stamp, parent, t, q)], oldest first"},
+    {"header", (PyCFunction)reader_header, METH_NOARGS, "the header fields as a dict"},
+    {"frame_names", (PyCFunction)reader_names, METH_NOARGS, "frame names in id order"},
+    {"state", (PyCFunction)reader_state, METH_NOARGS, "writer state word"},
+    {"clock", (PyCFunction)reader_clock, METH_NOARGS, "(heartbeat_mono_ns, writer_time_ns, clock_kind)"},
+    {"release", (PyCFunction)reader_release, METH_NOARGS, "drop the buffer; the reader is unusable after"},
+    {NULL}};
+
+static PyGetSetDef reader_getset[] = {{"incarnation", (getter)reader_incarnation, NULL, NULL, NULL}, {NULL}};
+
+static PyTypeObject ReaderType = {
+    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "shmtf._core.Reader",
+    .tp_basicsize = sizeof(ReaderObject),
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_doc = "Reader(buffer): lookups over a mapped segment (read-only is enough).",
+    .tp_new = PyType_GenericNew,
+    .tp_init = (initproc)reader_init,
+    .tp_dealloc = (destructor)reader_dealloc,
+    .tp_methods = reader_methods,
+    .tp_getset = reader_getset,
+};
+
+/* ================================================================ BufferBase */
+
+/*
+ * The C base of shmtf.Buffer. Its lookup() answers the common call
+ * (str, str, int time, no timeout) without entering Python code; everything
+ * else (rclpy times, timeouts, a writer restart) goes to the Python method
+ * _lookup_slow, which has the same signature.
+ */
+typedef struct {
+    PyObject_HEAD
+    PyObject *reader; /* a Reader, or None */
+} BufferBaseObject;
+
+static void bufferbase_dealloc(BufferBaseObject *b) {
+    Py_CLEAR(b->reader);
+    Py_TYPE(b)->tp_free((PyObject *)b);
+}
+
+static int is_zero_timeout(PyObject *o) {
+    if (PyLong_CheckExact(o)) return PyLong_AsLong(o) == 0;
+    if (PyFloat_CheckExact(o)) return PyFloat_AS_DOUBLE(o) == 0.0;
+    return 0;
+}
+
+static PyObject *bufferbase_lookup(BufferBaseObject *b, PyObject *const *args, size_t nargsf, PyObject *kwnames) {
+    Py_ssize_t nargs = PyVectorcall_NARGS(nargsf);
+    PyObject *rd = b->reader;
+    if (kwnames == NULL && nargs >= 2 && nargs <= 4 && (nargs < 3 || PyLong_CheckExact(args[2])) &&
+        (nargs < 4 || is_zero_timeout(args[3])) && rd && Py_IS_TYPE(rd, &ReaderType)) {
+        ReaderObject *r = (ReaderObject *)rd;
+        if (r->has_view && ld32(r->seg.base + H_STATE) != STATE_SUPERSEDED) {
+            PyObject *zero = NULL;
+            PyObject *call[3] = {args[0], args[1], NULL};
+            if (nargs >= 3) {
+                call[2] = args[2];
+            } else {
+                zero = PyLong_FromLong(0);
+                call[2] = zero;
+            }
+            PyObject *res = reader_lookup(r, call, 3);
+            Py_XDECREF(zero);
+            return res;
+        }
+    }
+    PyObject *name = PyUnicode_FromString("_lookup_slow");
+    if (!name) return NULL;
+    PyObject *stack[5];
+    stack[0] = (PyObject *)b;
+    Py_ssize_t nk = kwnames ? PyTuple_GET_SIZE(kwnames) : 0;
+    if (nargs + nk > 4) {
+        Py_DECREF(name);
+        PyErr_SetString(PyExc_TypeError, "lookup(target_frame, source_frame, time=0, timeout=0.0)");
+        return NULL;
+    }
+    for (Py_ssize_t i = 0; i < nargs + nk; i++) stack[1 + i] = args[i];
+    PyObject *res = PyObject_VectorcallMethod(name, stack, (size_t)(nargs + 1), kwnames);
+    Py_DECREF(name);
+    return res;
+}
+
+static PyMethodDef bufferbase_methods[] = {
+    {"lookup", (PyCFunction)(void (*)(void))bufferbase_lookup, METH_FASTCALL | METH_KEYWORDS,
+     "lookup(target_frame, source_frame, time=0, timeout=0.0) -> Transform\n\n"
+     "The transform that maps points in source_frame into target_frame at time\n"
+     "(integer nanoseconds or rclpy Time; 0 = latest common time)."},
+    {NULL}};
+
+static PyMemberDef bufferbase_members[] = {
+    {"_reader", T_OBJECT, offsetof(BufferBaseObject, reader), 0, "the Reader lookups go to"}, {NULL}};
+
+static PyTypeObject BufferBaseType = {
+    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "shmtf._core.BufferBase",
+    .tp_basicsize = sizeof(BufferBaseObject),
+    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_BASETYPE,
+    .tp_doc = "C base of shmtf.Buffer: the lookup fast path.",
+    .tp_new = PyType_GenericNew,
+    .tp_dealloc = (destructor)bufferbase_dealloc,
+    .tp_methods = bufferbase_methods,
+    .tp_members = bufferbase_members,
+};
+
+/* ================================================================ Writer */
+
+typedef struct {
+    PyObject_HEAD
+    Py_buffer view;
+    int has_view;
+    store_t st;
+} WriterObject;
+
+static int writer_init(WriterObject *w, PyObject *args, PyObject *kw) {
+    static char *kwlist[] = {"buffer", NULL};
+    PyObject *buf;
+    if (!PyArg_ParseTupleAndKeywords(args, kw, "O", kwlist, &buf)) return -1;
+    if (PyObject_GetBuffer(buf, &w->view, PyBUF_WRITABLE) < 0) return -1;
+    w->has_view = 1;
+    const char *why = store_open(&w->st, w->view.buf, (uint64_t)w->view.len);
+    if (why) {
+        PyErr_Format(E_Corrupt, "cannot write this segment: %s", why);
+        return -1;
+    }
+    return 0;
+}
+
+static void writer_dealloc(WriterObject *w) {
+    store_release(&w->st);
+    if (w->has_view) PyBuffer_Release(&w->view);
+    Py_TYPE(w)->tp_free((PyObject *)w);
+}
+
+static int writer_ok(WriterObject *w) {
+    if (!w->has_view) {
+        PyErr_SetString(PyExc_ValueError, "writer is released");
+        return -1;
+    }
+    return 0;
+}
+
+static PyObject *writer_set_transform(WriterObject *w, PyObject *const *args, Py_ssize_t nargs) {
+    /* (parent, child, stamp, tx, ty, tz, qx, qy, qz, qw, static, authority) */
+    if (nargs != 12) {
+        PyErr_SetString(PyExc_TypeError, "set_transform takes 12 arguments");
+        return NULL;
+    }
+    if (writer_ok(w) < 0) return NULL;
+    tf_in_t in;
+    Py_ssize_t pl, cl, al;
+    in.parent = PyUnicode_AsUTF8AndSize(args[0], &pl);
+    if (!in.parent) return NULL;
+    in.child = PyUnicode_AsUTF8AndSize(args[1], &cl);
+    if (!in.child) return NULL;
+    in.parent_len = (size_t)pl;
+    in.child_len = (size_t)cl;
+    if (parse_stamp(args[2], &in.stamp, "stamp_ns") < 0) return NULL;
+    for (int i = 0; i < 3; i++) {
+        in.t[i] = PyFloat_AsDouble(args[3 + i]);
+        if (in.t[i] == -1.0 && PyErr_Occurred()) return NULL;
+    }
+    for (int i = 0; i < 4; i++) {
+        in.q[i] = PyFloat_AsDouble(args[6 + i]);
+        if (in.q[i] == -1.0 && PyErr_Occurred()) return NULL;
+    }
+    int is_static = PyObject_IsTrue(args[10]);
+    const char *auth = PyUnicode_AsUTF8AndSize(args[11], &al);
+    if (is_static < 0 || !auth) return NULL;
+    uint32_t all;
+    int reason = store_set(&w->st, &in, is_static, auth, (size_t)al, mono_ns(), &all);
+    return Py_BuildValue("(iI)", reason, all);
+}
+
+/* ingest_cdr(data, static, authority, rejects: list) -> stored count; rejects gets (reason, child, parent, all) */
+static PyObject *writer_ingest_cdr(WriterObject *w, PyObject *args) {
+    Py_buffer data;
+    int is_static;
+    const char *auth;
+    Py_ssize_t al;
+    PyObject *rejects;
+    if (!PyArg_ParseTuple(args, "y*ps#O!", &data, &is_static, &auth, &al, &PyList_Type, &rejects)) return NULL;
+    if (writer_ok(w) < 0) {
+        PyBuffer_Release(&data);
+        return NULL;
+    }
+    tf_in_t *v;
+    const char *why = NULL;
+    long n = cdr_parse_tfmessage(data.buf, (size_t)data.len, &v, &why);
+    PyObject *result = NULL;
+    st64(w->st.seg.base + H_MESSAGES, ld64(w->st.seg.base + H_MESSAGES) + 1);
+    if (n < 0) {
+        store_count(&w->st, R_MALFORMED_MESSAGE);
+        PyErr_Format(E_Malformed, "malformed TFMessage (%zd bytes): %s", data.len, why);
+        PyBuffer_Release(&data);
+        return NULL;
+    }
+    long stored = 0;
+    uint64_t now = mono_ns();
+    for (long i = 0; i < n; i++) {
+        uint32_t all;
+        int reason = store_set(&w->st, &v[i], is_static, auth, (size_t)al, now, &all);
+        if (reason == R_STORED) {
+            stored++;
+        } else {
+            PyObject *t = Py_BuildValue("(is#s#I)", reason, v[i].child, (Py_ssize_t)v[i].child_len, v[i].parent,
+                                        (Py_ssize_t)v[i].parent_len, all);
+            if (!t) { /* not UTF-8: report the bytes */
+                PyErr_Clear();
+                t = Py_BuildValue("(iy#y#I)", reason, v[i].child, (Py_ssize_t)v[i].child_len, v[i].parent,
+                                  (Py_ssize_t)v[i].parent_len, all);
+            }
+            if (!t || PyList_Append(rejects, t) < 0) {
+                Py_XDECREF(t);
+                goto out;
+            }
+            Py_DECREF(t);
+        }
+    }
+    result = PyLong_FromLong(stored);
+out:
+    free(v);
+    PyBuffer_Release(&data);
+    return result;
+}
+
+static PyObject *writer_count_message(WriterObject *w, PyObject *unused) {
+    (void)unused;
+    if (writer_ok(w) < 0) return NULL;
+    st64(w->st.seg.base + H_MESSAGES, ld64(w->st.seg.base + H_MESSAGES) + 1);
+    Py_RETURN_NONE;
+}
+
+static PyObject *writer_clear(WriterObject *w, PyObject *unused) {
+    (void)unused;
+    if (writer_ok(w) < 0) return NULL;
+    store_clear(&w->st);
+    Py_RETURN_NONE;
+}
+
+static PyObject *writer_heartbeat(WriterObject *w, PyObject *args) {
+    long long ros_now;
+    unsigned int clock_kind;
+    if (!PyArg_ParseTuple(args, "LI", &ros_now, &clock_kind)) return NULL;
+    if (writer_ok(w) < 0) return NULL;
+    uint8_t *b = w->st.seg.base;
+    st64(b + H_WRITER_TIME_NS, (uint64_t)ros_now);
+    st32(b + H_CLOCK_KIND, clock_kind);
+    st64_rel(b + H_HEARTBEAT_NS, mono_ns());
+    Py_RETURN_NONE;
+}
+
+static PyObject *writer_set_state(WriterObject *w, PyObject *arg) {
+    unsigned long s = PyLong_AsUnsignedLong(arg);
+    if (PyErr_Occurred()) return NULL;
+    if (writer_ok(w) < 0) return NULL;
+    st32_rel(w->st.seg.base + H_STATE, (uint32_t)s);
+    Py_RETURN_NONE;
+}
+
+static PyObject *writer_release(WriterObject *w, PyObject *unused) {
+    (void)unused;
+    if (w->has_view) {
+        PyBuffer_Release(&w->view);
+        w->has_view = 0;
+    }
+    Py_RETURN_NONE;
+}
+
+static PyObject *writer_header(WriterObject *w, PyObject *unused) {
+    (void)unused;
+    if (writer_ok(w) < 0) return NULL;
+    return header_dict(w->st.seg.base);
+}
+
+static PyMethodDef writer_methods[] = {
+    {"set_transform", (PyCFunction)(void (*)(void))writer_set_transform, METH_FASTCALL,
+     "set_transform(parent, child, stamp, tx, ty, tz, qx, qy, qz, qw, static, authority) -> (reason, all)"},
+    {"ingest_cdr", (PyCFunction)writer_ingest_cdr, METH_VARARGS,
+     "ingest_cdr(data, static, authority, rejects) -> stored"},
+    {"count_message", (PyCFunction)writer_count_message, METH_NOARGS, NULL},
+    {"clear", (PyCFunction)writer_clear, METH_NOARGS, NULL},
+    {"heartbeat", (PyCFunction)writer_heartbeat, METH_VARARGS, "heartbeat(writer_time_ns, clock_kind)"},
+    {"set_state", (PyCFunction)writer_set_state, METH_O, NULL},
+    {"header", (PyCFunction)writer_header, METH_NOARGS, NULL},
+    {"release", (PyCFunction)writer_release, METH_NOARGS, NULL},
+    {NULL}};
+
+static PyTypeObject WriterType = {
+    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "shmtf._core.Writer",
+    .tp_basicsize = sizeof(WriterObject),
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_doc = "Writer(buffer): the single writer of a formatted segment.",
+    .tp_new = PyType_GenericNew,
+    .tp_init = (initproc)writer_init,
+    .tp_dealloc = (destructor)writer_dealloc,
+    .tp_methods = writer_methods,
+};
+
+/* ================================================================ module */
+
+static PyObject *mod_format(PyObject *self, PyObject *args, PyObject *kw) {
+    (void)self;
+    static char *kwlist[] = {"buffer", "max_frames", "ring_capacity", "name_capacity", "cache_time_ns",
+                             "incarnation", "pid", "created_ns", NULL};
+    Py_buffer v;
+    unsigned int mf, rc, nc, pid;
+    long long cache;
+    unsigned long long inc, created;
+    if (!PyArg_ParseTupleAndKeywords(args, kw, "w*IIILKIK", kwlist, &v, &mf, &rc, &nc, &cache, &inc, &pid, &created))
+        return NULL;
+    const char *why = store_format(v.buf, (uint64_t)v.len, mf, rc, nc, cache, inc, pid, created);
+    PyBuffer_Release(&v);
+    if (why) {
+        PyErr_SetString(PyExc_ValueError, why);
+        return NULL;
+    }
+    Py_RETURN_NONE;
+}
+
+static PyObject *mod_segment_size(PyObject *self, PyObject *args) {
+    (void)self;
+    unsigned int mf, nc, rc;
+    if (!PyArg_ParseTuple(args, "III", &mf, &nc, &rc)) return NULL;
+    return PyLong_FromUnsignedLongLong(shmtf_segment_size(mf, nc, rc));
+}
+
+/* Set the state word of any mapped segment (used to mark a predecessor superseded). */
+static PyObject *mod_set_state(PyObject *self, PyObject *args) {
+    (void)self;
+    Py_buffer v;
+    unsigned int state;
+    if (!PyArg_ParseTuple(args, "w*I", &v, &state)) return NULL;
+    if (v.len >= (Py_ssize_t)(H_STATE + 4)) st32_rel((uint8_t *)v.buf + H_STATE, state);
+    PyBuffer_Release(&v);
+    Py_RETURN_NONE;
+}
+
+static PyMethodDef module_methods[] = {
+    {"set_state", mod_set_state, METH_VARARGS, "set_state(buffer, state)"},
+    {"format", (PyCFunction)(void (*)(void))mod_format, METH_VARARGS | METH_KEYWORDS,
+     "format(buffer, max_frames, ring_capacity, name_capacity, cache_time_ns, incarnation, pid, created_ns)"},
+    {"segment_size", mod_segment_size, METH_VARARGS, "segment_size(max_frames, name_capacity, ring_capacity)"},
+    {NULL}};
+
+static struct PyModuleDef moduledef = {PyModuleDef_HEAD_INIT, "shmtf._core", "shmtf's C11 core.", -1,
+                                       module_methods};
+
+static int fetch(PyObject *errors, const char *name, PyObject **out) {
+    *out = PyObject_GetAttrString(errors, name);
+    return *out ? 0 : -1;
+}
+
+PyMODINIT_FUNC PyInit__core(void) {
+    import_array();
+    PyObject *errors = PyImport_ImportModule("shmtf.errors");
+    if (!errors) return NULL;
+    if (fetch(errors, "LookupException", &E_Lookup) || fetch(errors, "ConnectivityException", &E_Connectivity) ||
+        fetch(errors, "ExtrapolationException", &E_Extrapolation) ||
+        fetch(errors, "InvalidArgumentException", &E_InvalidArgument) ||
+        fetch(errors, "SegmentCorruptError", &E_Corrupt) || fetch(errors, "SegmentContendedError", &E_Contended) ||
+        fetch(errors, "SegmentSupersededError", &E_Superseded) ||
+        fetch(errors, "SegmentVersionError", &E_Version) || fetch(errors, "MalformedMessageError", &E_Malformed)) {
+        Py_DECREF(errors);
+        return NULL;
+    }
+    Py_DECREF(errors);
+    if (PyType_Ready(&TransformType) < 0 || PyType_Ready(&ReaderType) < 0 || PyType_Ready(&WriterType) < 0 ||
+        PyType_Ready(&BufferBaseType) < 0)
+        return NULL;
+    PyObject *m = PyModule_Create(&moduledef);
+    if (!m) return NULL;
+    PyModule_AddObjectRef(m, "Transform", (PyObject *)&TransformType);
+    PyModule_AddObjectRef(m, "Reader", (PyObject *)&ReaderType);
+    PyModule_AddObjectRef(m, "Writer", (PyObject *)&WriterType);
+    PyModule_AddObjectRef(m, "BufferBase", (PyObject *)&BufferBaseType);
+    PyModule_AddIntConstant(m, "FORMAT_VERSION", SHMTF_FORMAT_VERSION);
+    PyModule_AddIntConstant(m, "HEADER_SIZE", SHMTF_HEADER_SIZE);
+    PyModule_AddIntConstant(m, "SAMPLE_SIZE", SHMTF_SAMPLE_SIZE);
+    PyModule_AddIntConstant(m, "AUTHORITY_CAPACITY", SHMTF_AUTHORITY_CAPACITY);
+    PyModule_AddIntConstant(m, "STATE_INITIALIZING", STATE_INITIALIZING);
+    PyModule_AddIntConstant(m, "STATE_OPEN", STATE_OPEN);
+    PyModule_AddIntConstant(m, "STATE_CLOSED", STATE_CLOSED);
+    PyModule_AddIntConstant(m, "STATE_SUPERSEDED", STATE_SUPERSEDED);
+    PyObject *names = PyTuple_New(SHMTF_N_REASONS);
+    for (int i = 0; names && i < SHMTF_N_REASONS; i++) PyTuple_SET_ITEM(names, i, PyUnicode_FromString(REASON_NAMES[i]));
+    if (names) PyModule_AddObject(m, "REASONS", names);
+    return m;
+}

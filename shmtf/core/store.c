@@ -1,0 +1,273 @@
+/*
+ * The single writer: segment creation, the frame name index and tf2's insert rules
+ * (BufferCore::setTransformImpl, TimeCache::insertData, StaticCache::insertData).
+ */
+#include <math.h>
+#include <stdlib.h>
+
+#include "store.h"
+
+const char *store_format(uint8_t *base, uint64_t size, uint32_t max_frames, uint32_t ring_capacity,
+                         uint32_t name_capacity, int64_t cache_time_ns, uint64_t incarnation,
+                         uint32_t pid, uint64_t created_ns) {
+    if (max_frames == 0 || max_frames > SHMTF_MAX_FRAMES_LIMIT) return "max_frames out of range";
+    if (ring_capacity < 2 || ring_capacity > SHMTF_MAX_RING_LIMIT) return "ring_capacity out of range";
+    if (name_capacity == 0 || name_capacity > SHMTF_MAX_NAME_LIMIT || name_capacity % 8)
+        return "name_capacity must be a multiple of 8 from 8 to 4096";
+    if (cache_time_ns <= 0) return "cache time must be positive";
+    uint64_t need = shmtf_segment_size(max_frames, name_capacity, ring_capacity);
+    if (size < need) return "segment smaller than its capacities need";
+    st32(base + H_VERSION, SHMTF_FORMAT_VERSION);
+    st32(base + H_HEADER_SIZE, SHMTF_HEADER_SIZE);
+    st64(base + H_SEGMENT_SIZE, need);
+    st32(base + H_MAX_FRAMES, max_frames);
+    st32(base + H_RING_CAPACITY, ring_capacity);
+    st32(base + H_NAME_CAPACITY, name_capacity);
+    st32(base + H_FRAME_STRIDE, (uint32_t)shmtf_frame_stride(name_capacity, ring_capacity));
+    st64(base + H_FRAMES_OFFSET, SHMTF_HEADER_SIZE);
+    st64(base + H_CACHE_TIME, (uint64_t)cache_time_ns);
+    st64(base + H_INCARNATION, incarnation);
+    st32(base + H_WRITER_PID, pid);
+    st64(base + H_CREATED_NS, created_ns);
+    st32(base + H_STATE, STATE_INITIALIZING);
+    /* The magic goes last, after a release fence: a reader that sees it sees a whole header. */
+    atomic_thread_fence(memory_order_release);
+    memcpy(base + H_MAGIC, SHMTF_MAGIC, SHMTF_MAGIC_LEN);
+    atomic_thread_fence(memory_order_release);
+    st32_rel(base + H_STATE, STATE_OPEN);
+    return NULL;
+}
+
+static uint32_t name_hash(const char *s, size_t n) {
+    uint32_t h = 2166136261u;
+    for (size_t i = 0; i < n; i++) h = (h ^ (uint8_t)s[i]) * 16777619u;
+    return h;
+}
+
+static int name_equals(const store_t *st, uint32_t id, const char *s, size_t n) {
+    const uint8_t *fr = seg_frame(&st->seg, id - 1);
+    return ld32(fr + F_NAME_LEN) == n && memcmp(fr + F_NAME, s, n) == 0;
+}
+
+uint32_t store_find(const store_t *st, const char *name, size_t len) {
+    uint32_t i = name_hash(name, len) & st->hash_mask;
+    while (st->hash[i]) {
+        if (name_equals(st, st->hash[i], name, len)) return st->hash[i];
+        i = (i + 1) & st->hash_mask;
+    }
+    return 0;
+}
+
+static void hash_insert(store_t *st, uint32_t id, const char *name, size_t len) {
+    uint32_t i = name_hash(name, len) & st->hash_mask;
+    while (st->hash[i]) i = (i + 1) & st->hash_mask;
+    st->hash[i] = id;
+}
+
+const char *store_open(store_t *st, uint8_t *base, uint64_t size) {
+    uint32_t version;
+    const char *why = seg_validate(&st->seg, base, size, &version);
+    if (why) return why;
+    uint32_t slots = 16;
+    while (slots < 2 * st->seg.max_frames) slots <<= 1;
+    st->hash = calloc(slots, sizeof *st->hash);
+    if (!st->hash) return "out of memory";
+    st->hash_mask = slots - 1;
+    st->frame_count = ld32(base + H_FRAME_COUNT);
+    if (st->frame_count > st->seg.max_frames) return "frame count exceeds capacity";
+    for (uint32_t id = 1; id <= st->frame_count; id++) {
+        const uint8_t *fr = seg_frame(&st->seg, id - 1);
+        uint32_t n = ld32(fr + F_NAME_LEN);
+        if (n > st->seg.name_capacity) return "frame name length out of range";
+        hash_insert(st, id, (const char *)fr + F_NAME, n);
+    }
+    return NULL;
+}
+
+void store_release(store_t *st) {
+    free(st->hash);
+    st->hash = NULL;
+}
+
+static void counter_add(uint8_t *p, uint64_t n) { st64(p, ld64(p) + n); }
+
+void store_count(store_t *st, int reason) {
+    if (reason > 0 && reason < SHMTF_N_REASONS) counter_add(st->seg.base + H_REJECTED + 8 * reason, 1);
+}
+
+/* Publish a new frame: name first, then the count with release, so readers never see a half name. */
+static uint32_t frame_allocate(store_t *st, const char *name, size_t len) {
+    uint32_t id = st->frame_count + 1;
+    uint8_t *fr = seg_frame(&st->seg, id - 1);
+    memcpy(fr + F_NAME, name, len);
+    memset(fr + F_NAME + len, 0, st->seg.name_capacity - len);
+    st32(fr + F_NAME_LEN, (uint32_t)len);
+    st32(fr + F_KIND, KIND_NONE);
+    hash_insert(st, id, name, len);
+    st->frame_count = id;
+    st32_rel(st->seg.base + H_FRAME_COUNT, id);
+    return id;
+}
+
+static void strip_slash(const char **s, size_t *n) {
+    if (*n > 0 && (*s)[0] == '/') {
+        (*s)++;
+        (*n)--;
+    }
+}
+
+static uint32_t validate(const tf_in_t *in) {
+    uint32_t bad = 0;
+    if (in->child_len == in->parent_len && memcmp(in->child, in->parent, in->child_len) == 0)
+        bad |= 1u << R_SELF_TRANSFORM;
+    if (in->child_len == 0) bad |= 1u << R_NO_CHILD_FRAME_ID;
+    if (in->parent_len == 0) bad |= 1u << R_NO_FRAME_ID;
+    if (isnan(in->t[0]) || isnan(in->t[1]) || isnan(in->t[2]) || isnan(in->q[0]) || isnan(in->q[1]) ||
+        isnan(in->q[2]) || isnan(in->q[3]))
+        bad |= 1u << R_NAN_INPUT;
+    double n2 = in->q[3] * in->q[3] + in->q[0] * in->q[0] + in->q[1] * in->q[1] + in->q[2] * in->q[2];
+    if (!(fabs(n2 - 1.0) < 10e-3)) bad |= 1u << R_DENORMALIZED_QUATERNION;
+    return bad;
+}
+
+static void write_authority(uint8_t *fr, const char *a, size_t n) {
+    if (n >= SHMTF_AUTHORITY_CAPACITY) {
+        n = SHMTF_AUTHORITY_CAPACITY - 1;
+        while (n > 0 && ((uint8_t)a[n] & 0xC0) == 0x80) n--; /* do not cut a UTF-8 sequence */
+    }
+    for (size_t i = 0; i < n; i++)
+        atomic_store_explicit((_Atomic uint8_t *)(fr + F_AUTHORITY + i), (uint8_t)a[i], memory_order_relaxed);
+    st32(fr + F_AUTH_LEN, (uint32_t)n);
+}
+
+static int64_t ring_stamp(const seg_t *s, uint8_t *fr, uint32_t start, uint32_t i) {
+    return (int64_t)ld64(seg_slot(s, fr, ring_pos(s, start, i)) + S_STAMP);
+}
+
+static void ring_copy(const seg_t *s, uint8_t *fr, uint32_t start, uint32_t from, uint32_t to) {
+    sample_t tmp;
+    sample_load(seg_slot(s, fr, ring_pos(s, start, from)), &tmp);
+    sample_store(seg_slot(s, fr, ring_pos(s, start, to)), &tmp);
+}
+
+/* tf2 TimeCache::insertData inside one seqlock write section. Returns R_STORED or a reason. */
+static int insert_dynamic(store_t *st, uint8_t *fr, const sample_t *smp) {
+    const seg_t *s = &st->seg;
+    uint32_t start = ld32(fr + F_START), count = ld32(fr + F_COUNT);
+    int64_t cache = s->cache_time_ns;
+    int64_t latest = count ? ring_stamp(s, fr, start, count - 1) : 0;
+    /* (1) prune: drop samples older than the cache window, measured from the newest */
+    while (count && ring_stamp(s, fr, start, 0) + cache < latest) {
+        start = (start + 1) % s->ring_capacity;
+        count--;
+    }
+    int reason = R_STORED;
+    if (count && smp->stamp < latest - cache) {
+        reason = R_OLD_DATA;
+        goto done;
+    }
+    /* position: number of samples older than the new one */
+    uint32_t lo = 0, hi = count;
+    while (lo < hi) {
+        uint32_t mid = lo + (hi - lo) / 2;
+        if (ring_stamp(s, fr, start, mid) < smp->stamp) lo = mid + 1;
+        else hi = mid;
+    }
+    uint32_t pos = lo;
+    if (pos < count && ring_stamp(s, fr, start, pos) == smp->stamp) {
+        reason = R_DUPLICATE;
+        goto done;
+    }
+    if (count == s->ring_capacity) {
+        counter_add(s->base + H_OVERWRITTEN, 1);
+        if (pos == 0) { /* the new sample is the oldest of all: it is the one that does not fit */
+            reason = R_RING_FULL;
+            goto done;
+        }
+        start = (start + 1) % s->ring_capacity;
+        count--;
+        pos--;
+    }
+    for (uint32_t i = count; i > pos; i--) ring_copy(s, fr, start, i - 1, i);
+    sample_store(seg_slot(s, fr, ring_pos(s, start, pos)), smp);
+    count++;
+done:
+    st32(fr + F_START, start);
+    st32(fr + F_COUNT, count);
+    return reason;
+}
+
+int store_set(store_t *st, const tf_in_t *in_raw, int is_static, const char *authority, size_t auth_len,
+              uint64_t now_ns, uint32_t *all_reasons) {
+    tf_in_t in = *in_raw;
+    strip_slash(&in.child, &in.child_len);
+    strip_slash(&in.parent, &in.parent_len);
+    uint32_t bad = validate(&in);
+    if (all_reasons) *all_reasons = bad;
+    int reason = R_STORED;
+    if (bad) {
+        for (int r = R_SELF_TRANSFORM; r <= R_DENORMALIZED_QUATERNION; r++)
+            if (bad & (1u << r)) {
+                reason = r;
+                break;
+            }
+        store_count(st, reason);
+        return reason;
+    }
+    if (in.child_len > st->seg.name_capacity || in.parent_len > st->seg.name_capacity) {
+        store_count(st, R_NAME_TOO_LONG);
+        return R_NAME_TOO_LONG;
+    }
+    uint32_t child = store_find(st, in.child, in.child_len);
+    uint32_t parent = store_find(st, in.parent, in.parent_len);
+    uint32_t need = (child == 0) + (parent == 0);
+    if (st->frame_count + need > st->seg.max_frames) {
+        store_count(st, R_FRAME_CAPACITY);
+        return R_FRAME_CAPACITY;
+    }
+    /* tf2 numbers the child before the parent */
+    if (!child) child = frame_allocate(st, in.child, in.child_len);
+    if (!parent) parent = frame_allocate(st, in.parent, in.parent_len);
+
+    sample_t smp = {.stamp = in.stamp, .parent = parent};
+    memcpy(smp.t, in.t, sizeof smp.t);
+    memcpy(smp.q, in.q, sizeof smp.q);
+
+    uint8_t *fr = seg_frame(&st->seg, child - 1);
+    uint64_t odd = seq_write_begin(fr);
+    uint32_t kind = ld32(fr + F_KIND);
+    uint32_t want = is_static ? KIND_STATIC : KIND_DYNAMIC;
+    if (kind != want) { /* a new cache, or a switch between static and dynamic: history is dropped */
+        st32(fr + F_KIND, want);
+        st32(fr + F_START, 0);
+        st32(fr + F_COUNT, 0);
+    }
+    if (is_static) {
+        sample_store(seg_slot(&st->seg, fr, 0), &smp);
+        st32(fr + F_START, 0);
+        st32(fr + F_COUNT, 1);
+    } else {
+        reason = insert_dynamic(st, fr, &smp);
+    }
+    if (reason == R_STORED) {
+        write_authority(fr, authority, auth_len);
+        st64(fr + F_INSERTS, ld64(fr + F_INSERTS) + 1);
+        st64(fr + F_LAST_INSERT_NS, now_ns);
+    }
+    seq_write_end(fr, odd);
+    if (reason == R_STORED) counter_add(st->seg.base + H_STORED, 1);
+    else if (reason != R_RING_FULL) store_count(st, reason);
+    return reason;
+}
+
+void store_clear(store_t *st) {
+    for (uint32_t id = 1; id <= st->frame_count; id++) {
+        uint8_t *fr = seg_frame(&st->seg, id - 1);
+        if (ld32(fr + F_KIND) != KIND_DYNAMIC) continue;
+        uint64_t odd = seq_write_begin(fr);
+        st32(fr + F_START, 0);
+        st32(fr + F_COUNT, 0);
+        seq_write_end(fr, odd);
+    }
+    counter_add(st->seg.base + H_CLEARS, 1);
+}

@@ -1,0 +1,54 @@
+/* The writing side: creating a segment and inserting transforms with tf2's rules. */
+#ifndef SHMTF_STORE_H
+#define SHMTF_STORE_H
+
+#include "segment.h"
+
+typedef struct {
+    seg_t seg;
+    uint32_t *hash; /* open addressing: frame id (index + 1), 0 = empty */
+    uint32_t hash_mask;
+    uint32_t frame_count;
+} store_t;
+
+typedef struct {
+    const char *parent;
+    size_t parent_len;
+    const char *child;
+    size_t child_len;
+    int64_t stamp;
+    double t[3];
+    double q[4];
+} tf_in_t;
+
+/* Lay out a fresh header in `base` (zeroed memory of `size` bytes). Returns NULL or an error text. */
+const char *store_format(uint8_t *base, uint64_t size, uint32_t max_frames, uint32_t ring_capacity,
+                         uint32_t name_capacity, int64_t cache_time_ns, uint64_t incarnation,
+                         uint32_t pid, uint64_t created_ns);
+
+/* Attach the writer to a segment formatted by store_format; rebuilds the name index. */
+const char *store_open(store_t *st, uint8_t *base, uint64_t size);
+void store_release(store_t *st);
+
+/*
+ * tf2 BufferCore::setTransform for one transform. Returns R_STORED or the
+ * (first) reason it was not stored. `all_reasons` (may be NULL) receives a
+ * bitmask of every tf2 validation error found, as tf2 logs each of them.
+ */
+int store_set(store_t *st, const tf_in_t *in, int is_static, const char *authority, size_t auth_len,
+              uint64_t now_ns, uint32_t *all_reasons);
+
+/* tf2 BufferCore::clear: drop every dynamic frame's samples; static frames keep theirs. */
+void store_clear(store_t *st);
+
+void store_count(store_t *st, int reason);
+
+/* Look up a frame id by name without inserting (0 if unknown). */
+uint32_t store_find(const store_t *st, const char *name, size_t len);
+
+/* Parse a serialized tf2_msgs/msg/TFMessage (CDR with its 4-byte encapsulation header).
+ * On success returns the number of transforms and sets *out (malloc'ed; caller frees);
+ * on a malformed buffer returns -1 and sets *why. */
+long cdr_parse_tfmessage(const uint8_t *buf, size_t len, tf_in_t **out, const char **why);
+
+#endif

@@ -1,0 +1,82 @@
+"""Exceptions raised by shmtf.
+
+The tf2 family (``TransformException`` and its five subclasses) mirrors tf2_py,
+which tf2_ros re-exports, so that code written against ``tf2_ros`` catches the
+same names with the same messages. The ``Segment*`` family is about the shared
+memory itself: missing, foreign, corrupt, or busy.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "ConnectivityException",
+    "ExtrapolationException",
+    "InvalidArgumentException",
+    "LookupException",
+    "MalformedMessageError",
+    "SegmentContendedError",
+    "SegmentCorruptError",
+    "SegmentError",
+    "SegmentNotFoundError",
+    "SegmentSupersededError",
+    "SegmentVersionError",
+    "TimeoutException",
+    "TransformException",
+    "WriterRunningError",
+]
+
+
+class TransformException(Exception):
+    """Base of every error a lookup can raise (tf2.TransformException)."""
+
+
+class LookupException(TransformException):
+    """A frame does not exist, or the tree contains a loop (tf2.LookupException)."""
+
+
+class ConnectivityException(TransformException):
+    """The two frames are not part of the same tree (tf2.ConnectivityException)."""
+
+
+class ExtrapolationException(TransformException):
+    """The requested time lies outside the buffered data (tf2.ExtrapolationException)."""
+
+
+class InvalidArgumentException(TransformException):
+    """A frame id is empty or starts with '/' (tf2.InvalidArgumentException)."""
+
+
+class TimeoutException(TransformException):
+    """The transform did not become available within the timeout (tf2.TimeoutException)."""
+
+
+class SegmentError(Exception):
+    """Base of errors about the shared-memory segment itself."""
+
+
+class SegmentNotFoundError(SegmentError):
+    """No segment of that name exists: the writer is not running."""
+
+
+class SegmentCorruptError(SegmentError):
+    """The segment is not an shmtf segment, is truncated, or holds out-of-range values."""
+
+
+class SegmentVersionError(SegmentCorruptError):
+    """The segment was written in another format version than this reader reads."""
+
+
+class SegmentContendedError(SegmentError, TransformException):
+    """A frame stayed locked by the writer past the retry bound (the writer may have died mid-write)."""
+
+
+class SegmentSupersededError(SegmentError):
+    """The mapped segment was replaced by a newer writer incarnation; readers re-attach."""
+
+
+class WriterRunningError(SegmentError):
+    """Another writer owns the segment; there is one writer per segment."""
+
+
+class MalformedMessageError(ValueError):
+    """A serialized TFMessage could not be parsed; it was counted and dropped."""
