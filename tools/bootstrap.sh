@@ -77,6 +77,12 @@ tf2_msgs_ok() {
         >/dev/null 2>&1
 }
 
+# Exit status 0 when there is no pyproject.toml or the shmtf distribution is installed.
+project_ok() {
+    [[ ! -f "$REPO/pyproject.toml" ]] \
+        || "$PY" -c 'import importlib.metadata as m; m.version("shmtf")' >/dev/null 2>&1
+}
+
 # pip, with up to three tries (others may be running pip in the same venv), minus the
 # harmless "Location ... is ignored" warnings about index directories absent on this machine.
 pip_retry() {
@@ -93,7 +99,7 @@ pip_retry() {
 
 # Fast path.
 if [[ $FORCE -eq 0 && -x "$PY" && -f "$STAMP" ]] && [[ "$(cat "$STAMP")" == "$(inputs_hash)" ]] \
-        && ros_ok; then
+        && ros_ok && project_ok; then
     say "up to date ($VENV); tools/bootstrap.sh --force to redo"
     exit 0
 fi
@@ -162,6 +168,7 @@ if ! ros_ok; then
     "$PY" -c 'import rclpy, geometry_msgs.msg, tf2_msgs.msg' || true
     die "rclpy, geometry_msgs or tf2_msgs does not import in $VENV (see above)"
 fi
+project_ok || die "shmtf is not installed in $VENV after pip install -e"
 inputs_hash >"$STAMP.tmp" && mv "$STAMP.tmp" "$STAMP"
 say "done in ${SECONDS} s: $VENV has rclpy, geometry_msgs and tf2_msgs"
 say "check with: $VENV/bin/python tools/check_ros.py"
