@@ -162,7 +162,7 @@ def slerp(q1: Quat, q2: Quat, t: float) -> Quat:
     """Spherical interpolation along the shortest arc, as tf2's Quaternion::slerp."""
     s = _sqrt(quat_dot(q1, q1) * quat_dot(q2, q2))
     d12 = quat_dot(q1, q2)
-    if d12 < 0:
+    if d12 < 0:  # noqa: SIM108
         half_angle = _acos(_div(-d12, s))
     else:
         half_angle = _acos(_div(d12, s))
@@ -205,7 +205,7 @@ def matrix_to_quat(m: Mat) -> Quat:
         temp[1] = (m[0][2] - m[2][0]) * s
         temp[2] = (m[1][0] - m[0][1]) * s
     else:
-        if m[0][0] < m[1][1]:
+        if m[0][0] < m[1][1]:  # noqa: SIM108
             i = 2 if m[1][1] < m[2][2] else 1
         else:
             i = 2 if m[0][0] < m[2][2] else 0
@@ -370,9 +370,13 @@ class DynamicCache:
             return Sample(s.stamp, s.rotation, s.translation, s.parent, s.child), None
         older, newer = found
         if older.parent != newer.parent:
-            return Sample(older.stamp, older.rotation, older.translation, older.parent, older.child), None
+            return Sample(
+                older.stamp, older.rotation, older.translation, older.parent, older.child
+            ), None
         if newer.stamp == older.stamp:
-            return Sample(newer.stamp, newer.rotation, newer.translation, newer.parent, newer.child), None
+            return Sample(
+                newer.stamp, newer.rotation, newer.translation, newer.parent, newer.child
+            ), None
         ratio = float(time - older.stamp) / float(newer.stamp - older.stamp)
         keep = 1.0 - ratio
         translation = tuple(
@@ -466,11 +470,19 @@ class _Accum:
         assert st is not None
         if source:
             v = quat_rotate(st.rotation, self.source_v)
-            self.source_v = (v[0] + st.translation[0], v[1] + st.translation[1], v[2] + st.translation[2])
+            self.source_v = (
+                v[0] + st.translation[0],
+                v[1] + st.translation[1],
+                v[2] + st.translation[2],
+            )
             self.source_q = quat_mul(st.rotation, self.source_q)
         else:
             v = quat_rotate(st.rotation, self.target_v)
-            self.target_v = (v[0] + st.translation[0], v[1] + st.translation[1], v[2] + st.translation[2])
+            self.target_v = (
+                v[0] + st.translation[0],
+                v[1] + st.translation[1],
+                v[2] + st.translation[2],
+            )
             self.target_q = quat_mul(st.rotation, self.target_q)
 
     def finalize(self, ending: str, time: int) -> None:
@@ -606,7 +618,9 @@ class ReferenceBufferCore:
         child_id = self._lookup_or_insert(child)
         cache = self.caches[child_id]
         if cache is None or cache.is_static != static:
-            cache = StaticCache() if static else DynamicCache(self.cache_time_ns, self.duplicate_policy)
+            cache = (
+                StaticCache() if static else DynamicCache(self.cache_time_ns, self.duplicate_policy)
+            )
             self.caches[child_id] = cache
         parent_id = self._lookup_or_insert(parent)
         result = cache.insert(Sample(stamp_ns, stored_q, translation, parent_id, child_id))  # type: ignore[arg-type]

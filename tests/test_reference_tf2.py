@@ -9,11 +9,10 @@ import math
 
 import numpy as np
 import pytest
+import reference_tf2 as ref
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from numpy.testing import assert_allclose
-
-import reference_tf2 as ref
 
 S = 1_000_000_000
 IDENTITY = (0.0, 0.0, 0.0, 1.0)
@@ -115,20 +114,35 @@ def test_reference_error_messages():
     b.set_transform("world", "base", 2 * S, (0.0, 0.0, 0.0), IDENTITY)
     b.set_transform("island", "other", 2 * S, (0.0, 0.0, 0.0), IDENTITY)
     cases = [
-        (("", "base", 0), ref.InvalidArgumentException,
-         'Invalid argument "" passed to lookupTransform argument target_frame - '
-         "in tf2 frame_ids cannot be empty"),
-        (("world", "/base", 0), ref.InvalidArgumentException,
-         'Invalid argument "/base" passed to lookupTransform argument source_frame - '
-         "in tf2 frame_ids cannot start with a '/'"),
-        (("world", "nope", 0), ref.LookupException,
-         '"nope" passed to lookupTransform argument source_frame does not exist. '),
-        (("world", "base", 1 * S), ref.ExtrapolationException,
-         "Lookup would require extrapolation at time 1.000000, but only time 2.000000 is in the "
-         "buffer, when looking up transform from frame [base] to frame [world]"),
-        (("world", "other", 0), ref.ConnectivityException,
-         "Could not find a connection between 'world' and 'other' because they are not part of "
-         "the same tree.Tf has two or more unconnected trees."),
+        (
+            ("", "base", 0),
+            ref.InvalidArgumentException,
+            'Invalid argument "" passed to lookupTransform argument target_frame - '
+            "in tf2 frame_ids cannot be empty",
+        ),
+        (
+            ("world", "/base", 0),
+            ref.InvalidArgumentException,
+            'Invalid argument "/base" passed to lookupTransform argument source_frame - '
+            "in tf2 frame_ids cannot start with a '/'",
+        ),
+        (
+            ("world", "nope", 0),
+            ref.LookupException,
+            '"nope" passed to lookupTransform argument source_frame does not exist. ',
+        ),
+        (
+            ("world", "base", 1 * S),
+            ref.ExtrapolationException,
+            "Lookup would require extrapolation at time 1.000000, but only time 2.000000 is in the "
+            "buffer, when looking up transform from frame [base] to frame [world]",
+        ),
+        (
+            ("world", "other", 0),
+            ref.ConnectivityException,
+            "Could not find a connection between 'world' and 'other' because they are not part of "
+            "the same tree.Tf has two or more unconnected trees.",
+        ),
     ]
     for args, kind, message in cases:
         with pytest.raises(kind) as info:
@@ -142,7 +156,10 @@ def test_reference_loop_message_has_frames_and_a_trailing_newline():
     b.set_transform("b", "a", 1 * S, (0.0, 0.0, 0.0), IDENTITY)
     b.set_transform("a", "c", 1 * S, (0.0, 0.0, 0.0), IDENTITY)
     b.set_transform("x", "y", 1 * S, (0.0, 0.0, 0.0), IDENTITY)
-    frames = "Frame b exists with parent a.\nFrame a exists with parent b.\nFrame c exists with parent a.\nFrame y exists with parent x.\n"
+    frames = (
+        "Frame b exists with parent a.\nFrame a exists with parent b.\n"
+        "Frame c exists with parent a.\nFrame y exists with parent x.\n"
+    )
     assert b.all_frames_as_string() == frames
     for time in (0, 1 * S):
         with pytest.raises(ref.LookupException) as info:
@@ -222,14 +239,16 @@ def test_reference_lookup_full_through_fixed_frame():
     b = ref.ReferenceBufferCore()
     b.set_transform("odom", "base", 1 * S, (1.0, 0.0, 0.0), IDENTITY)
     b.set_transform("odom", "base", 2 * S, (3.0, 0.0, 0.0), yaw(math.pi / 2))
-    # Where is (base at t=1)'s origin, seen from base at t=2? odom (1,0,0) -> base2: R^T((1,0,0)-(3,0,0))
+    # base@1's origin is odom (1,0,0); seen from base@2 that is R^T((1,0,0) - (3,0,0)).
     t = b.lookup_full("base", 2 * S, "base", 1 * S, "odom")
     assert_allclose(t.translation, (0.0, 2.0, 0.0), atol=1e-12)
     assert_allclose(t.rotation, yaw(-math.pi / 2), atol=1e-12)
     assert t.stamp_ns == 2 * S
     with pytest.raises(ref.LookupException) as info:
         b.lookup_full("base", 0, "base", 0, "map")
-    assert str(info.value) == '"map" passed to lookupTransform argument fixed_frame does not exist. '
+    assert (
+        str(info.value) == '"map" passed to lookupTransform argument fixed_frame does not exist. '
+    )
 
 
 def test_reference_can_transform_messages():
@@ -239,7 +258,10 @@ def test_reference_can_transform_messages():
     assert b.can_transform("world", "base", 2 * S) == (True, "")
     assert b.can_transform("world", "nope", 0) == (
         False,
-        'Invalid frame ID "nope" passed to canTransform argument source_frame - frame does not exist',
+        (
+            'Invalid frame ID "nope" passed to canTransform argument source_frame - '
+            "frame does not exist"
+        ),
     )
     ok, err = b.can_transform("world", "base", 3 * S)
     assert not ok
@@ -266,9 +288,11 @@ def _matrix(translation, rotation) -> np.ndarray:
     return m
 
 
-unit_quaternion = st.tuples(*[st.floats(-1, 1) for _ in range(4)]).filter(
-    lambda q: sum(v * v for v in q) > 0.1
-).map(lambda q: tuple(v / math.sqrt(sum(u * u for u in q)) for v in q))
+unit_quaternion = (
+    st.tuples(*[st.floats(-1, 1) for _ in range(4)])
+    .filter(lambda q: sum(v * v for v in q) > 0.1)
+    .map(lambda q: tuple(v / math.sqrt(sum(u * u for u in q)) for v in q))
+)
 vector = st.tuples(*[st.floats(-10, 10) for _ in range(3)])
 
 

@@ -1,0 +1,116 @@
+"""allFramesAsString and allFramesAsYAML, byte for byte as tf2 prints them (TF2-FACTS.md)."""
+
+from __future__ import annotations
+
+from conftest import S
+
+IDENTITY = (0.0, 0.0, 0.0, 1.0)
+
+
+def put(store, parent, child, stamp_ns, static=False, authority="test"):
+    return store.set_transform(
+        parent, child, stamp_ns, (0.0, 0.0, 0.0), IDENTITY, static=static, authority=authority
+    )
+
+
+def test_all_frames_as_string_has_one_line_per_frame_with_a_cache(shm):
+    store, buf = shm
+    assert buf.all_frames_as_string() == ""
+    put(store, "world", "base", 1 * S)
+    put(store, "base", "laser", 0, static=True)
+    assert buf.all_frames_as_string() == (
+        "Frame base exists with parent world.\nFrame laser exists with parent base.\n"
+    )
+
+
+def test_all_frames_as_string_shows_the_latest_parent(shm):
+    store, buf = shm
+    put(store, "odom", "base", 1 * S)
+    put(store, "map", "base", 2 * S)
+    assert buf.all_frames_as_string() == "Frame base exists with parent map.\n"
+
+
+def test_all_frames_as_string_after_clear_shows_no_parent_for_dynamic_frames(shm):
+    """From tf2's source: a cleared dynamic frame still has a cache, with no data."""
+    store, buf = shm
+    put(store, "world", "base", 1 * S)
+    put(store, "world", "map", 0, static=True)
+    store.clear()
+    assert buf.all_frames_as_string() == (
+        "Frame base exists with parent NO_PARENT.\nFrame map exists with parent world.\n"
+    )
+
+
+def test_all_frames_as_yaml_of_an_empty_buffer_is_brackets(shm):
+    _, buf = shm
+    assert buf.all_frames_as_yaml() == "[]"
+
+
+def test_all_frames_as_yaml_format_for_dynamic_frame(shm):
+    store, buf = shm
+    for t in (1, 2, 3):
+        put(store, "world", "base", t * S + 250_000_000, authority="robot_state")
+    assert buf.all_frames_as_yaml() == (
+        "base: \n"
+        "  parent: 'world'\n"
+        "  broadcaster: 'robot_state'\n"
+        "  rate: 1.500\n"
+        "  most_recent_transform: 3.250000\n"
+        "  oldest_transform: 1.250000\n"
+        "  buffer_length: 2.000\n"
+    )
+
+
+def test_static_frame_yaml_rate_is_10000(shm):
+    store, buf = shm
+    put(store, "world", "map", 7 * S, static=True, authority="static_pub")
+    assert buf.all_frames_as_yaml() == (
+        "map: \n"
+        "  parent: 'world'\n"
+        "  broadcaster: 'static_pub'\n"
+        "  rate: 10000.000\n"
+        "  most_recent_transform: 0.000000\n"
+        "  oldest_transform: 0.000000\n"
+        "  buffer_length: 0.000\n"
+    )
+
+
+def test_yaml_rate_uses_100_microseconds_for_short_spans(shm):
+    store, buf = shm
+    put(store, "world", "a", 1 * S)
+    put(store, "world", "b", 1 * S)
+    put(store, "world", "b", 1 * S + 50_000)  # 50 us apart: 2 / 100 us
+    assert buf.all_frames_as_yaml() == (
+        "a: \n  parent: 'world'\n  broadcaster: 'test'\n  rate: 10000.000\n"
+        "  most_recent_transform: 1.000000\n  oldest_transform: 1.000000\n  buffer_length: 0.000\n"
+        "b: \n  parent: 'world'\n  broadcaster: 'test'\n  rate: 20000.000\n"
+        "  most_recent_transform: 1.000050\n  oldest_transform: 1.000000\n  buffer_length: 0.000\n"
+    )
+
+
+def test_yaml_broadcaster_is_the_authority_of_the_last_accepted_sample(shm):
+    store, buf = shm
+    put(store, "world", "base", 1 * S, authority="first")
+    put(store, "world", "base", 2 * S, authority="second")
+    assert "  broadcaster: 'second'\n" in buf.all_frames_as_yaml()
+
+
+def test_yaml_after_clear_lists_only_frames_that_still_have_data(shm):
+    """From tf2's source: frames exist, so no '[]', but empty caches are skipped."""
+    store, buf = shm
+    put(store, "world", "base", 1 * S)
+    assert buf.all_frames_as_yaml().startswith("base: \n")
+    store.clear()
+    assert buf.all_frames_as_yaml() == ""
+    put(store, "world", "map", 0, static=True, authority="s")
+    store.clear()
+    assert buf.all_frames_as_yaml().startswith("map: \n")
+
+
+def test_yaml_broadcaster_follows_a_duplicate_stamp_like_tf2(shm):
+    """From tf2's source: setTransform records the authority whenever insertData returns true,
+    which it does for a dropped duplicate too."""
+    store, buf = shm
+    put(store, "world", "base", 1 * S, authority="first")
+    put(store, "world", "base", 1 * S, authority="second")
+    assert "  broadcaster: 'second'\n" in buf.all_frames_as_yaml()
