@@ -53,7 +53,9 @@ class Attachment:
             mapping = open_segment(self.name)
             try:
                 if mapping.map[:8] != b"SHMTFSEG":
-                    raise _NotReadyError(f"segment {self.name!r} is still being created by its writer")
+                    raise _NotReadyError(
+                        f"segment {self.name!r} is still being created by its writer"
+                    )
                 reader = _core.Reader(mapping.map)
             except BaseException:
                 mapping.close()

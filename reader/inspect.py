@@ -23,11 +23,11 @@ STALE_AFTER_S = 1.0
 class WriterStatus(str, enum.Enum):
     """What the header says about the writer."""
 
-    ALIVE = "alive"            # open, heartbeat fresh
-    STALE = "stale"            # open, but no heartbeat for STALE_AFTER_S: crashed or hung
-    CLOSED = "closed"          # shut down cleanly; the data is its last
+    ALIVE = "alive"  # open, heartbeat fresh
+    STALE = "stale"  # open, but no heartbeat for STALE_AFTER_S: crashed or hung
+    CLOSED = "closed"  # shut down cleanly; the data is its last
     SUPERSEDED = "superseded"  # a newer writer replaced this segment
-    STARTING = "starting"      # still formatting the segment
+    STARTING = "starting"  # still formatting the segment
 
 
 @dataclass(frozen=True)

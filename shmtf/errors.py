@@ -67,7 +67,11 @@ class SegmentVersionError(SegmentCorruptError):
 
 
 class SegmentContendedError(SegmentError, TransformException):
-    """A frame stayed locked by the writer past the retry bound (the writer may have died mid-write)."""
+    """A frame stayed locked by the writer past the retry bound.
+
+    The writer holds a frame locked only inside one insert; a lock that outlasts the bound means
+    the writer died in the middle of a write.
+    """
 
 
 class SegmentSupersededError(SegmentError):

@@ -26,7 +26,8 @@ def _load() -> tuple[Any, ...]:
             from std_msgs.msg import Header
         except ImportError as exc:  # pragma: no cover - depends on the environment
             raise ImportError(
-                "geometry_msgs is not importable: install ROS 2 (or the ros-jazzy-geometry-msgs wheel) "
+                "geometry_msgs is not importable: install ROS 2 (or the ros-jazzy-geometry-msgs "
+                "wheel) "
                 "for TransformStamped results, or use Buffer.lookup() for plain numpy results"
             ) from exc
         _classes = (TransformStamped, Header, Time, Transform, Vector3, Quaternion)
@@ -72,7 +73,9 @@ def from_transform_stamped(msg: Any) -> _core.Transform:
     """Build a Transform from a ``geometry_msgs/TransformStamped``."""
     tr, rot = msg.transform.translation, msg.transform.rotation
     return _core.Transform(
-        (tr.x, tr.y, tr.z), (rot.x, rot.y, rot.z, rot.w),
+        (tr.x, tr.y, tr.z),
+        (rot.x, rot.y, rot.z, rot.w),
         msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec,
-        msg.header.frame_id, msg.child_frame_id,
+        msg.header.frame_id,
+        msg.child_frame_id,
     )

@@ -29,5 +29,7 @@ def normalize_segment_name(name: str | None) -> str:
         return default_segment_name()
     bare = name.lstrip("/")
     if not bare or "/" in bare or len(bare) > 250:
-        raise ValueError(f"invalid segment name {name!r}: one path component of at most 250 characters")
+        raise ValueError(
+            f"invalid segment name {name!r}: one path component of at most 250 characters"
+        )
     return "/" + bare

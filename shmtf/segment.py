@@ -27,7 +27,14 @@ from shmtf import _core
 from shmtf.errors import SegmentCorruptError, SegmentNotFoundError, WriterRunningError
 from shmtf.naming import normalize_segment_name
 
-__all__ = ["Capacities", "Mapping", "create_segment", "open_segment", "segment_exists", "unlink_segment"]
+__all__ = [
+    "Capacities",
+    "Mapping",
+    "create_segment",
+    "open_segment",
+    "segment_exists",
+    "unlink_segment",
+]
 
 HEADER_MAGIC = b"SHMTFSEG"
 _PID_OFFSET = 64
@@ -136,10 +143,8 @@ def create_segment(name: str | None, caps: Capacities) -> tuple[Mapping, _core.W
     size = caps.segment_size()
     for _attempt in range(50):
         old_fd = -1
-        try:
+        with contextlib.suppress(posix_ipc.ExistentialError):
             old_fd = _open_fd(full, 0)
-        except posix_ipc.ExistentialError:
-            pass
         if old_fd >= 0:
             try:
                 fcntl.flock(old_fd, fcntl.LOCK_EX | fcntl.LOCK_NB)

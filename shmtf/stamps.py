@@ -22,7 +22,10 @@ def stamp_to_ns(stamp: Any, what: str = "time") -> int:
     nanoseconds = getattr(stamp, "nanoseconds", None)  # rclpy.time.Time
     if isinstance(nanoseconds, int):
         return nanoseconds
-    sec, nanosec = getattr(stamp, "sec", None), getattr(stamp, "nanosec", None)  # builtin_interfaces Time
+    sec, nanosec = (
+        getattr(stamp, "sec", None),
+        getattr(stamp, "nanosec", None),
+    )  # builtin_interfaces Time
     if isinstance(sec, int) and isinstance(nanosec, int):
         return sec * 1_000_000_000 + nanosec
     if isinstance(stamp, float):
@@ -33,7 +36,9 @@ def stamp_to_ns(stamp: Any, what: str = "time") -> int:
         )
     if hasattr(stamp, "__index__"):  # numpy integers
         return int(stamp)
-    raise TypeError(f"{what} must be integer nanoseconds or an rclpy Time, not {type(stamp).__name__}")
+    raise TypeError(
+        f"{what} must be integer nanoseconds or an rclpy Time, not {type(stamp).__name__}"
+    )
 
 
 def duration_to_seconds(timeout: Any, what: str = "timeout") -> float:
@@ -50,4 +55,6 @@ def duration_to_seconds(timeout: Any, what: str = "timeout") -> float:
         if timeout < 0:
             raise ValueError(f"{what} must not be negative, got {timeout!r}")
         return float(timeout)
-    raise TypeError(f"{what} must be seconds (float) or an rclpy Duration, not {type(timeout).__name__}")
+    raise TypeError(
+        f"{what} must be seconds (float) or an rclpy Duration, not {type(timeout).__name__}"
+    )

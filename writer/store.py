@@ -39,7 +39,7 @@ CLOCK_SIM = 1
 
 
 class _RateLimitedLog:
-    """At most one log line per reason per ``period`` seconds, with a count of what was held back."""
+    """At most one log line per reason per ``period`` seconds, counting what was held back."""
 
     def __init__(self, period: float = 5.0) -> None:
         self.period = period
@@ -104,18 +104,26 @@ class TransformStore:
         """
         if isinstance(cache_time_ns, float):
             raise TypeError("cache_time_ns must be integer nanoseconds")
-        caps = Capacities(int(max_frames), int(ring_capacity), int(name_capacity), int(cache_time_ns))
+        caps = Capacities(
+            int(max_frames), int(ring_capacity), int(name_capacity), int(cache_time_ns)
+        )
         mapping, writer = create_segment(name, caps)
         store = cls(mapping, writer, caps)
         store.heartbeat()
         if heartbeat_hz > 0:
             store._beat = threading.Thread(
-                target=store._beat_loop, args=(1.0 / heartbeat_hz,), name="shmtf-heartbeat", daemon=True
+                target=store._beat_loop,
+                args=(1.0 / heartbeat_hz,),
+                name="shmtf-heartbeat",
+                daemon=True,
             )
             store._beat.start()
         log.info(
             "created segment %s (%.1f MB: %d frames, %d samples per frame, cache %.1f s)",
-            mapping.name, caps.segment_size() / 1e6, caps.max_frames, caps.ring_capacity,
+            mapping.name,
+            caps.segment_size() / 1e6,
+            caps.max_frames,
+            caps.ring_capacity,
             caps.cache_time_ns / 1e9,
         )
         return store
@@ -149,13 +157,26 @@ class TransformStore:
         if translation is None and rotation is None and stamp_ns is None:
             return self._set_msg(parent_or_msg, child_or_authority or authority, static)
         if translation is None or rotation is None:
-            raise TypeError("set_transform(parent, child, stamp_ns, translation, rotation) needs all five")
+            raise TypeError(
+                "set_transform(parent, child, stamp_ns, translation, rotation) needs all five"
+            )
         stamp = stamp_to_ns(stamp_ns, "stamp_ns")
         tx, ty, tz = translation
         qx, qy, qz, qw = rotation
-        return self._store(str(parent_or_msg), str(child_or_authority), stamp,
-                           float(tx), float(ty), float(tz), float(qx), float(qy), float(qz), float(qw),
-                           static, authority)
+        return self._store(
+            str(parent_or_msg),
+            str(child_or_authority),
+            stamp,
+            float(tx),
+            float(ty),
+            float(tz),
+            float(qx),
+            float(qy),
+            float(qz),
+            float(qw),
+            static,
+            authority,
+        )
 
     def set_transform_static(self, transform_stamped: Any, authority: str = "") -> bool:
         """tf2's ``setTransformStatic``: store a ``TransformStamped`` as a static transform."""
@@ -164,29 +185,62 @@ class TransformStore:
     def _set_msg(self, msg: Any, authority: str, static: bool) -> bool:
         tr, rot = msg.transform.translation, msg.transform.rotation
         stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-        return self._store(msg.header.frame_id, msg.child_frame_id, stamp,
-                           tr.x, tr.y, tr.z, rot.x, rot.y, rot.z, rot.w, static, authority)
+        return self._store(
+            msg.header.frame_id,
+            msg.child_frame_id,
+            stamp,
+            tr.x,
+            tr.y,
+            tr.z,
+            rot.x,
+            rot.y,
+            rot.z,
+            rot.w,
+            static,
+            authority,
+        )
 
-    def _store(self, parent: str, child: str, stamp: int, tx: float, ty: float, tz: float,
-               qx: float, qy: float, qz: float, qw: float, static: bool, authority: str) -> bool:
+    def _store(
+        self,
+        parent: str,
+        child: str,
+        stamp: int,
+        tx: float,
+        ty: float,
+        tz: float,
+        qx: float,
+        qy: float,
+        qz: float,
+        qw: float,
+        static: bool,
+        authority: str,
+    ) -> bool:
         with self._lock:
             self._check_open()
             reason, every = self._writer.set_transform(
-                parent, child, stamp, tx, ty, tz, qx, qy, qz, qw, static, authority)
+                parent, child, stamp, tx, ty, tz, qx, qy, qz, qw, static, authority
+            )
         if reason != _STORED:
             self._report(reason, every, child, parent, stamp, authority)
             return False
         return True
 
-    def set_transforms(self, msgs: Iterable[Any], authority: str = "", *, static: bool = False) -> int:
-        """Store every ``TransformStamped`` of an iterable (a TFMessage's ``transforms``); return how many."""
+    def set_transforms(
+        self, msgs: Iterable[Any], authority: str = "", *, static: bool = False
+    ) -> int:
+        """Store each ``TransformStamped`` of an iterable (a TFMessage's ``transforms``).
+
+        Returns how many were stored.
+        """
         with self._lock:
             self._check_open()
             self._writer.count_message()
         return sum(self._set_msg(m, authority, static) for m in msgs)
 
-    def ingest_cdr(self, data: bytes | bytearray | memoryview, *, static: bool, authority: str = "") -> int:
-        """Store every transform of a serialized ``tf2_msgs/msg/TFMessage``; return how many were stored.
+    def ingest_cdr(
+        self, data: bytes | bytearray | memoryview, *, static: bool, authority: str = ""
+    ) -> int:
+        """Store every transform of a serialized ``tf2_msgs/msg/TFMessage``; return how many.
 
         This is the writer's fast path: the C core parses the CDR bytes straight
         into the segment. A malformed buffer is counted (``TF_MALFORMED_MESSAGE``),
@@ -198,25 +252,34 @@ class TransformStore:
                 self._check_open()
                 stored = int(self._writer.ingest_cdr(data, static, authority, rejects))
         except MalformedMessageError as exc:
-            self._log(logging.ERROR, "TF_MALFORMED_MESSAGE", f"TF_MALFORMED_MESSAGE: dropped: {exc}")
+            self._log(
+                logging.ERROR, "TF_MALFORMED_MESSAGE", f"TF_MALFORMED_MESSAGE: dropped: {exc}"
+            )
             return 0
         for reason, child, parent, every in rejects:
             self._report(reason, every, str(child), str(parent), None, authority)
         return stored
 
-    def _report(self, reason: int, every: int, child: str, parent: str, stamp: int | None,
-                authority: str) -> None:
+    def _report(
+        self, reason: int, every: int, child: str, parent: str, stamp: int | None, authority: str
+    ) -> None:
         name = REJECTION_REASONS[reason]
-        tags = [REJECTION_REASONS[r] for r in range(1, len(REJECTION_REASONS)) if every & (1 << r)] or [name]
+        tags = [
+            REJECTION_REASONS[r] for r in range(1, len(REJECTION_REASONS)) if every & (1 << r)
+        ] or [name]
         when = f" at time {stamp / 1e9:.6f}" if stamp is not None else ""
         level = logging.DEBUG if name in _QUIET else logging.ERROR
-        self._log(level, name, f"{', '.join(tags)}: ignoring transform from {parent!r} to {child!r}"
-                               f"{when} (authority {authority!r})")
+        self._log(
+            level,
+            name,
+            f"{', '.join(tags)}: ignoring transform from {parent!r} to {child!r}"
+            f"{when} (authority {authority!r})",
+        )
 
     # ------------------------------------------------------------------ housekeeping
 
     def clear(self) -> None:
-        """Drop every dynamic frame's history, as tf2's ``BufferCore::clear``; static frames stay."""
+        """Drop every dynamic frame's history, as tf2's ``BufferCore::clear`` (static ones stay)."""
         with self._lock:
             self._check_open()
             self._writer.clear()
@@ -277,12 +340,16 @@ class TransformStore:
         self._mapping.close()
 
     def unlink(self) -> None:
-        """Remove the segment's name (for tests and tools; a writer normally leaves it for readers)."""
+        """Remove the segment's name (tests and tools; a writer leaves it for readers)."""
         unlink_segment(self._mapping.name)
 
     def __enter__(self) -> TransformStore:
         return self
 
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
         self.close()

@@ -4,7 +4,9 @@
  * Python message per transform. Every length and offset is checked against
  * the buffer; a malformed message is refused whole, as a deserializer would.
  */
+#define _POSIX_C_SOURCE 200809L /* strnlen */
 #include <stdlib.h>
+#include <string.h>
 
 #include "store.h"
 

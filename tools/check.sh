@@ -1,0 +1,21 @@
+#!/usr/bin/env bash
+# Static checks: ruff (lint) and mypy --strict over the package as it is installed.
+# The repo maps writer/ -> shmtf.writer, reader/ -> shmtf.reader and tools/ -> shmtf.tools
+# (pyproject.toml, package-dir); mypy cannot follow that mapping, so it checks a view of the
+# tree with the installed layout, made of symlinks in a temporary directory.
+set -euo pipefail
+REPO="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+PY="${SHMTF_PYTHON:-$REPO/.venv/bin/python}"
+view="$(mktemp -d)"
+trap 'rm -rf "$view"' EXIT
+mkdir -p "$view/shmtf"
+for f in "$REPO"/shmtf/*; do ln -s "$f" "$view/shmtf/"; done
+ln -s "$REPO/writer" "$view/shmtf/writer"
+ln -s "$REPO/reader" "$view/shmtf/reader"
+ln -s "$REPO/tools" "$view/shmtf/tools"
+status=0
+"$PY" -m ruff check "$REPO/shmtf" "$REPO/writer" "$REPO/reader" "$REPO/tools" || status=1
+cd "$view" && "$PY" -m mypy --strict --follow-imports=silent --ignore-missing-imports \
+    -p shmtf.reader -p shmtf.writer -m shmtf -m shmtf.errors -m shmtf.segment -m shmtf.naming \
+    -m shmtf.stamps -m shmtf.messages || status=1
+exit $status
