@@ -11,7 +11,7 @@ import time
 import numpy as np
 import pytest
 import reference_tf2 as ref
-from conftest import S
+from conftest import S, open_store_and_buffer
 from numpy.testing import assert_allclose
 
 ATOL = 1e-9
@@ -195,3 +195,36 @@ def test_lookup_transform_returns_transform_stamped_like_tf2_ros(shm):
     assert_allclose((rot.x, rot.y, rot.z, rot.w), expected.rotation, atol=ATOL)
     latest = buf.lookup_transform("world", "laser", rclpy_time.Time())
     assert (latest.header.stamp.sec, latest.header.stamp.nanosec) == (2, 0)
+
+
+def test_full_ring_drops_the_oldest_and_reports_tf2_past_extrapolation(shmtf_api):
+    """shmtf keeps ring_capacity samples per frame (tf2 keeps all within cache_time): what falls
+    out of the ring is counted as overwritten and looks to a reader like pruned data."""
+    with open_store_and_buffer(ring_capacity=4) as (store, buf):
+        for i in range(10):
+            assert store.set_transform(
+                "w", "b", i * S, (float(i), 0.0, 0.0), (0.0, 0.0, 0.0, 1.0), authority="a"
+            )
+        assert store.counters()["overwritten"] == 6
+        with pytest.raises(shmtf_api.ExtrapolationException) as info:
+            buf.lookup("w", "b", 3 * S)
+        assert str(info.value) == (
+            "Lookup would require extrapolation into the past.  Requested time 3.000000 but the "
+            "earliest data is at time 6.000000, when looking up transform from frame [b] to "
+            "frame [w]"
+        )
+        assert_allclose(buf.lookup("w", "b", 7 * S).translation, (7, 0, 0), atol=0)
+
+
+def test_frame_capacity_and_name_length_refusals_are_counted(shmtf_api):
+    ident = (0.0, 0.0, 0.0, 1.0)
+    with open_store_and_buffer(max_frames=4, name_capacity=8) as (store, buf):
+        assert not store.set_transform("w", "x" * 9, S, (0.0, 0.0, 0.0), ident, authority="a")
+        assert store.counters()["TF_NAME_TOO_LONG"] == 1
+        for i in range(2):
+            assert store.set_transform(f"p{i}", f"c{i}", S, (0.0, 0.0, 0.0), ident, authority="a")
+        assert not store.set_transform("p9", "c9", S, (0.0, 0.0, 0.0), ident, authority="a")
+        assert store.counters()["TF_FRAME_CAPACITY"] == 1
+        assert buf.all_frames_as_string() == (
+            "Frame c0 exists with parent p0.\nFrame c1 exists with parent p1.\n"
+        )
