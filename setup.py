@@ -11,7 +11,12 @@ setup(
                      "shmtf/core/store.c", "shmtf/core/cdr.c"],
             include_dirs=["shmtf/core", numpy.get_include()],
             define_macros=[("NPY_NO_DEPRECATED_API", "NPY_1_7_API_VERSION")],
-            extra_compile_args=["-std=c11", "-O2", "-Wall", "-Wextra", "-Wno-missing-field-initializers"],
+            extra_compile_args=[
+                "-std=c11", "-O3", "-Wall", "-Wextra", "-Wno-missing-field-initializers",
+                # errno is never read, so sqrt can be an instruction; no FMA contraction, so
+                # results are the same on x86-64 and aarch64 and follow tf2's operation order.
+                "-fno-math-errno", "-ffp-contract=off",
+            ],
         )
     ],
 )

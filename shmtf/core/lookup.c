@@ -12,7 +12,7 @@
 
 /* ---------------------------------------------------------------- math */
 
-static void quat_mul(const double a[4], const double b[4], double out[4]) {
+static inline void quat_mul(const double a[4], const double b[4], double out[4]) {
     double r[4];
     r[0] = a[3] * b[0] + a[0] * b[3] + a[1] * b[2] - a[2] * b[1];
     r[1] = a[3] * b[1] + a[1] * b[3] + a[2] * b[0] - a[0] * b[2];
@@ -21,20 +21,20 @@ static void quat_mul(const double a[4], const double b[4], double out[4]) {
     memcpy(out, r, sizeof r);
 }
 
-/* tf2 quatRotate(q, v): (q * v) * q.inverse(), where inverse() is the conjugate. */
-static void quat_rotate(const double q[4], const double v[3], double out[3]) {
-    double qv[4] = {
-        q[3] * v[0] + q[1] * v[2] - q[2] * v[1],
-        q[3] * v[1] + q[2] * v[0] - q[0] * v[2],
-        q[3] * v[2] + q[0] * v[1] - q[1] * v[0],
-        -q[0] * v[0] - q[1] * v[1] - q[2] * v[2],
-    };
-    double inv[4] = {-q[0], -q[1], -q[2], q[3]};
-    double r[4];
-    quat_mul(qv, inv, r);
-    out[0] = r[0];
-    out[1] = r[1];
-    out[2] = r[2];
+/*
+ * tf2 quatRotate(q, v) = (q * v) * q.inverse(), where inverse() is the conjugate, expanded:
+ * (w^2 - |u|^2) v + 2 (u.v) u + 2 w (u x v) with u = (x, y, z). Algebraically identical for any
+ * q (tf2 does not renormalize, so a slightly non-unit q scales v by |q|^2 in both), in about
+ * half the operations; results agree with tf2's two products to rounding.
+ */
+static inline void quat_rotate(const double q[4], const double v[3], double out[3]) {
+    double x = q[0], y = q[1], z = q[2], w = q[3];
+    double uv = x * v[0] + y * v[1] + z * v[2];
+    double k = w * w - (x * x + y * y + z * z);
+    double cx = y * v[2] - z * v[1], cy = z * v[0] - x * v[2], cz = x * v[1] - y * v[0];
+    out[0] = k * v[0] + 2.0 * (uv * x + w * cx);
+    out[1] = k * v[1] + 2.0 * (uv * y + w * cy);
+    out[2] = k * v[2] + 2.0 * (uv * z + w * cz);
 }
 
 /* tf2 Matrix3x3::setRotation */
@@ -106,6 +106,24 @@ void xform_apply(const xform_t *x, const double p[3], double out[3]) {
     memcpy(out, r, sizeof r);
 }
 
+/*
+ * sin(x) for |x| <= 0.5 by its Taylor series to x^17 (truncation error below 1e-21, so the
+ * result is within an ulp or two of libm's); slerp between neighbouring samples lives here.
+ */
+static inline double sin_slerp(double x) {
+    if (x > 0.5 || x < -0.5) return sin(x);
+    double x2 = x * x;
+    double p = 1.0 / 355687428096000.0;           /* 1/17! */
+    p = p * x2 - 1.0 / 1307674368000.0;           /* 1/15! */
+    p = p * x2 + 1.0 / 6227020800.0;              /* 1/13! */
+    p = p * x2 - 1.0 / 39916800.0;                /* 1/11! */
+    p = p * x2 + 1.0 / 362880.0;                  /* 1/9! */
+    p = p * x2 - 1.0 / 5040.0;                    /* 1/7! */
+    p = p * x2 + 1.0 / 120.0;                     /* 1/5! */
+    p = p * x2 - 1.0 / 6.0;                       /* 1/3! */
+    return x + x * x2 * p;
+}
+
 /* tf2 Quaternion::slerp constants: theta = angleShortestPath / 2, with tf2Acos clamping. */
 static void slerp_prepare(cursor_t *c) {
     const double *a = c->lo.q, *b = c->hi.q;
@@ -118,11 +136,11 @@ static void slerp_prepare(cursor_t *c) {
     c->theta = acos(x) * 2.0 / 2.0;
     c->sign = dot < 0 ? -1.0 : 1.0;
     c->slerp_same = (c->theta == 0.0);
-    c->inv_sin = c->slerp_same ? 0.0 : 1.0 / sin(c->theta);
+    c->inv_sin = c->slerp_same ? 0.0 : 1.0 / sin_slerp(c->theta);
 }
 
 /* tf2 TimeCache::interpolate between the cursor's bracket (lo older, hi newer). */
-static void interpolate(const cursor_t *c, int64_t time, sample_t *out) {
+static inline void interpolate(const cursor_t *c, int64_t time, sample_t *out) {
     const sample_t *one = &c->lo, *two = &c->hi;
     double ratio = (double)(time - one->stamp) / (double)(two->stamp - one->stamp);
     double s = 1.0 - ratio;
@@ -130,8 +148,8 @@ static void interpolate(const cursor_t *c, int64_t time, sample_t *out) {
     if (c->slerp_same) {
         memcpy(out->q, one->q, sizeof out->q);
     } else {
-        double s0 = sin((1.0 - ratio) * c->theta);
-        double s1 = sin(ratio * c->theta);
+        double s0 = sin_slerp((1.0 - ratio) * c->theta);
+        double s1 = sin_slerp(ratio * c->theta);
         for (int i = 0; i < 4; i++) out->q[i] = (one->q[i] * s0 + c->sign * two->q[i] * s1) * c->inv_sin;
     }
     out->stamp = one->stamp;
@@ -335,7 +353,7 @@ static void accum_init(accum_t *a) {
     a->tgt_q[3] = 1.0;
 }
 
-static void accum_step(accum_t *a, int source) {
+static inline void accum_step(accum_t *a, int source) {
     double *vec = source ? a->src_t : a->tgt_t;
     double *quat = source ? a->src_q : a->tgt_q;
     double r[3];
