@@ -32,6 +32,7 @@ log = logging.getLogger("shmtf.writer")
 #: Reason names as counted in the header; index 0 means "stored".
 REJECTION_REASONS: tuple[str, ...] = tuple(str(r) for r in _core.REASONS)
 _STORED = 0
+_DUPLICATE = REJECTION_REASONS.index("TF_DUPLICATE")
 _QUIET = {"TF_DUPLICATE", "TF_RING_FULL"}  # counted, but normal enough to log only at debug level
 
 CLOCK_SYSTEM = 0
@@ -220,10 +221,12 @@ class TransformStore:
             reason, every = self._writer.set_transform(
                 parent, child, stamp, tx, ty, tz, qx, qy, qz, qw, static, authority
             )
-        if reason != _STORED:
-            self._report(reason, every, child, parent, stamp, authority)
-            return False
-        return True
+        if reason == _STORED:
+            return True
+        if reason == _DUPLICATE:  # tf2 drops it silently and reports success
+            return True
+        self._report(reason, every, child, parent, stamp, authority)
+        return False
 
     def set_transforms(
         self, msgs: Iterable[Any], authority: str = "", *, static: bool = False

@@ -1023,7 +1023,7 @@ static PyObject *writer_ingest_cdr(WriterObject *w, PyObject *args) {
         int reason = store_set(&w->st, &v[i], is_static, auth, (size_t)al, now, &all);
         if (reason == R_STORED) {
             stored++;
-        } else {
+        } else if (reason != R_DUPLICATE) { /* a duplicate is dropped silently, as in tf2 */
             PyObject *t = Py_BuildValue("(is#s#I)", reason, v[i].child, (Py_ssize_t)v[i].child_len, v[i].parent,
                                         (Py_ssize_t)v[i].parent_len, all);
             if (!t) { /* not UTF-8: report the bytes */

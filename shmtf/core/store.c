@@ -249,8 +249,9 @@ int store_set(store_t *st, const tf_in_t *in_raw, int is_static, const char *aut
     } else {
         reason = insert_dynamic(st, fr, &smp);
     }
-    if (reason == R_STORED) {
+    if (reason == R_STORED || reason == R_DUPLICATE) /* tf2 counts a duplicate as a success */
         write_authority(fr, authority, auth_len);
+    if (reason == R_STORED) {
         st64(fr + F_INSERTS, ld64(fr + F_INSERTS) + 1);
         st64(fr + F_LAST_INSERT_NS, now_ns);
     }
