@@ -99,10 +99,10 @@ def _div(a: float, b: float) -> float:
 
 
 def _acos(x: float) -> float:
-    """Return acos(x), or nan outside [-1, 1] as C's acos does."""
-    if math.isnan(x) or x > 1.0 or x < -1.0:
+    """Return acos(x) with x clamped to [-1, 1], as tf2Acos (LinearMath/Scalar.h) does."""
+    if math.isnan(x):
         return NAN
-    return math.acos(x)
+    return math.acos(min(1.0, max(-1.0, x)))
 
 
 def _sqrt(x: float) -> float:

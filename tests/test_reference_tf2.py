@@ -314,3 +314,13 @@ def test_reference_matches_matrix_composition_on_random_static_trees(parents, po
     t = b.lookup(f"f{target}", f"f{source}", 0)
     expected = np.linalg.inv(to_root[target]) @ to_root[source]
     assert_allclose(_matrix(t.translation, t.rotation), expected, atol=1e-9)
+
+
+def test_reference_slerp_of_nearly_equal_quaternions_is_finite():
+    """dot / (|q1| |q2|) can round above 1; tf2Acos clamps it, so no NaN comes out."""
+    q1 = (0.5, 0.5, 0.5, 0.5)
+    q2 = (0.5 + 1e-13, 0.5, 0.5, 0.5 - 1e-13)
+    for t in (0.0, 0.25, 0.5, 1.0):
+        out = ref.slerp(q1, q2, t)
+        assert all(math.isfinite(v) for v in out)
+        assert_allclose(out, q1, atol=1e-12)
