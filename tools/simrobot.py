@@ -480,10 +480,16 @@ def run(args: argparse.Namespace) -> int:
         end = t0 + int(args.duration * S) if args.duration > 0 else None
         due = [t0] * len(streams)
         late_limit = S // 10  # behind by more than this: drop the backlog rather than burst
+        tick_ns = int(args.tick * S) if args.json and args.tick > 0 else 0
+        next_tick = t0 + tick_ns
         while not stop.is_set():
             now = time.monotonic_ns()
             if end is not None and now >= end:
                 break
+            if tick_ns and now >= next_tick:
+                next_tick += tick_ns
+                _emit(True, "tick", messages=sum(s.sent for s in streams),
+                      transforms=sum(s.sent * s.per_msg for s in streams))
             i = min(range(len(streams)), key=due.__getitem__)
             if due[i] > now:
                 wait_s = (due[i] - now) / S
@@ -523,7 +529,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="benchmark mode: only <prefix>joint_<j> frames, no /tf_static")
     parser.add_argument("--prefix", default="", help="prefix of the benchmark joint frames")
     parser.add_argument("--name", default="shmtf_simrobot", help="node name")
-    parser.add_argument("--json", action="store_true", help="JSON events on stdout (ready, done)")
+    parser.add_argument("--json", action="store_true",
+                        help="JSON events on stdout (ready, done, and tick with --tick)")
+    parser.add_argument("--tick", type=float, default=0.0, metavar="S",
+                        help="with --json: report the counts sent so far every S seconds")
     args = parser.parse_args(argv)
     if args.rate < 0 or args.per_msg < 1:
         parser.error("--rate must be >= 0 and --per-msg >= 1")

@@ -1,0 +1,292 @@
+"""Ingest: how many transforms a second one writer stores, raw CDR path vs generated messages.
+
+Run from the repository root::
+
+    .venv/bin/python bench/ingest.py           # ~3 min
+    .venv/bin/python bench/ingest.py --quick   # ~1 min
+
+Two parts, both measured for the raw path (the C parser: ``TransformStore.ingest_cdr`` of the
+serialized ``TFMessage``) and the generated-message path (rclpy deserializes into
+``TransformStamped`` objects, then ``TransformStore.set_transforms``):
+
+1. **In process**, the ceiling of each path with no DDS: M messages of N transforms each, all
+   pre-serialized by ``shmtf.tools.simrobot`` (distinct stamps, so nothing is refused as a
+   duplicate), fed to a fresh store. The generated path is timed twice: ``set_transforms``
+   of messages deserialized beforehand, and deserialize (``rclpy.serialization``) plus
+   ``set_transforms``, which is what the writer pays per message on that path. The two paths
+   are timed in turns, best and median of ``--repeats`` reported.
+2. **End to end over DDS**: the real ``shmtf-writer`` (``-p raw:=true`` or ``false``) and
+   simrobot publishers flooding ``/tf`` (``--no-robot``: N joint frames per message) at
+   several offered loads. Over a window, the transforms stored are read from the segment
+   header (``stored``), the publishers' sent counts from their reports, the writer's CPU from
+   ``/proc/<pid>/stat``.
+
+Writes ``bench/results/ingest.{json,md}`` (``--quick``: ``ingest-quick.*``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import statistics
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+HERE = Path(__file__).resolve().parent
+if str(HERE) not in sys.path:
+    sys.path.insert(0, str(HERE))
+
+import _harness as h  # noqa: E402
+from shmtf.tools import procs  # noqa: E402
+from shmtf.tools import simrobot as sr  # noqa: E402
+
+S = 1_000_000_000
+READY_TIMEOUT_S = 60.0
+
+
+# --------------------------------------------------------------------------- in process
+
+
+def _messages(n_msgs: int, per_msg: int, t0_ns: int) -> list[bytes]:
+    stream = sr.Stream(sr.benchmark_pool(per_msg, robot=False), per_msg, S // 1000)
+    return [stream.message(t0_ns + k * 1_000_000) for k in range(n_msgs)]
+
+
+def in_process(per_msg_values: list[int], total: int, generated_total: int,
+               repeats: int) -> list[dict[str, Any]]:
+    """Time ingest_cdr against (deserialize +) set_transforms in this process.
+
+    The raw path gets ``total`` transforms a run, the generated ones ``generated_total`` (the
+    first messages of the same list): deserializing costs hundreds of microseconds a message.
+    """
+    from rclpy.serialization import deserialize_message
+    from shmtf.writer import TransformStore
+    from tf2_msgs.msg import TFMessage
+
+    out = []
+    for per_msg in per_msg_values:
+        n_raw = max(1, min(total // per_msg, 20_000))  # building messages takes time too
+        n_gen = max(1, min(generated_total // per_msg, n_raw))
+        data = _messages(n_raw, per_msg, 1_700_000_000 * S)
+        typed = [deserialize_message(d, TFMessage) for d in data[:n_gen]]
+        counts = {"raw": n_raw, "generated": n_gen, "deserialize+generated": n_gen}
+        times: dict[str, list[float]] = {k: [] for k in counts}
+        stored_ok = True
+        for rep in range(repeats):
+            order = list(times)
+            order = order[rep % 3:] + order[:rep % 3]
+            for variant in order:
+                store = TransformStore.create(procs.unique_segment("ingest"),
+                                              max_frames=per_msg + 8, heartbeat_hz=0)
+                try:
+                    gc.disable()
+                    t0 = time.perf_counter()
+                    if variant == "raw":
+                        for d in data:
+                            store.ingest_cdr(d, static=False)
+                    elif variant == "generated":
+                        for m in typed:
+                            store.set_transforms(m.transforms)
+                    else:
+                        for d in data[:n_gen]:
+                            store.set_transforms(deserialize_message(d, TFMessage).transforms)
+                    times[variant].append(time.perf_counter() - t0)
+                    gc.enable()
+                    stored_ok &= int(store.header()["stored"]) == counts[variant] * per_msg
+                finally:
+                    gc.enable()
+                    store.close()
+                    store.unlink()
+        row: dict[str, Any] = {"per_msg": per_msg, "messages": counts, "all_stored": stored_ok}
+        for variant, ts in times.items():
+            n = counts[variant] * per_msg
+            row[variant] = {"best_per_s": n / min(ts), "median_per_s": n / statistics.median(ts),
+                            "median_us_per_msg": statistics.median(ts) / counts[variant] * 1e6}
+        row["raw_over_generated"] = row["raw"]["median_per_s"] / row["generated"]["median_per_s"]
+        row["raw_over_deserialize_generated"] = (row["raw"]["median_per_s"]
+                                                 / row["deserialize+generated"]["median_per_s"])
+        out.append(row)
+        print(f"in-process N={per_msg:3d}: raw {row['raw']['median_per_s'] / 1e6:7.2f} M/s, "
+              f"set_transforms {row['generated']['median_per_s'] / 1e6:6.3f} M/s, "
+              f"deserialize+set_transforms "
+              f"{row['deserialize+generated']['median_per_s'] / 1e6:6.3f} M/s", flush=True)
+    return out
+
+
+# --------------------------------------------------------------------------- over DDS
+
+
+def _sent(c: procs.Child) -> tuple[float, int]:
+    """(time, transforms sent) from the publisher's newest tick."""
+    last = None
+    while not c.events.empty():
+        e = c.events.get_nowait()
+        if e["event"] == "tick":
+            last = e
+    if last is None:
+        last = c.wait_event("tick", 5.0)
+    return last["at_s"] + c.started_at, int(last["transforms"])
+
+
+def end_to_end(raw: bool, rate: float, per_msg: int, publishers: int, window_s: float,
+               verbose: bool) -> dict[str, Any]:
+    """The real writer under ``publishers`` floods of ``rate`` msg/s x ``per_msg``."""
+    from shmtf.reader import snapshot
+
+    from shmtf.segment import segment_exists
+
+    domain = procs.random_domain()
+    segment = procs.unique_segment("ingest")
+    env = procs.ros_env(domain, segment)
+    children: list[procs.Child] = []
+    with h.cleanup(children, [segment]):
+        writer = h.child("writer", procs.writer_command(
+            segment, raw=raw, max_frames=publishers * per_msg + 16), env, verbose=verbose)
+        children.append(writer.start())
+        deadline = time.monotonic() + READY_TIMEOUT_S
+        while not segment_exists(segment):
+            if not writer.alive() or time.monotonic() > deadline:
+                raise RuntimeError(writer._why("did not create the segment"))
+            time.sleep(0.05)
+        pubs = []
+        for i in range(publishers):
+            pub = h.child(f"publisher-{i}", h.py(
+                "-m", "shmtf.tools.simrobot", "--rate", str(rate), "--per-msg", str(per_msg),
+                "--no-robot", "--prefix", f"p{i}_", "--name", f"flood_{i}", "--json",
+                "--tick", "0.5"), env, verbose=verbose)
+            pubs.append(pub.start())
+        children.extend(pubs)
+        for p in pubs:
+            p.wait_event("ready", READY_TIMEOUT_S)
+        # Discovery done and the flow steady: the writer has stored something for a while.
+        deadline = time.monotonic() + READY_TIMEOUT_S
+        while int(snapshot(segment).header["stored"]) == 0 and time.monotonic() < deadline:
+            time.sleep(0.1)
+        time.sleep(2.0)
+        win = h.Window({"writer": writer.pid, **{p.name: p.pid for p in pubs}})
+        sent0 = [_sent(p) for p in pubs]
+        head0 = snapshot(segment).header
+        win.start()
+        time.sleep(window_s)
+        win.stop()
+        head1 = snapshot(segment).header
+        sent1 = [_sent(p) for p in pubs]
+    dt = win.seconds
+    offered = sum((b[1] - a[1]) / (b[0] - a[0]) for a, b in zip(sent0, sent1, strict=True))
+    stored = (int(head1["stored"]) - int(head0["stored"])) / dt
+    rejected = {k: int(v) - int(head0["rejected"][k]) for k, v in head1["rejected"].items()
+                if int(v) - int(head0["rejected"][k])}
+    writer_cpu = win.cpu_pct("writer")
+    row = {
+        "path": "raw" if raw else "generated", "rate": rate, "per_msg": per_msg,
+        "publishers": publishers, "window_s": dt,
+        "offered_per_s": offered, "stored_per_s": stored,
+        "messages_per_s": (int(head1["messages"]) - int(head0["messages"])) / dt,
+        "overwritten_per_s": (int(head1["overwritten"]) - int(head0["overwritten"])) / dt,
+        "rejected": rejected,
+        "writer_cpu_pct": writer_cpu,
+        "stored_per_cpu_s": stored / max(writer_cpu / 100.0, 1e-9),
+        "publishers_cpu_pct": sum(win.cpu_pct(p.name) for p in pubs),
+        "others_pct": win.others_pct,
+    }
+    print(f"DDS {row['path']:9s} {publishers} x {rate:5g} msg/s x {per_msg}: offered "
+          f"{offered / 1e3:6.1f} k/s, stored {stored / 1e3:6.1f} k/s, "
+          f"writer CPU {writer_cpu:5.1f} %"
+          f", publishers {row['publishers_cpu_pct']:5.1f} %, others {win.others_pct:3.0f} %",
+          flush=True)
+    return row
+
+
+# --------------------------------------------------------------------------- report
+
+
+def markdown(meta: dict[str, Any], inproc: list[dict[str, Any]], dds: list[dict[str, Any]],
+             quick: bool) -> str:
+    rows1 = [[r["per_msg"], f"{r['messages']['raw']} / {r['messages']['generated']}",
+              f"{r['raw']['median_per_s'] / 1e6:.2f}",
+              f"{r['generated']['median_per_s'] / 1e6:.3f}",
+              f"{r['deserialize+generated']['median_per_s'] / 1e6:.3f}",
+              f"{r['raw_over_generated']:.0f}x", f"{r['raw_over_deserialize_generated']:.0f}x",
+              f"{r['raw']['median_us_per_msg']:.2f}",
+              f"{r['deserialize+generated']['median_us_per_msg']:.1f}",
+              "yes" if r["all_stored"] else "NO"] for r in inproc]
+    t1 = h.md_table(["transforms/msg", "messages raw / generated", "raw M/s", "set_transforms M/s",
+                     "deserialize+set M/s", "raw / set", "raw / deser+set", "raw µs/msg",
+                     "deser+set µs/msg", "all stored"], rows1)
+    rows2 = []
+    for r in dds:
+        rows2.append([r["path"], f"{r['publishers']} x {r['rate']:g} x {r['per_msg']}",
+                      f"{r['offered_per_s'] / 1e3:.1f}", f"{r['stored_per_s'] / 1e3:.1f}",
+                      f"{100 * r['stored_per_s'] / max(r['offered_per_s'], 1):.0f} %",
+                      f"{r['messages_per_s']:.0f}", f"{r['writer_cpu_pct']:.0f}",
+                      f"{r['stored_per_cpu_s'] / 1e3:.0f}",
+                      ", ".join(f"{k} {v}" for k, v in r["rejected"].items()) or "none",
+                      f"{r['publishers_cpu_pct']:.0f}", f"{r['others_pct']:.0f}"])
+    t2 = h.md_table(["path", "publishers x msg/s x transforms", "offered k/s", "stored k/s",
+                     "stored/offered", "writer msg/s", "writer CPU %", "k stored per CPU-s",
+                     "rejected", "publishers CPU %", "other procs %"], rows2)
+    best = {p: max((r["stored_per_s"] for r in dds if r["path"] == p), default=0.0)
+            for p in ("raw", "generated")}
+    verdict = (f"Highest rate stored by one writer over DDS: raw {best['raw'] / 1e3:.1f} k/s,"
+               f" generated {best['generated'] / 1e3:.1f} k/s (target ≥ 100 k/s: "
+               f"{'met' if best['raw'] >= 100_000 else 'MISSED'} by the raw path).")
+    return "\n\n".join([
+        f"# Ingest: one writer, raw CDR path vs generated messages{' (quick)' if quick else ''}",
+        f"{meta['date']}, {meta['machine']}, Python {meta['python']}, commit {meta['commit']}. "
+        + h.load_line(meta),
+        "## In process (no DDS): the paths' own ceilings",
+        "Pre-serialized TFMessages from simrobot, fed to a fresh TransformStore; median of "
+        f"{meta['repeats']} runs, variants in turns. 'set_transforms' takes messages deserialized "
+        "beforehand; 'deserialize+set' includes rclpy.serialization.deserialize_message, which the "
+        "writer's generated path pays in its subscription.",
+        t1,
+        "## End to end over DDS: the real shmtf-writer under a /tf flood",
+        f"{dds[0]['window_s']:.1f} s windows after a 2 s settle. 'offered' is what the "
+        "publishers sent (their own counts), 'stored' the segment header's stored counter, both "
+        "per second over the window. Rings hold 1024 samples, so at these rates old samples are "
+        "overwritten, as they should be. 'other procs' is the CPU the rest of the (shared) "
+        "machine used during the window.",
+        t2,
+        verdict,
+    ])
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--window", type=float, default=None, help="seconds (default 8, quick 4)")
+    parser.add_argument("--repeats", type=int, default=None, help="in-process runs (5, quick 3)")
+    parser.add_argument("--wait-load", type=float, default=None, metavar="L",
+                        help="first wait (up to 10 min) for the 1-min load to fall below L")
+    parser.add_argument("-v", "--verbose", action="store_true")
+    args = parser.parse_args()
+    window = args.window or (4.0 if args.quick else 8.0)
+    repeats = args.repeats or (3 if args.quick else 5)
+    if args.wait_load is not None:
+        h.wait_for_quiet(args.wait_load, 600)
+    meta = h.metadata(sys.argv)
+    meta["repeats"] = repeats
+    t0 = time.monotonic()
+    inproc = in_process([1, 10, 100], 50_000 if args.quick else 200_000,
+                        5_000 if args.quick else 10_000, repeats)
+    # (rate msg/s, transforms per message, publishers)
+    loads = [(1000, 100, 1), (1000, 100, 2)] if args.quick else [
+        (500, 100, 1), (1000, 100, 1), (1000, 100, 2), (2000, 100, 2)]
+    dds = []
+    for rate, per_msg, pubs in loads:
+        for raw in (True, False):
+            dds.append(end_to_end(raw, rate, per_msg, pubs, window, args.verbose))
+    h.finish(meta)
+    meta["wall_s"] = time.monotonic() - t0
+    md = markdown(meta, inproc, dds, args.quick)
+    js, mdp = h.write("ingest-quick" if args.quick else "ingest",
+                      {"meta": meta, "in_process": inproc, "dds": dds}, md)
+    print(md)
+    print(f"wrote {js} and {mdp}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

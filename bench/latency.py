@@ -1,0 +1,204 @@
+"""Latency: from a /tf publish to the transform being visible in the segment, on loopback.
+
+Run from the repository root::
+
+    .venv/bin/python bench/latency.py           # ~2 min
+    .venv/bin/python bench/latency.py --quick   # ~1 min
+
+The publisher (``shmtf.tools.simrobot --no-robot``) stamps every message with its ROS time,
+which is the system clock (``CLOCK_REALTIME``) unless ``use_sim_time`` is set, just before it
+serializes and publishes it; one frame per message, a fresh stamp each. A poller process (plain
+Python, no rclpy) calls ``Buffer.lookup(parent, child)`` in a loop and, the first time it sees
+a new stamp, records ``time.time_ns() - stamp``: publish (including serialization) to visible
+in shared memory, through DDS and the writer. Both clocks are the same host clock. The poller
+sleeps ``--poll-us`` between lookups; the gaps between its polls (the resolution of each
+figure) are reported with the latencies. A message is missed only if two arrive within one
+poll.
+
+Scenarios: the real writer on its raw path and on its generated-message path; the measured
+stream alone (100 msg/s), and with a background /tf load (the simulated robot plus a flood of
+500 msg/s x 2 transforms) through the same writer.
+
+Writes ``bench/results/latency.{json,md}`` (``--quick``: ``latency-quick.*``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import statistics
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+HERE = Path(__file__).resolve().parent
+if str(HERE) not in sys.path:
+    sys.path.insert(0, str(HERE))
+
+import _harness as h  # noqa: E402
+from shmtf.tools import procs  # noqa: E402
+
+READY_TIMEOUT_S = 60.0
+FRAME = ("base_link", "lat_joint_0")
+
+
+def _pct(values: list[float], q: float) -> float:
+    s = sorted(values)
+    return s[min(len(s) - 1, max(0, round(q / 100 * (len(s) - 1))))]
+
+
+def role_poller(segment: str, seconds: float, poll_us: float) -> int:
+    """Poll the segment for new stamps of FRAME for ``seconds``; print the figures as JSON."""
+    from shmtf import Buffer, TransformException
+
+    stop: list[int] = []
+    signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
+    buf = Buffer(name=segment, timeout=READY_TIMEOUT_S)
+    while not buf.can_transform(*FRAME, 0):
+        time.sleep(0.01)
+    print(json.dumps({"event": "ready"}), flush=True)
+    latencies: list[float] = []
+    gaps: list[float] = []
+    last_stamp = buf.lookup(*FRAME).stamp_ns
+    pause = poll_us / 1e6
+    end = time.monotonic() + seconds
+    prev = time.monotonic_ns()
+    polls = 0
+    while time.monotonic() < end and not stop:
+        try:
+            stamp = buf.lookup(*FRAME).stamp_ns
+        except TransformException:
+            stamp = last_stamp
+        seen = time.time_ns()
+        now = time.monotonic_ns()
+        gaps.append((now - prev) / 1e3)
+        prev = now
+        polls += 1
+        if stamp != last_stamp:
+            latencies.append((seen - stamp) / 1e3)
+            last_stamp = stamp
+        if pause:
+            time.sleep(pause)
+    buf.close()
+    print(json.dumps({"event": "result", "latency_us": latencies, "polls": polls,
+                      "gap_us_p50": _pct(gaps, 50), "gap_us_p99": _pct(gaps, 99),
+                      "gap_us_max": max(gaps)}), flush=True)
+    return 0
+
+
+def scenario(raw: bool, background: bool, seconds: float, poll_us: float,
+             verbose: bool) -> dict[str, Any]:
+    """One writer path, with or without background load; return the figures."""
+    from shmtf.segment import segment_exists
+
+    domain = procs.random_domain()
+    segment = procs.unique_segment("latency")
+    env = procs.ros_env(domain, segment)
+    children: list[procs.Child] = []
+    sim = ("-m", "shmtf.tools.simrobot", "--json")
+    with h.cleanup(children, [segment]):
+        writer = h.child("writer", procs.writer_command(segment, raw=raw), env, verbose=verbose)
+        children.append(writer.start())
+        deadline = time.monotonic() + READY_TIMEOUT_S
+        while not segment_exists(segment):
+            if not writer.alive() or time.monotonic() > deadline:
+                raise RuntimeError(writer._why("did not create the segment"))
+            time.sleep(0.05)
+        pubs = [h.child("stream", h.py(*sim, "--rate", "100", "--per-msg", "1", "--no-robot",
+                                       "--prefix", "lat_", "--name", "latency_pub"), env,
+                        verbose=verbose)]
+        if background:
+            pubs.append(h.child("robot", h.py(*sim), env, verbose=verbose))
+            pubs.append(h.child("flood", h.py(*sim, "--rate", "500", "--per-msg", "2",
+                                              "--no-robot", "--prefix", "bg_",
+                                              "--name", "background"), env, verbose=verbose))
+        for p in pubs:
+            children.append(p.start())
+        for p in pubs:
+            p.wait_event("ready", READY_TIMEOUT_S)
+        poller = h.child("poller", h.py(str(Path(__file__).resolve()), "--role", "poller",
+                                        "--segment", segment, "--seconds", str(seconds),
+                                        "--poll-us", str(poll_us)), env, verbose=verbose)
+        children.append(poller.start())
+        poller.wait_event("ready", READY_TIMEOUT_S)
+        time.sleep(0.5)
+        res = poller.wait_event("result", seconds + 30.0)
+    lat = res["latency_us"]
+    row = {
+        "path": "raw" if raw else "generated",
+        "background": "robot + 500 msg/s x 2" if background else "none",
+        "samples": len(lat), "expected_about": round(100 * seconds),
+        "p50_us": statistics.median(lat) if lat else None,
+        "p90_us": _pct(lat, 90) if lat else None,
+        "p99_us": _pct(lat, 99) if lat else None,
+        "max_us": max(lat) if lat else None,
+        "min_us": min(lat) if lat else None,
+        "poll_gap_us_p50": res["gap_us_p50"], "poll_gap_us_p99": res["gap_us_p99"],
+        "poll_gap_us_max": res["gap_us_max"], "polls": res["polls"],
+    }
+    print(f"{row['path']:9s} background {row['background']:24s}: {len(lat)} samples, p50 "
+          f"{row['p50_us']:.0f} µs, p99 {row['p99_us']:.0f} µs, max {row['max_us']:.0f} µs "
+          f"(poll gap p50 {row['poll_gap_us_p50']:.0f} µs, p99 {row['poll_gap_us_p99']:.0f} µs)",
+          flush=True)
+    return row
+
+
+def markdown(meta: dict[str, Any], rows: list[dict[str, Any]], quick: bool) -> str:
+    table = h.md_table(
+        ["writer path", "background /tf", "samples", "p50 µs", "p90 µs", "p99 µs", "max µs",
+         "poll gap p50 / p99 / max µs"],
+        [[r["path"], r["background"], f"{r['samples']} (~{r['expected_about']} sent)",
+          f"{r['p50_us']:.0f}", f"{r['p90_us']:.0f}", f"{r['p99_us']:.0f}", f"{r['max_us']:.0f}",
+          f"{r['poll_gap_us_p50']:.0f} / {r['poll_gap_us_p99']:.0f} / {r['poll_gap_us_max']:.0f}"]
+         for r in rows])
+    verdicts = [f"- {r['path']}, background {r['background']}: p99 {r['p99_us'] / 1e3:.2f} ms "
+                f"(target ≤ 2 ms: {'met' if r['p99_us'] <= 2000 else 'MISSED'})" for r in rows]
+    return "\n\n".join([
+        f"# Latency: publish to visible in the segment{' (quick)' if quick else ''}",
+        f"{meta['date']}, {meta['machine']}, Python {meta['python']}, commit {meta['commit']}. "
+        + h.load_line(meta),
+        f"{meta['seconds']:g} s per scenario; one frame at 100 msg/s, stamped with the "
+        "publisher's ROS time (system clock) just before serializing and publishing; a poller "
+        f"process calls Buffer.lookup every ~{meta['poll_us']:g} µs (plus the call) and records "
+        "time.time_ns() - stamp when a new stamp appears. Each latency is late by at most one "
+        "poll gap (the resolution, shown). Same host clock on both sides, loopback DDS "
+        "(ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST).",
+        table,
+        "\n".join(verdicts),
+    ])
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--seconds", type=float, default=None, help="per scenario (20, quick 6)")
+    parser.add_argument("--poll-us", type=float, default=100.0,
+                        help="poller's sleep between lookups, µs (0: spin)")
+    parser.add_argument("--wait-load", type=float, default=None, metavar="L",
+                        help="first wait (up to 10 min) for the 1-min load to fall below L")
+    parser.add_argument("-v", "--verbose", action="store_true")
+    parser.add_argument("--role", help=argparse.SUPPRESS)
+    parser.add_argument("--segment", help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    seconds = args.seconds or (6.0 if args.quick else 20.0)
+    if args.role == "poller":
+        return role_poller(args.segment, seconds, args.poll_us)
+    if args.wait_load is not None:
+        h.wait_for_quiet(args.wait_load, 600)
+    meta = h.metadata(sys.argv)
+    meta.update(seconds=seconds, poll_us=args.poll_us)
+    rows = [scenario(raw, bg, seconds, args.poll_us, args.verbose)
+            for bg in (False, True) for raw in (True, False)]
+    h.finish(meta)
+    md = markdown(meta, rows, args.quick)
+    name = "latency-quick" if args.quick else "latency"
+    js, mdp = h.write(name, {"meta": meta, "rows": rows}, md)
+    print(md)
+    print(f"wrote {js} and {mdp}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
