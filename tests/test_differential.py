@@ -51,7 +51,10 @@ quaternions = st.one_of(
 )
 translations = st.tuples(*[st.integers(-20, 20).map(lambda v: v / 2) for _ in range(3)])
 grid_stamps = st.integers(0, 40).map(lambda k: k * S // 2)  # 0 .. 20 s in half seconds
-stamps = st.one_of(grid_stamps, grid_stamps, st.integers(0, 20 * S))
+# Stamps ending in 500 ns sit half-way between two printed microseconds: they check that times are
+# printed with tf2's arithmetic (durationToSec) before rounding to six decimals.
+half_microsecond_stamps = st.integers(0, 20_000_000).map(lambda k: k * 1000 + 500)
+stamps = st.one_of(grid_stamps, grid_stamps, st.integers(0, 20 * S), half_microsecond_stamps)
 query_times = st.one_of(
     st.just(0),
     grid_stamps,
@@ -59,6 +62,7 @@ query_times = st.one_of(
         lambda p: max(0, p[0] + p[1])
     ),
     st.integers(0, 25 * S),
+    half_microsecond_stamps,
 )
 
 

@@ -300,3 +300,14 @@ def test_can_transform_returns_false_and_tf2_message_in_debug_tuple(shm):
         assert not ok, args
         assert text == message, args
         assert not buf.can_transform(*args)
+
+
+def test_times_in_messages_are_printed_with_tf2_duration_to_sec(shm, api):
+    """tf2 prints sec + 1e-9 * nsec (tf2::durationToSec) with six decimals; 1185500 ns gives
+    0.0011855000000000001, which rounds up, where 1185500 / 1e9 would round down."""
+    store, buf = shm
+    put(store, "world", "base", 2 * S)
+    assert raises(buf, api.ExtrapolationException, "world", "base", 1_185_500) == (
+        "Lookup would require extrapolation at time 0.001186, but only time 2.000000 is in the "
+        "buffer" + SUFFIX
+    )

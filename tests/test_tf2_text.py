@@ -114,3 +114,11 @@ def test_yaml_broadcaster_follows_a_duplicate_stamp_like_tf2(shm):
     put(store, "world", "base", 1 * S, authority="first")
     put(store, "world", "base", 1 * S, authority="second")
     assert "  broadcaster: 'second'\n" in buf.all_frames_as_yaml()
+
+
+def test_yaml_times_are_printed_with_tf2_duration_to_sec(shm):
+    store, buf = shm
+    put(store, "world", "base", 1_185_500)
+    assert "  most_recent_transform: 0.001186\n  oldest_transform: 0.001186\n" in (
+        buf.all_frames_as_yaml()
+    )
