@@ -259,7 +259,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--role", choices=["reader"], help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.role == "reader":
-        return run_reader(args.segment, args.duration, args.hz)
+        try:
+            return run_reader(args.segment, args.duration, args.hz)
+        except KeyboardInterrupt:  # the demo stops its children with SIGINT
+            return 130
     signal.signal(signal.SIGTERM, _raise_interrupt)
     return run_demo(args)
 
