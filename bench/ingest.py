@@ -19,7 +19,9 @@ serialized ``TFMessage``) and the generated-message path (rclpy deserializes int
    simrobot publishers flooding ``/tf`` (``--no-robot``: N joint frames per message) at
    several offered loads. Over a window, the transforms stored are read from the segment
    header (``stored``), the publishers' sent counts from their reports, the writer's CPU from
-   ``/proc/<pid>/stat``.
+   ``/proc/<pid>/stat``. The same floods are also taken by rclpy's floor: a node with the
+   writer's raw subscription that only counts, which shows how much of the writer's cost is
+   rclpy's (executor, take) rather than shmtf's.
 
 Writes ``bench/results/ingest.{json,md}`` (``--quick``: ``ingest-quick.*``).
 """
@@ -118,6 +120,60 @@ def in_process(per_msg_values: list[int], total: int, generated_total: int,
 # --------------------------------------------------------------------------- over DDS
 
 
+def role_counter() -> int:
+    """rclpy's floor: a node with a raw /tf subscription (the writer's QoS) that only counts."""
+    import json
+
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.qos import QoSProfile
+    from tf2_msgs.msg import TFMessage
+
+    rclpy.init()
+    node = rclpy.create_node("ingest_counter")
+    count = [0]
+
+    def on_tf(_data: bytes) -> None:
+        count[0] += 1
+
+    def tick() -> None:
+        print(json.dumps({"event": "tick", "messages": count[0]}), flush=True)
+
+    node.create_subscription(TFMessage, "/tf", on_tf, QoSProfile(depth=100), raw=True)
+    node.create_timer(0.5, tick)
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+Taken = tuple[float, int, int, int, dict[str, int]]
+
+
+def _taken(path: str, consumer: procs.Child, segment: str) -> Taken:
+    """(when, messages, stored, overwritten, rejected by reason) so far.
+
+    The writer's from its segment header, now; the counter's from its newest report (messages
+    only), at the time it made it.
+    """
+    if path == "counter":
+        last = None
+        while not consumer.events.empty():
+            last = consumer.events.get_nowait()
+        if last is None:
+            last = consumer.wait_event("tick", 5.0)
+        return last["at_s"] + consumer.started_at, int(last["messages"]), 0, 0, {}
+    from shmtf.reader import snapshot
+
+    head = snapshot(segment).header
+    return (time.monotonic(), int(head["messages"]), int(head["stored"]),
+            int(head["overwritten"]), {k: int(v) for k, v in head["rejected"].items()})
+
+
 def _sent(c: procs.Child) -> tuple[float, int]:
     """(time, transforms sent) from the publisher's newest tick."""
     last = None
@@ -130,11 +186,11 @@ def _sent(c: procs.Child) -> tuple[float, int]:
     return last["at_s"] + c.started_at, int(last["transforms"])
 
 
-def end_to_end(raw: bool, rate: float, per_msg: int, publishers: int, window_s: float,
+def end_to_end(path: str, rate: float, per_msg: int, publishers: int, window_s: float,
                verbose: bool) -> dict[str, Any]:
-    """The real writer under ``publishers`` floods of ``rate`` msg/s x ``per_msg``."""
-    from shmtf.reader import snapshot
-
+    """The real writer (``path`` "raw" or "generated") under ``publishers`` floods of ``rate``
+    msg/s x ``per_msg``; ``path`` "counter": rclpy's floor, a raw subscription that only counts.
+    """
     from shmtf.segment import segment_exists
 
     domain = procs.random_domain()
@@ -142,14 +198,20 @@ def end_to_end(raw: bool, rate: float, per_msg: int, publishers: int, window_s: 
     env = procs.ros_env(domain, segment)
     children: list[procs.Child] = []
     with h.cleanup(children, [segment]):
-        writer = h.child("writer", procs.writer_command(
-            segment, raw=raw, max_frames=publishers * per_msg + 16), env, verbose=verbose)
-        children.append(writer.start())
-        deadline = time.monotonic() + READY_TIMEOUT_S
-        while not segment_exists(segment):
-            if not writer.alive() or time.monotonic() > deadline:
-                raise RuntimeError(writer._why("did not create the segment"))
-            time.sleep(0.05)
+        if path == "counter":
+            writer = h.child("counter", h.py(str(Path(__file__).resolve()), "--role", "counter"),
+                             env, verbose=verbose)
+            children.append(writer.start())
+        else:
+            writer = h.child("writer", procs.writer_command(
+                segment, raw=path == "raw", max_frames=publishers * per_msg + 16), env,
+                verbose=verbose)
+            children.append(writer.start())
+            deadline = time.monotonic() + READY_TIMEOUT_S
+            while not segment_exists(segment):
+                if not writer.alive() or time.monotonic() > deadline:
+                    raise RuntimeError(writer._why("did not create the segment"))
+                time.sleep(0.05)
         pubs = []
         for i in range(publishers):
             pub = h.child(f"publisher-{i}", h.py(
@@ -160,31 +222,33 @@ def end_to_end(raw: bool, rate: float, per_msg: int, publishers: int, window_s: 
         children.extend(pubs)
         for p in pubs:
             p.wait_event("ready", READY_TIMEOUT_S)
-        # Discovery done and the flow steady: the writer has stored something for a while.
+        # Discovery done and the flow steady: the consumer has taken messages for a while.
         deadline = time.monotonic() + READY_TIMEOUT_S
-        while int(snapshot(segment).header["stored"]) == 0 and time.monotonic() < deadline:
+        while _taken(path, writer, segment)[1] == 0 and time.monotonic() < deadline:
             time.sleep(0.1)
         time.sleep(2.0)
         win = h.Window({"writer": writer.pid, **{p.name: p.pid for p in pubs}})
         sent0 = [_sent(p) for p in pubs]
-        head0 = snapshot(segment).header
+        head0 = _taken(path, writer, segment)
         win.start()
         time.sleep(window_s)
         win.stop()
-        head1 = snapshot(segment).header
+        head1 = _taken(path, writer, segment)
         sent1 = [_sent(p) for p in pubs]
     dt = win.seconds
     offered = sum((b[1] - a[1]) / (b[0] - a[0]) for a, b in zip(sent0, sent1, strict=True))
-    stored = (int(head1["stored"]) - int(head0["stored"])) / dt
-    rejected = {k: int(v) - int(head0["rejected"][k]) for k, v in head1["rejected"].items()
-                if int(v) - int(head0["rejected"][k])}
+    span = (head1[0] - head0[0]) or dt
+    messages = (head1[1] - head0[1]) / span
+    # the counter stores nothing: its "stored" is what it took, in transforms
+    stored = (head1[2] - head0[2]) / span if path != "counter" else messages * per_msg
+    rejected = {k: v - head0[4].get(k, 0) for k, v in head1[4].items() if v - head0[4].get(k, 0)}
     writer_cpu = win.cpu_pct("writer")
     row = {
-        "path": "raw" if raw else "generated", "rate": rate, "per_msg": per_msg,
+        "path": path, "rate": rate, "per_msg": per_msg,
         "publishers": publishers, "window_s": dt,
         "offered_per_s": offered, "stored_per_s": stored,
-        "messages_per_s": (int(head1["messages"]) - int(head0["messages"])) / dt,
-        "overwritten_per_s": (int(head1["overwritten"]) - int(head0["overwritten"])) / dt,
+        "messages_per_s": messages,
+        "overwritten_per_s": (head1[3] - head0[3]) / span,
         "rejected": rejected,
         "writer_cpu_pct": writer_cpu,
         "stored_per_cpu_s": stored / max(writer_cpu / 100.0, 1e-9),
@@ -217,7 +281,8 @@ def markdown(meta: dict[str, Any], inproc: list[dict[str, Any]], dds: list[dict[
                      "deser+set µs/msg", "all stored"], rows1)
     rows2 = []
     for r in dds:
-        rows2.append([r["path"], f"{r['publishers']} x {r['rate']:g} x {r['per_msg']}",
+        label = "rclpy floor (counts only)" if r["path"] == "counter" else r["path"]
+        rows2.append([label, f"{r['publishers']} x {r['rate']:g} x {r['per_msg']}",
                       f"{r['offered_per_s'] / 1e3:.1f}", f"{r['stored_per_s'] / 1e3:.1f}",
                       f"{100 * r['stored_per_s'] / max(r['offered_per_s'], 1):.0f} %",
                       f"{r['messages_per_s']:.0f}", f"{r['writer_cpu_pct']:.0f}",
@@ -225,7 +290,7 @@ def markdown(meta: dict[str, Any], inproc: list[dict[str, Any]], dds: list[dict[
                       ", ".join(f"{k} {v}" for k, v in r["rejected"].items()) or "none",
                       f"{r['publishers_cpu_pct']:.0f}", f"{r['others_pct']:.0f}"])
     t2 = h.md_table(["path", "publishers x msg/s x transforms", "offered k/s", "stored k/s",
-                     "stored/offered", "writer msg/s", "writer CPU %", "k stored per CPU-s",
+                     "stored/offered", "msg/s taken", "CPU %", "k stored per CPU-s",
                      "rejected", "publishers CPU %", "other procs %"], rows2)
     best = {p: max((r["stored_per_s"] for r in dds if r["path"] == p), default=0.0)
             for p in ("raw", "generated")}
@@ -246,8 +311,10 @@ def markdown(meta: dict[str, Any], inproc: list[dict[str, Any]], dds: list[dict[
         f"{dds[0]['window_s']:.1f} s windows after a 2 s settle. 'offered' is what the "
         "publishers sent (their own counts), 'stored' the segment header's stored counter, both "
         "per second over the window. Rings hold 1024 samples, so at these rates old samples are "
-        "overwritten, as they should be. 'other procs' is the CPU the rest of the (shared) "
-        "machine used during the window.",
+        "overwritten, as they should be. 'rclpy floor' is not a writer: a node with the "
+        "writer's raw /tf subscription whose callback only counts; its 'stored' is what it took, "
+        "in transforms, and its CPU is what rclpy costs before the writer does anything. "
+        "'other procs' is the CPU the rest of the (shared) machine used during the window.",
         t2,
         verdict,
     ])
@@ -261,7 +328,10 @@ def main() -> int:
     parser.add_argument("--wait-load", type=float, default=None, metavar="L",
                         help="first wait (up to 10 min) for the 1-min load to fall below L")
     parser.add_argument("-v", "--verbose", action="store_true")
+    parser.add_argument("--role", help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.role == "counter":
+        return role_counter()
     window = args.window or (4.0 if args.quick else 8.0)
     repeats = args.repeats or (3 if args.quick else 5)
     if args.wait_load is not None:
@@ -276,8 +346,8 @@ def main() -> int:
         (500, 100, 1), (1000, 100, 1), (1000, 100, 2), (2000, 100, 2)]
     dds = []
     for rate, per_msg, pubs in loads:
-        for raw in (True, False):
-            dds.append(end_to_end(raw, rate, per_msg, pubs, window, args.verbose))
+        for path in ("raw", "generated", "counter"):
+            dds.append(end_to_end(path, rate, per_msg, pubs, window, args.verbose))
     h.finish(meta)
     meta["wall_s"] = time.monotonic() - t0
     md = markdown(meta, inproc, dds, args.quick)
