@@ -314,7 +314,13 @@ static uint32_t validate_frame(ReaderObject *r, PyObject *name, const char *arg)
 
 static PyObject *all_frames_as_string(ReaderObject *r);
 
-static void format_seconds(char *buf, size_t n, int64_t ns) { snprintf(buf, n, "%.6f", (double)ns / 1e9); }
+/* tf2 displayTimePoint: "%.6f" of durationToSec, i.e. whole seconds + 1e-9 * the nanoseconds left
+ * (C's % truncates towards zero, as std::chrono's does). Not ns / 1e9: the two round differently. */
+static double tf2_seconds(int64_t ns) {
+    int64_t nsec = ns % 1000000000LL;
+    return (double)((ns - nsec) / 1000000000LL) + 1e-9 * (double)nsec;
+}
+static void format_seconds(char *buf, size_t n, int64_t ns) { snprintf(buf, n, "%.6f", tf2_seconds(ns)); }
 
 /* The tf2 message for a failed walk, as a new str; exception class in *cls. */
 static PyObject *walk_message(ReaderObject *r, const walk_err_t *e, uint32_t target, uint32_t source,
@@ -415,22 +421,28 @@ static PyObject *reader_release(ReaderObject *r, PyObject *unused) {
     Py_RETURN_NONE;
 }
 
+/* The stamp tf2 gives an identity lookup (target == source): at time 0, the frame's latest. */
+static int identity_time(ReaderObject *r, PyObject *frame, int64_t time, int64_t *out) {
+    *out = time;
+    if (time != 0) return 0;
+    long id = reader_find(r, frame);
+    if (id < 0) return -1;
+    if (id > 0) {
+        walk_ctx_t ctx;
+        walk_ctx_init(&ctx, &r->seg);
+        uint32_t parent;
+        int64_t latest;
+        if (frame_latest(&ctx, (uint32_t)id, &latest, &parent) == GD_OK) *out = latest;
+    }
+    return 0;
+}
+
 /* Identity lookups (target == source) short-circuit before validation, as in tf2. */
 static PyObject *identity_result(ReaderObject *r, PyObject *frame, int64_t time) {
     xform_t x;
     xform_identity(&x);
-    int64_t stamp = time;
-    if (time == 0) {
-        long id = reader_find(r, frame);
-        if (id < 0) return NULL;
-        if (id > 0) {
-            walk_ctx_t ctx;
-            walk_ctx_init(&ctx, &r->seg);
-            uint32_t parent;
-            int64_t latest;
-            if (frame_latest(&ctx, (uint32_t)id, &latest, &parent) == GD_OK) stamp = latest;
-        }
-    }
+    int64_t stamp;
+    if (identity_time(r, frame, time, &stamp) < 0) return NULL;
     return transform_new_from(&x, stamp, frame, frame);
 }
 
@@ -482,13 +494,13 @@ static PyObject *reader_lookup_full(ReaderObject *r, PyObject *args) {
     int64_t ta, tb;
     if (PyUnicode_Compare(fixed, source) == 0) {
         xform_identity(&a);
-        ta = st;
+        if (identity_time(r, source, st, &ta) < 0) return NULL;
     } else if (lookup_one(r, &ctx, fixed, source, st, &a, &ta) < 0) {
         return NULL;
     }
     if (PyUnicode_Compare(target, fixed) == 0) {
         xform_identity(&b);
-        tb = tt;
+        if (identity_time(r, target, tt, &tb) < 0) return NULL;
     } else if (lookup_one(r, &ctx, target, fixed, tt, &b, &tb) < 0) {
         return NULL;
     }
@@ -497,50 +509,85 @@ static PyObject *reader_lookup_full(ReaderObject *r, PyObject *args) {
     return transform_new_from(&out, tb, target, source);
 }
 
+/* tf2's frame checks for canTransform: the id, or 0 and the message tf2 puts in error_msg. */
+static uint32_t validate_quiet(ReaderObject *r, PyObject *name, const char *arg, PyObject **msg) {
+    const char *why = NULL;
+    long id = 0;
+    if (PyUnicode_GET_LENGTH(name) == 0) {
+        why = "in tf2 frame_ids cannot be empty";
+    } else if (PyUnicode_READ_CHAR(name, 0) == '/') {
+        why = "in tf2 frame_ids cannot start with a '/'";
+    } else {
+        id = reader_find(r, name);
+        if (id < 0) return 0;
+        if (id == 0) why = "frame does not exist";
+    }
+    if (why) *msg = PyUnicode_FromFormat("Invalid frame ID \"%U\" passed to %s - %s", name, arg, why);
+    return (uint32_t)id;
+}
+
+/* tf2 canTransformInternal for two valid ids: (ok, message) as a new tuple, NULL on error. */
+static PyObject *can_walk(ReaderObject *r, uint32_t tid, uint32_t sid, int64_t time) {
+    if (tid == sid) return Py_BuildValue("(Os)", Py_True, "");
+    walk_ctx_t ctx;
+    walk_ctx_init(&ctx, &r->seg);
+    xform_t x;
+    int64_t t_out;
+    walk_err_t err;
+    if (shmtf_lookup(&ctx, tid, sid, time, &x, &t_out, &err) == WALK_OK) return Py_BuildValue("(Os)", Py_True, "");
+    if (err.code == WALK_CORRUPT || err.code == WALK_CONTENDED) {
+        raise_walk(r, &err, tid, sid);
+        return NULL;
+    }
+    PyObject *cls;
+    PyObject *m = walk_message(r, &err, tid, sid, &cls);
+    return m ? Py_BuildValue("(ON)", Py_False, m) : NULL;
+}
+
 /* tf2 BufferCore::canTransform: (ok, error message) without raising tf2 errors. */
 static PyObject *reader_can_transform(ReaderObject *r, PyObject *args) {
     PyObject *target, *source, *time_o;
     if (!PyArg_ParseTuple(args, "UUO", &target, &source, &time_o)) return NULL;
     int64_t time;
     if (reader_check_state(r) < 0 || parse_stamp(time_o, &time, "time") < 0) return NULL;
-    Py_ssize_t tn = PyUnicode_GET_LENGTH(target), sn = PyUnicode_GET_LENGTH(source);
-    if (tn == 0 || sn == 0 || PyUnicode_READ_CHAR(target, 0) == '/' || PyUnicode_READ_CHAR(source, 0) == '/')
-        return Py_BuildValue("(Os)", Py_False, "");
     if (PyUnicode_Compare(target, source) == 0) return Py_BuildValue("(Os)", Py_True, "");
-    long tid = reader_find(r, target), sid = reader_find(r, source);
-    if (tid < 0 || sid < 0) return NULL;
-    if (tid == 0 || sid == 0) {
-        PyObject *m = PyUnicode_FromString("");
-        if (tid == 0) {
-            PyObject *p = PyUnicode_FromFormat("canTransform: target_frame %U does not exist.", target);
-            PyUnicode_Append(&m, p);
-            Py_XDECREF(p);
-        }
-        if (sid == 0) {
-            PyObject *p = PyUnicode_FromFormat("%scanTransform: source_frame %U does not exist.", tid == 0 ? " " : "",
-                                               source);
-            PyUnicode_Append(&m, p);
-            Py_XDECREF(p);
-        }
-        if (!m) return NULL;
-        PyObject *res = Py_BuildValue("(ON)", Py_False, m);
-        return res;
-    }
-    walk_ctx_t ctx;
-    walk_ctx_init(&ctx, &r->seg);
-    xform_t x;
-    int64_t t_out;
-    walk_err_t err;
-    if (shmtf_lookup(&ctx, (uint32_t)tid, (uint32_t)sid, time, &x, &t_out, &err) == WALK_OK)
-        return Py_BuildValue("(Os)", Py_True, "");
-    if (err.code == WALK_CORRUPT || err.code == WALK_CONTENDED) {
-        raise_walk(r, &err, (uint32_t)tid, (uint32_t)sid);
+    PyObject *msg = NULL;
+    uint32_t tid = validate_quiet(r, target, "canTransform argument target_frame", &msg);
+    uint32_t sid = 0;
+    if (tid) sid = validate_quiet(r, source, "canTransform argument source_frame", &msg);
+    if (PyErr_Occurred()) {
+        Py_XDECREF(msg);
         return NULL;
     }
-    PyObject *cls;
-    PyObject *m = walk_message(r, &err, (uint32_t)tid, (uint32_t)sid, &cls);
-    if (!m) return NULL;
-    return Py_BuildValue("(ON)", Py_False, m);
+    if (!tid || !sid) return msg ? Py_BuildValue("(ON)", Py_False, msg) : NULL;
+    return can_walk(r, tid, sid, time);
+}
+
+/* tf2 BufferCore::canTransform with a fixed frame. */
+static PyObject *reader_can_transform_full(ReaderObject *r, PyObject *args) {
+    PyObject *target, *tt_o, *source, *st_o, *fixed;
+    if (!PyArg_ParseTuple(args, "UOUOU", &target, &tt_o, &source, &st_o, &fixed)) return NULL;
+    int64_t tt, st;
+    if (reader_check_state(r) < 0 || parse_stamp(tt_o, &tt, "target_time") < 0 ||
+        parse_stamp(st_o, &st, "source_time") < 0)
+        return NULL;
+    PyObject *names[3] = {target, source, fixed};
+    const char *argn[3] = {"canTransform argument target_frame", "canTransform argument source_frame",
+                           "canTransform argument fixed_frame"};
+    uint32_t ids[3];
+    for (int i = 0; i < 3; i++) {
+        PyObject *msg = NULL;
+        ids[i] = validate_quiet(r, names[i], argn[i], &msg);
+        if (PyErr_Occurred()) {
+            Py_XDECREF(msg);
+            return NULL;
+        }
+        if (!ids[i]) return msg ? Py_BuildValue("(ON)", Py_False, msg) : NULL;
+    }
+    PyObject *first = can_walk(r, ids[0], ids[2], tt);
+    if (!first || PyTuple_GET_ITEM(first, 0) == Py_False) return first;
+    Py_DECREF(first);
+    return can_walk(r, ids[2], ids[1], st);
 }
 
 static int get_vector(PyObject *o, Py_buffer *v, Py_ssize_t itemsize, int writable, const char *what) {
@@ -815,6 +862,8 @@ static PyMethodDef reader_methods[] = {
      "lookup_full(target, target_time, source, source_time, fixed) -> Transform"},
     {"can_transform", (PyCFunction)reader_can_transform, METH_VARARGS,
      "can_transform(target, source, time_ns) -> (bool, str)"},
+    {"can_transform_full", (PyCFunction)reader_can_transform_full, METH_VARARGS,
+     "can_transform_full(target, target_time, source, source_time, fixed) -> (bool, str)"},
     {"lookup_many", (PyCFunction)reader_lookup_many, METH_VARARGS,
      "lookup_many(target, source, stamps_int64, out_t_Nx3, out_q_Nx4)"},
     {"transform_points", (PyCFunction)reader_transform_points, METH_VARARGS,
