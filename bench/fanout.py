@@ -309,10 +309,7 @@ def run_point(side: str, k: int, rate: float, per_msg: int, window_s: float,
             writer = h.child("writer", procs.writer_command(segment, raw=True), env,
                              verbose=verbose)
             children.append(writer.start())
-            deadline = time.monotonic() + READY_TIMEOUT_S
-            from shmtf.segment import segment_exists
-            while not segment_exists(segment) and time.monotonic() < deadline and writer.alive():
-                time.sleep(0.05)
+            procs.wait_for_segment(writer, segment, READY_TIMEOUT_S)
         pub = h.child("publisher", h.py("-m", "shmtf.tools.simrobot", "--rate", str(rate),
                                         "--per-msg", str(per_msg), "--json", "--tick", "0.5"),
                       env,

@@ -191,8 +191,6 @@ def end_to_end(path: str, rate: float, per_msg: int, publishers: int, window_s: 
     """The real writer (``path`` "raw" or "generated") under ``publishers`` floods of ``rate``
     msg/s x ``per_msg``; ``path`` "counter": rclpy's floor, a raw subscription that only counts.
     """
-    from shmtf.segment import segment_exists
-
     domain = procs.random_domain()
     segment = procs.unique_segment("ingest")
     env = procs.ros_env(domain, segment)
@@ -207,11 +205,7 @@ def end_to_end(path: str, rate: float, per_msg: int, publishers: int, window_s: 
                 segment, raw=path == "raw", max_frames=publishers * per_msg + 16), env,
                 verbose=verbose)
             children.append(writer.start())
-            deadline = time.monotonic() + READY_TIMEOUT_S
-            while not segment_exists(segment):
-                if not writer.alive() or time.monotonic() > deadline:
-                    raise RuntimeError(writer._why("did not create the segment"))
-                time.sleep(0.05)
+            procs.wait_for_segment(writer, segment, READY_TIMEOUT_S)
         pubs = []
         for i in range(publishers):
             pub = h.child(f"publisher-{i}", h.py(

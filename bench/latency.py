@@ -91,8 +91,6 @@ def role_poller(segment: str, seconds: float, poll_us: float) -> int:
 def scenario(raw: bool, background: bool, seconds: float, poll_us: float,
              verbose: bool) -> dict[str, Any]:
     """One writer path, with or without background load; return the figures."""
-    from shmtf.segment import segment_exists
-
     domain = procs.random_domain()
     segment = procs.unique_segment("latency")
     env = procs.ros_env(domain, segment)
@@ -101,11 +99,7 @@ def scenario(raw: bool, background: bool, seconds: float, poll_us: float,
     with h.cleanup(children, [segment]):
         writer = h.child("writer", procs.writer_command(segment, raw=raw), env, verbose=verbose)
         children.append(writer.start())
-        deadline = time.monotonic() + READY_TIMEOUT_S
-        while not segment_exists(segment):
-            if not writer.alive() or time.monotonic() > deadline:
-                raise RuntimeError(writer._why("did not create the segment"))
-            time.sleep(0.05)
+        procs.wait_for_segment(writer, segment, READY_TIMEOUT_S)
         pubs = [h.child("stream", h.py(*sim, "--rate", "100", "--per-msg", "1", "--no-robot",
                                        "--prefix", "lat_", "--name", "latency_pub"), env,
                         verbose=verbose)]

@@ -168,7 +168,7 @@ def print_summary(segment: str, env: dict[str, str]) -> None:
 
 def run_demo(args: argparse.Namespace) -> int:
     """Start the writer, the robot and the reader; summarise; stop everything; return a status."""
-    from shmtf.segment import segment_exists, unlink_segment
+    from shmtf.segment import unlink_segment
 
     domain = args.domain if args.domain is not None else procs.random_domain()
     segment = args.segment or procs.unique_segment("demo")
@@ -192,14 +192,7 @@ def run_demo(args: argparse.Namespace) -> int:
     writer, robot, reader = children
     status = 1
     try:
-        writer.start()
-        deadline = time.monotonic() + STARTUP_TIMEOUT_S
-        while not segment_exists(segment):
-            if not writer.alive():
-                raise RuntimeError(writer._why("exited before creating the segment"))
-            if time.monotonic() > deadline:
-                raise RuntimeError(f"no {segment} from the writer in {STARTUP_TIMEOUT_S:.0f} s")
-            time.sleep(0.05)
+        procs.wait_for_segment(writer.start(), segment, STARTUP_TIMEOUT_S)
         robot.start()
         reader.start()
         print(f"started writer (pid {writer.pid}), simrobot (pid {robot.pid}), "

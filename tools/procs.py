@@ -35,6 +35,7 @@ __all__ = [
     "sample",
     "stop_all",
     "unique_segment",
+    "wait_for_segment",
     "writer_command",
 ]
 
@@ -82,6 +83,24 @@ def writer_command(segment: str, **params: object) -> list[str]:
         text = str(value).lower() if isinstance(value, bool) else str(value)
         cmd += ["-p", f"{key}:={text}"]
     return cmd
+
+
+def wait_for_segment(writer: Child, segment: str, timeout_s: float) -> None:
+    """Wait until ``writer`` has created ``segment``.
+
+    Raises:
+        RuntimeError: the writer exited first (the message ends with its last output), or
+            ``timeout_s`` passed.
+    """
+    from shmtf.segment import segment_exists
+
+    deadline = time.monotonic() + timeout_s
+    while not segment_exists(segment):
+        if not writer.alive():
+            raise RuntimeError(writer.why("exited before creating the segment"))
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"{writer.name} did not create {segment} in {timeout_s:.0f} s")
+        time.sleep(0.05)
 
 
 @dataclass
@@ -155,14 +174,15 @@ class Child:
             except queue.Empty:
                 if not self.alive() and self.events.empty():
                     code = self.proc.returncode if self.proc else "?"
-                    raise RuntimeError(self._why(f"exited ({code}) before {name!r}")) from None
+                    raise RuntimeError(self.why(f"exited ({code}) before {name!r}")) from None
                 if left <= 0:
-                    raise RuntimeError(self._why(f"no {name!r} within {timeout_s:.0f} s")) from None
+                    raise RuntimeError(self.why(f"no {name!r} within {timeout_s:.0f} s")) from None
                 continue
             if event["event"] == name:
                 return event
 
-    def _why(self, what: str) -> str:
+    def why(self, what: str) -> str:
+        """``what`` happened to this child, followed by its last lines of output."""
         tail = "\n".join(f"    {line}" for line in self.lines[-15:])
         return f"{self.name} {what}" + (f"; its last output:\n{tail}" if tail else "")
 
