@@ -6,7 +6,8 @@ about 1.5 s.
 Then one writer process rewrites a self-checking chain as fast as it can (small ring, shuffled
 stamps) while reader processes check every answer against the stamp it carries
 (tests/seqlock_stress.py explains the derivation). ``SHMTF_STRESS_SECONDS`` sets the length
-(default 6 s; bench/concurrency.py runs the same for minutes). Then the failure cases of the
+(default 6 s; ``SHMTF_STRESS_READERS``, default 2, the reader processes; bench/concurrency.py
+runs the same for minutes). Then the failure cases of the
 protocol, each by itself: a frame whose seq is stuck odd (a writer that died mid-write) and a
 writer that is only paused mid-write.
 """
@@ -35,6 +36,7 @@ from shmtf.writer import TransformStore  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 STRESS_SECONDS = float(os.environ.get("SHMTF_STRESS_SECONDS", "6"))
+STRESS_READERS = int(os.environ.get("SHMTF_STRESS_READERS", "2"))  # 2 cores: 1 writer + 2 readers
 
 
 # ------------------------------------------------------------------------------ a paced writer
@@ -118,7 +120,7 @@ def test_lookups_during_concurrent_writes_are_never_torn():
 
 @pytest.fixture(scope="module")
 def stress_run():
-    summary = stress.run(STRESS_SECONDS, readers=2)
+    summary = stress.run(STRESS_SECONDS, readers=STRESS_READERS)
     print(
         {k: summary[k] for k in ("checked", "bad", "unavailable", "contended")}, summary["writer"]
     )
