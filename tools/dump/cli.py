@@ -1,0 +1,494 @@
+"""``shmtf-dump``: the command line, and the exit code it ends with.
+
+This module parses arguments, takes the snapshot, picks the view and turns
+every failure into a documented exit code (:class:`~shmtf.tools.dump.errors.ExitCode`).
+The views and formats themselves live in ``views.py`` and ``formats.py``.
+
+The tool only ever maps the segment read-only (``snapshot()`` and ``Buffer``
+both open it ``O_RDONLY`` and map it ``PROT_READ``), so it cannot disturb the
+writer, whatever it is asked.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import dataclasses
+import os
+import sys
+import time
+from typing import TYPE_CHECKING, TextIO
+
+from shmtf.reader.inspect import WriterStatus, snapshot
+from shmtf.tools.dump import formats, views
+from shmtf.tools.dump.echo import echo, parse_time
+from shmtf.tools.dump.errors import DumpError, ExitCode
+from shmtf.tools.dump.model import build_tree, frame_rows, health_code, health_text, usage
+from shmtf.tools.dump.term import Terminal, detect, printable
+from shmtf.tools.dump.watch import WatchState
+
+from shmtf.errors import (
+    SegmentCorruptError,
+    SegmentNotFoundError,
+    SegmentVersionError,
+    TransformException,
+)
+from shmtf.naming import normalize_segment_name
+
+if TYPE_CHECKING:
+    from collections.abc import Callable, Sequence
+
+    from shmtf.reader.inspect import SegmentSnapshot
+    from shmtf.tools.dump.echo import EchoResult
+
+__all__ = ["build_parser", "main", "run"]
+
+PROG = "shmtf-dump"
+#: How long a snapshot is retried while the segment is being created or replaced by its writer.
+SETTLE_S = 0.25
+_RETRY_S = 0.02
+
+DESCRIPTION = """\
+Show what the shmtf shared-memory segment holds: the writer's health, every
+frame with its rates and ages, the frame tree, or one transform. It needs no
+ROS and maps the segment read-only, so it never disturbs the writer.
+"""
+
+USAGE = """\
+shmtf-dump [OPTIONS] [table]              summary of the header, then one row per frame
+       shmtf-dump [OPTIONS] tree                 the frames as trees, one per root
+       shmtf-dump [OPTIONS] echo TARGET SOURCE   one transform, like tf2_echo
+       shmtf-dump VIEW --help                    the options of one view"""
+
+EXIT_CODES = """\
+exit codes:
+  0  the segment is valid and its writer alive (and echo found the transform)
+  1  another error (e.g. --render without Graphviz)
+  2  bad command line
+  3  no segment of that name: the writer is not running (start it: shmtf-writer)
+  4  the writer is stale: no heartbeat for over 1 s (crashed or hung)
+  5  the writer stopped cleanly; the data shown is its last
+  6  the segment is corrupt, or not an shmtf segment
+  7  the segment has another format version (the message names both)
+  8  echo: the transform could not be computed (tf2's error is printed)
+"""
+
+EPILOG = EXIT_CODES + """
+environment:
+  SHMTF_SEGMENT, ROS_DOMAIN_ID  choose the default segment (/shmtf_domain_<ID>)
+  NO_COLOR, FORCE_COLOR         turn colour off / on (colour is on for terminals only)
+  COLUMNS                       the width to fit tables into
+
+examples:
+  shmtf-dump                                   # health and frame table
+  shmtf-dump tree                              # who is whose parent
+  shmtf-dump echo map base_link --rate 1       # like tf2_echo map base_link
+  shmtf-dump echo odom base_link --time 1712345678.25
+  shmtf-dump --watch                           # live rates and delays, like tf2_monitor
+  shmtf-dump --json | jq '.frames[].name'      # schema: docs/dump-json-schema.json
+  shmtf-dump --yaml                            # tf2's allFramesAsYAML, byte for byte
+  shmtf-dump --dot --render frames.pdf         # like view_frames (needs Graphviz)
+"""
+
+
+# ---------------------------------------------------------------------- arguments
+
+
+def _positive(kind: type[float] | type[int]) -> argparse._TypeFunc:  # type: ignore[name-defined]
+    def parse(text: str) -> float | int:
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+        if not value > 0:
+            raise argparse.ArgumentTypeError(f"must be positive, not {text!r}")
+        return value
+
+    parse.__name__ = kind.__name__
+    return parse
+
+
+def _time(text: str) -> int:
+    try:
+        return parse_time(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _add_common(p: argparse.ArgumentParser, top: bool, view: str = "table") -> None:
+    """Options every view takes, before or after the view's name.
+
+    On a view's parser they default to SUPPRESS, so an option given before the
+    view's name is not reset by the view's parser.
+    """
+
+    def d(value: object) -> object:
+        return value if top else argparse.SUPPRESS
+
+    tree_like, table = view in ("table", "tree"), view == "table"
+    g = p.add_argument_group("segment and output")
+    g.add_argument("--segment", metavar="NAME", default=d(None),
+                   help="segment to read "
+                        "(default: $SHMTF_SEGMENT, else /shmtf_domain_$ROS_DOMAIN_ID)")
+    g.add_argument("--json", action="store_true", default=d(False),
+                   help="machine-readable JSON (schema: docs/dump-json-schema.json); "
+                        "one line per refresh with --watch or echo --rate")
+    if tree_like:
+        _add_formats(g, d)
+    if table:
+        _add_watch(g, d)
+    if table or view == "echo":
+        g.add_argument("--count", metavar="N", type=_positive(int), default=d(None),
+                       help="stop after N refreshes (--watch) or N lookups (echo --rate)")
+    if table:
+        g.add_argument("--sort", choices=("id", "name"), default=d("id"),
+                       help="row order: id (as frames first appeared, tf2's order) or name")
+    g.add_argument("--color", choices=("auto", "always", "never"), default=d("auto"),
+                   help="colour: auto (terminals only; honours NO_COLOR and FORCE_COLOR)")
+    # For tests and reproducible docs: the CLOCK_MONOTONIC time (ns) to judge the heartbeat against.
+    g.add_argument("--now-mono", type=int, default=d(None), help=argparse.SUPPRESS)
+
+
+def _add_formats(g: argparse._ArgumentGroup, d: Callable[[object], object]) -> None:
+    g.add_argument("--yaml", action="store_true", default=d(False),
+                   help="tf2's allFramesAsYAML, byte for byte")
+    g.add_argument("--dot", action="store_true", default=d(False),
+                   help="a Graphviz graph of the tree, like view_frames")
+    g.add_argument("--render", metavar="FILE", default=d(None),
+                   help="with --dot: render the graph into FILE with Graphviz (format from the "
+                        "extension: pdf, png, svg...)")
+
+
+def _add_watch(g: argparse._ArgumentGroup, d: Callable[[object], object]) -> None:
+    g.add_argument("--watch", action="store_true", default=d(False),
+                   help="redraw the frame table every --interval seconds, with the rates and "
+                        "delays seen, until Ctrl-C")
+    g.add_argument("--interval", metavar="S", type=_positive(float), default=d(1.0),
+                   help="seconds between --watch refreshes (default 1)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser, with one sub-parser per view."""
+    fmt = argparse.RawDescriptionHelpFormatter
+    parser = argparse.ArgumentParser(prog=PROG, usage=USAGE, description=DESCRIPTION,
+                                     epilog=EXIT_CODES, formatter_class=fmt)
+    _add_common(parser, top=True)
+    sub = parser.add_subparsers(dest="view", metavar="VIEW", required=False, title="views")
+    table = sub.add_parser("table", prog=f"{PROG} table",
+                           help="the default view: summary and frame table",
+                           description="Summary of the header, then one row per frame.",
+                           epilog=EXIT_CODES, formatter_class=fmt)
+    _add_common(table, top=False)
+    tree = sub.add_parser("tree", prog=f"{PROG} tree", help="the frame tree, one per root",
+                          description="The frames as an indented tree, one tree per root.\n"
+                                      "Several roots, or a loop, are reported as warnings.",
+                          epilog=EXIT_CODES, formatter_class=fmt)
+    _add_common(tree, top=False, view="tree")
+    ech = sub.add_parser(
+        "echo", prog=f"{PROG} echo", help="one transform, like tf2_echo",
+        description="The transform that maps points given in SOURCE into TARGET (the argument\n"
+                    "order of tf2_echo and of Buffer.lookup): translation, rotation as a\n"
+                    "quaternion (x, y, z, w) and as roll/pitch/yaw in radians and degrees, and\n"
+                    "the 4x4 matrix. Printed once, or repeated with --rate.",
+        epilog=EXIT_CODES, formatter_class=fmt)
+    ech.add_argument("target", metavar="TARGET", help="the frame the result maps points into")
+    ech.add_argument("source", metavar="SOURCE", help="the frame the points are given in")
+    ech.add_argument("--time", metavar="T", type=_time, default=0,
+                     help="ROS time in seconds, e.g. 1712345678.25 (default 0: tf2's latest "
+                          "common time)")
+    ech.add_argument("--rate", metavar="HZ", type=_positive(float), default=None,
+                     help="repeat HZ times a second until Ctrl-C (default: print once)")
+    ech.add_argument("--precision", metavar="P", type=int, default=3, choices=range(0, 17),
+                     help="decimals printed (default 3)")
+    _add_common(ech, top=False, view="echo")
+    return parser
+
+
+def _validate(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    args.view = args.view or "table"
+    formats_given = [f for f in ("json", "yaml", "dot") if getattr(args, f)]
+    if len(formats_given) > 1:
+        given = " and ".join("--" + f for f in formats_given)
+        parser.error(f"choose one output format, not {given}")
+    if args.render and not args.dot:
+        parser.error("--render goes with --dot")
+    if args.view == "echo" and (args.yaml or args.dot):
+        parser.error("echo prints one transform: --yaml and --dot describe the whole tree")
+    if args.watch and args.view != "table":
+        parser.error("--watch redraws the frame table" +
+                     (" (echo repeats with --rate)" if args.view == "echo" else ""))
+    if args.watch and (args.yaml or args.dot):
+        parser.error("--watch redraws the frame table; use --json for a stream of documents")
+    try:
+        args.segment = normalize_segment_name(args.segment)
+    except ValueError as exc:
+        parser.error(str(exc))
+
+
+# ---------------------------------------------------------------------- the snapshot
+
+
+def _name_origin(explicit: bool) -> str:
+    if explicit:
+        return "the name was given with --segment"
+    if os.environ.get("SHMTF_SEGMENT", "").strip():
+        return "the name came from $SHMTF_SEGMENT"
+    domain = os.environ.get("ROS_DOMAIN_ID", "").strip() or "0"
+    return (f"the name is the default for ROS_DOMAIN_ID={domain} "
+            "(--segment or $SHMTF_SEGMENT pick another)")
+
+
+def take_snapshot(name: str, *, now_mono_ns: int | None = None, explicit: bool = True,
+                  settle_s: float = SETTLE_S) -> SegmentSnapshot:
+    """Read the segment once, riding out a writer that is creating or replacing it.
+
+    Raises:
+        DumpError: with NOT_FOUND, CORRUPT, VERSION or ERROR, and a message that says what to do.
+    """
+    deadline = time.monotonic() + settle_s
+    while True:
+        settling = time.monotonic() < deadline
+        try:
+            snap = snapshot(name)
+        except SegmentNotFoundError as exc:
+            if settling:  # a writer replacing the segment unlinks it for a moment
+                time.sleep(_RETRY_S)
+                deadline = min(deadline, time.monotonic() + _RETRY_S)
+                continue
+            raise DumpError(ExitCode.NOT_FOUND, f"{exc}; {_name_origin(explicit)}") from None
+        except SegmentVersionError as exc:
+            raise DumpError(ExitCode.VERSION,
+                            f"{name}: {exc}: the writer comes from another shmtf release; "
+                            "use the shmtf-dump installed with it, or restart the writer "
+                            "from this one") from None
+        except SegmentCorruptError as exc:
+            if settling:  # still being created: size or magic not written yet
+                time.sleep(_RETRY_S)
+                continue
+            raise DumpError(ExitCode.CORRUPT, f"{name}: {exc}") from None
+        except OSError as exc:
+            raise DumpError(ExitCode.ERROR, f"{name}: cannot open the segment: {exc}") from None
+        if snap.status in (WriterStatus.STARTING, WriterStatus.SUPERSEDED) and settling:
+            time.sleep(_RETRY_S)
+            continue
+        if now_mono_ns is not None:
+            snap = dataclasses.replace(snap, taken_mono_ns=now_mono_ns)
+        return snap
+
+
+# ---------------------------------------------------------------------- running a view
+
+
+@dataclasses.dataclass
+class _Out:
+    """Where output goes, and how each stream is drawn."""
+
+    stdout: TextIO
+    stderr: TextIO
+    term: Terminal
+    err_term: Terminal
+
+    def lines(self, lines: Sequence[str]) -> None:
+        self.stdout.write("".join(line + "\n" for line in lines))
+        self.stdout.flush()
+
+    def warn(self, message: str) -> None:
+        self.stderr.write(f"{PROG}: " + self.err_term.style(f"warning: {message}", "yellow") + "\n")
+        self.stderr.flush()
+
+    def error(self, message: str) -> None:
+        self.stderr.write(f"{PROG}: " + self.err_term.style(f"error: {message}", "red") + "\n")
+        self.stderr.flush()
+
+
+def _health_warnings(snap: SegmentSnapshot) -> list[str]:
+    if snap.status is WriterStatus.ALIVE:
+        return []
+    return [f"writer pid {snap.header['writer_pid']}: {health_text(snap)}"]
+
+
+def _show_table(args: argparse.Namespace, snap: SegmentSnapshot, out: _Out) -> ExitCode:
+    code = health_code(snap)
+    use, rows = usage(snap), frame_rows(snap, args.sort)
+    warnings = _health_warnings(snap) + views.tree_warnings(build_tree(snap.frames))
+    if args.json:
+        out.lines([formats.dumps(formats.table_doc(snap, use, rows, exit_code=code,
+                                                   warnings=warnings))])
+        return code
+    out.lines([*views.summary_lines(snap, use, out.term), "", *views.table_lines(rows, out.term)])
+    for w in warnings:
+        out.warn(w)
+    return code
+
+
+def _show_tree(args: argparse.Namespace, snap: SegmentSnapshot, out: _Out) -> ExitCode:
+    code = health_code(snap)
+    tree = build_tree(snap.frames)
+    rows = frame_rows(snap)
+    lines, tree_warn = views.tree_lines(tree, rows, out.term)
+    warnings = _health_warnings(snap) + tree_warn
+    if args.json:
+        out.lines([formats.dumps(formats.tree_doc(snap, usage(snap), tree, exit_code=code,
+                                                  warnings=warnings))])
+        return code
+    out.lines(lines)
+    for w in warnings:
+        out.warn(w)
+    return code
+
+
+def _show_yaml(args: argparse.Namespace, snap: SegmentSnapshot, out: _Out) -> ExitCode:
+    text = formats.yaml_text(snap)
+    if out.term.is_tty and not text.endswith("\n"):
+        text += "\n"  # "[]" has no newline in tf2; a terminal's prompt should not follow it
+    out.stdout.write(text)
+    out.stdout.flush()
+    for w in _health_warnings(snap):
+        out.warn(w)
+    return health_code(snap)
+
+
+def _show_dot(args: argparse.Namespace, snap: SegmentSnapshot, out: _Out) -> ExitCode:
+    source = formats.dot_text(snap, build_tree(snap.frames))
+    if args.render:
+        fmt = formats.render_dot(source, args.render)
+        out.stderr.write(f"{PROG}: wrote {args.render} ({fmt})\n")
+    else:
+        out.stdout.write(source)
+        out.stdout.flush()
+    for w in _health_warnings(snap):
+        out.warn(w)
+    return health_code(snap)
+
+
+def _show_echo(args: argparse.Namespace, snap: SegmentSnapshot, out: _Out) -> ExitCode:
+    """Look the transform up once, or ``--rate`` times a second; the code is the last lookup's.
+
+    A failed lookup gives NO_TRANSFORM; otherwise the writer's health decides,
+    re-read before every repeated lookup so that a writer dying mid-echo shows.
+    """
+    from shmtf.reader.buffer import Buffer  # only echo needs a Buffer (and numpy)
+
+    repeat = args.rate is not None
+    limit = args.count if repeat else 1
+    code, done, next_at = ExitCode.OK, 0, time.monotonic()
+    warned: list[str] = []  # a repeating echo repeats a warning only when it changes
+    with Buffer(name=snap.name, timeout=0.0) as buffer:
+        try:
+            while limit is None or done < limit:
+                if done:
+                    snap = take_snapshot(snap.name, now_mono_ns=args.now_mono)
+                result: EchoResult | None = None
+                error: TransformException | None = None
+                try:
+                    result = echo(buffer, args.target, args.source, args.time)
+                except TransformException as exc:
+                    error = exc
+                code = ExitCode.NO_TRANSFORM if error is not None else health_code(snap)
+                warnings = _health_warnings(snap)
+                if args.json:
+                    doc = formats.echo_doc(args.target, args.source, args.time, result,
+                                           error=error, exit_code=code, warnings=warnings)
+                    out.lines([formats.dumps(doc, lines=repeat)])
+                else:
+                    if result is not None:
+                        out.lines(views.echo_lines(result, args.precision))
+                    else:
+                        out.error(f"{type(error).__name__}: {printable(str(error))}")
+                    if warnings != warned:
+                        for w in warnings:
+                            out.warn(w)
+                        warned = warnings
+                done += 1
+                if limit is not None and done >= limit:
+                    break
+                next_at += 1.0 / args.rate
+                time.sleep(max(0.0, next_at - time.monotonic()))
+        except KeyboardInterrupt:
+            pass  # Ctrl-C is how a repeating echo ends
+    return code
+
+
+def _watch(args: argparse.Namespace, out: _Out) -> ExitCode:
+    state = WatchState()
+    refresh, code = 0, ExitCode.OK
+    next_at = time.monotonic()
+    try:
+        while args.count is None or refresh < args.count:
+            refresh += 1
+            try:
+                snap = take_snapshot(args.segment, now_mono_ns=args.now_mono,
+                                     explicit=args.explicit)
+            except DumpError as exc:  # keep watching: the writer may come (back)
+                code = exc.code
+                if args.json:
+                    lines = [formats.dumps(formats.error_doc(exc.code, exc.message, args.segment),
+                                           lines=True)]
+                else:
+                    lines = [f"refresh {refresh}: {printable(exc.message)}",
+                             "waiting... (Ctrl-C to stop)"]
+            else:
+                code = health_code(snap)
+                rows = frame_rows(snap, args.sort)
+                state.update(snap, rows, time.monotonic_ns())
+                if args.json:
+                    doc = formats.table_doc(snap, usage(snap), rows, exit_code=code,
+                                            warnings=_health_warnings(snap), view="watch")
+                    lines = [formats.dumps(doc, lines=True)]
+                else:
+                    lines = views.watch_lines(snap, rows, refresh, args.interval, out.term)
+            if out.term.is_tty and not args.json:
+                out.stdout.write("\x1b[H\x1b[2J")  # home and clear, as watch(1) redraws
+            elif refresh > 1 and not args.json:
+                lines = ["", *lines]
+            out.lines(lines)
+            if args.count is not None and refresh >= args.count:
+                break
+            next_at += args.interval
+            time.sleep(max(0.0, next_at - time.monotonic()))
+    except KeyboardInterrupt:
+        pass  # Ctrl-C is how --watch ends; the code is the last refresh's
+    return code
+
+
+_VIEWS: dict[str, Callable[[argparse.Namespace, SegmentSnapshot, _Out], ExitCode]] = {
+    "table": _show_table,
+    "tree": _show_tree,
+    "echo": _show_echo,
+    "yaml": _show_yaml,
+    "dot": _show_dot,
+}
+
+
+def run(args: argparse.Namespace, stdout: TextIO, stderr: TextIO) -> ExitCode:
+    """Run the view ``args`` asks for; return the exit code (failures print their message)."""
+    out = _Out(stdout, stderr, detect(stdout, color=args.color), detect(stderr, color=args.color))
+    try:
+        if args.watch:
+            return _watch(args, out)
+        snap = take_snapshot(args.segment, now_mono_ns=args.now_mono, explicit=args.explicit)
+        view = "yaml" if args.yaml else "dot" if args.dot else args.view
+        return _VIEWS[view](args, snap, out)
+    except DumpError as exc:
+        if args.json:
+            out.lines([formats.dumps(formats.error_doc(exc.code, exc.message, args.segment))])
+        out.error(printable(exc.message))
+        return exc.code
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``shmtf-dump`` console script; returns the exit code."""
+    parser = build_parser()
+    raw = list(sys.argv[1:] if argv is None else argv)
+    args = parser.parse_args(raw)
+    args.explicit = args.segment is not None
+    _validate(parser, args)
+    try:
+        return int(run(args, sys.stdout, sys.stderr))
+    except KeyboardInterrupt:
+        return 130
+    except BrokenPipeError:  # `shmtf-dump | head`: stop quietly, as a tool killed by SIGPIPE would
+        with contextlib.suppress(OSError):
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+        return 141
