@@ -12,7 +12,7 @@ import threading
 import time
 
 from shmtf import _core
-from shmtf.errors import SegmentCorruptError, SegmentNotFoundError
+from shmtf.errors import SegmentNotFoundError, SegmentStartingError
 from shmtf.naming import normalize_segment_name
 from shmtf.segment import Mapping, open_segment
 
@@ -37,13 +37,10 @@ class Attachment:
         while True:
             try:
                 return self._try_connect()
-            except (SegmentNotFoundError, _NotReadyError) as exc:
+            except SegmentNotFoundError as exc:  # absent, or still being created
                 if time.monotonic() >= deadline:
-                    if isinstance(exc, _NotReadyError):
-                        raise SegmentNotFoundError(str(exc)) from None
-                    raise SegmentNotFoundError(
-                        f"{exc} (waited {timeout:g} s)" if timeout else str(exc)
-                    ) from None
+                    waited = f"{exc} (waited {timeout:g} s)" if timeout else str(exc)
+                    raise type(exc)(waited) from None
                 time.sleep(_POLL_S)
 
     def _try_connect(self) -> _core.Reader:
@@ -52,10 +49,6 @@ class Attachment:
                 return self.reader
             mapping = open_segment(self.name)
             try:
-                if mapping.map[:8] != b"SHMTFSEG":
-                    raise _NotReadyError(
-                        f"segment {self.name!r} is still being created by its writer"
-                    )
                 reader = _core.Reader(mapping.map)
             except BaseException:
                 mapping.close()
@@ -63,7 +56,7 @@ class Attachment:
             if reader.state() == _core.STATE_SUPERSEDED:
                 reader.release()
                 mapping.close()
-                raise _NotReadyError(f"segment {self.name!r} is being replaced by a new writer")
+                raise SegmentStartingError(f"segment {self.name!r} is being replaced by its writer")
             old, old_mapping = self.reader, self._mapping
             self.reader, self._mapping = reader, mapping
         if old is not None:
@@ -84,10 +77,6 @@ class Attachment:
             if self._mapping is not None:
                 self._mapping.close()
             self.reader, self._mapping = None, None
-
-
-class _NotReadyError(SegmentCorruptError):
-    """The segment exists but its writer has not finished creating it."""
 
 
 _registry: dict[str, Attachment] = {}

@@ -35,8 +35,9 @@ class FrameInfo:
     """One frame's bookkeeping, read under its seqlock.
 
     ``parent`` is the parent of the newest sample (None for a frame known only
-    as a parent). Times are integer nanoseconds; a static frame's stamps are
-    reported as tf2 does, as 0.
+    as a parent). Times are integer nanoseconds as stored; for a static frame
+    they are the stamp it was published with, which tf2 treats as timeless
+    (``span_ns`` and ``rate_hz`` follow tf2 and count it as 0).
     """
 
     name: str

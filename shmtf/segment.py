@@ -24,7 +24,12 @@ from dataclasses import dataclass
 import posix_ipc
 
 from shmtf import _core
-from shmtf.errors import SegmentCorruptError, SegmentNotFoundError, WriterRunningError
+from shmtf.errors import (
+    SegmentCorruptError,
+    SegmentNotFoundError,
+    SegmentStartingError,
+    WriterRunningError,
+)
 from shmtf.naming import normalize_segment_name
 
 __all__ = [
@@ -114,8 +119,17 @@ def open_segment(name: str | None = None) -> Mapping:
     try:
         size = os.fstat(fd).st_size
         if size == 0:
-            raise SegmentCorruptError(f"segment {full!r} is empty (a writer may be creating it)")
+            raise SegmentStartingError(f"segment {full!r} is being created by its writer (size 0)")
         mem = mmap.mmap(fd, size, flags=mmap.MAP_SHARED, prot=mmap.PROT_READ)
+        if mem[:8] != HEADER_MAGIC:
+            blank = not any(mem[:4096])
+            mem.close()
+            if blank:  # sized but not yet formatted: the writer writes the magic last
+                raise SegmentStartingError(f"segment {full!r} is being created by its writer")
+            raise SegmentCorruptError(
+                f"{full!r} is not an shmtf segment (no SHMTFSEG magic): "
+                "another program owns that name"
+            )
     except BaseException:
         os.close(fd)
         raise

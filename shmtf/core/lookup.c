@@ -6,9 +6,43 @@
  * error kinds and the stamps quoted in error messages are the same; the
  * arithmetic is done in the same order so that results agree to rounding.
  */
+#define _POSIX_C_SOURCE 200809L /* clock_gettime, nanosleep */
 #include <math.h>
+#include <time.h>
 
 #include "lookup.h"
+
+/*
+ * Waiting for a frame the writer is changing. The writer holds a frame's seq odd for one
+ * insert (well under a microsecond), but it can be preempted inside it on a loaded host.
+ * So: spin briefly, then sleep-poll, and give up only after SHMTF_CONTENDED_NS of wall time,
+ * which only a writer that died mid-write causes.
+ */
+typedef struct {
+    uint32_t spins;
+    int64_t deadline;
+} backoff_t;
+
+static int64_t now_ns(void) {
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (int64_t)ts.tv_sec * 1000000000LL + ts.tv_nsec;
+}
+
+/* Returns 0 to try again, -1 when the frame has been busy for too long. */
+static int backoff(backoff_t *b) {
+    if (b->spins < SHMTF_SPINS) {
+        b->spins++;
+        cpu_relax();
+        return 0;
+    }
+    int64_t t = now_ns();
+    if (b->deadline == 0) b->deadline = t + SHMTF_CONTENDED_NS;
+    if (t > b->deadline) return -1;
+    struct timespec pause = {0, 20000};
+    nanosleep(&pause, NULL);
+    return 0;
+}
 
 /* ---------------------------------------------------------------- math */
 
@@ -158,14 +192,20 @@ static inline void interpolate(const cursor_t *c, int64_t time, sample_t *out) {
 
 /* ---------------------------------------------------------------- frame reads */
 
+/* A frame count past the capacity is corruption: never trust ids beyond max_frames. */
+static uint32_t frame_count_clamped(const seg_t *seg) {
+    uint32_t fc = ld32_acq(seg->base + H_FRAME_COUNT);
+    return fc > seg->max_frames ? seg->max_frames : fc;
+}
+
 void walk_ctx_init(walk_ctx_t *ctx, const seg_t *seg) {
     ctx->seg = seg;
-    ctx->frame_count = ld32_acq(seg->base + H_FRAME_COUNT);
+    ctx->frame_count = frame_count_clamped(seg);
     ctx->ncur = 0;
     ctx->next_evict = 0;
 }
 
-void walk_ctx_refresh(walk_ctx_t *ctx) { ctx->frame_count = ld32_acq(ctx->seg->base + H_FRAME_COUNT); }
+void walk_ctx_refresh(walk_ctx_t *ctx) { ctx->frame_count = frame_count_clamped(ctx->seg); }
 
 static cursor_t *cursor_for(walk_ctx_t *ctx, uint32_t id) {
     for (int i = 0; i < ctx->ncur; i++)
@@ -220,10 +260,10 @@ static int frame_get(walk_ctx_t *ctx, uint32_t id, int64_t time, sample_t *out, 
         }
     }
     c->valid = 0;
-    for (uint32_t attempt = 0; attempt < SHMTF_SEQLOCK_RETRIES; attempt++) {
+    for (backoff_t b = {0, 0};; ) {
         uint64_t seq = seq_read_begin(fr);
         if (seq & 1) {
-            cpu_relax();
+            if (backoff(&b) < 0) break;
             continue;
         }
         uint32_t kind = ld32(fr + F_KIND);
@@ -277,7 +317,10 @@ static int frame_get(walk_ctx_t *ctx, uint32_t id, int64_t time, sample_t *out, 
         } else {
             status = GD_CORRUPT;
         }
-        if (seq_read_retry(fr, seq)) continue;
+        if (seq_read_retry(fr, seq)) {
+            if (backoff(&b) < 0) break;
+            continue;
+        }
         /* consistent from here on */
         if (status != GD_OK) return status;
         if (!parent_ok(ctx, c->lo.parent) || (bracket && !parent_ok(ctx, c->hi.parent))) return GD_CORRUPT;
@@ -305,10 +348,10 @@ static int frame_get(walk_ctx_t *ctx, uint32_t id, int64_t time, sample_t *out, 
 int frame_latest(walk_ctx_t *ctx, uint32_t id, int64_t *stamp, uint32_t *parent) {
     const seg_t *s = ctx->seg;
     uint8_t *fr = seg_frame(s, id - 1);
-    for (uint32_t attempt = 0; attempt < SHMTF_SEQLOCK_RETRIES; attempt++) {
+    for (backoff_t b = {0, 0};; ) {
         uint64_t seq = seq_read_begin(fr);
         if (seq & 1) {
-            cpu_relax();
+            if (backoff(&b) < 0) break;
             continue;
         }
         uint32_t kind = ld32(fr + F_KIND);
@@ -331,7 +374,10 @@ int frame_latest(walk_ctx_t *ctx, uint32_t id, int64_t *stamp, uint32_t *parent)
         } else {
             status = GD_CORRUPT;
         }
-        if (seq_read_retry(fr, seq)) continue;
+        if (seq_read_retry(fr, seq)) {
+            if (backoff(&b) < 0) break;
+            continue;
+        }
         if (status == GD_OK && !parent_ok(ctx, par)) status = GD_CORRUPT;
         *stamp = st;
         *parent = par;
@@ -544,10 +590,10 @@ int shmtf_lookup(walk_ctx_t *ctx, uint32_t target, uint32_t source, int64_t time
 
 int frame_read_info(const seg_t *s, uint32_t id, frame_info_t *info) {
     uint8_t *fr = seg_frame(s, id - 1);
-    for (uint32_t attempt = 0; attempt < SHMTF_SEQLOCK_RETRIES; attempt++) {
+    for (backoff_t b = {0, 0};; ) {
         uint64_t seq = seq_read_begin(fr);
         if (seq & 1) {
-            cpu_relax();
+            if (backoff(&b) < 0) break;
             continue;
         }
         int status = GD_OK;
@@ -583,7 +629,10 @@ int frame_read_info(const seg_t *s, uint32_t id, frame_info_t *info) {
         } else if (info->kind != KIND_NONE) {
             status = GD_CORRUPT;
         }
-        if (seq_read_retry(fr, seq)) continue;
+        if (seq_read_retry(fr, seq)) {
+            if (backoff(&b) < 0) break;
+            continue;
+        }
         return status;
     }
     return GD_CONTENDED;
@@ -591,10 +640,10 @@ int frame_read_info(const seg_t *s, uint32_t id, frame_info_t *info) {
 
 int frame_read_samples(const seg_t *s, uint32_t id, sample_t *out, uint32_t cap) {
     uint8_t *fr = seg_frame(s, id - 1);
-    for (uint32_t attempt = 0; attempt < SHMTF_SEQLOCK_RETRIES; attempt++) {
+    for (backoff_t b = {0, 0};; ) {
         uint64_t seq = seq_read_begin(fr);
         if (seq & 1) {
-            cpu_relax();
+            if (backoff(&b) < 0) break;
             continue;
         }
         uint32_t kind = ld32(fr + F_KIND);
@@ -613,7 +662,10 @@ int frame_read_samples(const seg_t *s, uint32_t id, sample_t *out, uint32_t cap)
         } else if (kind != KIND_NONE) {
             status = GD_CORRUPT;
         }
-        if (seq_read_retry(fr, seq)) continue;
+        if (seq_read_retry(fr, seq)) {
+            if (backoff(&b) < 0) break;
+            continue;
+        }
         return status == GD_OK ? n : -status;
     }
     return -GD_CONTENDED;

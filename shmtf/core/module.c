@@ -367,9 +367,9 @@ static PyObject *walk_message(ReaderObject *r, const walk_err_t *e, uint32_t tar
                                     reader_name(r, e->frame), e->frame);
     default:
         *cls = E_Contended;
-        return PyUnicode_FromFormat("frame '%s' stayed locked by the writer for %u read attempts; the writer may "
-                                    "have died in the middle of a write",
-                                    reader_name(r, e->frame), SHMTF_SEQLOCK_RETRIES);
+        return PyUnicode_FromFormat("frame '%s' stayed locked by the writer for %d ms; the writer died in the "
+                                    "middle of a write (a restarted writer replaces the segment)",
+                                    reader_name(r, e->frame), (int)(SHMTF_CONTENDED_NS / 1000000));
     }
 }
 
@@ -391,7 +391,7 @@ static int reader_init(ReaderObject *r, PyObject *args, PyObject *kw) {
     uint32_t version = 0;
     const char *why = seg_validate(&r->seg, r->view.buf, (uint64_t)r->view.len, &version);
     if (why) {
-        if (version && version != SHMTF_FORMAT_VERSION)
+        if (why == SEG_ERR_VERSION)
             PyErr_Format(E_Version, "segment has format version %u; this shmtf reads version %u", version,
                          SHMTF_FORMAT_VERSION);
         else
@@ -726,19 +726,33 @@ static PyObject *reader_all_frames_as_string(ReaderObject *r, PyObject *unused) 
 
 static PyObject *info_tuple(ReaderObject *r, uint32_t id, const frame_info_t *fi) {
     const sample_t *nw = &fi->newest;
+    PyObject *auth = PyUnicode_DecodeUTF8(fi->authority, (Py_ssize_t)fi->auth_len, "strict");
+    if (!auth) {
+        PyErr_Clear();
+        PyErr_Format(E_Corrupt, "corrupt segment: frame %u has an authority that is not UTF-8", id);
+        return NULL;
+    }
     PyObject *parent = fi->count ? PyUnicode_FromString(reader_name(r, nw->parent)) : Py_NewRef(Py_None);
-    if (!parent) return NULL;
+    if (!parent) {
+        Py_DECREF(auth);
+        return NULL;
+    }
     static const char *kinds[] = {"none", "dynamic", "static"};
-    return Py_BuildValue("{sOsNsssIsLsLss#sKsK}", "name", PyList_GET_ITEM(r->ids, id - 1), "parent", parent, "kind",
+    return Py_BuildValue("{sOsNsssIsLsLsNsKsK}", "name", PyList_GET_ITEM(r->ids, id - 1), "parent", parent, "kind",
                          kinds[fi->kind], "count", fi->count, "newest_ns", (long long)nw->stamp, "oldest_ns",
-                         (long long)fi->oldest.stamp, "authority", fi->authority, (Py_ssize_t)fi->auth_len,
-                         "inserts", (unsigned long long)fi->inserts, "last_insert_mono_ns",
-                         (unsigned long long)fi->last_insert_ns);
+                         (long long)fi->oldest.stamp, "authority", auth, "inserts",
+                         (unsigned long long)fi->inserts, "last_insert_mono_ns", (unsigned long long)fi->last_insert_ns);
+}
+
+static int reader_live(ReaderObject *r) {
+    if (r->has_view) return 0;
+    PyErr_SetString(PyExc_ValueError, "reader is released");
+    return -1;
 }
 
 static PyObject *reader_frames(ReaderObject *r, PyObject *unused) {
     (void)unused;
-    if (!r->has_view || reader_refresh(r) < 0) return NULL;
+    if (reader_live(r) < 0 || reader_refresh(r) < 0) return NULL;
     uint32_t fc = (uint32_t)PyList_GET_SIZE(r->ids);
     PyObject *list = PyList_New(0);
     for (uint32_t id = 1; list && id <= fc; id++) {
@@ -765,7 +779,7 @@ static PyObject *reader_frames(ReaderObject *r, PyObject *unused) {
 }
 
 static PyObject *reader_samples(ReaderObject *r, PyObject *name) {
-    if (!r->has_view) return NULL;
+    if (reader_live(r) < 0) return NULL;
     long id = reader_find(r, name);
     if (id <= 0) {
         if (id == 0) PyErr_Format(PyExc_KeyError, "no frame %R", name);
@@ -829,7 +843,7 @@ static PyObject *reader_header(ReaderObject *r, PyObject *unused) {
 
 static PyObject *reader_names(ReaderObject *r, PyObject *unused) {
     (void)unused;
-    if (!r->has_view || reader_refresh(r) < 0) return NULL;
+    if (reader_live(r) < 0 || reader_refresh(r) < 0) return NULL;
     return PyList_GetSlice(r->ids, 0, PyList_GET_SIZE(r->ids));
 }
 

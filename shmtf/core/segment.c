@@ -16,6 +16,8 @@ uint64_t shmtf_segment_size(uint32_t max_frames, uint32_t name_capacity, uint32_
                     4096);
 }
 
+const char SEG_ERR_VERSION[] = "format version mismatch";
+
 const char *seg_validate(seg_t *seg, uint8_t *base, uint64_t size, uint32_t *version_out) {
     *version_out = 0;
     if (size < SHMTF_HEADER_SIZE) return "segment is smaller than a header";
@@ -23,7 +25,7 @@ const char *seg_validate(seg_t *seg, uint8_t *base, uint64_t size, uint32_t *ver
     if (memcmp(base + H_MAGIC, SHMTF_MAGIC, SHMTF_MAGIC_LEN) != 0) return "bad magic: not an shmtf segment";
     uint32_t version = ld32(base + H_VERSION);
     *version_out = version;
-    if (version != SHMTF_FORMAT_VERSION) return "format version mismatch";
+    if (version != SHMTF_FORMAT_VERSION) return SEG_ERR_VERSION;
     if (ld32(base + H_HEADER_SIZE) != SHMTF_HEADER_SIZE) return "bad header size";
     uint32_t max_frames = ld32(base + H_MAX_FRAMES);
     uint32_t ring = ld32(base + H_RING_CAPACITY);

@@ -109,7 +109,8 @@ enum shmtf_reason {
 #define SHMTF_MAX_RING_LIMIT (1u << 20)
 #define SHMTF_MAX_NAME_LIMIT 4096u
 #define SHMTF_MAX_GRAPH_DEPTH 1000u /* tf2's MAX_GRAPH_DEPTH */
-#define SHMTF_SEQLOCK_RETRIES 100000u
+#define SHMTF_SPINS 2000u                   /* busy-wait rounds before sleeping */
+#define SHMTF_CONTENDED_NS 500000000LL      /* a frame busy this long: the writer died mid-write */
 
 /* ---- atomic accessors over raw shared memory ---- */
 static inline uint64_t ld64(const uint8_t *p) {
@@ -188,6 +189,8 @@ uint64_t shmtf_segment_size(uint32_t max_frames, uint32_t name_capacity, uint32_
  * segment's format version even when it does not match.
  */
 const char *seg_validate(seg_t *seg, uint8_t *base, uint64_t size, uint32_t *version_out);
+/* The error seg_validate returns for a segment of another format version. */
+extern const char SEG_ERR_VERSION[];
 
 static inline uint8_t *seg_frame(const seg_t *s, uint32_t idx) {
     return s->base + s->frames_offset + (uint64_t)idx * s->frame_stride;
