@@ -14,14 +14,17 @@ __all__ = [
     "InvalidArgumentException",
     "LookupException",
     "MalformedMessageError",
+    "RosDependencyError",
     "SegmentContendedError",
     "SegmentCorruptError",
     "SegmentError",
     "SegmentNotFoundError",
+    "SegmentStartingError",
     "SegmentSupersededError",
     "SegmentVersionError",
     "TimeoutException",
     "TransformException",
+    "WriterConfigError",
     "WriterRunningError",
 ]
 
@@ -58,6 +61,10 @@ class SegmentNotFoundError(SegmentError):
     """No segment of that name exists: the writer is not running."""
 
 
+class SegmentStartingError(SegmentNotFoundError):
+    """The segment exists but its writer has not finished creating it (readers wait and retry)."""
+
+
 class SegmentCorruptError(SegmentError):
     """The segment is not an shmtf segment, is truncated, or holds out-of-range values."""
 
@@ -84,3 +91,11 @@ class WriterRunningError(SegmentError):
 
 class MalformedMessageError(ValueError):
     """A serialized TFMessage could not be parsed; it was counted and dropped."""
+
+
+class RosDependencyError(ImportError):
+    """A ROS package the writer or the fallback listener needs (rclpy, tf2_msgs) does not import."""
+
+
+class WriterConfigError(ValueError):
+    """A writer parameter has a wrong type or an out-of-range value."""
