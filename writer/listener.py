@@ -1,0 +1,243 @@
+"""StoreListener: shmtf's TransformListener, feeding a TransformStore from /tf and /tf_static.
+
+Used twice: by the writer node (``shmtf-writer``), which feeds the shared
+segment, and by a Buffer's in-process fallback (``reader/fallback.py``), which
+feeds a private one while no writer runs. Both therefore subscribe with
+exactly tf2_ros TransformListener's QoS and apply the same time rules:
+
+* ``/tf``: depth 100, reliable, volatile; ``/tf_static``: depth 100, reliable,
+  transient local, so static transforms published before we started (by any
+  number of static broadcasters) still arrive;
+* the fast path takes the serialized CDR bytes (``raw=True``) and lets the C
+  core parse them straight into the segment; ``raw=False`` takes generated
+  messages instead (a checked fallback: both must give the same segment);
+* a steady-clock timer (so that it keeps beating while sim time is paused)
+  publishes the node's ROS time into the header with ``set_clock``, which is
+  also the heartbeat readers judge the writer's health by;
+* ROS time jumping back by more than a second clears the dynamic history, as
+  tf2_ros does; the jump is caught by an rclpy clock jump callback the moment
+  ``/clock`` jumps, and by comparing successive timer readings otherwise.
+
+rclpy and tf2_msgs are imported when this module is, so only ROS-side code
+imports it.
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import TYPE_CHECKING, Any
+
+from rclpy.clock import Clock, ClockChange, JumpThreshold, TimeJump
+from rclpy.clock_type import ClockType
+from rclpy.duration import Duration
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from shmtf.writer.clock import DEFAULT_JUMP_THRESHOLD_NS, BackwardJumpDetector
+from shmtf.writer.config import DEFAULT_HEARTBEAT_HZ
+
+from shmtf.errors import RosDependencyError
+
+if TYPE_CHECKING:
+    from rclpy.node import Node
+    from shmtf.writer.store import TransformStore
+
+__all__ = [
+    "AUTHORITY",
+    "DEFAULT_HEARTBEAT_HZ",
+    "StoreListener",
+    "load_tfmessage",
+    "tf_qos",
+    "tf_static_qos",
+]
+
+log = logging.getLogger("shmtf.writer.listener")
+
+#: The authority tf2_ros's C++ TransformListener records (DDS does not tell who published).
+AUTHORITY = "Authority undetectable"
+
+
+def tf_qos() -> QoSProfile:
+    """tf2_ros's ``DynamicListenerQoS``: keep last 100, reliable, volatile."""
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=100,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.VOLATILE,
+    )
+
+
+def tf_static_qos() -> QoSProfile:
+    """tf2_ros's ``StaticListenerQoS``: keep last 100, reliable, transient local (latched)."""
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=100,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    )
+
+
+def load_tfmessage() -> type[Any]:
+    """Import ``tf2_msgs.msg.TFMessage`` and its type support, or say how to get it.
+
+    On a sourced ROS 2 install the system tf2_msgs is found; in the project's
+    venv, ``tools/bootstrap.sh`` builds ours (no wheel provides it).
+
+    Raises:
+        RosDependencyError: tf2_msgs is missing or its C type support does not load.
+    """
+    try:
+        from tf2_msgs.msg import TFMessage  # type: ignore[import-untyped]
+
+        TFMessage.__class__.__import_type_support__()
+    except (ImportError, AttributeError, OSError) as exc:
+        raise RosDependencyError(
+            f"cannot import tf2_msgs.msg.TFMessage ({exc}): no ROS wheel provides tf2_msgs; "
+            "run tools/bootstrap.sh to build it into the venv, or source a ROS 2 install"
+        ) from exc
+    return TFMessage  # type: ignore[no-any-return]
+
+
+class StoreListener:
+    """Subscribe to /tf and /tf_static on ``node`` and write what arrives into ``store``.
+
+    Args:
+        node: the rclpy node that owns the subscriptions and timer (it must be spun).
+        store: where transforms go; the listener does not own it (``close`` leaves it open).
+        raw: take serialized bytes and parse them in C (fast), or generated messages.
+        heartbeat_hz: rate at which the node's ROS time is written into the header.
+        authority: recorded as each sample's publisher (the "broadcaster" of allFramesAsYAML).
+        jump_threshold_ns: clear the dynamic history when ROS time jumps back by more.
+    """
+
+    def __init__(
+        self,
+        node: Node,
+        store: TransformStore,
+        *,
+        raw: bool = True,
+        heartbeat_hz: float = DEFAULT_HEARTBEAT_HZ,
+        authority: str = AUTHORITY,
+        jump_threshold_ns: int = DEFAULT_JUMP_THRESHOLD_NS,
+    ) -> None:
+        if heartbeat_hz <= 0:
+            raise ValueError(f"heartbeat_hz must be positive, got {heartbeat_hz}")
+        tf_message = load_tfmessage()
+        self.node = node
+        self.store = store
+        self.raw = raw
+        self.authority = authority
+        self._clock = node.get_clock()
+        self._detector = BackwardJumpDetector(jump_threshold_ns)
+        self._closed = False
+        on_tf, on_static = (
+            (self._on_tf_raw, self._on_static_raw)
+            if raw
+            else (self._on_tf_typed, self._on_static_typed)
+        )
+        self._subs = [
+            node.create_subscription(tf_message, "/tf", on_tf, tf_qos(), raw=raw),
+            node.create_subscription(tf_message, "/tf_static", on_static, tf_static_qos(), raw=raw),
+        ]
+        # A steady timer: a node timer would run on ROS time and stop while a simulation is paused.
+        self._timer = node.create_timer(
+            1.0 / heartbeat_hz, self.tick, clock=Clock(clock_type=ClockType.STEADY_TIME)
+        )
+        self._jump_handle = self._clock.create_jump_callback(
+            JumpThreshold(
+                min_forward=None,
+                min_backward=Duration(nanoseconds=-int(jump_threshold_ns)),
+                on_clock_change=True,
+            ),
+            post_callback=self._on_jump,
+        )
+        self.tick()
+
+    # ------------------------------------------------------------------ ingest
+
+    # A callback already taken by another executor thread may run just after close() (and the
+    # store's): that one message is dropped, quietly. Any other error propagates.
+
+    def _on_tf_raw(self, data: bytes) -> None:
+        try:
+            self.store.ingest_cdr(data, static=False, authority=self.authority)
+        except ValueError:
+            if not self._closed:
+                raise
+
+    def _on_static_raw(self, data: bytes) -> None:
+        try:
+            self.store.ingest_cdr(data, static=True, authority=self.authority)
+        except ValueError:
+            if not self._closed:
+                raise
+
+    def _on_tf_typed(self, msg: Any) -> None:
+        try:
+            self.store.set_transforms(msg.transforms, self.authority, static=False)
+        except ValueError:
+            if not self._closed:
+                raise
+
+    def _on_static_typed(self, msg: Any) -> None:
+        try:
+            self.store.set_transforms(msg.transforms, self.authority, static=True)
+        except ValueError:
+            if not self._closed:
+                raise
+
+    # ------------------------------------------------------------------ time
+
+    def now_ns(self) -> tuple[int, bool]:
+        """The node's ROS time in nanoseconds, and whether it is simulated (``/clock``)."""
+        ros_active = bool(getattr(self._clock, "ros_time_is_active", False))
+        return int(self._clock.now().nanoseconds), ros_active
+
+    def tick(self) -> None:
+        """Write the node's ROS time and a heartbeat into the header; notice backward jumps."""
+        if self._closed:
+            return
+        now, sim = self.now_ns()
+        jump = self._detector.observe(now)
+        try:
+            if jump is not None:
+                self._clear(jump.describe())
+            self.store.set_clock(now, sim=sim)
+        except ValueError:
+            if not self._closed:
+                raise
+
+    def _on_jump(self, jump: TimeJump) -> None:
+        """rclpy's clock jump callback: runs inside the /clock callback that moved time."""
+        if self._closed:
+            return
+        if jump.clock_change in (ClockChange.ROS_TIME_ACTIVATED, ClockChange.ROS_TIME_DEACTIVATED):
+            what = (
+                "activated"
+                if jump.clock_change == ClockChange.ROS_TIME_ACTIVATED
+                else "deactivated"
+            )
+            self._clear(f"simulated time (use_sim_time) was {what}")
+        elif -jump.delta.nanoseconds > self._detector.threshold_ns:
+            self._clear(f"ROS time jumped back by {-jump.delta.nanoseconds / 1e9:.3f} s")
+        else:
+            return
+        self._detector.reset()  # handled: the next tick must not count it again
+
+    def _clear(self, why: str) -> None:
+        self.store.clear()
+        log.warning(
+            "%s: cleared the dynamic transform history, as tf2_ros does (static transforms kept)",
+            why,
+        )
+
+    # ------------------------------------------------------------------ lifetime
+
+    def close(self) -> None:
+        """Destroy the subscriptions, timer and jump callback; the store stays open."""
+        if self._closed:
+            return
+        self._closed = True
+        self._jump_handle.unregister()
+        self.node.destroy_timer(self._timer)
+        for sub in self._subs:
+            self.node.destroy_subscription(sub)
+        self._subs = []

@@ -1,0 +1,232 @@
+"""``shmtf-writer``: the program that runs the host's one writer node.
+
+::
+
+    shmtf-writer [--help] [--ros-args -p segment:=NAME -p use_sim_time:=true ...]
+
+It checks that ROS is importable, starts rclpy with *its own* signal handling
+(so that SIGINT and SIGTERM both end in a clean shutdown: the segment marked
+closed, readers keep its last data), creates
+:class:`~shmtf.writer.writer_node.WriterNode` and spins it until a signal.
+An exception escaping a callback (a message that rclpy cannot deserialize on
+the generated-message path, say) is logged, rate-limited, and the writer goes
+on: one bad publisher must not take every node's transforms away.
+
+Exit codes (also in docs/writer.md; systemd's ``RestartPreventExitStatus`` uses them):
+
+== ==============================================================================
+0  stopped by SIGINT or SIGTERM; the segment was marked closed
+1  unexpected error (see the log)
+2  bad command line or parameter value
+3  another writer owns the segment; the message names its pid; that writer is untouched
+4  a ROS dependency does not import (rclpy, tf2_msgs): run tools/bootstrap.sh
+== ==============================================================================
+"""
+
+from __future__ import annotations
+
+import enum
+import os
+import signal
+import sys
+import time
+from collections.abc import Sequence
+from types import FrameType
+from typing import TYPE_CHECKING, Any
+
+from shmtf.errors import RosDependencyError, WriterConfigError, WriterRunningError
+
+if TYPE_CHECKING:
+    from shmtf.writer.writer_node import WriterNode
+
+__all__ = ["ExitCode", "main"]
+
+PROG = "shmtf-writer"
+_SPIN_TIMEOUT_S = 0.1  # how soon a signal is noticed while no message arrives
+_ERROR_REPORT_PERIOD_S = 5.0
+
+
+class ExitCode(enum.IntEnum):
+    """The writer's exit status."""
+
+    OK = 0
+    ERROR = 1
+    USAGE = 2
+    WRITER_RUNNING = 3
+    ROS_MISSING = 4
+
+
+def _usage() -> str:
+    from shmtf.writer.config import parameters_help
+
+    return (
+        f"usage: {PROG} [-h] [--ros-args -p NAME:=VALUE ...]\n\n"
+        "Subscribe to /tf and /tf_static and write every transform into the host's shmtf\n"
+        "shared-memory segment, which every shmtf.Buffer reads. One writer per segment.\n"
+        f"\n{parameters_help()}\n\n"
+        "exit codes: 0 stopped by SIGINT/SIGTERM, 1 error, 2 bad usage or parameter,\n"
+        "            3 another writer owns the segment,\n"
+        "            4 rclpy/tf2_msgs missing (tools/bootstrap.sh)\n"
+        "docs: docs/writer.md\n"
+    )
+
+
+def _fail(code: ExitCode, message: str) -> int:
+    sys.stderr.write(f"{PROG}: {message}\n")
+    sys.stderr.flush()
+    return int(code)
+
+
+def _user_args(argv: Sequence[str]) -> list[str]:
+    """The arguments that are not ROS's (before ``--ros-args``, or after its closing ``--``)."""
+    out: list[str] = []
+    in_ros = False
+    for arg in argv[1:]:
+        if arg == "--ros-args":
+            in_ros = True
+        elif in_ros and arg == "--":
+            in_ros = False
+        elif not in_ros:
+            out.append(arg)
+    return out
+
+
+class _Stop:
+    """What the signal handlers set: the main loop checks it between spins."""
+
+    def __init__(self) -> None:
+        self.signal: int | None = None
+
+    def __call__(self, signum: int, frame: FrameType | None) -> None:
+        self.signal = signum
+
+
+class _Exit(Exception):
+    """Leave ``main`` with this exit code and message."""
+
+    def __init__(self, code: ExitCode, message: str) -> None:
+        super().__init__(message)
+        self.code = code
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the writer until SIGINT or SIGTERM; return the exit code (see the module docstring)."""
+    argv = list(sys.argv if argv is None else argv)
+    try:
+        user = _user_args(argv)
+        if any(a in ("-h", "--help") for a in user):
+            sys.stdout.write(_usage())
+            return int(ExitCode.OK)
+        if user:
+            raise _Exit(
+                ExitCode.USAGE,
+                f"unexpected arguments {user}; parameters go after --ros-args "
+                f"(`{PROG} --ros-args -p segment:=my_segment`); see --help",
+            )
+        _run(argv)
+    except _Exit as exc:
+        return _fail(exc.code, str(exc))
+    return int(ExitCode.OK)
+
+
+def _import_ros() -> Any:
+    """Import rclpy and tf2_msgs, or exit with code 4; return the rclpy module."""
+    try:
+        import rclpy  # imported here, not at the top, so that a missing ROS gives exit code 4
+        from shmtf.writer.listener import load_tfmessage
+
+        load_tfmessage()
+    except RosDependencyError as exc:
+        raise _Exit(ExitCode.ROS_MISSING, str(exc)) from None
+    except ImportError as exc:
+        raise _Exit(
+            ExitCode.ROS_MISSING,
+            f"cannot import rclpy ({exc}): run tools/bootstrap.sh, or source a ROS 2 install",
+        ) from None
+    return rclpy
+
+
+def _run(argv: list[str]) -> None:
+    """rclpy with our signal handling, the node, the spin loop, the clean shutdown."""
+    rclpy = _import_ros()
+    from rclpy.signals import SignalHandlerOptions
+    from shmtf.writer.writer_node import WriterNode
+
+    stop = _Stop()
+    previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        try:
+            rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+        except Exception as exc:  # rcl's argument errors have no class of their own
+            raise _Exit(ExitCode.USAGE, f"invalid ROS arguments: {exc}") from None
+        try:
+            node = _start(WriterNode)
+            try:
+                _spin(node, stop)
+            finally:
+                _shutdown(node, stop)
+        finally:
+            rclpy.try_shutdown()
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def _start(node_class: type[WriterNode]) -> WriterNode:
+    """Create the node (and the segment); map its failures to exit codes."""
+    try:
+        return node_class()
+    except WriterConfigError as exc:
+        raise _Exit(ExitCode.USAGE, str(exc)) from None
+    except WriterRunningError as exc:
+        raise _Exit(
+            ExitCode.WRITER_RUNNING, f"{exc} (this process, pid {os.getpid()}, exits)"
+        ) from None
+    except Exception as exc:  # the exit code and the message are the interface
+        raise _Exit(ExitCode.ERROR, f"cannot start: {type(exc).__name__}: {exc}") from None
+
+
+def _spin(node: WriterNode, stop: _Stop) -> None:
+    """Spin until a signal; log (rate-limited) and survive exceptions from callbacks."""
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+    executor = SingleThreadedExecutor(context=node.context)
+    executor.add_node(node)
+    logger = node.get_logger()
+    held, last_report = 0, -float("inf")
+    try:
+        while stop.signal is None:
+            try:
+                executor.spin_once(timeout_sec=_SPIN_TIMEOUT_S)
+            except (ExternalShutdownException, KeyboardInterrupt):
+                break
+            except Exception as exc:
+                now = time.monotonic()
+                if now - last_report < _ERROR_REPORT_PERIOD_S:
+                    held += 1
+                    continue
+                extra = f" ({held} more since the last report)" if held else ""
+                logger.error(
+                    f"dropped a message: {type(exc).__name__}: {exc}{extra}; still running"
+                )
+                held, last_report = 0, now
+    finally:
+        executor.remove_node(node)
+        executor.shutdown(timeout_sec=1.0)
+
+
+def _shutdown(node: WriterNode, stop: _Stop) -> None:
+    """Mark the segment closed, then leave the ROS graph."""
+    name = node.store.name if node.store is not None else "?"
+    counters = node.store.counters() if node.store is not None else {}
+    why = signal.Signals(stop.signal).name if stop.signal is not None else "ROS shutdown"
+    node.close()
+    node.get_logger().info(
+        f"{why}: segment {name} marked closed after {counters.get('messages', 0)} messages, "
+        f"{counters.get('stored', 0)} transforms stored"
+    )
+    node.destroy_node()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

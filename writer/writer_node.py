@@ -1,0 +1,80 @@
+"""WriterNode: the rclpy node ``shmtf_writer`` that owns the host's segment.
+
+It declares the writer's ROS parameters, creates the segment (a new
+incarnation; refused with ``WriterRunningError`` while another writer lives),
+routes shmtf's Python logging into rclpy's logger and attaches a
+:class:`~shmtf.writer.listener.StoreListener`. The program around it (argument
+handling, signals, exit codes) is ``shmtf.writer.node``.
+
+Its parameters are in :mod:`shmtf.writer.config`.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+from rclpy.node import Node
+from shmtf.writer.config import WriterConfig
+from shmtf.writer.listener import StoreListener
+from shmtf.writer.logbridge import route_to_rclpy
+from shmtf.writer.store import TransformStore
+
+__all__ = ["NODE_NAME", "WriterNode"]
+
+NODE_NAME = "shmtf_writer"
+
+
+class WriterNode(Node):
+    """The node ``shmtf_writer``: /tf and /tf_static into the host's segment.
+
+    Args:
+        **node_kwargs: passed to ``rclpy.node.Node`` (e.g. ``context``, ``cli_args``).
+
+    Raises:
+        WriterConfigError: a parameter is invalid (the node is destroyed).
+        WriterRunningError: another writer owns the segment; it is left untouched.
+        ValueError: the segment cannot be created with these capacities.
+    """
+
+    def __init__(self, **node_kwargs: Any) -> None:
+        super().__init__(NODE_NAME, **node_kwargs)
+        self.store: TransformStore | None = None
+        self.listener: StoreListener | None = None
+        try:
+            self.config = WriterConfig.from_node(self)
+            caps = self.config.capacities
+            self._log_handler = route_to_rclpy(self.get_logger())
+            # heartbeat_hz=0: the listener's timer beats from the executor, so a hung executor
+            # shows as a stale writer instead of being masked by a thread that keeps beating.
+            self.store = TransformStore.create(
+                self.config.segment,
+                max_frames=caps.max_frames,
+                ring_capacity=caps.ring_capacity,
+                name_capacity=caps.name_capacity,
+                cache_time_ns=caps.cache_time_ns,
+                heartbeat_hz=0,
+            )
+            self.listener = StoreListener(
+                self, self.store, raw=self.config.raw, heartbeat_hz=self.config.heartbeat_hz
+            )
+        except BaseException:
+            self.close()
+            self.destroy_node()
+            raise
+        self.get_logger().info(
+            f"pid {os.getpid()} writing /tf and /tf_static into {self.store.name} "
+            f"(ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '') or '0'}, "
+            f"{'raw CDR' if self.config.raw else 'generated-message'} ingest, "
+            f"{'sim time from /clock' if self.config.use_sim_time else 'system time'}, "
+            f"heartbeat {self.config.heartbeat_hz:g} Hz)"
+        )
+
+    def close(self) -> None:
+        """Stop listening and mark the segment closed (readers keep its last data)."""
+        if self.listener is not None:
+            self.listener.close()
+            self.listener = None
+        if self.store is not None:
+            self.store.close()
+            self.store = None
