@@ -25,6 +25,7 @@ __all__ = [
     "health_code",
     "health_text",
     "usage",
+    "writer_now_ns",
 ]
 
 
@@ -35,7 +36,7 @@ class FrameRow:
     ``None`` means "does not apply": a static frame has no stamps, rate or age
     (tf2 treats it as timeless); a frame known only as a parent has no samples;
     a rate needs two samples (tf2's YAML, dividing by 100 µs, says 10000 Hz).
-    Ages are against the writer's clock (its ROS time at the last heartbeat).
+    Ages are against the writer's clock now (:func:`writer_now_ns`).
     The ``observed_hz``, ``delay_s`` and ``max_delay_s`` fields are filled by
     ``--watch``, which sees the frame change over time.
     """
@@ -57,7 +58,22 @@ class FrameRow:
     max_delay_s: float | None = None
 
 
-def _row(snap: SegmentSnapshot, f: FrameInfo) -> FrameRow:
+def writer_now_ns(snap: SegmentSnapshot) -> int:
+    """The writer's ROS time now, as well as the header tells it.
+
+    The header holds the writer's time at its last heartbeat, up to 50 ms ago
+    (it beats at 20 Hz), so against it a fresh sample looks younger than zero.
+    For a live writer on system time the time since the heartbeat is added;
+    simulated time may be paused or scaled, and a dead writer's clock stopped,
+    so there the heartbeat's time is used as it is.
+    """
+    now = snap.writer_time_ns
+    if snap.status is WriterStatus.ALIVE and int(snap.header["clock_kind"]) == 0:
+        now += max(0, snap.taken_mono_ns - int(snap.header["heartbeat_mono_ns"]))
+    return now
+
+
+def _row(snap: SegmentSnapshot, f: FrameInfo, now_ns: int) -> FrameRow:
     timed = f.kind == "dynamic" and f.count > 0
     return FrameRow(
         name=f.name,
@@ -67,7 +83,7 @@ def _row(snap: SegmentSnapshot, f: FrameInfo) -> FrameRow:
         rate_hz=f.rate_hz if timed and f.count > 1 else None,  # tf2 says 10000 Hz for one sample
         newest_ns=f.newest_ns if timed else None,
         oldest_ns=f.oldest_ns if timed else None,
-        age_s=snap.age_s(f) if timed else None,
+        age_s=(now_ns - f.newest_ns) / 1e9 if timed else None,
         length_s=f.span_ns / 1e9 if timed else None,
         authority=f.authority,
         inserts=f.inserts,
@@ -77,7 +93,8 @@ def _row(snap: SegmentSnapshot, f: FrameInfo) -> FrameRow:
 
 def frame_rows(snap: SegmentSnapshot, sort: str = "id") -> list[FrameRow]:
     """The table's rows, in frame id order (tf2's: the order frames first appeared) or by name."""
-    rows = [_row(snap, f) for f in snap.frames]
+    now = writer_now_ns(snap)
+    rows = [_row(snap, f, now) for f in snap.frames]
     if sort == "name":
         rows.sort(key=lambda r: r.name)
     return rows
