@@ -16,6 +16,7 @@ Every transform returned maps points given in the *source* frame into the
 
 from __future__ import annotations
 
+import threading
 import time as _time
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any, TypeVar
@@ -23,9 +24,12 @@ from typing import TYPE_CHECKING, Any, TypeVar
 import numpy as np
 
 from shmtf import _core
-from shmtf.errors import SegmentSupersededError, TransformException
+from shmtf.errors import SegmentError, SegmentNotFoundError, SegmentSupersededError, TransformException
 from shmtf.messages import to_transform_stamped
+from shmtf.naming import normalize_segment_name
 from shmtf.reader.attach import Attachment, attach, detach
+from shmtf.reader.fallback import Fallback, WriterProbe, probe_writer
+from shmtf.reader.inspect import STALE_AFTER_S, WriterStatus
 from shmtf.stamps import duration_to_seconds, stamp_to_ns
 
 if TYPE_CHECKING:
@@ -40,6 +44,9 @@ T = TypeVar("T")
 #: How long a Buffer waits for the segment to appear by default (MTB's tf_server_timeout_ms is 5 s).
 DEFAULT_ATTACH_TIMEOUT = 5.0
 _POLL_S = 0.001
+_CLOCK_SIM = 1  # header clock_kind: the writer follows /clock
+_STALE_NS = int(STALE_AFTER_S * 1e9)
+_DEFAULT_CACHE_NS = 10_000_000_000
 
 
 class Buffer(_core.BufferBase):
@@ -48,13 +55,24 @@ class Buffer(_core.BufferBase):
     Args:
         cache_time: accepted for tf2_ros compatibility; the history kept is the
             writer's cache time (the segment's), which this cannot change.
-        node: an rclpy node; optional (used for its clock in ``*_async`` calls).
+        node: an rclpy node; optional, but needed for ``fallback=True``.
         name: segment name; default from ``$SHMTF_SEGMENT`` or ``ROS_DOMAIN_ID``.
-        timeout: seconds to wait for the segment to exist (the writer to start).
+        timeout: seconds to wait for the segment to exist (the writer to start);
+            with ``fallback=True``, for a segment whose writer is alive.
+        fallback: if no live writer turns up within ``timeout``, subscribe to
+            ``/tf`` and ``/tf_static`` on ``node`` (as a tf2_ros TransformListener
+            would) and answer from that, behind the same API, until a writer
+            starts; then switch to the shared segment by itself (see
+            ``reader/fallback.py``). ``cache_time`` then sets the history kept.
+
+    Timeouts of lookups and ``can_transform`` are measured on the writer's ROS
+    time: with a writer that follows ``/clock`` (``use_sim_time``), they follow
+    sim time, as tf2_ros's do on the node's clock (while the writer's heartbeat
+    is fresh; a dead writer's clock does not move, so wall time is used then).
 
     Raises:
-        SegmentNotFoundError: no writer created the segment within ``timeout``;
-            the message says how to start it.
+        SegmentNotFoundError: no writer created the segment within ``timeout``
+            (and no fallback was asked for); the message says how to start it.
     """
 
     def __init__(
@@ -64,13 +82,106 @@ class Buffer(_core.BufferBase):
         *,
         name: str | None = None,
         timeout: float = DEFAULT_ATTACH_TIMEOUT,
+        fallback: bool = False,
     ) -> None:
         if isinstance(cache_time, str):
             raise TypeError("Buffer's first argument is cache_time (tf2_ros order); pass name= as a keyword")
         self.node = node
         self._att: Attachment | None = None
-        self._att = attach(name, duration_to_seconds(timeout))
+        self._fallback: Fallback | None = None
+        self._retired: Attachment | None = None  # the fallback's mapping, kept until close()
+        self._swap = threading.Lock()
+        self._name = normalize_segment_name(name)
+        seconds = duration_to_seconds(timeout)
+        if not fallback:
+            self._att = attach(self._name, seconds)
+        else:
+            if node is None:
+                raise ValueError("fallback=True needs node=: the fallback listener subscribes on it")
+            self._att = _attach_alive(self._name, seconds)
+            if self._att is None:
+                self._start_fallback(cache_time, seconds)
+        assert self._att is not None
         self._reader = self._att.reader
+
+    # ------------------------------------------------------------------ fallback
+
+    def _start_fallback(self, cache_time: Any, waited_s: float) -> None:
+        cache_s = duration_to_seconds(cache_time, "cache_time") if cache_time is not None else 0.0
+        cache_ns = int(cache_s * 1e9) if cache_s > 0 else _DEFAULT_CACHE_NS
+        fb = Fallback(self.node, self._name, self._leave_fallback, self._fallback_frames,
+                      cache_time_ns=cache_ns)
+        try:
+            self._att = attach(fb.private_name, 1.0)
+        except BaseException:
+            fb.close()
+            raise
+        fb.forget_name()
+        self._fallback = fb
+        self.node.get_logger().warning(
+            f"no live shmtf writer on {self._name} after {waited_s:g} s: answering lookups from an "
+            "in-process /tf listener on this node until one starts (`shmtf-writer`, or "
+            "`systemctl start shmtf-writer`)"
+        )
+
+    def _fallback_frames(self) -> list[str]:
+        att = self._att
+        reader = att.reader if att is not None else None
+        return list(reader.frame_names()) if reader is not None else []
+
+    def _leave_fallback(self, probe: WriterProbe) -> bool:
+        """Fallback's timer callback: read the shared segment from now on. Returns whether it did."""
+        try:
+            att = attach(self._name, 0.0)
+        except SegmentError:
+            return False  # gone again, or still being created: the next probe tries again
+        with self._swap:
+            if self._fallback is None:  # closed meanwhile
+                detach(att)
+                return False
+            self._retired, self._att = self._att, att
+            self._reader = att.reader
+            self._fallback = None
+        self.node.get_logger().info(
+            f"shmtf writer (pid {probe.pid}) is up on {self._name}: lookups read the shared "
+            "segment again; the in-process listener is gone"
+        )
+        return True
+
+    @property
+    def fallback_active(self) -> bool:
+        """Whether lookups are answered by the in-process listener (no shmtf writer yet)."""
+        return self._fallback is not None
+
+    # ------------------------------------------------------------------ the writer's clock and health
+
+    def _clock(self) -> tuple[int, int, int]:
+        """``(heartbeat_mono_ns, writer_time_ns, clock_kind)`` from the header."""
+        hb, wt, kind = self._call(lambda r: r.clock())
+        return int(hb), int(wt), int(kind)
+
+    def now_ns(self) -> int:
+        """The writer's ROS time, integer nanoseconds: tf2_ros's ``node.get_clock().now()``.
+
+        With a writer on sim time this is the ``/clock`` time it last wrote (at
+        its heartbeat rate, 20 Hz by default); on system time it is the system
+        clock, which is what the writer uses then.
+        """
+        _hb, wt, kind = self._clock()
+        return wt if kind == _CLOCK_SIM else _time.time_ns()
+
+    def writer_status(self) -> WriterStatus:
+        """The health of the writer of the segment this Buffer reads (the fallback's: ALIVE)."""
+        reader = self._current()
+        state = reader.state()
+        if state == _core.STATE_SUPERSEDED:
+            return WriterStatus.SUPERSEDED
+        if state == _core.STATE_CLOSED:
+            return WriterStatus.CLOSED
+        if state == _core.STATE_INITIALIZING:
+            return WriterStatus.STARTING
+        hb = int(reader.clock()[0])
+        return WriterStatus.STALE if _time.monotonic_ns() - hb > _STALE_NS else WriterStatus.ALIVE
 
     # ------------------------------------------------------------------ plumbing
 
@@ -82,7 +193,9 @@ class Buffer(_core.BufferBase):
         reader = att.reader
         if reader.state() == _core.STATE_SUPERSEDED:
             reader = att.reconnect()
-        self._reader = reader
+        with self._swap:
+            if att is self._att:  # not switched to or from the fallback meanwhile
+                self._reader = reader
         return reader
 
     def _call(self, fn: Callable[[_core.Reader], T]) -> T:
@@ -98,12 +211,12 @@ class Buffer(_core.BufferBase):
         seconds = duration_to_seconds(timeout)
         if seconds <= 0:
             return self._call(fn)
-        deadline = _time.monotonic() + seconds
+        deadline = _Deadline(seconds)
         while True:
             try:
                 return self._call(fn)
             except TransformException:
-                if _time.monotonic() >= deadline:
+                if deadline.expired(self._clock()):
                     raise
             _time.sleep(_POLL_S)
 
@@ -213,10 +326,10 @@ class Buffer(_core.BufferBase):
         """tf2_ros ``can_transform``: whether the lookup would succeed, waiting up to ``timeout``."""
         stamp = stamp_to_ns(time)
         seconds = duration_to_seconds(timeout)
-        deadline = _time.monotonic() + seconds
+        deadline = _Deadline(seconds)
         while True:
             ok, msg = self._call(lambda r: r.can_transform(target_frame, source_frame, stamp))
-            if ok or _time.monotonic() >= deadline:
+            if ok or seconds <= 0 or deadline.expired(self._clock()):
                 return (bool(ok), str(msg)) if return_debug_tuple else bool(ok)
             _time.sleep(_POLL_S)
 
@@ -249,11 +362,20 @@ class Buffer(_core.BufferBase):
         return list(self._call(lambda r: r.frames()))
 
     def close(self) -> None:
-        """Stop using the segment (the mapping is shared; it goes with its last Buffer)."""
-        if self._att is not None:
-            detach(self._att)
-            self._att = None
+        """Stop using the segment (the mapping is shared; it goes with its last Buffer).
+
+        A running fallback listener is stopped and its private segment removed.
+        """
+        with self._swap:
+            fb, self._fallback = self._fallback, None
+            att, self._att = self._att, None
+            retired, self._retired = self._retired, None
             self._reader = None
+        if fb is not None:
+            fb.close()
+        for a in (att, retired):
+            if a is not None:
+                detach(a)
 
     def __enter__(self) -> Buffer:
         return self
@@ -268,6 +390,50 @@ class Buffer(_core.BufferBase):
                 self.close()
         except Exception:  # noqa: BLE001 - interpreter shutdown
             pass
+
+
+class _Deadline:
+    """A timeout measured on the writer's ROS time: sim time when the writer follows /clock.
+
+    Time is accumulated poll by poll in whichever base applies at that poll:
+    the writer's sim clock while it is on sim time and alive (a paused
+    simulation pauses the timeout, as in tf2_ros; a clock that jumps back does
+    not extend it beyond what passed), ``CLOCK_MONOTONIC`` otherwise.
+    """
+
+    def __init__(self, seconds: float) -> None:
+        self.timeout_ns = int(seconds * 1e9)
+        self.elapsed_ns = 0
+        self._mono = _time.monotonic_ns()
+        self._sim: int | None = None
+
+    def expired(self, clock: tuple[int, int, int]) -> bool:
+        """Account for the time since the last call; whether the timeout has passed."""
+        heartbeat_ns, writer_ns, kind = clock
+        mono = _time.monotonic_ns()
+        if kind == _CLOCK_SIM and mono - heartbeat_ns <= _STALE_NS:
+            if self._sim is not None and writer_ns > self._sim:
+                self.elapsed_ns += writer_ns - self._sim
+            self._sim = writer_ns
+        else:
+            self.elapsed_ns += mono - self._mono
+            self._sim = None
+        self._mono = mono
+        return self.elapsed_ns >= self.timeout_ns
+
+
+def _attach_alive(name: str, timeout_s: float) -> Attachment | None:
+    """Attach to ``name`` once its writer is alive, waiting up to ``timeout_s``; None if it never was."""
+    deadline = _time.monotonic() + timeout_s
+    while True:
+        if probe_writer(name).alive:
+            try:
+                return attach(name, 0.0)
+            except SegmentNotFoundError:
+                pass  # replaced between the probe and the attach: look again
+        if _time.monotonic() >= deadline:
+            return None
+        _time.sleep(0.05)
 
 
 def frames_yaml(frames: list[dict[str, Any]]) -> str:
