@@ -41,7 +41,7 @@ def shmtf_writer(name: str, conn: Connection, stop: Event) -> None:
     """Fill a shmtf segment named ``name`` with the chain, then hold it until ``stop``."""
     store = None
     try:
-        from shmtf.writer import TransformStore  # noqa: PLC0415 (optional, may be absent)
+        from shmtf.writer import TransformStore
 
         store = TransformStore.create(
             name=name,
@@ -87,7 +87,7 @@ def tt_writer(name: str, conn: Connection, stop: Event) -> None:
     """
     pubs = {}
     try:
-        import tf_tree  # noqa: PLC0415 (imported in the writer process only)
+        import tf_tree
 
         tree = tf_tree.open(
             name=name,

@@ -149,7 +149,7 @@ class Scenario:
         return f"{self.kind}/depth{self.depth}/{self.when}"
 
 
-def _m_out(conv: Callable[[Any], np.ndarray], out: np.ndarray, _result: object) -> np.ndarray:
+def _m_out(conv: Callable[[Any], np.ndarray], out: Any, _result: object) -> np.ndarray:
     """For ``*_into`` calls: convert the caller's output buffer, not the return value."""
     return conv(out)
 
@@ -195,6 +195,14 @@ def batch_stamps() -> dict[str, np.ndarray]:
     return {"sweep": sweep, "random": rnd}
 
 
+def _shmtf_core_reader(buf: Any) -> Any | None:
+    """The C reader a Buffer wraps (private attribute; None if the layout changed)."""
+    try:
+        return buf._att.reader
+    except AttributeError:
+        return None
+
+
 def tt_plan_at_quat(tree: Any, target: str, source: str, stamps: np.ndarray) -> np.ndarray:
     """transform-tree's name-based batch: compile the plan, evaluate all stamps."""
     out: np.ndarray = tree.plan(target, source).at(stamps, layout="quat")
@@ -226,6 +234,32 @@ def build_scenarios(
                         stamp_of=lambda r: int(r.stamp_ns),
                     )
                 )
+                core = _shmtf_core_reader(buf)
+                if core is not None:
+                    vs.append(
+                        Variant(
+                            "shmtf",
+                            "_core.Reader.lookup",
+                            core.lookup,
+                            (target, source, 0 if when == "latest" else stamp),
+                            _m_shmtf_transform,
+                            "info",
+                            note="private C reader under Buffer.lookup, for diagnosis: "
+                            "the difference is the Python wrapper",
+                        )
+                    )
+                if when == "latest":
+                    vs.append(
+                        Variant(
+                            "shmtf",
+                            "Buffer.lookup(t, s, latest stamp)",
+                            buf.lookup,
+                            (target, source, stamp),
+                            _m_shmtf_transform,
+                            "info",
+                            note="explicit stamp instead of 0, for diagnosis",
+                        )
+                    )
             if tree is not None and plan is not None:
                 out4 = np.empty((4, 4))
                 note = "explicit latest common stamp (no time-0 in transform-tree)"
@@ -282,6 +316,21 @@ def build_scenarios(
                         per_call=st.size,
                     )
                 )
+                core = _shmtf_core_reader(buf)
+                if core is not None:
+                    ot, oq = np.empty((st.size, 3)), np.empty((st.size, 4))
+                    vs.append(
+                        Variant(
+                            "shmtf",
+                            "_core.Reader.lookup_many(..., out_t, out_q)",
+                            core.lookup_many,
+                            (target, source, st, ot, oq),
+                            functools.partial(_m_out, _m_pair, (ot, oq)),
+                            "info",
+                            per_call=st.size,
+                            note="private C reader, preallocated outputs, for diagnosis",
+                        )
+                    )
             if tree is not None and plan is not None:
                 out7 = np.empty((st.size, 7))
                 vs += [
@@ -639,7 +688,8 @@ def render_md(result: dict[str, Any], scen: list[Scenario]) -> str:
     if info:
         lines += ["", "Also timed, not compared:"]
         lines += [
-            f"- depth {s.depth} {s.when}: tt `{v.api}` {_us(v).replace(' ⚠wrong', '')} µs; "
+            f"- {s.kind} depth {s.depth} {s.when}: {v.impl} `{v.api}` "
+            f"{_us(v, 4 if s.kind == 'batch' else 3).replace(' ⚠wrong', '')} µs; "
             f"max diff from tf2's answer {v.check_diff:.2g} ({v.note})"
             for s, v in info
         ]
