@@ -100,17 +100,18 @@ def test_exit_6_when_the_segment_is_corrupt():
         poke(st.name, 0, b"NOTSHMTF")
         proc = run_dump("--segment", st.name)
         assert proc.returncode == ExitCode.CORRUPT == 6
-        assert "bad magic" in proc.stderr and proc.stdout == ""
+        assert "magic" in proc.stderr and proc.stdout == ""
 
 
-def test_exit_6_for_an_empty_shared_memory_object():
+def test_exit_4_for_a_segment_left_half_created():
+    """An object of size 0 is a segment its writer has not sized yet; one that stays so is dead."""
     posix_ipc = pytest.importorskip("posix_ipc")
     name = "/" + unique_name()
     shm = posix_ipc.SharedMemory(name, flags=posix_ipc.O_CREX, size=0)
     try:
         proc = run_dump("--segment", name)
-        assert proc.returncode == ExitCode.CORRUPT, proc.stderr
-        assert "empty" in proc.stderr
+        assert proc.returncode == ExitCode.STALE, proc.stderr
+        assert "being created" in proc.stderr and "shmtf-writer" in proc.stderr
     finally:
         shm.close_fd()
         shm.unlink()

@@ -172,7 +172,7 @@ def test_table_drops_optional_columns_in_order_then_elides():
 
 def _snap(inserts: int, incarnation: int = 7) -> SegmentSnapshot:
     header = {"writer_time_ns": 10 * S, "heartbeat_mono_ns": 500 * S, "incarnation": incarnation,
-              "state": 1}
+              "state": 1, "clock_kind": 0}
     frames = [frame("base", "odom", "dynamic", 10, newest=9 * S + 900_000_000,
                     oldest=9 * S, inserts=inserts, last=500 * S - 50_000_000)]
     return SegmentSnapshot("/x", 4096, header, frames, 500 * S)

@@ -30,6 +30,7 @@ from shmtf.tools.dump.watch import WatchState
 from shmtf.errors import (
     SegmentCorruptError,
     SegmentNotFoundError,
+    SegmentStartingError,
     SegmentVersionError,
     TransformException,
 )
@@ -66,7 +67,7 @@ exit codes:
   1  another error (e.g. --render without Graphviz)
   2  bad command line
   3  no segment of that name: the writer is not running (start it: shmtf-writer)
-  4  the writer is stale: no heartbeat for over 1 s (crashed or hung)
+  4  the writer is stale: no heartbeat for over 1 s, or it died creating the segment
   5  the writer stopped cleanly; the data shown is its last
   6  the segment is corrupt, or not an shmtf segment
   7  the segment has another format version (the message names both)
@@ -250,6 +251,13 @@ def take_snapshot(name: str, *, now_mono_ns: int | None = None, explicit: bool =
         settling = time.monotonic() < deadline
         try:
             snap = snapshot(name)
+        except SegmentStartingError as exc:  # not sized or formatted yet: being created
+            if settling:
+                time.sleep(_RETRY_S)
+                continue
+            raise DumpError(ExitCode.STALE,
+                            f"{exc}, and has been for {settle_s:g} s: its writer died while "
+                            "creating it, or hangs; start shmtf-writer again") from None
         except SegmentNotFoundError as exc:
             if settling:  # a writer replacing the segment unlinks it for a moment
                 time.sleep(_RETRY_S)
