@@ -139,9 +139,9 @@ def run_reader(segment: str, duration_s: float, hz: float) -> int:
 def print_summary(segment: str, env: dict[str, str]) -> None:
     """Print what the segment holds: ``shmtf-dump`` if installed, else a summary of snapshot()."""
     if importlib.util.find_spec("shmtf.tools.dump.__main__") is not None:
-        print(f"$ shmtf-dump {segment}", flush=True)
-        done = subprocess.run([sys.executable, "-m", "shmtf.tools.dump", segment], env=env,
-                              timeout=30, check=False)
+        print(f"$ shmtf-dump --segment {segment}", flush=True)
+        done = subprocess.run([sys.executable, "-m", "shmtf.tools.dump", "--segment", segment],
+                              env=env, timeout=30, check=False)
         if done.returncode == 0:
             return
         print(f"(shmtf-dump exited with {done.returncode}; a summary instead)", flush=True)
