@@ -95,7 +95,9 @@ examples:
 # ---------------------------------------------------------------------- arguments
 
 
-def _positive(kind: type[float] | type[int]) -> argparse._TypeFunc:  # type: ignore[name-defined]
+def _positive(kind: type[float] | type[int]) -> Callable[[str], float | int]:
+    """An argparse ``type=`` taking numbers of ``kind`` above zero (intervals, rates, counts)."""
+
     def parse(text: str) -> float | int:
         try:
             value = kind(text)
@@ -110,6 +112,7 @@ def _positive(kind: type[float] | type[int]) -> argparse._TypeFunc:  # type: ign
 
 
 def _time(text: str) -> int:
+    """``echo --time``: exact decimal seconds, as argparse's error when it is not one."""
     try:
         return parse_time(text)
     except ValueError as exc:
@@ -297,25 +300,30 @@ class _Out:
     err_term: Terminal
 
     def lines(self, lines: Sequence[str]) -> None:
+        """Print lines on stdout and flush (``--watch`` must show each refresh at once)."""
         self.stdout.write("".join(line + "\n" for line in lines))
         self.stdout.flush()
 
     def warn(self, message: str) -> None:
+        """A warning on stderr: stdout stays what the view prints, for pipes."""
         self.stderr.write(f"{PROG}: " + self.err_term.style(f"warning: {message}", "yellow") + "\n")
         self.stderr.flush()
 
     def error(self, message: str) -> None:
+        """An error on stderr."""
         self.stderr.write(f"{PROG}: " + self.err_term.style(f"error: {message}", "red") + "\n")
         self.stderr.flush()
 
 
 def _health_warnings(snap: SegmentSnapshot) -> list[str]:
+    """A warning when the writer is not alive: every view still shows the data."""
     if snap.status is WriterStatus.ALIVE:
         return []
     return [f"writer pid {snap.header['writer_pid']}: {health_text(snap)}"]
 
 
 def _show_table(args: argparse.Namespace, snap: SegmentSnapshot, out: _Out) -> ExitCode:
+    """The default view: summary and frame table (or its JSON)."""
     code = health_code(snap)
     use, rows = usage(snap), frame_rows(snap, args.sort)
     warnings = _health_warnings(snap) + views.tree_warnings(build_tree(snap.frames))
@@ -330,6 +338,7 @@ def _show_table(args: argparse.Namespace, snap: SegmentSnapshot, out: _Out) -> E
 
 
 def _show_tree(args: argparse.Namespace, snap: SegmentSnapshot, out: _Out) -> ExitCode:
+    """``tree``: one tree per root, warnings for several roots and loops (or its JSON)."""
     code = health_code(snap)
     tree = build_tree(snap.frames)
     rows = frame_rows(snap)
@@ -346,6 +355,7 @@ def _show_tree(args: argparse.Namespace, snap: SegmentSnapshot, out: _Out) -> Ex
 
 
 def _show_yaml(args: argparse.Namespace, snap: SegmentSnapshot, out: _Out) -> ExitCode:
+    """``--yaml``: tf2's bytes exactly (a newline is added only for a terminal)."""
     text = formats.yaml_text(snap)
     if out.term.is_tty and not text.endswith("\n"):
         text += "\n"  # "[]" has no newline in tf2; a terminal's prompt should not follow it
@@ -357,6 +367,7 @@ def _show_yaml(args: argparse.Namespace, snap: SegmentSnapshot, out: _Out) -> Ex
 
 
 def _show_dot(args: argparse.Namespace, snap: SegmentSnapshot, out: _Out) -> ExitCode:
+    """``--dot``: the graph source, or with ``--render`` the file Graphviz draws from it."""
     source = formats.dot_text(snap, build_tree(snap.frames))
     if args.render:
         fmt = formats.render_dot(source, args.render)
@@ -418,6 +429,7 @@ def _show_echo(args: argparse.Namespace, snap: SegmentSnapshot, out: _Out) -> Ex
 
 
 def _watch(args: argparse.Namespace, out: _Out) -> ExitCode:
+    """``--watch``: refresh until Ctrl-C or ``--count``, surviving a writer's restart or absence."""
     state = WatchState()
     refresh, code = 0, ExitCode.OK
     next_at = time.monotonic()
