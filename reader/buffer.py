@@ -17,6 +17,7 @@ Every transform returned maps points given in the *source* frame into the
 from __future__ import annotations
 
 import threading
+import math
 import time as _time
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any, TypeVar
@@ -337,12 +338,17 @@ class Buffer(_core.BufferBase):
         self, target_frame: str, target_time: Any, source_frame: str, source_time: Any,
         fixed_frame: str, timeout: Any = None, return_debug_tuple: bool = False,
     ) -> bool | tuple[bool, str]:
-        """tf2_ros ``can_transform_full``."""
-        try:
-            self.lookup_full(target_frame, target_time, source_frame, source_time, fixed_frame, timeout)
-        except TransformException as exc:
-            return (False, str(exc)) if return_debug_tuple else False
-        return (True, "") if return_debug_tuple else True
+        """tf2_ros ``can_transform_full``: whether the full lookup would succeed, waiting."""
+        tt, st = stamp_to_ns(target_time, "target_time"), stamp_to_ns(source_time, "source_time")
+        seconds = duration_to_seconds(timeout)
+        deadline = _Deadline(seconds)
+        while True:
+            ok, msg = self._call(
+                lambda r: r.can_transform_full(target_frame, tt, source_frame, st, fixed_frame)
+            )
+            if ok or seconds <= 0 or deadline.expired(self._clock()):
+                return (bool(ok), str(msg)) if return_debug_tuple else bool(ok)
+            _time.sleep(_POLL_S)
 
     def all_frames_as_string(self) -> str:
         """tf2's allFramesAsString: ``Frame CHILD exists with parent PARENT.`` per frame."""
@@ -452,11 +458,20 @@ def frames_yaml(frames: list[dict[str, Any]]) -> str:
             f"  parent: '{f['parent']}'\n"
             f"  broadcaster: '{f['authority']}'\n"
             f"  rate: {rate:.3f}\n"
-            f"  most_recent_transform: {newest / 1e9:.6f}\n"
-            f"  oldest_transform: {oldest / 1e9:.6f}\n"
-            f"  buffer_length: {span / 1e9:.3f}\n"
+            f"  most_recent_transform: {tf2_seconds(newest):.6f}\n"
+            f"  oldest_transform: {tf2_seconds(oldest):.6f}\n"
+            f"  buffer_length: {tf2_seconds(span):.3f}\n"
         )
     return "".join(out)
+
+
+def tf2_seconds(ns: int) -> float:
+    """Seconds as tf2's durationToSec prints them: whole seconds + 1e-9 * the rest.
+
+    Not ``ns / 1e9``: the two round differently in the sixth decimal for some stamps.
+    """
+    nsec = int(math.fmod(ns, 1_000_000_000))  # truncates towards zero, like std::chrono
+    return float((ns - nsec) // 1_000_000_000) + 1e-9 * float(nsec)
 
 
 def _stamps_array(stamps_ns: Any) -> npt.NDArray[np.int64]:

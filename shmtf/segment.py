@@ -177,19 +177,26 @@ def create_segment(name: str | None, caps: Capacities) -> tuple[Mapping, _core.W
                 os.close(old_fd)
             time.sleep(0.01)  # another writer won the race to create; look again
             continue
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        mem = mmap.mmap(fd, size, flags=mmap.MAP_SHARED, prot=mmap.PROT_READ | mmap.PROT_WRITE)
-        _core.format(
-            mem,
-            max_frames=caps.max_frames,
-            ring_capacity=caps.ring_capacity,
-            name_capacity=caps.name_capacity,
-            cache_time_ns=caps.cache_time_ns,
-            incarnation=secrets.randbits(64) or 1,
-            pid=os.getpid(),
-            created_ns=time.time_ns(),
-        )
-        writer = _core.Writer(mem)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            mem = mmap.mmap(fd, size, flags=mmap.MAP_SHARED, prot=mmap.PROT_READ | mmap.PROT_WRITE)
+            _core.format(
+                mem,
+                max_frames=caps.max_frames,
+                ring_capacity=caps.ring_capacity,
+                name_capacity=caps.name_capacity,
+                cache_time_ns=caps.cache_time_ns,
+                incarnation=secrets.randbits(64) or 1,
+                pid=os.getpid(),
+                created_ns=time.time_ns(),
+            )
+            writer = _core.Writer(mem)
+        except BaseException:  # leave no half-made segment (and no lock) behind
+            unlink_segment(full)
+            os.close(fd)
+            if old_fd >= 0:
+                os.close(old_fd)
+            raise
         if old_fd >= 0:
             _mark_superseded(old_fd)
             os.close(old_fd)

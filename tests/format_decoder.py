@@ -56,6 +56,7 @@ REASON_TAGS = {
     9: "TF_DUPLICATE",
     10: "TF_MALFORMED_MESSAGE",
     11: "TF_RING_FULL",
+    12: "TF_INVALID_NAME",
 }
 
 # §3 header, little-endian (§1), offsets 0..264.

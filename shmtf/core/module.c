@@ -24,7 +24,7 @@ static PyObject *E_Lookup, *E_Connectivity, *E_Extrapolation, *E_InvalidArgument
 static const char *const REASON_NAMES[SHMTF_N_REASONS] = {
     "stored", "TF_SELF_TRANSFORM", "TF_NO_CHILD_FRAME_ID", "TF_NO_FRAME_ID", "TF_NAN_INPUT",
     "TF_DENORMALIZED_QUATERNION", "TF_OLD_DATA", "TF_FRAME_CAPACITY", "TF_NAME_TOO_LONG", "TF_DUPLICATE",
-    "TF_MALFORMED_MESSAGE", "TF_RING_FULL", "reserved_12", "reserved_13", "reserved_14", "reserved_15"};
+    "TF_MALFORMED_MESSAGE", "TF_RING_FULL", "TF_INVALID_NAME", "reserved_13", "reserved_14", "reserved_15"};
 
 static uint64_t mono_ns(void) {
     struct timespec ts;

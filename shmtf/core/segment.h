@@ -79,6 +79,7 @@ enum shmtf_reason {
     R_DUPLICATE = 9,
     R_MALFORMED_MESSAGE = 10,
     R_RING_FULL = 11,
+    R_INVALID_NAME = 12, /* a frame id that is not UTF-8 */
 };
 
 /* frame record field offsets (docs/format.md, "Frame record") */

@@ -245,21 +245,17 @@ def test_malformed_cdr_is_counted_and_dropped_whole_and_never_crashes(store, cap
 
 
 @needs_ros
-@pytest.mark.xfail(
-    strict=True,
-    reason="core: ingest_cdr stores frame ids that are not UTF-8, and the "
-    "C Reader then refuses the whole segment as corrupt (new Buffers, frames())",
-)
-def test_a_frame_id_that_is_not_utf8_does_not_break_readers(store):
+def test_a_frame_id_that_is_not_utf8_is_refused_and_does_not_break_readers(store):
     from rclpy.serialization import serialize_message
 
     store.set_transform("map", "odom", 0, (1, 0, 0), (0, 0, 0, 1), static=True)
     data = bytearray(serialize_message(_message([("map", "zzzz", 0, [0, 0, 0], [0, 0, 0, 1])])))
     data[data.find(b"zzzz") + 1] = 0xFF  # what a C++ node may well publish
-    store.ingest_cdr(bytes(data), static=True)
+    assert store.ingest_cdr(bytes(data), static=True) == 0
+    assert store.counters()["TF_INVALID_NAME"] == 1
     with shmtf.Buffer(name=store.name, timeout=1.0) as buf:
         assert buf.lookup("map", "odom", 0).translation.tolist() == [1.0, 0.0, 0.0]
-        buf.frames()
+        assert [f["name"] for f in buf._frame_info()] == ["odom", "map"]
 
 
 # --------------------------------------------------------------------------- the reader's clock
