@@ -16,21 +16,26 @@ Every transform returned maps points given in the *source* frame into the
 
 from __future__ import annotations
 
-import threading
 import math
+import threading
 import time as _time
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
-
-from shmtf import _core
-from shmtf.errors import SegmentError, SegmentNotFoundError, SegmentSupersededError, TransformException
-from shmtf.messages import to_transform_stamped
-from shmtf.naming import normalize_segment_name
 from shmtf.reader.attach import Attachment, attach, detach
 from shmtf.reader.fallback import Fallback, WriterProbe, probe_writer
 from shmtf.reader.inspect import STALE_AFTER_S, WriterStatus
+
+from shmtf import _core
+from shmtf.errors import (
+    SegmentError,
+    SegmentNotFoundError,
+    SegmentSupersededError,
+    TransformException,
+)
+from shmtf.messages import to_transform_stamped
+from shmtf.naming import normalize_segment_name
 from shmtf.stamps import duration_to_seconds, stamp_to_ns
 
 if TYPE_CHECKING:
@@ -86,7 +91,9 @@ class Buffer(_core.BufferBase):
         fallback: bool = False,
     ) -> None:
         if isinstance(cache_time, str):
-            raise TypeError("Buffer's first argument is cache_time (tf2_ros order); pass name= as a keyword")
+            raise TypeError(
+                "Buffer's first argument is cache_time (tf2_ros order); pass name= as a keyword"
+            )
         self.node = node
         self._att: Attachment | None = None
         self._fallback: Fallback | None = None
@@ -98,7 +105,9 @@ class Buffer(_core.BufferBase):
             self._att = attach(self._name, seconds)
         else:
             if node is None:
-                raise ValueError("fallback=True needs node=: the fallback listener subscribes on it")
+                raise ValueError(
+                    "fallback=True needs node=: the fallback listener subscribes on it"
+                )
             self._att = _attach_alive(self._name, seconds)
             if self._att is None:
                 self._start_fallback(cache_time, seconds)
@@ -110,8 +119,13 @@ class Buffer(_core.BufferBase):
     def _start_fallback(self, cache_time: Any, waited_s: float) -> None:
         cache_s = duration_to_seconds(cache_time, "cache_time") if cache_time is not None else 0.0
         cache_ns = int(cache_s * 1e9) if cache_s > 0 else _DEFAULT_CACHE_NS
-        fb = Fallback(self.node, self._name, self._leave_fallback, self._fallback_frames,
-                      cache_time_ns=cache_ns)
+        fb = Fallback(
+            self.node,
+            self._name,
+            self._leave_fallback,
+            self._fallback_frames,
+            cache_time_ns=cache_ns,
+        )
         try:
             self._att = attach(fb.private_name, 1.0)
         except BaseException:
@@ -131,7 +145,7 @@ class Buffer(_core.BufferBase):
         return list(reader.frame_names()) if reader is not None else []
 
     def _leave_fallback(self, probe: WriterProbe) -> bool:
-        """Fallback's timer callback: read the shared segment from now on. Returns whether it did."""
+        """Fallback's timer callback: read the shared segment from now on; whether it did."""
         try:
             att = attach(self._name, 0.0)
         except SegmentError:
@@ -154,7 +168,7 @@ class Buffer(_core.BufferBase):
         """Whether lookups are answered by the in-process listener (no shmtf writer yet)."""
         return self._fallback is not None
 
-    # ------------------------------------------------------------------ the writer's clock and health
+    # ------------------------------------------------------------ the writer's clock and health
 
     def _clock(self) -> tuple[int, int, int]:
         """``(heartbeat_mono_ns, writer_time_ns, clock_kind)`` from the header."""
@@ -296,35 +310,60 @@ class Buffer(_core.BufferBase):
 
     # ------------------------------------------------------------------ tf2_ros surface
 
-    def lookup_transform(self, target_frame: str, source_frame: str, time: Any, timeout: Any = None) -> Any:
-        """tf2_ros ``lookup_transform``: a ``geometry_msgs/TransformStamped`` from source into target."""
+    # lookup_transform(target_frame, source_frame, time, timeout=None) is BufferBase's, in C: it
+    # builds the TransformStamped there. What it does not take (timeouts, other time types, the
+    # first call, before the message classes are loaded) comes here.
+
+    def _lookup_transform_slow(
+        self, target_frame: str, source_frame: str, time: Any, timeout: Any = None
+    ) -> Any:
+        """tf2_ros ``lookup_transform``: a ``TransformStamped`` from source into target."""
         return to_transform_stamped(self.lookup(target_frame, source_frame, time, timeout))
 
     def lookup_full(
-        self, target_frame: str, target_time: Any, source_frame: str, source_time: Any,
-        fixed_frame: str, timeout: Any = 0.0,
+        self,
+        target_frame: str,
+        target_time: Any,
+        source_frame: str,
+        source_time: Any,
+        fixed_frame: str,
+        timeout: Any = 0.0,
     ) -> _core.Transform:
-        """The transform from ``source_frame`` at ``source_time`` into ``target_frame`` at ``target_time``.
+        """The transform from ``source_frame`` at ``source_time`` into ``target_frame``
+        at ``target_time``.
 
-        It goes through ``fixed_frame``, the frame assumed not to move between the two times.
+        The lookup goes through ``fixed_frame``, the frame assumed not to move between the times.
         """
         tt, st = stamp_to_ns(target_time, "target_time"), stamp_to_ns(source_time, "source_time")
-        return self._wait(lambda r: r.lookup_full(target_frame, tt, source_frame, st, fixed_frame), timeout)
+        return self._wait(
+            lambda r: r.lookup_full(target_frame, tt, source_frame, st, fixed_frame), timeout
+        )
 
     def lookup_transform_full(
-        self, target_frame: str, target_time: Any, source_frame: str, source_time: Any,
-        fixed_frame: str, timeout: Any = None,
+        self,
+        target_frame: str,
+        target_time: Any,
+        source_frame: str,
+        source_time: Any,
+        fixed_frame: str,
+        timeout: Any = None,
     ) -> Any:
         """tf2_ros ``lookup_transform_full``, returning a ``geometry_msgs/TransformStamped``."""
         return to_transform_stamped(
-            self.lookup_full(target_frame, target_time, source_frame, source_time, fixed_frame, timeout)
+            self.lookup_full(
+                target_frame, target_time, source_frame, source_time, fixed_frame, timeout
+            )
         )
 
     def can_transform(
-        self, target_frame: str, source_frame: str, time: Any, timeout: Any = None,
+        self,
+        target_frame: str,
+        source_frame: str,
+        time: Any,
+        timeout: Any = None,
         return_debug_tuple: bool = False,
     ) -> bool | tuple[bool, str]:
-        """tf2_ros ``can_transform``: whether the lookup would succeed, waiting up to ``timeout``."""
+        """tf2_ros ``can_transform``: whether the lookup would succeed, waiting ``timeout``."""
         stamp = stamp_to_ns(time)
         seconds = duration_to_seconds(timeout)
         deadline = _Deadline(seconds)
@@ -335,8 +374,14 @@ class Buffer(_core.BufferBase):
             _time.sleep(_POLL_S)
 
     def can_transform_full(
-        self, target_frame: str, target_time: Any, source_frame: str, source_time: Any,
-        fixed_frame: str, timeout: Any = None, return_debug_tuple: bool = False,
+        self,
+        target_frame: str,
+        target_time: Any,
+        source_frame: str,
+        source_time: Any,
+        fixed_frame: str,
+        timeout: Any = None,
+        return_debug_tuple: bool = False,
     ) -> bool | tuple[bool, str]:
         """tf2_ros ``can_transform_full``: whether the full lookup would succeed, waiting."""
         tt, st = stamp_to_ns(target_time, "target_time"), stamp_to_ns(source_time, "source_time")
@@ -386,15 +431,19 @@ class Buffer(_core.BufferBase):
     def __enter__(self) -> Buffer:
         return self
 
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
         self.close()
 
     def __del__(self) -> None:
         try:
             if getattr(self, "_att", None) is not None:
                 self.close()
-        except Exception:  # noqa: BLE001 - interpreter shutdown
+        except Exception:
             pass
 
 
@@ -429,7 +478,7 @@ class _Deadline:
 
 
 def _attach_alive(name: str, timeout_s: float) -> Attachment | None:
-    """Attach to ``name`` once its writer is alive, waiting up to ``timeout_s``; None if it never was."""
+    """Attach to ``name`` once its writer is alive, waiting ``timeout_s``; None if never."""
     deadline = _time.monotonic() + timeout_s
     while True:
         if probe_writer(name).alive:
@@ -477,7 +526,9 @@ def tf2_seconds(ns: int) -> float:
 def _stamps_array(stamps_ns: Any) -> npt.NDArray[np.int64]:
     arr = np.asarray(stamps_ns)
     if arr.dtype.kind == "f":
-        raise TypeError("stamps_ns must be integer nanoseconds, not floats: shmtf does not guess the unit")
+        raise TypeError(
+            "stamps_ns must be integer nanoseconds, not floats: shmtf does not guess the unit"
+        )
     if arr.ndim != 1:
         raise ValueError(f"stamps_ns must have shape (N,), not {arr.shape}")
     return np.ascontiguousarray(arr, dtype=np.int64)

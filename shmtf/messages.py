@@ -1,9 +1,10 @@
 """Conversion between shmtf.Transform and geometry_msgs/TransformStamped.
 
 geometry_msgs is imported on first use only: a reader in a plain Python
-process never needs ROS. The message is filled through the generated
-classes' slots rather than their validating property setters; the values come
-from a Transform (already float and str), so the checks would only cost time.
+process never needs ROS. The C core builds the message: it creates the
+generated classes' instances without running their ``__init__`` and fills their
+slots directly; the values come from a Transform (already float and str), so
+the setters' checks would only cost time.
 """
 
 from __future__ import annotations
@@ -31,42 +32,14 @@ def _load() -> tuple[Any, ...]:
                 "for TransformStamped results, or use Buffer.lookup() for plain numpy results"
             ) from exc
         _classes = (TransformStamped, Header, Time, Transform, Vector3, Quaternion)
+        _core.set_message_classes(*_classes)
     return _classes
 
 
 def to_transform_stamped(t: _core.Transform) -> Any:
     """Build a ``geometry_msgs/TransformStamped`` equal to ``t``."""
-    ts_cls, header_cls, time_cls, tf_cls, vec_cls, quat_cls = _load()
-    new = object.__new__
-    stamp = new(time_cls)
-    sec, nanosec = divmod(t.stamp_ns, 1_000_000_000)
-    stamp._sec = sec
-    stamp._nanosec = nanosec
-    header = new(header_cls)
-    header._stamp = stamp
-    header._frame_id = t.frame_id
-    tx, ty, tz = t.translation.tolist()
-    qx, qy, qz, qw = t.rotation.tolist()
-    vec = new(vec_cls)
-    vec._x, vec._y, vec._z = tx, ty, tz
-    quat = new(quat_cls)
-    quat._x, quat._y, quat._z, quat._w = qx, qy, qz, qw
-    tf = new(tf_cls)
-    tf._translation = vec
-    tf._rotation = quat
-    msg = new(ts_cls)
-    msg._header = header
-    msg._child_frame_id = t.child_frame_id
-    msg._transform = tf
-    _fill_check_fields(msg, header, stamp, tf, vec, quat)
-    return msg
-
-
-def _fill_check_fields(*msgs: Any) -> None:
-    # Jazzy's generated classes carry a per-instance _check_fields flag read by their setters.
-    for m in msgs:
-        if "_check_fields" in getattr(type(m), "__slots__", ()):
-            m._check_fields = False
+    _load()
+    return _core.to_message(t)
 
 
 def from_transform_stamped(msg: Any) -> _core.Transform:

@@ -924,46 +924,180 @@ static void bufferbase_dealloc(BufferBaseObject *b) {
     Py_TYPE(b)->tp_free((PyObject *)b);
 }
 
-static int is_zero_timeout(PyObject *o) {
-    if (PyLong_CheckExact(o)) return PyLong_AsLong(o) == 0;
-    if (PyFloat_CheckExact(o)) return PyFloat_AS_DOUBLE(o) == 0.0;
-    return 0;
+static PyObject *S_nanoseconds;
+
+/* int nanoseconds from an int or an object with an int `nanoseconds` (rclpy Time/Duration); 0 if not. */
+static int fast_ns(PyObject *o, int64_t *out) {
+    if (PyLong_CheckExact(o)) {
+        long long v = PyLong_AsLongLong(o);
+        if (v == -1 && PyErr_Occurred()) {
+            PyErr_Clear();
+            return 0;
+        }
+        *out = v;
+        return 1;
+    }
+    if (PyLong_Check(o) || PyFloat_Check(o) || PyUnicode_Check(o)) return 0;
+    PyObject *ns = PyObject_GetAttr(o, S_nanoseconds);
+    if (!ns) {
+        PyErr_Clear();
+        return 0;
+    }
+    int ok = fast_ns(ns, out) && PyLong_CheckExact(ns);
+    Py_DECREF(ns);
+    return ok;
 }
 
-static PyObject *bufferbase_lookup(BufferBaseObject *b, PyObject *const *args, size_t nargsf, PyObject *kwnames) {
-    Py_ssize_t nargs = PyVectorcall_NARGS(nargsf);
-    PyObject *rd = b->reader;
-    if (kwnames == NULL && nargs >= 2 && nargs <= 4 && (nargs < 3 || PyLong_CheckExact(args[2])) &&
-        (nargs < 4 || is_zero_timeout(args[3])) && rd && Py_IS_TYPE(rd, &ReaderType)) {
-        ReaderObject *r = (ReaderObject *)rd;
-        if (r->has_view && ld32(r->seg.base + H_STATE) != STATE_SUPERSEDED) {
-            PyObject *zero = NULL;
-            PyObject *call[3] = {args[0], args[1], NULL};
-            if (nargs >= 3) {
-                call[2] = args[2];
-            } else {
-                zero = PyLong_FromLong(0);
-                call[2] = zero;
-            }
-            PyObject *res = reader_lookup(r, call, 3);
-            Py_XDECREF(zero);
-            return res;
-        }
+static int is_zero_timeout(PyObject *o) {
+    if (o == Py_None) return 1;
+    if (PyFloat_CheckExact(o)) return PyFloat_AS_DOUBLE(o) == 0.0;
+    int64_t ns;
+    return fast_ns(o, &ns) && ns == 0;
+}
+
+/* ---- geometry_msgs/TransformStamped built in C (classes registered from Python) ---- */
+
+enum { M_TS, M_HEADER, M_TIME, M_TF, M_VEC, M_QUAT, M_N };
+static PyObject *MSG[M_N];
+static int MSG_CHECK[M_N]; /* class has a _check_fields slot (Jazzy) */
+static PyObject *S_check_fields, *S_header, *S_child_frame_id, *S_transform, *S_stamp, *S_frame_id, *S_sec,
+    *S_nanosec, *S_translation, *S_rotation, *S_x, *S_y, *S_z, *S_w;
+
+static PyObject *mod_set_message_classes(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *c[M_N];
+    if (!PyArg_ParseTuple(args, "O!O!O!O!O!O!", &PyType_Type, &c[0], &PyType_Type, &c[1], &PyType_Type, &c[2],
+                          &PyType_Type, &c[3], &PyType_Type, &c[4], &PyType_Type, &c[5]))
+        return NULL;
+    for (int i = 0; i < M_N; i++) {
+        PyObject *slots = PyObject_GetAttrString(c[i], "__slots__");
+        if (!slots) return NULL;
+        int has = PySequence_Contains(slots, S_check_fields);
+        Py_DECREF(slots);
+        if (has < 0) return NULL;
+        MSG_CHECK[i] = has;
+        Py_XSETREF(MSG[i], Py_NewRef(c[i]));
     }
-    PyObject *name = PyUnicode_FromString("_lookup_slow");
+    Py_RETURN_NONE;
+}
+
+/* An instance without running __init__ (its validation would only cost time), fields set after. */
+static PyObject *msg_new(int k) {
+    PyTypeObject *t = (PyTypeObject *)MSG[k];
+    PyObject *o = t->tp_alloc(t, 0);
+    if (o && MSG_CHECK[k] && PyObject_SetAttr(o, S_check_fields, Py_False) < 0) Py_CLEAR(o);
+    return o;
+}
+
+static int set_steal(PyObject *o, PyObject *name, PyObject *v) {
+    if (!v) return -1;
+    int rc = PyObject_SetAttr(o, name, v);
+    Py_DECREF(v);
+    return rc;
+}
+
+static PyObject *message_from(TransformObject *t) {
+    PyObject *ts = msg_new(M_TS), *hd = msg_new(M_HEADER), *tm = msg_new(M_TIME), *tf = msg_new(M_TF),
+             *vec = msg_new(M_VEC), *q = msg_new(M_QUAT);
+    PyObject *res = NULL;
+    if (!ts || !hd || !tm || !tf || !vec || !q) goto out;
+    int64_t sec = t->stamp / 1000000000LL, nsec = t->stamp % 1000000000LL;
+    if (nsec < 0) { /* floor division, as divmod */
+        nsec += 1000000000LL;
+        sec -= 1;
+    }
+    if (set_steal(tm, S_sec, PyLong_FromLongLong(sec)) < 0 || set_steal(tm, S_nanosec, PyLong_FromLongLong(nsec)) < 0 ||
+        PyObject_SetAttr(hd, S_stamp, tm) < 0 || PyObject_SetAttr(hd, S_frame_id, t->frame_id) < 0 ||
+        set_steal(vec, S_x, PyFloat_FromDouble(t->t[0])) < 0 || set_steal(vec, S_y, PyFloat_FromDouble(t->t[1])) < 0 ||
+        set_steal(vec, S_z, PyFloat_FromDouble(t->t[2])) < 0 || set_steal(q, S_x, PyFloat_FromDouble(t->q[0])) < 0 ||
+        set_steal(q, S_y, PyFloat_FromDouble(t->q[1])) < 0 || set_steal(q, S_z, PyFloat_FromDouble(t->q[2])) < 0 ||
+        set_steal(q, S_w, PyFloat_FromDouble(t->q[3])) < 0 || PyObject_SetAttr(tf, S_translation, vec) < 0 ||
+        PyObject_SetAttr(tf, S_rotation, q) < 0 || PyObject_SetAttr(ts, S_header, hd) < 0 ||
+        PyObject_SetAttr(ts, S_child_frame_id, t->child_frame_id) < 0 || PyObject_SetAttr(ts, S_transform, tf) < 0)
+        goto out;
+    res = Py_NewRef(ts);
+out:
+    Py_XDECREF(ts);
+    Py_XDECREF(hd);
+    Py_XDECREF(tm);
+    Py_XDECREF(tf);
+    Py_XDECREF(vec);
+    Py_XDECREF(q);
+    return res;
+}
+
+static PyObject *transform_to_message(PyObject *self, PyObject *t) {
+    (void)self;
+    if (!Py_IS_TYPE(t, &TransformType)) {
+        PyErr_SetString(PyExc_TypeError, "expected a shmtf.Transform");
+        return NULL;
+    }
+    if (!MSG[0]) {
+        PyErr_SetString(PyExc_RuntimeError, "message classes not registered");
+        return NULL;
+    }
+    return message_from((TransformObject *)t);
+}
+
+/* Forward a call the fast path does not take to the Python method `method` of the same signature. */
+static PyObject *call_slow(BufferBaseObject *b, const char *method, PyObject *const *args, Py_ssize_t nargs,
+                           PyObject *kwnames, const char *usage) {
+    Py_ssize_t nk = kwnames ? PyTuple_GET_SIZE(kwnames) : 0;
+    if (nargs + nk > 4) {
+        PyErr_Format(PyExc_TypeError, "%s: too many arguments", usage);
+        return NULL;
+    }
+    PyObject *name = PyUnicode_FromString(method);
     if (!name) return NULL;
     PyObject *stack[5];
     stack[0] = (PyObject *)b;
-    Py_ssize_t nk = kwnames ? PyTuple_GET_SIZE(kwnames) : 0;
-    if (nargs + nk > 4) {
-        Py_DECREF(name);
-        PyErr_SetString(PyExc_TypeError, "lookup(target_frame, source_frame, time=0, timeout=0.0)");
-        return NULL;
-    }
     for (Py_ssize_t i = 0; i < nargs + nk; i++) stack[1 + i] = args[i];
     PyObject *res = PyObject_VectorcallMethod(name, stack, (size_t)(nargs + 1), kwnames);
     Py_DECREF(name);
     return res;
+}
+
+/* Sentinel: the fast path does not take this call (Python's slow path does). */
+#define NOT_HANDLED ((PyObject *)&_Py_NotImplementedStruct)
+
+/* lookup(target, source[, time[, timeout]]) with int/rclpy time and a zero timeout, on a live reader. */
+static PyObject *bufferbase_fast(BufferBaseObject *b, PyObject *const *args, Py_ssize_t nargs, PyObject *kwnames) {
+    PyObject *rd = b->reader;
+    int64_t time = 0;
+    if (kwnames != NULL || nargs < 2 || nargs > 4 || !rd || !Py_IS_TYPE(rd, &ReaderType)) return NOT_HANDLED;
+    if (nargs >= 3 && !fast_ns(args[2], &time)) return NOT_HANDLED;
+    if (nargs == 4 && !is_zero_timeout(args[3])) return NOT_HANDLED;
+    ReaderObject *r = (ReaderObject *)rd;
+    if (!r->has_view || ld32(r->seg.base + H_STATE) == STATE_SUPERSEDED) return NOT_HANDLED;
+    PyObject *t = PyLong_FromLongLong(time);
+    if (!t) return NULL;
+    PyObject *call[3] = {args[0], args[1], t};
+    PyObject *res = reader_lookup(r, call, 3);
+    Py_DECREF(t);
+    return res;
+}
+
+static PyObject *bufferbase_lookup_transform(BufferBaseObject *b, PyObject *const *args, size_t nargsf,
+                                             PyObject *kwnames) {
+    Py_ssize_t nargs = PyVectorcall_NARGS(nargsf);
+    if (MSG[0] && nargs >= 3) {
+        PyObject *res = bufferbase_fast(b, args, nargs, kwnames);
+        if (res != NOT_HANDLED) {
+            if (!res) return NULL;
+            PyObject *msg = message_from((TransformObject *)res);
+            Py_DECREF(res);
+            return msg;
+        }
+    }
+    return call_slow(b, "_lookup_transform_slow", args, nargs, kwnames,
+                     "lookup_transform(target_frame, source_frame, time, timeout=None)");
+}
+static PyObject *bufferbase_lookup(BufferBaseObject *b, PyObject *const *args, size_t nargsf, PyObject *kwnames) {
+    Py_ssize_t nargs = PyVectorcall_NARGS(nargsf);
+    PyObject *res = bufferbase_fast(b, args, nargs, kwnames);
+    if (res != NOT_HANDLED) return res;
+    return call_slow(b, "_lookup_slow", args, nargs, kwnames,
+                     "lookup(target_frame, source_frame, time=0, timeout=0.0)");
 }
 
 static PyMethodDef bufferbase_methods[] = {
@@ -971,6 +1105,9 @@ static PyMethodDef bufferbase_methods[] = {
      "lookup(target_frame, source_frame, time=0, timeout=0.0) -> Transform\n\n"
      "The transform that maps points in source_frame into target_frame at time\n"
      "(integer nanoseconds or rclpy Time; 0 = latest common time)."},
+    {"lookup_transform", (PyCFunction)(void (*)(void))bufferbase_lookup_transform, METH_FASTCALL | METH_KEYWORDS,
+     "lookup_transform(target_frame, source_frame, time, timeout=None) -> geometry_msgs/TransformStamped\n\n"
+     "tf2_ros's lookup_transform: the transform from source_frame into target_frame at time."},
     {NULL}};
 
 static PyMemberDef bufferbase_members[] = {
@@ -1222,6 +1359,9 @@ static PyObject *mod_set_state(PyObject *self, PyObject *args) {
 
 static PyMethodDef module_methods[] = {
     {"set_state", mod_set_state, METH_VARARGS, "set_state(buffer, state)"},
+    {"set_message_classes", mod_set_message_classes, METH_VARARGS,
+     "set_message_classes(TransformStamped, Header, Time, Transform, Vector3, Quaternion)"},
+    {"to_message", transform_to_message, METH_O, "to_message(Transform) -> geometry_msgs/TransformStamped"},
     {"format", (PyCFunction)(void (*)(void))mod_format, METH_VARARGS | METH_KEYWORDS,
      "format(buffer, max_frames, ring_capacity, name_capacity, cache_time_ns, incarnation, pid, created_ns)"},
     {"segment_size", mod_segment_size, METH_VARARGS, "segment_size(max_frames, name_capacity, ring_capacity)"},
@@ -1252,6 +1392,16 @@ PyMODINIT_FUNC PyInit__core(void) {
     if (PyType_Ready(&TransformType) < 0 || PyType_Ready(&ReaderType) < 0 || PyType_Ready(&WriterType) < 0 ||
         PyType_Ready(&BufferBaseType) < 0)
         return NULL;
+    struct {
+        PyObject **slot;
+        const char *text;
+    } names[] = {{&S_nanoseconds, "nanoseconds"}, {&S_check_fields, "_check_fields"}, {&S_header, "_header"},
+                 {&S_child_frame_id, "_child_frame_id"}, {&S_transform, "_transform"}, {&S_stamp, "_stamp"},
+                 {&S_frame_id, "_frame_id"}, {&S_sec, "_sec"}, {&S_nanosec, "_nanosec"},
+                 {&S_translation, "_translation"}, {&S_rotation, "_rotation"}, {&S_x, "_x"}, {&S_y, "_y"},
+                 {&S_z, "_z"}, {&S_w, "_w"}};
+    for (size_t i = 0; i < sizeof names / sizeof names[0]; i++)
+        if (!(*names[i].slot = PyUnicode_InternFromString(names[i].text))) return NULL;
     PyObject *m = PyModule_Create(&moduledef);
     if (!m) return NULL;
     PyModule_AddObjectRef(m, "Transform", (PyObject *)&TransformType);
@@ -1266,8 +1416,9 @@ PyMODINIT_FUNC PyInit__core(void) {
     PyModule_AddIntConstant(m, "STATE_OPEN", STATE_OPEN);
     PyModule_AddIntConstant(m, "STATE_CLOSED", STATE_CLOSED);
     PyModule_AddIntConstant(m, "STATE_SUPERSEDED", STATE_SUPERSEDED);
-    PyObject *names = PyTuple_New(SHMTF_N_REASONS);
-    for (int i = 0; names && i < SHMTF_N_REASONS; i++) PyTuple_SET_ITEM(names, i, PyUnicode_FromString(REASON_NAMES[i]));
-    if (names) PyModule_AddObject(m, "REASONS", names);
+    PyObject *reasons = PyTuple_New(SHMTF_N_REASONS);
+    for (int i = 0; reasons && i < SHMTF_N_REASONS; i++)
+        PyTuple_SET_ITEM(reasons, i, PyUnicode_FromString(REASON_NAMES[i]));
+    if (reasons) PyModule_AddObject(m, "REASONS", reasons);
     return m;
 }
