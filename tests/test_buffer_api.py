@@ -11,7 +11,7 @@ import time
 import numpy as np
 import pytest
 import reference_tf2 as ref
-from conftest import S, open_store_and_buffer
+from store_support import S, open_store_and_buffer
 from numpy.testing import assert_allclose
 
 ATOL = 1e-9

@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import seqlock_stress as stress
-from conftest import S, unique_name
+from store_support import S, unique_name
 
 shmtf = pytest.importorskip("shmtf")
 _core = pytest.importorskip("shmtf._core")

@@ -19,7 +19,7 @@ import os
 
 import numpy as np
 import reference_tf2 as ref
-from conftest import S, open_store_and_buffer
+from store_support import S, open_store_and_buffer
 from hypothesis import event, given, note
 from hypothesis import strategies as st
 

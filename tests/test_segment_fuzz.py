@@ -23,7 +23,7 @@ from pathlib import Path
 
 import format_decoder as fd
 import pytest
-from conftest import unique_name
+from store_support import unique_name
 
 HERE = Path(__file__).resolve().parent
 CHILD = HERE / "fuzz_segment_child.py"

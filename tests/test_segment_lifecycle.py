@@ -18,7 +18,7 @@ import uuid
 from pathlib import Path
 
 import pytest
-from conftest import S, unique_name
+from store_support import S, unique_name
 
 shmtf = pytest.importorskip("shmtf")
 posix_ipc = pytest.importorskip("posix_ipc")

@@ -7,7 +7,7 @@ Messages are compared whole, including trailing spaces and the double space afte
 from __future__ import annotations
 
 import pytest
-from conftest import S
+from store_support import S
 
 IDENTITY = (0.0, 0.0, 0.0, 1.0)
 

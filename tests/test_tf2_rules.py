@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import S, open_store_and_buffer, unique_name
+from store_support import S, open_store_and_buffer, unique_name
 from numpy.testing import assert_allclose
 
 shmtf = pytest.importorskip("shmtf")

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from conftest import S
+from store_support import S
 
 IDENTITY = (0.0, 0.0, 0.0, 1.0)
 
