@@ -98,7 +98,7 @@ def real_include_dirs() -> tuple[str, str]:
     """
     python_include = sysconfig.get_paths()["include"]
     try:
-        import numpy  # noqa: PLC0415  (only needed here, and only at build time)
+        import numpy
     except ImportError as exc:
         msg = "numpy is not installed in this environment (the ROS wheels need it)"
         raise BuildError(msg) from exc

@@ -79,7 +79,7 @@ def sample_transform() -> TransformStamped:
         A ``geometry_msgs/TransformStamped`` taking points from ``child_frame_id`` into
         ``frame_id``.
     """
-    from geometry_msgs.msg import TransformStamped  # noqa: PLC0415
+    from geometry_msgs.msg import TransformStamped
 
     t = TransformStamped()
     t.header.stamp.sec = SAMPLE["sec"]
@@ -127,10 +127,10 @@ def start_ros(name: str) -> Node:
         The node.
     """
     t0 = time.monotonic()
-    import rclpy  # noqa: PLC0415
+    import rclpy
 
     t1 = time.monotonic()
-    import tf2_msgs.msg  # noqa: F401, PLC0415
+    import tf2_msgs.msg  # noqa: F401
 
     t2 = time.monotonic()
     rclpy.init()
@@ -158,7 +158,7 @@ def spin_until(node: Node, done: Callable[[], bool], timeout_s: float) -> bool:
     Returns:
         Whether ``done()`` became true.
     """
-    import rclpy  # noqa: PLC0415
+    import rclpy
 
     deadline = time.monotonic() + timeout_s
     while not done() and time.monotonic() < deadline:
@@ -173,8 +173,8 @@ def role_tf_pub(duration_s: float) -> None:
         duration_s: How long to publish.
     """
     node = start_ros("shmtf_check_tf_pub")
-    from rclpy.qos import QoSProfile  # noqa: PLC0415
-    from tf2_msgs.msg import TFMessage  # noqa: PLC0415
+    from rclpy.qos import QoSProfile
+    from tf2_msgs.msg import TFMessage
 
     pub = node.create_publisher(TFMessage, "/tf", QoSProfile(depth=100))
     msg = TFMessage(transforms=[sample_transform()])
@@ -194,9 +194,9 @@ def role_tf_sub(count: int) -> None:
         count: Messages to collect per subscription.
     """
     node = start_ros("shmtf_check_tf_sub")
-    from rclpy.qos import QoSProfile  # noqa: PLC0415
-    from rclpy.serialization import deserialize_message, serialize_message  # noqa: PLC0415
-    from tf2_msgs.msg import TFMessage  # noqa: PLC0415
+    from rclpy.qos import QoSProfile
+    from rclpy.serialization import deserialize_message, serialize_message
+    from tf2_msgs.msg import TFMessage
 
     typed: list[TFMessage] = []
     raw: list[Any] = []
@@ -235,7 +235,7 @@ def static_qos(*, transient: bool) -> QoSProfile:
     Returns:
         An rclpy ``QoSProfile``.
     """
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: PLC0415
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
     return QoSProfile(
         depth=1,
@@ -251,7 +251,7 @@ def role_static_pub(duration_s: float) -> None:
         duration_s: How long to stay up after publishing.
     """
     node = start_ros("shmtf_check_static_pub")
-    from tf2_msgs.msg import TFMessage  # noqa: PLC0415
+    from tf2_msgs.msg import TFMessage
 
     pub = node.create_publisher(TFMessage, "/tf_static", static_qos(transient=True))
     pub.publish(TFMessage(transforms=[sample_transform()]))
@@ -262,7 +262,7 @@ def role_static_pub(duration_s: float) -> None:
 def role_static_sub() -> None:
     """Join /tf_static late with a transient-local and a volatile subscription, then report."""
     node = start_ros("shmtf_check_static_sub")
-    from tf2_msgs.msg import TFMessage  # noqa: PLC0415
+    from tf2_msgs.msg import TFMessage
 
     latched: list[TFMessage] = []
     volatile: list[TFMessage] = []
@@ -404,7 +404,7 @@ def tfmessage_fields(data: bytes) -> list[tuple[int, int, str, Any]]:
     Raises:
         ValueError: If the header is not CDR little endian or the data is truncated.
     """
-    import struct  # noqa: PLC0415
+    import struct
 
     if data[:2] != b"\x00\x01":
         msg = f"not CDR little endian: {data[:4].hex()}"
@@ -503,8 +503,8 @@ def check_serialization(report: Report) -> bytes:
     Returns:
         The serialized sample message.
     """
-    from rclpy.serialization import deserialize_message, serialize_message  # noqa: PLC0415
-    from tf2_msgs.msg import TFMessage  # noqa: PLC0415
+    from rclpy.serialization import deserialize_message, serialize_message
+    from tf2_msgs.msg import TFMessage
 
     msg = TFMessage(transforms=[sample_transform()])
     data: bytes = serialize_message(msg)
