@@ -183,13 +183,15 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         for w in writers.values():
             w.stop()
+    repo = run.repo_state()
     result = {
         "what": "instructions per call (scalar, message) or per stamp (batch), callgrind",
         "python": sys.version.split()[0],
+        "repo": repo,
         "skipped": {k: v for k, v in (("shmtf", why_shmtf), ("message", why_ros)) if v},
         "rows": rows,
     }
-    md = render(rows)
+    md = render(rows, repo)
     a.out_dir.mkdir(parents=True, exist_ok=True)
     (a.out_dir / "instructions.json").write_text(json.dumps(result, indent=1) + "\n")
     (a.out_dir / "instructions.md").write_text(md)
@@ -197,13 +199,14 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def render(rows: list[dict[str, Any]]) -> str:
+def render(rows: list[dict[str, Any]], repo: str) -> str:
     """One table: instructions per call or per stamp, and shmtf's ratio to each tt call."""
     lines = [
         "# Instructions per lookup (callgrind)",
         "",
         "Counted between two markers around the timed loop, so Python start-up and set-up are "
-        "out; the loop's own overhead is in. Writers in their own processes, as in run.py.",
+        "out; the loop's own overhead is in. Writers in their own processes, as in run.py. "
+        f"Repository at {repo}.",
         "",
         "| scenario | impl | call | instructions | shmtf / this |",
         "|---|---|---|---|---|",

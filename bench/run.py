@@ -22,6 +22,7 @@ import argparse
 import datetime as _dt
 import functools
 import gc
+import hashlib
 import importlib
 import importlib.metadata
 import itertools
@@ -30,6 +31,7 @@ import multiprocessing as mp
 import os
 import platform
 import statistics
+import subprocess
 import sys
 import time
 import traceback
@@ -610,7 +612,7 @@ def render_md(result: dict[str, Any], scen: list[Scenario]) -> str:
         "# Lookup benchmark: shmtf vs transform-tree",
         "",
         f"{meta['date']}, {meta['machine']}, Python {meta['python']}, "
-        f"shmtf {meta['versions']['shmtf'] or 'absent'}, "
+        f"shmtf {meta['versions']['shmtf'] or 'absent'} (repo {meta['repo']}), "
         f"transform-tree {meta['versions']['transform-tree'] or 'absent'}, "
         f"numpy {meta['versions']['numpy']}. "
         f"{'QUICK run. ' if meta['quick'] else ''}"
@@ -839,6 +841,7 @@ def main(argv: list[str] | None = None) -> int:
                 "transform-tree": _version("transform_tree") if tt_mod is not None else None,
                 "numpy": np.__version__,
             },
+            "repo": repo_state(),
             "quick": a.quick,
             "repeats": repeats,
             "n_scalar": n_scalar,
@@ -898,6 +901,25 @@ def main(argv: list[str] | None = None) -> int:
     _write_atomic(a.out_dir / f"{stem}.md", md)
     print(md)
     return 0
+
+
+def repo_state() -> str:
+    """``git describe --always --dirty`` of the repository, so a result names its code."""
+    try:
+        out = subprocess.run(
+            ["git", "-C", str(HERE.parent), "describe", "--always", "--dirty"],
+            capture_output=True,
+            text=True,
+            check=False,
+            timeout=10,
+        )
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    state = out.stdout.strip() or "unknown"
+    core = sorted((HERE.parent / "shmtf").glob("_core*.so"))
+    if core:
+        state += f", _core sha256 {hashlib.sha256(core[0].read_bytes()).hexdigest()[:12]}"
+    return state
 
 
 def _cpu_model() -> str:
