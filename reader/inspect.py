@@ -98,11 +98,26 @@ class SegmentSnapshot:
         """The writer's current ROS time (system or sim), as of its last heartbeat."""
         return int(self.header["writer_time_ns"])
 
+    @property
+    def writer_now_ns(self) -> int:
+        """The writer's ROS time at the moment of the snapshot, as well as the header tells it.
+
+        The header holds the writer's time at its last heartbeat, up to 50 ms earlier (it
+        beats at 20 Hz), against which a fresh sample would look younger than zero. For a
+        live writer on system time the time since that heartbeat is added; simulated time
+        may be paused or scaled, and a dead writer's clock has stopped, so there the
+        heartbeat's time is used as it is.
+        """
+        now = self.writer_time_ns
+        if self.status is WriterStatus.ALIVE and int(self.header["clock_kind"]) == 0:
+            now += max(0, self.taken_mono_ns - int(self.header["heartbeat_mono_ns"]))
+        return now
+
     def age_s(self, frame: FrameInfo) -> float | None:
         """Age of a frame's newest sample against the writer's clock (None for static frames)."""
         if frame.is_static or frame.count == 0:
             return None
-        return (self.writer_time_ns - frame.newest_ns) / 1e9
+        return (self.writer_now_ns - frame.newest_ns) / 1e9
 
 
 def snapshot(name: str | None = None) -> SegmentSnapshot:

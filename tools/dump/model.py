@@ -59,18 +59,8 @@ class FrameRow:
 
 
 def writer_now_ns(snap: SegmentSnapshot) -> int:
-    """The writer's ROS time now, as well as the header tells it.
-
-    The header holds the writer's time at its last heartbeat, up to 50 ms ago
-    (it beats at 20 Hz), so against it a fresh sample looks younger than zero.
-    For a live writer on system time the time since the heartbeat is added;
-    simulated time may be paused or scaled, and a dead writer's clock stopped,
-    so there the heartbeat's time is used as it is.
-    """
-    now = snap.writer_time_ns
-    if snap.status is WriterStatus.ALIVE and int(snap.header["clock_kind"]) == 0:
-        now += max(0, snap.taken_mono_ns - int(snap.header["heartbeat_mono_ns"]))
-    return now
+    """The writer's ROS time now (see SegmentSnapshot.writer_now_ns)."""
+    return snap.writer_now_ns
 
 
 def _row(snap: SegmentSnapshot, f: FrameInfo, now_ns: int) -> FrameRow:
