@@ -3,7 +3,8 @@
 Results go to ``bench/results/<name>.json`` and ``<name>.md``. Every result records the load
 average before and after the run, and every measurement window records how much CPU the rest
 of the machine (processes that are not the benchmark's) used meanwhile, from ``/proc/stat``,
-because the machine is shared and a busy neighbour changes the figures.
+because the machine is shared and a busy neighbour changes the figures, and how much CPU time
+the hypervisor stole from this virtual machine (``steal``).
 """
 
 from __future__ import annotations
@@ -97,12 +98,17 @@ def wait_for_quiet(max_load: float, max_wait_s: float) -> float:
 # --------------------------------------------------------------------------- CPU accounting
 
 
-def machine_busy_ticks() -> int:
-    """Busy CPU ticks of the whole machine so far (``/proc/stat``: all but idle and iowait)."""
+def machine_ticks() -> tuple[int, int]:
+    """``(busy, steal)`` CPU ticks of the whole machine so far, from ``/proc/stat``.
+
+    busy: user, nice, system, irq, softirq (what this machine's processes and kernel ran);
+    steal: time the hypervisor gave our virtual CPUs to someone else.
+    """
     with open("/proc/stat") as f:
         fields = [int(x) for x in f.readline().split()[1:]]
     # user nice system idle iowait irq softirq steal guest guest_nice; guest is inside user
-    return sum(fields[:8]) - fields[3] - fields[4]
+    user, nice, system, _idle, _iowait, irq, softirq, steal = fields[:8]
+    return user + nice + system + irq + softirq, steal
 
 
 def self_ticks() -> int:
@@ -115,7 +121,8 @@ class Window:
     """CPU, memory and threads of some processes over a measurement window.
 
     ``start()`` and ``stop()`` sample ``/proc`` for each pid; ``stop()`` also computes how much
-    of the machine the other processes (not in ``pids``, not this harness) used meanwhile.
+    of the machine the other processes (not in ``pids``, not this harness) used meanwhile, and
+    how much the hypervisor stole (``steal_pct``), both in % of one core.
     """
 
     def __init__(self, pids: dict[str, int]) -> None:
@@ -124,19 +131,21 @@ class Window:
         self.after: dict[str, procs.ProcSample] = {}
         self.seconds = 0.0
         self.others_pct = 0.0
+        self.steal_pct = 0.0
 
     def start(self) -> None:
         self._t0 = time.monotonic()
-        self._busy0, self._self0 = machine_busy_ticks(), self_ticks()
+        (self._busy0, self._steal0), self._self0 = machine_ticks(), self_ticks()
         self.before = {k: procs.sample(p) for k, p in self.pids.items()}
 
     def stop(self) -> None:
         self.after = {k: procs.sample(p) for k, p in self.pids.items()}
-        busy, me = machine_busy_ticks(), self_ticks()
+        (busy, steal), me = machine_ticks(), self_ticks()
         self.seconds = time.monotonic() - self._t0
         ours = sum(self.after[k].cpu_ticks - self.before[k].cpu_ticks for k in self.pids)
         others = (busy - self._busy0) - ours - (me - self._self0)
         self.others_pct = max(0.0, 100.0 * others / procs.CLK_TCK / self.seconds)
+        self.steal_pct = 100.0 * (steal - self._steal0) / procs.CLK_TCK / self.seconds
 
     def cpu_pct(self, key: str) -> float:
         """Percent of one core used by ``key`` over the window."""

@@ -371,6 +371,7 @@ def run_point(side: str, k: int, rate: float, per_msg: int, window_s: float,
     return {
         "side": side, "k": k, "rate": rate, "per_msg": per_msg, "window_s": dt,
         "loadavg_at_start": list(load), "others_pct": win.others_pct,
+        "steal_pct": win.steal_pct,
         "cpu_pct_total": sum(cpu[n] for n in side_keys),
         "cpu_pct": cpu,
         "consumer_cpu_pct_mean": sum(cpu[n] for n in cons) / k,
@@ -413,12 +414,13 @@ def markdown(meta: dict[str, Any], points: list[dict[str, Any]], quick: bool) ->
             f"{p['rss_kb_sum'] / 1024:.0f}", f"{p['pss_kb_sum'] / 1024:.0f}", p["threads_sum"],
             p["participants"], f"{p['published_msg_per_s']:.0f}",
             f"{p['received_msg_per_s_min']:.0f}{'' if p['kept_up'] else ' (behind)'}",
-            f"{p['publisher_cpu_pct']:.1f}", f"{p['others_pct']:.0f}",
+            f"{p['publisher_cpu_pct']:.1f}", f"{p['others_pct']:.0f} / {p['steal_pct']:.0f}",
         ])
     table = h.md_table(
         ["/tf msg/s x transforms", "K", "side", "CPU % total", "writer %", "per consumer %",
          "listeners/shmtf CPU", "RSS MB sum", "PSS MB sum", "threads", "DDS participants",
-         "published msg/s", "min received msg/s", "publisher %", "other procs %"], rows)
+         "published msg/s", "min received msg/s", "publisher %", "other procs / steal %"],
+        rows)
     rates = sorted({p["rate"] for p in points})
     k8 = [(by.get((r, 8, "shmtf")), by.get((r, 8, "listeners"))) for r in rates]
     verdicts = []
@@ -457,9 +459,10 @@ def markdown(meta: dict[str, Any], points: list[dict[str, Any]], quick: bool) ->
         "publisher's own count over the window; 'min received' is the lowest "
         "rate at which a consumer (the writer, or each listener) took messages: below the "
         "published rate means it did not keep up. 'other procs' is the CPU the rest of the "
-        "machine used during the window (shared machine). The listener is a faithful stand-in "
-        "for tf2_ros's TransformListener (rclpy subscription, generated messages, a Python "
-        "dict-of-lists buffer), not tf2_ros itself, which cannot be installed here.",
+        "machine used during the window (shared machine), 'steal' what the hypervisor took. "
+        "The listener is a faithful stand-in for tf2_ros's TransformListener (rclpy "
+        "subscription, generated messages, a Python dict-of-lists buffer), not tf2_ros "
+        "itself, which cannot be installed here.",
         table,
         "\n".join(verdicts),
     ])
@@ -509,7 +512,7 @@ def main() -> int:
                       f"{p['writer_cpu_pct'] or 0:.1f} %), RSS {p['rss_kb_sum'] / 1024:.0f} MB, "
                       f"threads {p['threads_sum']}, participants {p['participants']}, "
                       f"received >= {p['received_msg_per_s_min']:.0f} msg/s, "
-                      f"others {p['others_pct']:.0f} %", flush=True)
+                      f"others {p['others_pct']:.0f} %, steal {p['steal_pct']:.0f} %", flush=True)
     h.finish(meta)
     meta["wall_s"] = time.monotonic() - t0
     md = markdown(meta, points, args.quick)

@@ -248,6 +248,7 @@ def end_to_end(path: str, rate: float, per_msg: int, publishers: int, window_s: 
         "stored_per_cpu_s": stored / max(writer_cpu / 100.0, 1e-9),
         "publishers_cpu_pct": sum(win.cpu_pct(p.name) for p in pubs),
         "others_pct": win.others_pct,
+        "steal_pct": win.steal_pct,
     }
     print(f"DDS {row['path']:9s} {publishers} x {rate:5g} msg/s x {per_msg}: offered "
           f"{offered / 1e3:6.1f} k/s, stored {stored / 1e3:6.1f} k/s, "
@@ -282,10 +283,11 @@ def markdown(meta: dict[str, Any], inproc: list[dict[str, Any]], dds: list[dict[
                       f"{r['messages_per_s']:.0f}", f"{r['writer_cpu_pct']:.0f}",
                       f"{r['stored_per_cpu_s'] / 1e3:.0f}",
                       ", ".join(f"{k} {v}" for k, v in r["rejected"].items()) or "none",
-                      f"{r['publishers_cpu_pct']:.0f}", f"{r['others_pct']:.0f}"])
+                      f"{r['publishers_cpu_pct']:.0f}",
+                      f"{r['others_pct']:.0f} / {r['steal_pct']:.0f}"])
     t2 = h.md_table(["path", "publishers x msg/s x transforms", "offered k/s", "stored k/s",
                      "stored/offered", "msg/s taken", "CPU %", "k stored per CPU-s",
-                     "rejected", "publishers CPU %", "other procs %"], rows2)
+                     "rejected", "publishers CPU %", "other procs / steal %"], rows2)
     best = {p: max((r["stored_per_s"] for r in dds if r["path"] == p), default=0.0)
             for p in ("raw", "generated")}
     verdict = (f"Highest rate stored by one writer over DDS: raw {best['raw'] / 1e3:.1f} k/s,"
@@ -308,7 +310,8 @@ def markdown(meta: dict[str, Any], inproc: list[dict[str, Any]], dds: list[dict[
         "overwritten, as they should be. 'rclpy floor' is not a writer: a node with the "
         "writer's raw /tf subscription whose callback only counts; its 'stored' is what it took, "
         "in transforms, and its CPU is what rclpy costs before the writer does anything. "
-        "'other procs' is the CPU the rest of the (shared) machine used during the window.",
+        "'other procs' is the CPU the rest of the (shared) machine used during the window, "
+        "'steal' what the hypervisor took from this virtual machine.",
         t2,
         verdict,
     ])

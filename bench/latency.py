@@ -117,7 +117,10 @@ def scenario(raw: bool, background: bool, seconds: float, poll_us: float,
                                         "--poll-us", str(poll_us)), env, verbose=verbose)
         children.append(poller.start())
         poller.wait_event("ready", READY_TIMEOUT_S)
-        time.sleep(0.5)
+        win = h.Window({"writer": writer.pid, "poller": poller.pid})
+        win.start()
+        time.sleep(seconds / 2)  # the first half of the poller's run
+        win.stop()
         res = poller.wait_event("result", seconds + 30.0)
     lat = res["latency_us"]
     row = {
@@ -131,6 +134,8 @@ def scenario(raw: bool, background: bool, seconds: float, poll_us: float,
         "min_us": min(lat) if lat else None,
         "poll_gap_us_p50": res["gap_us_p50"], "poll_gap_us_p99": res["gap_us_p99"],
         "poll_gap_us_max": res["gap_us_max"], "polls": res["polls"],
+        "writer_cpu_pct": win.cpu_pct("writer"), "poller_cpu_pct": win.cpu_pct("poller"),
+        "others_pct": win.others_pct, "steal_pct": win.steal_pct,
     }
     print(f"{row['path']:9s} background {row['background']:24s}: {len(lat)} samples, p50 "
           f"{row['p50_us']:.0f} µs, p99 {row['p99_us']:.0f} µs, max {row['max_us']:.0f} µs "
@@ -142,10 +147,11 @@ def scenario(raw: bool, background: bool, seconds: float, poll_us: float,
 def markdown(meta: dict[str, Any], rows: list[dict[str, Any]], quick: bool) -> str:
     table = h.md_table(
         ["writer path", "background /tf", "samples", "p50 µs", "p90 µs", "p99 µs", "max µs",
-         "poll gap p50 / p99 / max µs"],
+         "poll gap p50 / p99 / max µs", "writer CPU %", "other procs / steal %"],
         [[r["path"], r["background"], f"{r['samples']} (~{r['expected_about']} sent)",
           f"{r['p50_us']:.0f}", f"{r['p90_us']:.0f}", f"{r['p99_us']:.0f}", f"{r['max_us']:.0f}",
-          f"{r['poll_gap_us_p50']:.0f} / {r['poll_gap_us_p99']:.0f} / {r['poll_gap_us_max']:.0f}"]
+          f"{r['poll_gap_us_p50']:.0f} / {r['poll_gap_us_p99']:.0f} / {r['poll_gap_us_max']:.0f}",
+          f"{r['writer_cpu_pct']:.0f}", f"{r['others_pct']:.0f} / {r['steal_pct']:.0f}"]
          for r in rows])
     verdicts = [f"- {r['path']}, background {r['background']}: p99 {r['p99_us'] / 1e3:.2f} ms "
                 f"(target ≤ 2 ms: {'met' if r['p99_us'] <= 2000 else 'MISSED'})" for r in rows]
@@ -158,7 +164,9 @@ def markdown(meta: dict[str, Any], rows: list[dict[str, Any]], quick: bool) -> s
         f"process calls Buffer.lookup every ~{meta['poll_us']:g} µs (plus the call) and records "
         "time.time_ns() - stamp when a new stamp appears. Each latency is late by at most one "
         "poll gap (the resolution, shown). Same host clock on both sides, loopback DDS "
-        "(ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST).",
+        "(ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST). CPU figures over the first half of each "
+        "run: the writer's, the rest of the machine's ('other procs', the poller excluded) and "
+        "what the hypervisor stole.",
         table,
         "\n".join(verdicts),
     ])
