@@ -432,7 +432,7 @@ def markdown(meta: dict[str, Any], points: list[dict[str, Any]], quick: bool) ->
                 f" of {lst['published_msg_per_s']:.0f} msg/s), so their figure is a lower bound;"
                 f" keeping up would have taken ~{lst['cpu_pct_total_if_kept_up']:.0f} % "
                 f"(~{lst['cpu_pct_total_if_kept_up'] / max(s['cpu_pct_total'], 1e-9):.1f}x),"
-                " more than this machine has.")
+                " more than they got on this machine during the window.")
             verdicts.append(f"- {s['rate']:g} msg/s, K=8: shmtf {s['cpu_pct_total']:.1f} % vs "
                             f"listeners {lst['cpu_pct_total']:.1f} % of a core "
                             f"({lst['cpu_pct_total'] / max(s['cpu_pct_total'], 1e-9):.1f}x): "
