@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING, Any, TypeVar
 import numpy as np
 from shmtf.reader.attach import Attachment, attach, detach
 from shmtf.reader.fallback import Fallback, WriterProbe, probe_writer
-from shmtf.reader.inspect import STALE_AFTER_S, WriterStatus
+from shmtf.reader.inspect import STALE_AFTER_S, WriterStatus, writer_status
 
 from shmtf import _core
 from shmtf.errors import (
@@ -188,15 +188,8 @@ class Buffer(_core.BufferBase):
     def writer_status(self) -> WriterStatus:
         """The health of the writer of the segment this Buffer reads (the fallback's: ALIVE)."""
         reader = self._current()
-        state = reader.state()
-        if state == _core.STATE_SUPERSEDED:
-            return WriterStatus.SUPERSEDED
-        if state == _core.STATE_CLOSED:
-            return WriterStatus.CLOSED
-        if state == _core.STATE_INITIALIZING:
-            return WriterStatus.STARTING
-        hb = int(reader.clock()[0])
-        return WriterStatus.STALE if _time.monotonic_ns() - hb > _STALE_NS else WriterStatus.ALIVE
+        heartbeat_age_s = (_time.monotonic_ns() - int(reader.clock()[0])) / 1e9
+        return writer_status(int(reader.state() or 0), heartbeat_age_s)
 
     # ------------------------------------------------------------------ plumbing
 

@@ -14,7 +14,14 @@ from typing import Any
 from shmtf import _core
 from shmtf.segment import open_segment
 
-__all__ = ["STALE_AFTER_S", "FrameInfo", "SegmentSnapshot", "WriterStatus", "snapshot"]
+__all__ = [
+    "STALE_AFTER_S",
+    "FrameInfo",
+    "SegmentSnapshot",
+    "WriterStatus",
+    "snapshot",
+    "writer_status",
+]
 
 #: A writer whose heartbeat is older than this is reported stale (it beats at 20 Hz).
 STALE_AFTER_S = 1.0
@@ -28,6 +35,17 @@ class WriterStatus(str, enum.Enum):
     CLOSED = "closed"  # shut down cleanly; the data is its last
     SUPERSEDED = "superseded"  # a newer writer replaced this segment
     STARTING = "starting"  # still formatting the segment
+
+
+def writer_status(state: int, heartbeat_age_s: float) -> WriterStatus:
+    """The writer's health from the header's state word and the age of its heartbeat."""
+    if state == _core.STATE_SUPERSEDED:
+        return WriterStatus.SUPERSEDED
+    if state == _core.STATE_CLOSED:
+        return WriterStatus.CLOSED
+    if state == _core.STATE_INITIALIZING:
+        return WriterStatus.STARTING
+    return WriterStatus.STALE if heartbeat_age_s > STALE_AFTER_S else WriterStatus.ALIVE
 
 
 @dataclass(frozen=True)
@@ -84,14 +102,7 @@ class SegmentSnapshot:
     @property
     def status(self) -> WriterStatus:
         """The writer's health as the header tells it."""
-        state = int(self.header["state"])
-        if state == _core.STATE_SUPERSEDED:
-            return WriterStatus.SUPERSEDED
-        if state == _core.STATE_CLOSED:
-            return WriterStatus.CLOSED
-        if state == _core.STATE_INITIALIZING:
-            return WriterStatus.STARTING
-        return WriterStatus.STALE if self.heartbeat_age_s > STALE_AFTER_S else WriterStatus.ALIVE
+        return writer_status(int(self.header["state"]), self.heartbeat_age_s)
 
     @property
     def writer_time_ns(self) -> int:
