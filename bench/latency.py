@@ -15,7 +15,8 @@ sleeps ``--poll-us`` between lookups; the gaps between its polls (the resolution
 figure) are reported with the latencies. A message is missed only if two arrive within one
 poll.
 
-Scenarios: the real writer on its raw path and on its generated-message path; the measured
+Scenarios: the real writer on its raw path and on its generated-message path, and, as the
+floor, no writer but a raw rclpy subscriber timing its own callbacks; each with the measured
 stream alone (100 msg/s), and with a background /tf load (the simulated robot plus a flood of
 500 msg/s x 2 transforms) through the same writer.
 
@@ -28,6 +29,7 @@ import argparse
 import json
 import signal
 import statistics
+import struct
 import sys
 import time
 from pathlib import Path
@@ -88,18 +90,70 @@ def role_poller(segment: str, seconds: float, poll_us: float) -> int:
     return 0
 
 
-def scenario(raw: bool, background: bool, seconds: float, poll_us: float,
+def _child_frame(data: bytes) -> bytes:
+    """The first transform's child_frame_id in a serialized TFMessage (little-endian CDR)."""
+    n = struct.unpack_from("<I", data, 4 + 12)[0]  # frame_id's length, after count and stamp
+    at = 4 + 16 + n
+    at += -(at - 4) % 4
+    m = struct.unpack_from("<I", data, at)[0]
+    return data[at + 4:at + 4 + m - 1]
+
+
+def role_receiver(seconds: float) -> int:
+    """rclpy's own delivery: a raw /tf subscriber recording receipt time - stamp of FRAME."""
+    import rclpy
+    from rclpy.qos import QoSProfile
+    from tf2_msgs.msg import TFMessage
+
+    rclpy.init()
+    node = rclpy.create_node("latency_receiver")
+    latencies: list[float] = []
+    child = FRAME[1].encode()
+
+    def on_tf(data: bytes) -> None:
+        now = time.time_ns()
+        if _child_frame(data) == child:
+            sec, nsec = struct.unpack_from("<iI", data, 8)
+            latencies.append((now - (sec * 1_000_000_000 + nsec)) / 1e3)
+
+    node.create_subscription(TFMessage, "/tf", on_tf, QoSProfile(depth=100), raw=True)
+    while not latencies:
+        rclpy.spin_once(node, timeout_sec=0.1)
+    warm = time.monotonic() + 1.0  # drain what queued up while the match was being made
+    while time.monotonic() < warm:
+        rclpy.spin_once(node, timeout_sec=0.1)
+    print(json.dumps({"event": "ready"}), flush=True)
+    latencies.clear()
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        rclpy.spin_once(node, timeout_sec=0.1)
+    print(json.dumps({"event": "result", "latency_us": latencies}), flush=True)
+    node.destroy_node()
+    rclpy.try_shutdown()
+    return 0
+
+
+def scenario(path: str, background: bool, seconds: float, poll_us: float,
              verbose: bool) -> dict[str, Any]:
-    """One writer path, with or without background load; return the figures."""
+    """One consumer with or without background load; return the figures.
+
+    ``path`` "raw" or "generated": the real writer on that path and a poller process reading
+    the segment; "rclpy": no writer, a raw rclpy subscriber timing its own receipt (the floor
+    that any subscriber, the writer included, pays before doing anything).
+    """
     domain = procs.random_domain()
     segment = procs.unique_segment("latency")
     env = procs.ros_env(domain, segment)
     children: list[procs.Child] = []
     sim = ("-m", "shmtf.tools.simrobot", "--json")
+    me = str(Path(__file__).resolve())
     with h.cleanup(children, [segment]):
-        writer = h.child("writer", procs.writer_command(segment, raw=raw), env, verbose=verbose)
-        children.append(writer.start())
-        procs.wait_for_segment(writer, segment, READY_TIMEOUT_S)
+        writer = None
+        if path != "rclpy":
+            writer = h.child("writer", procs.writer_command(segment, raw=path == "raw"), env,
+                             verbose=verbose)
+            children.append(writer.start())
+            procs.wait_for_segment(writer, segment, READY_TIMEOUT_S)
         pubs = [h.child("stream", h.py(*sim, "--rate", "100", "--per-msg", "1", "--no-robot",
                                        "--prefix", "lat_", "--name", "latency_pub"), env,
                         verbose=verbose)]
@@ -112,19 +166,23 @@ def scenario(raw: bool, background: bool, seconds: float, poll_us: float,
             children.append(p.start())
         for p in pubs:
             p.wait_event("ready", READY_TIMEOUT_S)
-        poller = h.child("poller", h.py(str(Path(__file__).resolve()), "--role", "poller",
-                                        "--segment", segment, "--seconds", str(seconds),
-                                        "--poll-us", str(poll_us)), env, verbose=verbose)
-        children.append(poller.start())
-        poller.wait_event("ready", READY_TIMEOUT_S)
-        win = h.Window({"writer": writer.pid, "poller": poller.pid})
+        if writer is not None:
+            reader = h.child("poller", h.py(me, "--role", "poller", "--segment", segment,
+                                            "--seconds", str(seconds), "--poll-us", str(poll_us)),
+                             env, verbose=verbose)
+        else:
+            reader = h.child("receiver", h.py(me, "--role", "receiver", "--seconds", str(seconds)),
+                             env, verbose=verbose)
+        children.append(reader.start())
+        reader.wait_event("ready", READY_TIMEOUT_S)
+        win = h.Window({"consumer": (writer or reader).pid, "reader": reader.pid})
         win.start()
-        time.sleep(seconds / 2)  # the first half of the poller's run
+        time.sleep(seconds / 2)  # the first half of the reader's run
         win.stop()
-        res = poller.wait_event("result", seconds + 30.0)
+        res = reader.wait_event("result", seconds + 30.0)
     lat = res["latency_us"]
     row = {
-        "path": "raw" if raw else "generated",
+        "path": path,
         "background": "robot + 500 msg/s x 2" if background else "none",
         "samples": len(lat), "expected_about": round(100 * seconds),
         "p50_us": statistics.median(lat) if lat else None,
@@ -132,41 +190,54 @@ def scenario(raw: bool, background: bool, seconds: float, poll_us: float,
         "p99_us": _pct(lat, 99) if lat else None,
         "max_us": max(lat) if lat else None,
         "min_us": min(lat) if lat else None,
-        "poll_gap_us_p50": res["gap_us_p50"], "poll_gap_us_p99": res["gap_us_p99"],
-        "poll_gap_us_max": res["gap_us_max"], "polls": res["polls"],
-        "writer_cpu_pct": win.cpu_pct("writer"), "poller_cpu_pct": win.cpu_pct("poller"),
+        "poll_gap_us_p50": res.get("gap_us_p50"), "poll_gap_us_p99": res.get("gap_us_p99"),
+        "poll_gap_us_max": res.get("gap_us_max"), "polls": res.get("polls"),
+        "consumer_cpu_pct": win.cpu_pct("consumer"),
         "others_pct": win.others_pct, "steal_pct": win.steal_pct,
     }
     print(f"{row['path']:9s} background {row['background']:24s}: {len(lat)} samples, p50 "
-          f"{row['p50_us']:.0f} µs, p99 {row['p99_us']:.0f} µs, max {row['max_us']:.0f} µs "
-          f"(poll gap p50 {row['poll_gap_us_p50']:.0f} µs, p99 {row['poll_gap_us_p99']:.0f} µs)",
-          flush=True)
+          f"{row['p50_us']:.0f} µs, p99 {row['p99_us']:.0f} µs, max {row['max_us']:.0f} µs, "
+          f"steal {row['steal_pct']:.0f} %", flush=True)
     return row
 
 
 def markdown(meta: dict[str, Any], rows: list[dict[str, Any]], quick: bool) -> str:
+    names = {"raw": "shmtf writer, raw path", "generated": "shmtf writer, generated path",
+             "rclpy": "rclpy subscriber only (floor)"}
+
+    def gaps(r: dict[str, Any]) -> str:
+        if r["poll_gap_us_p50"] is None:
+            return "- (callback)"
+        return (f"{r['poll_gap_us_p50']:.0f} / {r['poll_gap_us_p99']:.0f} / "
+                f"{r['poll_gap_us_max']:.0f}")
+
     table = h.md_table(
-        ["writer path", "background /tf", "samples", "p50 µs", "p90 µs", "p99 µs", "max µs",
-         "poll gap p50 / p99 / max µs", "writer CPU %", "other procs / steal %"],
-        [[r["path"], r["background"], f"{r['samples']} (~{r['expected_about']} sent)",
+        ["consumer", "background /tf", "samples", "p50 µs", "p90 µs", "p99 µs", "max µs",
+         "poll gap p50 / p99 / max µs", "consumer CPU %", "other procs / steal %"],
+        [[names[r["path"]], r["background"], f"{r['samples']} (~{r['expected_about']} sent)",
           f"{r['p50_us']:.0f}", f"{r['p90_us']:.0f}", f"{r['p99_us']:.0f}", f"{r['max_us']:.0f}",
-          f"{r['poll_gap_us_p50']:.0f} / {r['poll_gap_us_p99']:.0f} / {r['poll_gap_us_max']:.0f}",
-          f"{r['writer_cpu_pct']:.0f}", f"{r['others_pct']:.0f} / {r['steal_pct']:.0f}"]
-         for r in rows])
-    verdicts = [f"- {r['path']}, background {r['background']}: p99 {r['p99_us'] / 1e3:.2f} ms "
-                f"(target ≤ 2 ms: {'met' if r['p99_us'] <= 2000 else 'MISSED'})" for r in rows]
+          gaps(r), f"{r['consumer_cpu_pct']:.0f}",
+          f"{r['others_pct']:.0f} / {r['steal_pct']:.0f}"] for r in rows])
+    verdicts = [f"- {names[r['path']]}, background {r['background']}: p99 "
+                f"{r['p99_us'] / 1e3:.2f} ms"
+                + ("" if r["path"] == "rclpy" else
+                   f" (target ≤ 2 ms: {'met' if r['p99_us'] <= 2000 else 'MISSED'})")
+                for r in rows]
     return "\n\n".join([
         f"# Latency: publish to visible in the segment{' (quick)' if quick else ''}",
         f"{meta['date']}, {meta['machine']}, Python {meta['python']}, commit {meta['commit']}. "
         + h.load_line(meta),
         f"{meta['seconds']:g} s per scenario; one frame at 100 msg/s, stamped with the "
-        "publisher's ROS time (system clock) just before serializing and publishing; a poller "
-        f"process calls Buffer.lookup every ~{meta['poll_us']:g} µs (plus the call) and records "
-        "time.time_ns() - stamp when a new stamp appears. Each latency is late by at most one "
-        "poll gap (the resolution, shown). Same host clock on both sides, loopback DDS "
+        "publisher's ROS time (system clock) just before serializing and publishing. shmtf rows: "
+        f"the real writer, and a poller process calling Buffer.lookup every ~{meta['poll_us']:g}"
+        " µs (plus the call) that records time.time_ns() - stamp when a new stamp appears; each "
+        "figure is late by at most one poll gap (the resolution, shown). Floor rows: no writer; "
+        "a raw rclpy subscription (the writer's QoS) records the same difference on entering "
+        "its callback, which is what any rclpy subscriber, the writer included, waits before it "
+        "can do anything. Same host clock on both sides, loopback DDS "
         "(ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST). CPU figures over the first half of each "
-        "run: the writer's, the rest of the machine's ('other procs', the poller excluded) and "
-        "what the hypervisor stole.",
+        "run: the consumer's (writer or subscriber), the rest of the machine's ('other procs', "
+        "the poller excluded) and what the hypervisor stole from this VM.",
         table,
         "\n".join(verdicts),
     ])
@@ -187,12 +258,14 @@ def main() -> int:
     seconds = args.seconds or (6.0 if args.quick else 20.0)
     if args.role == "poller":
         return role_poller(args.segment, seconds, args.poll_us)
+    if args.role == "receiver":
+        return role_receiver(seconds)
     if args.wait_load is not None:
         h.wait_for_quiet(args.wait_load, 600)
     meta = h.metadata(sys.argv)
     meta.update(seconds=seconds, poll_us=args.poll_us)
-    rows = [scenario(raw, bg, seconds, args.poll_us, args.verbose)
-            for bg in (False, True) for raw in (True, False)]
+    rows = [scenario(path, bg, seconds, args.poll_us, args.verbose)
+            for bg in (False, True) for path in ("raw", "generated", "rclpy")]
     h.finish(meta)
     md = markdown(meta, rows, args.quick)
     name = "latency-quick" if args.quick else "latency"
