@@ -51,8 +51,26 @@ def _pct(values: list[float], q: float) -> float:
     return s[min(len(s) - 1, max(0, round(q / 100 * (len(s) - 1))))]
 
 
+def _realtime_minus_monotonic() -> int:
+    """CLOCK_REALTIME - CLOCK_MONOTONIC in ns, from the tightest of 50 bracketed readings."""
+    best = (1 << 62, 0)
+    for _ in range(50):
+        a = time.monotonic_ns()
+        r = time.time_ns()
+        b = time.monotonic_ns()
+        best = min(best, (b - a, r - (a + b) // 2))
+    return best[1]
+
+
 def role_poller(segment: str, seconds: float, poll_us: float) -> int:
-    """Poll the segment for new stamps of FRAME for ``seconds``; print the figures as JSON."""
+    """Poll the segment for new stamps of FRAME for ``seconds``; print the figures as JSON.
+
+    Two figures per new stamp: ``seen`` (when this poll saw it: includes the poll gap) and
+    ``visible`` (the writer's own CLOCK_MONOTONIC of the insert, which it records in the frame
+    under the seqlock, converted to the stamp's clock: no poll resolution in it).
+    """
+    from shmtf.reader import snapshot
+
     from shmtf import Buffer, TransformException
 
     stop: list[int] = []
@@ -62,6 +80,9 @@ def role_poller(segment: str, seconds: float, poll_us: float) -> int:
         time.sleep(0.01)
     print(json.dumps({"event": "ready"}), flush=True)
     latencies: list[float] = []
+    visible: list[float] = []
+    unmatched = 0
+    offset = _realtime_minus_monotonic()
     gaps: list[float] = []
     last_stamp = buf.lookup(*FRAME).stamp_ns
     pause = poll_us / 1e6
@@ -81,10 +102,18 @@ def role_poller(segment: str, seconds: float, poll_us: float) -> int:
         if stamp != last_stamp:
             latencies.append((seen - stamp) / 1e3)
             last_stamp = stamp
+            info = next(f for f in snapshot(segment).frames if f.name == FRAME[1])
+            if info.newest_ns == stamp:  # not already overtaken by the next sample
+                visible.append((info.last_insert_mono_ns + offset - stamp) / 1e3)
+            else:
+                unmatched += 1
+            prev = time.monotonic_ns()  # the snapshot's time is not a poll gap
         if pause:
             time.sleep(pause)
     buf.close()
-    print(json.dumps({"event": "result", "latency_us": latencies, "polls": polls,
+    drift = _realtime_minus_monotonic() - offset
+    print(json.dumps({"event": "result", "latency_us": latencies, "visible_us": visible,
+                      "unmatched": unmatched, "clock_drift_us": drift / 1e3, "polls": polls,
                       "gap_us_p50": _pct(gaps, 50), "gap_us_p99": _pct(gaps, 99),
                       "gap_us_max": max(gaps)}), flush=True)
     return 0
@@ -181,10 +210,17 @@ def scenario(path: str, background: bool, seconds: float, poll_us: float,
         win.stop()
         res = reader.wait_event("result", seconds + 30.0)
     lat = res["latency_us"]
+    vis = res.get("visible_us", lat)  # the floor's figure is its callback's entry
     row = {
         "path": path,
         "background": "robot + 500 msg/s x 2" if background else "none",
         "samples": len(lat), "expected_about": round(100 * seconds),
+        "visible_samples": len(vis),
+        "visible_p50_us": statistics.median(vis) if vis else None,
+        "visible_p90_us": _pct(vis, 90) if vis else None,
+        "visible_p99_us": _pct(vis, 99) if vis else None,
+        "visible_max_us": max(vis) if vis else None,
+        "clock_drift_us": res.get("clock_drift_us"),
         "p50_us": statistics.median(lat) if lat else None,
         "p90_us": _pct(lat, 90) if lat else None,
         "p99_us": _pct(lat, 99) if lat else None,
@@ -196,8 +232,9 @@ def scenario(path: str, background: bool, seconds: float, poll_us: float,
         "others_pct": win.others_pct, "steal_pct": win.steal_pct,
     }
     print(f"{row['path']:9s} background {row['background']:24s}: {len(lat)} samples, p50 "
-          f"{row['p50_us']:.0f} µs, p99 {row['p99_us']:.0f} µs, max {row['max_us']:.0f} µs, "
-          f"steal {row['steal_pct']:.0f} %", flush=True)
+          f"{row['p50_us']:.0f} µs, p99 {row['p99_us']:.0f} µs, max {row['max_us']:.0f} µs; "
+          f"visible p50 {row['visible_p50_us']:.0f} µs, p99 {row['visible_p99_us']:.0f} µs, "
+          f"max {row['visible_max_us']:.0f} µs; steal {row['steal_pct']:.0f} %", flush=True)
     return row
 
 
@@ -207,21 +244,25 @@ def markdown(meta: dict[str, Any], rows: list[dict[str, Any]], quick: bool) -> s
 
     def gaps(r: dict[str, Any]) -> str:
         if r["poll_gap_us_p50"] is None:
-            return "- (callback)"
-        return (f"{r['poll_gap_us_p50']:.0f} / {r['poll_gap_us_p99']:.0f} / "
-                f"{r['poll_gap_us_max']:.0f}")
+            return "-"
+        return f"{r['poll_gap_us_p50']:.0f} / {r['poll_gap_us_p99']:.0f}"
 
     table = h.md_table(
-        ["consumer", "background /tf", "samples", "p50 µs", "p90 µs", "p99 µs", "max µs",
-         "poll gap p50 / p99 / max µs", "consumer CPU %", "other procs / steal %"],
-        [[names[r["path"]], r["background"], f"{r['samples']} (~{r['expected_about']} sent)",
-          f"{r['p50_us']:.0f}", f"{r['p90_us']:.0f}", f"{r['p99_us']:.0f}", f"{r['max_us']:.0f}",
+        ["consumer", "background /tf", "samples", "visible p50 µs", "p90 µs", "p99 µs", "max µs",
+         "seen by poller p50 / p99 µs", "poll gap p50 / p99 µs", "consumer CPU %",
+         "other procs / steal %"],
+        [[names[r["path"]], r["background"],
+          f"{r['visible_samples']} (~{r['expected_about']} sent)",
+          f"{r['visible_p50_us']:.0f}", f"{r['visible_p90_us']:.0f}",
+          f"{r['visible_p99_us']:.0f}", f"{r['visible_max_us']:.0f}",
+          "-" if r["path"] == "rclpy" else f"{r['p50_us']:.0f} / {r['p99_us']:.0f}",
           gaps(r), f"{r['consumer_cpu_pct']:.0f}",
           f"{r['others_pct']:.0f} / {r['steal_pct']:.0f}"] for r in rows])
-    verdicts = [f"- {names[r['path']]}, background {r['background']}: p99 "
-                f"{r['p99_us'] / 1e3:.2f} ms"
+    verdicts = [f"- {names[r['path']]}, background {r['background']}: visible p99 "
+                f"{r['visible_p99_us'] / 1e3:.2f} ms"
                 + ("" if r["path"] == "rclpy" else
-                   f" (target ≤ 2 ms: {'met' if r['p99_us'] <= 2000 else 'MISSED'})")
+                   f", seen by the poller p99 {r['p99_us'] / 1e3:.2f} ms (target ≤ 2 ms: "
+                   f"{'met' if r['visible_p99_us'] <= 2000 else 'MISSED'})")
                 for r in rows]
     return "\n\n".join([
         f"# Latency: publish to visible in the segment{' (quick)' if quick else ''}",
@@ -230,11 +271,14 @@ def markdown(meta: dict[str, Any], rows: list[dict[str, Any]], quick: bool) -> s
         f"{meta['seconds']:g} s per scenario; one frame at 100 msg/s, stamped with the "
         "publisher's ROS time (system clock) just before serializing and publishing. shmtf rows: "
         f"the real writer, and a poller process calling Buffer.lookup every ~{meta['poll_us']:g}"
-        " µs (plus the call) that records time.time_ns() - stamp when a new stamp appears; each "
-        "figure is late by at most one poll gap (the resolution, shown). Floor rows: no writer; "
-        "a raw rclpy subscription (the writer's QoS) records the same difference on entering "
-        "its callback, which is what any rclpy subscriber, the writer included, waits before it "
-        "can do anything. Same host clock on both sides, loopback DDS "
+        " µs (plus the call). 'visible' is the writer's own CLOCK_MONOTONIC at the insert (it "
+        "records it in the frame under the seqlock; read back by the poller as soon as it sees "
+        "the new stamp, converted to the system clock with an offset measured at start) minus "
+        "the stamp: publish to visible, with no poll resolution in it. 'seen by poller' is "
+        "time.time_ns() - stamp when the poll noticed it, which adds up to one poll gap (shown). "
+        "Floor rows: no writer; a raw rclpy subscription (the writer's QoS) records "
+        "time.time_ns() - stamp on entering its callback, which is what any rclpy subscriber, "
+        "the writer included, waits before it can do anything. Loopback DDS "
         "(ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST). CPU figures over the first half of each "
         "run: the consumer's (writer or subscriber), the rest of the machine's ('other procs', "
         "the poller excluded) and what the hypervisor stole from this VM.",
