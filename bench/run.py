@@ -451,7 +451,13 @@ class Writer:
     def wait_ready(self, timeout: float = 300.0) -> dict[str, Any]:
         if not self._rx.poll(timeout):
             raise TimeoutError(f"writer {self.name} not ready after {timeout} s")
-        msg: dict[str, Any] = self._rx.recv()
+        try:
+            msg: dict[str, Any] = self._rx.recv()
+        except EOFError:
+            self.proc.join(5)
+            raise RuntimeError(
+                f"writer {self.name} exited (code {self.proc.exitcode}) before it was ready"
+            ) from None
         if not msg.get("ok"):
             raise RuntimeError(f"writer {self.name} failed:\n{msg.get('error')}")
         self.info = msg
