@@ -201,24 +201,21 @@ static uint32_t frame_count_clamped(const seg_t *seg) {
 void walk_ctx_init(walk_ctx_t *ctx, const seg_t *seg) {
     ctx->seg = seg;
     ctx->frame_count = frame_count_clamped(seg);
-    ctx->ncur = 0;
-    ctx->next_evict = 0;
+    for (int i = 0; i < SHMTF_NCURSORS; i++) {
+        ctx->cur[i].id = 0; /* no frame has id 0 */
+        ctx->cur[i].valid = 0;
+    }
 }
 
 void walk_ctx_refresh(walk_ctx_t *ctx) { ctx->frame_count = frame_count_clamped(ctx->seg); }
 
-static cursor_t *cursor_for(walk_ctx_t *ctx, uint32_t id) {
-    for (int i = 0; i < ctx->ncur; i++)
-        if (ctx->cur[i].id == id) return &ctx->cur[i];
-    cursor_t *c;
-    if (ctx->ncur < SHMTF_NCURSORS) {
-        c = &ctx->cur[ctx->ncur++];
-    } else {
-        c = &ctx->cur[ctx->next_evict];
-        ctx->next_evict = (ctx->next_evict + 1) % SHMTF_NCURSORS;
+/* Direct-mapped by id: a chain's frames usually have distinct low bits; a clash only costs a re-read. */
+static inline cursor_t *cursor_for(walk_ctx_t *ctx, uint32_t id) {
+    cursor_t *c = &ctx->cur[id & (SHMTF_NCURSORS - 1)];
+    if (c->id != id) {
+        c->id = id;
+        c->valid = 0;
     }
-    c->id = id;
-    c->valid = 0;
     return c;
 }
 

@@ -54,12 +54,11 @@ typedef struct {
     double theta, inv_sin, sign;
 } cursor_t;
 
-#define SHMTF_NCURSORS 16
+#define SHMTF_NCURSORS 16 /* a power of two */
 
 typedef struct {
     const seg_t *seg;
     uint32_t frame_count; /* snapshot; re-read when a parent id is newer */
-    int ncur, next_evict;
     cursor_t cur[SHMTF_NCURSORS];
 } walk_ctx_t;
 

@@ -43,7 +43,14 @@ static int parse_stamp(PyObject *o, int64_t *out, const char *what) {
             PyErr_Format(PyExc_TypeError, "%s must be integer nanoseconds, not %.100s", what, Py_TYPE(o)->tp_name);
         return -1;
     }
-    long long v = PyLong_AsLongLong(o);
+    /* not PyLong_AsLongLong: for a multi-digit int (any stamp past 2^30 ns) CPython takes a slow
+     * byte-array path there; this one reads the digits directly */
+    int overflow;
+    long long v = PyLong_AsLongLongAndOverflow(o, &overflow);
+    if (overflow) {
+        PyErr_Format(PyExc_OverflowError, "%s %R does not fit in 64-bit nanoseconds", what, o);
+        return -1;
+    }
     if (v == -1 && PyErr_Occurred()) return -1;
     *out = (int64_t)v;
     return 0;
@@ -460,6 +467,17 @@ static int lookup_one(ReaderObject *r, walk_ctx_t *ctx, PyObject *target, PyObje
     return 0;
 }
 
+/* lookup(target, source, time) once the time is known; the reader's state is checked by the caller. */
+static PyObject *lookup_at(ReaderObject *r, PyObject *target, PyObject *source, int64_t time) {
+    if (PyUnicode_Check(target) && PyUnicode_Check(source) && PyUnicode_Compare(target, source) == 0)
+        return identity_result(r, target, time);
+    walk_ctx_refresh(&r->ctx);
+    xform_t x;
+    int64_t t_out;
+    if (lookup_one(r, &r->ctx, target, source, time, &x, &t_out) < 0) return NULL;
+    return transform_new_from(&x, t_out, target, source);
+}
+
 static PyObject *reader_lookup(ReaderObject *r, PyObject *const *args, Py_ssize_t nargs) {
     if (nargs != 3) {
         PyErr_SetString(PyExc_TypeError, "lookup(target_frame, source_frame, time_ns)");
@@ -467,13 +485,7 @@ static PyObject *reader_lookup(ReaderObject *r, PyObject *const *args, Py_ssize_
     }
     int64_t time;
     if (reader_check_state(r) < 0 || parse_stamp(args[2], &time, "time") < 0) return NULL;
-    if (PyUnicode_Check(args[0]) && PyUnicode_Check(args[1]) && PyUnicode_Compare(args[0], args[1]) == 0)
-        return identity_result(r, args[0], time);
-    walk_ctx_refresh(&r->ctx);
-    xform_t x;
-    int64_t t_out;
-    if (lookup_one(r, &r->ctx, args[0], args[1], time, &x, &t_out) < 0) return NULL;
-    return transform_new_from(&x, t_out, args[0], args[1]);
+    return lookup_at(r, args[0], args[1], time);
 }
 
 /* tf2 lookupTransform(target, target_time, source, source_time, fixed) */
@@ -929,10 +941,11 @@ static PyObject *S_nanoseconds;
 /* int nanoseconds from an int or an object with an int `nanoseconds` (rclpy Time/Duration); 0 if not. */
 static int fast_ns(PyObject *o, int64_t *out) {
     if (PyLong_CheckExact(o)) {
-        long long v = PyLong_AsLongLong(o);
-        if (v == -1 && PyErr_Occurred()) {
+        int overflow;
+        long long v = PyLong_AsLongLongAndOverflow(o, &overflow);
+        if (overflow || (v == -1 && PyErr_Occurred())) {
             PyErr_Clear();
-            return 0;
+            return 0; /* the slow path reports it */
         }
         *out = v;
         return 1;
@@ -1069,12 +1082,7 @@ static PyObject *bufferbase_fast(BufferBaseObject *b, PyObject *const *args, Py_
     if (nargs == 4 && !is_zero_timeout(args[3])) return NOT_HANDLED;
     ReaderObject *r = (ReaderObject *)rd;
     if (!r->has_view || ld32(r->seg.base + H_STATE) == STATE_SUPERSEDED) return NOT_HANDLED;
-    PyObject *t = PyLong_FromLongLong(time);
-    if (!t) return NULL;
-    PyObject *call[3] = {args[0], args[1], t};
-    PyObject *res = reader_lookup(r, call, 3);
-    Py_DECREF(t);
-    return res;
+    return lookup_at(r, args[0], args[1], time);
 }
 
 static PyObject *bufferbase_lookup_transform(BufferBaseObject *b, PyObject *const *args, size_t nargsf,
