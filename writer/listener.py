@@ -51,6 +51,9 @@ __all__ = [
 
 log = logging.getLogger("shmtf.writer.listener")
 
+#: Messages one callback takes from its subscription's queue beyond the one it was called with.
+_DRAIN_LIMIT = 256
+
 #: The authority tf2_ros's C++ TransformListener records (DDS does not tell who published).
 AUTHORITY = "Authority undetectable"
 
@@ -128,6 +131,7 @@ class StoreListener:
         self._clock = node.get_clock()
         self._detector = BackwardJumpDetector(jump_threshold_ns)
         self._closed = False
+        self._can_drain = True
         on_tf, on_static = (
             (self._on_tf_raw, self._on_static_raw)
             if raw
@@ -155,34 +159,57 @@ class StoreListener:
 
     # A callback already taken by another executor thread may run just after close() (and the
     # store's): that one message is dropped, quietly. Any other error propagates.
+    #
+    # rclpy's executor takes one message per wake-up, and a wake-up costs far more than storing
+    # a message. Under a /tf flood the subscription's queue (depth 100) then fills and stays
+    # full, and every transform waits behind a hundred others: latency of queue depth / rate.
+    # So each callback also takes what is already queued on its subscription, up to
+    # _DRAIN_LIMIT messages (so that the heartbeat timer still gets its turn).
 
     def _on_tf_raw(self, data: bytes) -> None:
-        try:
-            self.store.ingest_cdr(data, static=False, authority=self.authority)
-        except ValueError:
-            if not self._closed:
-                raise
+        self._ingest(data, static=False)
+        self._drain(0, static=False)
 
     def _on_static_raw(self, data: bytes) -> None:
-        try:
-            self.store.ingest_cdr(data, static=True, authority=self.authority)
-        except ValueError:
-            if not self._closed:
-                raise
+        self._ingest(data, static=True)
+        self._drain(1, static=True)
 
     def _on_tf_typed(self, msg: Any) -> None:
+        self._ingest(msg, static=False)
+        self._drain(0, static=False)
+
+    def _on_static_typed(self, msg: Any) -> None:
+        self._ingest(msg, static=True)
+        self._drain(1, static=True)
+
+    def _ingest(self, msg: Any, *, static: bool) -> None:
         try:
-            self.store.set_transforms(msg.transforms, self.authority, static=False)
+            if self.raw:
+                self.store.ingest_cdr(msg, static=static, authority=self.authority)
+            else:
+                self.store.set_transforms(msg.transforms, self.authority, static=static)
         except ValueError:
             if not self._closed:
                 raise
 
-    def _on_static_typed(self, msg: Any) -> None:
-        try:
-            self.store.set_transforms(msg.transforms, self.authority, static=True)
-        except ValueError:
-            if not self._closed:
-                raise
+    def _drain(self, which: int, *, static: bool) -> None:
+        if not self._can_drain or which >= len(self._subs):
+            return
+        sub = self._subs[which]
+        for _ in range(_DRAIN_LIMIT):
+            if self._closed:
+                return
+            try:
+                with sub.handle:
+                    taken = sub.handle.take_message(sub.msg_type, sub.raw)
+            except AttributeError:  # an rclpy without this internal API: one per wake-up
+                self._can_drain = False
+                return
+            except Exception:
+                return
+            if taken is None:
+                return
+            self._ingest(taken[0], static=static)
 
     # ------------------------------------------------------------------ time
 
