@@ -204,6 +204,7 @@ void walk_ctx_init(walk_ctx_t *ctx, const seg_t *seg) {
     for (int i = 0; i < SHMTF_NCURSORS; i++) {
         ctx->cur[i].id = 0; /* no frame has id 0 */
         ctx->cur[i].valid = 0;
+        ctx->cur[i].latest_valid = 0;
     }
 }
 
@@ -215,6 +216,7 @@ static inline cursor_t *cursor_for(walk_ctx_t *ctx, uint32_t id) {
     if (c->id != id) {
         c->id = id;
         c->valid = 0;
+        c->latest_valid = 0;
     }
     return c;
 }
@@ -255,6 +257,10 @@ static int frame_get(walk_ctx_t *ctx, uint32_t id, int64_t time, sample_t *out, 
             else *out = c->lo;
             return GD_OK;
         }
+        if (!c->has_hi && c->lo_is_newest && time == c->lo.stamp) {
+            *out = c->lo;
+            return GD_OK;
+        }
     }
     c->valid = 0;
     for (backoff_t b = {0, 0};; ) {
@@ -265,7 +271,7 @@ static int frame_get(walk_ctx_t *ctx, uint32_t id, int64_t time, sample_t *out, 
         }
         uint32_t kind = ld32(fr + F_KIND);
         int status = GD_OK;
-        int bracket = 0;
+        int bracket = 0, newest_hit = 0;
         if (kind == KIND_NONE) {
             status = GD_NO_CACHE;
         } else if (kind == KIND_STATIC) {
@@ -289,6 +295,7 @@ static int frame_get(walk_ctx_t *ctx, uint32_t id, int64_t time, sample_t *out, 
                 int64_t newest = stamp_at(s, fr, start, count - 1), oldest = stamp_at(s, fr, start, 0);
                 if (time == newest) {
                     sample_at(s, fr, start, count - 1, &c->lo);
+                    newest_hit = 1;
                 } else if (time == oldest) {
                     sample_at(s, fr, start, 0, &c->lo);
                 } else if (time > newest) {
@@ -324,6 +331,7 @@ static int frame_get(walk_ctx_t *ctx, uint32_t id, int64_t time, sample_t *out, 
         c->kind = kind;
         c->seq = seq;
         c->has_hi = bracket;
+        c->lo_is_newest = 0;
         c->valid = 1;
         if (kind == KIND_STATIC) {
             *out = c->lo;
@@ -334,7 +342,9 @@ static int frame_get(walk_ctx_t *ctx, uint32_t id, int64_t time, sample_t *out, 
             if (c->lo.parent == c->hi.parent) interpolate(c, time, out);
             else *out = c->lo;
         } else {
-            c->valid = 0; /* a single sample is not a reusable bracket */
+            /* a single sample is reusable only as the newest, for lookups at its own stamp */
+            c->valid = newest_hit;
+            c->lo_is_newest = newest_hit;
             *out = c->lo;
         }
         return GD_OK;
@@ -345,6 +355,12 @@ static int frame_get(walk_ctx_t *ctx, uint32_t id, int64_t time, sample_t *out, 
 int frame_latest(walk_ctx_t *ctx, uint32_t id, int64_t *stamp, uint32_t *parent) {
     const seg_t *s = ctx->seg;
     uint8_t *fr = seg_frame(s, id - 1);
+    cursor_t *c = cursor_for(ctx, id);
+    if (c->latest_valid && ld64_acq(fr + F_SEQ) == c->latest_seq) {
+        *stamp = c->latest_stamp;
+        *parent = c->latest_parent;
+        return c->latest_status;
+    }
     for (backoff_t b = {0, 0};; ) {
         uint64_t seq = seq_read_begin(fr);
         if (seq & 1) {
@@ -378,6 +394,13 @@ int frame_latest(walk_ctx_t *ctx, uint32_t id, int64_t *stamp, uint32_t *parent)
         if (status == GD_OK && !parent_ok(ctx, par)) status = GD_CORRUPT;
         *stamp = st;
         *parent = par;
+        if (status == GD_OK || status == GD_NO_CACHE) {
+            c->latest_valid = 1;
+            c->latest_status = status;
+            c->latest_seq = seq;
+            c->latest_stamp = st;
+            c->latest_parent = par;
+        }
         return status;
     }
     return GD_CONTENDED;

@@ -48,6 +48,12 @@ typedef struct {
     uint32_t kind;
     int has_hi;
     int lo_is_oldest;
+    int lo_is_newest; /* valid && !has_hi: lo is the newest sample, reusable for time == its stamp */
+    /* frame_latest's answer, valid while seq == latest_seq */
+    int latest_valid, latest_status;
+    uint64_t latest_seq;
+    int64_t latest_stamp;
+    uint32_t latest_parent;
     sample_t lo, hi;
     /* slerp constants for (lo, hi) */
     int slerp_same;
