@@ -26,6 +26,7 @@ import numpy as np
 from shmtf.reader.attach import Attachment, attach, detach
 from shmtf.reader.fallback import Fallback, WriterProbe, probe_writer
 from shmtf.reader.inspect import STALE_AFTER_S, WriterStatus, writer_status
+from shmtf.reader.waiter import TransformWaiter
 
 from shmtf import _core
 from shmtf.errors import (
@@ -99,6 +100,7 @@ class Buffer(_core.BufferBase):
         self._fallback: Fallback | None = None
         self._retired: Attachment | None = None  # the fallback's mapping, kept until close()
         self._swap = threading.Lock()
+        self._waiter: TransformWaiter | None = None
         self._name = normalize_segment_name(name)
         seconds = duration_to_seconds(timeout)
         if not fallback:
@@ -388,6 +390,42 @@ class Buffer(_core.BufferBase):
                 return (bool(ok), str(msg)) if return_debug_tuple else bool(ok)
             _time.sleep(_POLL_S)
 
+    def wait_for_transform_async(self, target_frame: str, source_frame: str, time: Any) -> Any:
+        """tf2_ros ``wait_for_transform_async``: an ``rclpy.task.Future`` set to True when the
+        transform from ``source_frame`` into ``target_frame`` at ``time`` becomes available."""
+        from rclpy.task import Future
+
+        stamp = stamp_to_ns(time)
+        future = Future()
+        if self.can_transform(target_frame, source_frame, stamp):
+            future.set_result(True)
+            return future
+        if self._waiter is None:
+            self._waiter = TransformWaiter(lambda t, s, ns: bool(self.can_transform(t, s, ns)))
+        self._waiter.add(future, target_frame, source_frame, stamp)
+        return future
+
+    async def lookup_transform_async(self, target_frame: str, source_frame: str, time: Any) -> Any:
+        """tf2_ros ``lookup_transform_async``: await the transform, then return the
+        ``geometry_msgs/TransformStamped``."""
+        await self.wait_for_transform_async(target_frame, source_frame, time)
+        return self.lookup_transform(target_frame, source_frame, time)
+
+    async def lookup_transform_full_async(
+        self,
+        target_frame: str,
+        target_time: Any,
+        source_frame: str,
+        source_time: Any,
+        fixed_frame: str,
+    ) -> Any:
+        """tf2_ros ``lookup_transform_full_async``: wait for both legs, then look up."""
+        await self.wait_for_transform_async(fixed_frame, source_frame, source_time)
+        await self.wait_for_transform_async(target_frame, fixed_frame, target_time)
+        return self.lookup_transform_full(
+            target_frame, target_time, source_frame, source_time, fixed_frame
+        )
+
     def all_frames_as_string(self) -> str:
         """tf2's allFramesAsString: ``Frame CHILD exists with parent PARENT.`` per frame."""
         return self._call(lambda r: r.all_frames_as_string())
@@ -408,8 +446,13 @@ class Buffer(_core.BufferBase):
     def close(self) -> None:
         """Stop using the segment (the mapping is shared; it goes with its last Buffer).
 
-        A running fallback listener is stopped and its private segment removed.
+        A running fallback listener is stopped and its private segment removed; futures
+        still waiting for a transform are cancelled.
         """
+        waiter = getattr(self, "_waiter", None)
+        if waiter is not None:
+            waiter.close()
+            self._waiter = None
         with self._swap:
             fb, self._fallback = self._fallback, None
             att, self._att = self._att, None

@@ -1,0 +1,74 @@
+"""Futures that resolve when a transform becomes available (tf2_ros's ``*_async`` calls).
+
+tf2_ros resolves them from its listener's callback. A shmtf Buffer has no
+callback to hook (the writer is another process), so one daemon thread per
+Buffer polls the pending requests every millisecond while there are any, and
+sleeps otherwise.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable
+from typing import Any
+
+__all__ = ["TransformWaiter"]
+
+_POLL_S = 0.001
+
+
+class TransformWaiter:
+    """Resolve futures once ``ready(target, source, time_ns)`` says the lookup would succeed."""
+
+    def __init__(self, ready: Callable[[str, str, int], bool]) -> None:
+        self._ready = ready
+        self._pending: list[tuple[Any, str, str, int]] = []
+        self._lock = threading.Lock()
+        self._wake = threading.Event()
+        self._closed = False
+        self._thread: threading.Thread | None = None
+
+    def add(self, future: Any, target: str, source: str, time_ns: int) -> None:
+        """Resolve ``future`` (an ``rclpy.task.Future``) with True when the transform is there."""
+        with self._lock:
+            self._pending.append((future, target, source, time_ns))
+            if self._thread is None:
+                self._thread = threading.Thread(target=self._run, name="shmtf-waiter", daemon=True)
+                self._thread.start()
+        self._wake.set()
+
+    def _run(self) -> None:
+        while not self._closed:
+            with self._lock:
+                pending = list(self._pending)
+            if not pending:
+                self._wake.wait()
+                self._wake.clear()
+                continue
+            done = []
+            for item in pending:
+                future, target, source, stamp = item
+                if future.cancelled() or future.done():
+                    done.append(item)
+                    continue
+                try:
+                    ok = self._ready(target, source, stamp)
+                except Exception as exc:  # the Buffer is gone or the segment is unusable
+                    future.set_exception(exc)
+                    done.append(item)
+                    continue
+                if ok:
+                    future.set_result(True)
+                    done.append(item)
+            with self._lock:
+                self._pending = [p for p in self._pending if p not in done]
+            threading.Event().wait(_POLL_S)
+
+    def close(self) -> None:
+        """Stop polling; pending futures are cancelled."""
+        self._closed = True
+        self._wake.set()
+        with self._lock:
+            pending, self._pending = self._pending, []
+        for future, *_ in pending:
+            future.cancel()

@@ -1,0 +1,52 @@
+"""tf2_ros's asynchronous calls: futures that resolve when the writer stores the transform."""
+
+from __future__ import annotations
+
+import asyncio
+import time
+
+import pytest
+from store_support import S, open_store_and_buffer
+
+pytest.importorskip("rclpy")
+pytest.importorskip("geometry_msgs.msg")
+
+
+def wait_done(future, seconds=5.0):
+    deadline = time.monotonic() + seconds
+    while not future.done() and time.monotonic() < deadline:
+        time.sleep(0.005)
+    return future.done()
+
+
+def test_wait_for_transform_async_resolves_once_the_transform_is_stored():
+    with open_store_and_buffer() as (store, buf):
+        store.set_transform("map", "odom", 1 * S, (1.0, 0.0, 0.0), (0, 0, 0, 1))
+        future = buf.wait_for_transform_async("map", "base", 1 * S)
+        time.sleep(0.05)
+        assert not future.done()  # base does not exist yet
+        store.set_transform("odom", "base", 1 * S, (0.0, 2.0, 0.0), (0, 0, 0, 1))
+        assert wait_done(future)
+        assert future.result() is True
+
+
+def test_wait_for_transform_async_is_done_at_once_when_the_transform_is_there():
+    with open_store_and_buffer() as (store, buf):
+        store.set_transform("map", "odom", 1 * S, (1.0, 0.0, 0.0), (0, 0, 0, 1))
+        assert buf.wait_for_transform_async("map", "odom", 1 * S).done()
+
+
+def test_lookup_transform_async_returns_the_transform_stamped():
+    with open_store_and_buffer() as (store, buf):
+        store.set_transform("map", "odom", 1 * S, (1.0, 0.0, 0.0), (0, 0, 0, 1))
+        store.set_transform("map", "odom", 3 * S, (3.0, 0.0, 0.0), (0, 0, 0, 1))
+        msg = asyncio.run(buf.lookup_transform_async("map", "odom", 2 * S))
+        assert (msg.header.frame_id, msg.child_frame_id) == ("map", "odom")
+        assert msg.transform.translation.x == pytest.approx(2.0, abs=1e-12)
+
+
+def test_close_cancels_futures_still_waiting():
+    with open_store_and_buffer() as (store, buf):
+        future = buf.wait_for_transform_async("map", "nowhere", 1 * S)
+        buf.close()
+        assert future.cancelled()
