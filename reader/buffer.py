@@ -393,10 +393,11 @@ class Buffer(_core.BufferBase):
     def wait_for_transform_async(self, target_frame: str, source_frame: str, time: Any) -> Any:
         """tf2_ros ``wait_for_transform_async``: an ``rclpy.task.Future`` set to True when the
         transform from ``source_frame`` into ``target_frame`` at ``time`` becomes available."""
-        from rclpy.task import Future
+        from rclpy import task  # rclpy only when asked for: readers do not need ROS
 
         stamp = stamp_to_ns(time)
-        future = Future()
+        future_type: Any = task.Future  # rclpy has no type hints here
+        future = future_type()
         if self.can_transform(target_frame, source_frame, stamp):
             future.set_result(True)
             return future
