@@ -360,13 +360,11 @@ class Buffer(_core.BufferBase):
     ) -> bool | tuple[bool, str]:
         """tf2_ros ``can_transform``: whether the lookup would succeed, waiting ``timeout``."""
         stamp = stamp_to_ns(time)
-        seconds = duration_to_seconds(timeout)
-        deadline = _Deadline(seconds)
-        while True:
-            ok, msg = self._call(lambda r: r.can_transform(target_frame, source_frame, stamp))
-            if ok or seconds <= 0 or deadline.expired(self._clock()):
-                return (bool(ok), str(msg)) if return_debug_tuple else bool(ok)
-            _time.sleep(_POLL_S)
+        return self._poll_can(
+            lambda r: r.can_transform(target_frame, source_frame, stamp),
+            timeout,
+            return_debug_tuple,
+        )
 
     def can_transform_full(
         self,
@@ -380,12 +378,23 @@ class Buffer(_core.BufferBase):
     ) -> bool | tuple[bool, str]:
         """tf2_ros ``can_transform_full``: whether the full lookup would succeed, waiting."""
         tt, st = stamp_to_ns(target_time, "target_time"), stamp_to_ns(source_time, "source_time")
+        return self._poll_can(
+            lambda r: r.can_transform_full(target_frame, tt, source_frame, st, fixed_frame),
+            timeout,
+            return_debug_tuple,
+        )
+
+    def _poll_can(
+        self,
+        check: Callable[[_core.Reader], tuple[bool, str]],
+        timeout: Any,
+        return_debug_tuple: bool,
+    ) -> bool | tuple[bool, str]:
+        """Repeat a ``can_transform*`` check until true or ``timeout`` (writer's clock) ends."""
         seconds = duration_to_seconds(timeout)
         deadline = _Deadline(seconds)
         while True:
-            ok, msg = self._call(
-                lambda r: r.can_transform_full(target_frame, tt, source_frame, st, fixed_frame)
-            )
+            ok, msg = self._call(check)
             if ok or seconds <= 0 or deadline.expired(self._clock()):
                 return (bool(ok), str(msg)) if return_debug_tuple else bool(ok)
             _time.sleep(_POLL_S)
