@@ -11,6 +11,7 @@
 #include <time.h>
 
 #include "lookup.h"
+#include "tfmath.h"
 
 /*
  * Waiting for a frame the writer is changing. The writer holds a frame's seq odd for one
@@ -46,69 +47,6 @@ static int backoff(backoff_t *b) {
 
 /* ---------------------------------------------------------------- math */
 
-static inline void quat_mul(const double a[4], const double b[4], double out[4]) {
-    double r[4];
-    r[0] = a[3] * b[0] + a[0] * b[3] + a[1] * b[2] - a[2] * b[1];
-    r[1] = a[3] * b[1] + a[1] * b[3] + a[2] * b[0] - a[0] * b[2];
-    r[2] = a[3] * b[2] + a[2] * b[3] + a[0] * b[1] - a[1] * b[0];
-    r[3] = a[3] * b[3] - a[0] * b[0] - a[1] * b[1] - a[2] * b[2];
-    memcpy(out, r, sizeof r);
-}
-
-/*
- * tf2 quatRotate(q, v) = (q * v) * q.inverse(), where inverse() is the conjugate, expanded:
- * (w^2 - |u|^2) v + 2 (u.v) u + 2 w (u x v) with u = (x, y, z). Algebraically identical for any
- * q (tf2 does not renormalize, so a slightly non-unit q scales v by |q|^2 in both), in about
- * half the operations; results agree with tf2's two products to rounding.
- */
-static inline void quat_rotate(const double q[4], const double v[3], double out[3]) {
-    double x = q[0], y = q[1], z = q[2], w = q[3];
-    double uv = x * v[0] + y * v[1] + z * v[2];
-    double k = w * w - (x * x + y * y + z * z);
-    double cx = y * v[2] - z * v[1], cy = z * v[0] - x * v[2], cz = x * v[1] - y * v[0];
-    out[0] = k * v[0] + 2.0 * (uv * x + w * cx);
-    out[1] = k * v[1] + 2.0 * (uv * y + w * cy);
-    out[2] = k * v[2] + 2.0 * (uv * z + w * cz);
-}
-
-/* tf2 Matrix3x3::setRotation */
-static void matrix_from_quat(const double q[4], double m[9]) {
-    double d = q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3];
-    double s = 2.0 / d;
-    double xs = q[0] * s, ys = q[1] * s, zs = q[2] * s;
-    double wx = q[3] * xs, wy = q[3] * ys, wz = q[3] * zs;
-    double xx = q[0] * xs, xy = q[0] * ys, xz = q[0] * zs;
-    double yy = q[1] * ys, yz = q[1] * zs, zz = q[2] * zs;
-    m[0] = 1.0 - (yy + zz); m[1] = xy - wz;         m[2] = xz + wy;
-    m[3] = xy + wz;         m[4] = 1.0 - (xx + zz); m[5] = yz - wx;
-    m[6] = xz - wy;         m[7] = yz + wx;         m[8] = 1.0 - (xx + yy);
-}
-
-/* tf2 Matrix3x3::getRotation */
-static void quat_from_matrix(const double m[9], double q[4]) {
-    double trace = m[0] + m[4] + m[8];
-    double temp[4];
-    if (trace > 0.0) {
-        double s = sqrt(trace + 1.0);
-        temp[3] = s * 0.5;
-        s = 0.5 / s;
-        temp[0] = (m[7] - m[5]) * s;
-        temp[1] = (m[2] - m[6]) * s;
-        temp[2] = (m[3] - m[1]) * s;
-    } else {
-        int i = m[0] < m[4] ? (m[4] < m[8] ? 2 : 1) : (m[0] < m[8] ? 2 : 0);
-        int j = (i + 1) % 3;
-        int k = (i + 2) % 3;
-        double s = sqrt(m[i * 3 + i] - m[j * 3 + j] - m[k * 3 + k] + 1.0);
-        temp[i] = s * 0.5;
-        s = 0.5 / s;
-        temp[3] = (m[k * 3 + j] - m[j * 3 + k]) * s;
-        temp[j] = (m[j * 3 + i] + m[i * 3 + j]) * s;
-        temp[k] = (m[k * 3 + i] + m[i * 3 + k]) * s;
-    }
-    memcpy(q, temp, sizeof temp);
-}
-
 void xform_identity(xform_t *x) {
     static const double t0[3] = {0, 0, 0}, q0[4] = {0, 0, 0, 1};
     xform_from_tq(x, t0, q0);
@@ -140,37 +78,8 @@ void xform_apply(const xform_t *x, const double p[3], double out[3]) {
     memcpy(out, r, sizeof r);
 }
 
-/*
- * sin(x) for |x| <= 0.5 by its Taylor series to x^17 (truncation error below 1e-21, so the
- * result is within an ulp or two of libm's); slerp between neighbouring samples lives here.
- */
-static inline double sin_slerp(double x) {
-    if (x > 0.5 || x < -0.5) return sin(x);
-    double x2 = x * x;
-    double p = 1.0 / 355687428096000.0;           /* 1/17! */
-    p = p * x2 - 1.0 / 1307674368000.0;           /* 1/15! */
-    p = p * x2 + 1.0 / 6227020800.0;              /* 1/13! */
-    p = p * x2 - 1.0 / 39916800.0;                /* 1/11! */
-    p = p * x2 + 1.0 / 362880.0;                  /* 1/9! */
-    p = p * x2 - 1.0 / 5040.0;                    /* 1/7! */
-    p = p * x2 + 1.0 / 120.0;                     /* 1/5! */
-    p = p * x2 - 1.0 / 6.0;                       /* 1/3! */
-    return x + x * x2 * p;
-}
-
-/* tf2 Quaternion::slerp constants: theta = angleShortestPath / 2, with tf2Acos clamping. */
 static void slerp_prepare(cursor_t *c) {
-    const double *a = c->lo.q, *b = c->hi.q;
-    double dot = a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3];
-    double s = sqrt((a[0] * a[0] + a[1] * a[1] + a[2] * a[2] + a[3] * a[3]) *
-                    (b[0] * b[0] + b[1] * b[1] + b[2] * b[2] + b[3] * b[3]));
-    double x = (dot < 0 ? -dot : dot) / s;
-    if (x < -1.0) x = -1.0;
-    if (x > 1.0) x = 1.0;
-    c->theta = acos(x) * 2.0 / 2.0;
-    c->sign = dot < 0 ? -1.0 : 1.0;
-    c->slerp_same = (c->theta == 0.0);
-    c->inv_sin = c->slerp_same ? 0.0 : 1.0 / sin_slerp(c->theta);
+    slerp_constants(c->lo.q, c->hi.q, &c->theta, &c->sign, &c->inv_sin, &c->slerp_same);
 }
 
 /* tf2 TimeCache::interpolate between the cursor's bracket (lo older, hi newer). */
@@ -178,13 +87,13 @@ static inline void interpolate(const cursor_t *c, int64_t time, sample_t *out) {
     const sample_t *one = &c->lo, *two = &c->hi;
     double ratio = (double)(time - one->stamp) / (double)(two->stamp - one->stamp);
     double s = 1.0 - ratio;
-    for (int i = 0; i < 3; i++) out->t[i] = s * one->t[i] + ratio * two->t[i];
+    for (int i = 0; i < 3; i++) out->t[i] = lerp1(s, ratio, one->t[i], two->t[i]);
     if (c->slerp_same) {
         memcpy(out->q, one->q, sizeof out->q);
     } else {
         double s0 = sin_slerp((1.0 - ratio) * c->theta);
         double s1 = sin_slerp(ratio * c->theta);
-        for (int i = 0; i < 4; i++) out->q[i] = (one->q[i] * s0 + c->sign * two->q[i] * s1) * c->inv_sin;
+        for (int i = 0; i < 4; i++) out->q[i] = slerp1(one->q[i], two->q[i], s0, s1, c->sign, c->inv_sin);
     }
     out->stamp = one->stamp;
     out->parent = one->parent;
@@ -420,36 +329,13 @@ static void accum_init(accum_t *a) {
 }
 
 static inline void accum_step(accum_t *a, int source) {
-    double *vec = source ? a->src_t : a->tgt_t;
-    double *quat = source ? a->src_q : a->tgt_q;
-    double r[3];
-    quat_rotate(a->st.q, vec, r);
-    for (int i = 0; i < 3; i++) vec[i] = r[i] + a->st.t[i];
-    quat_mul(a->st.q, quat, quat);
+    if (source) accum_leg(a->st.t, a->st.q, a->src_t, a->src_q);
+    else accum_leg(a->st.t, a->st.q, a->tgt_t, a->tgt_q);
 }
 
-enum walk_ending { END_IDENTITY, END_TARGET_PARENT_OF_SOURCE, END_SOURCE_PARENT_OF_TARGET, END_FULL };
-
 static void accum_finalize(const accum_t *a, int end, xform_t *out) {
-    double rt[3] = {0, 0, 0}, rq[4] = {0, 0, 0, 1};
-    if (end == END_TARGET_PARENT_OF_SOURCE) {
-        memcpy(rt, a->src_t, sizeof rt);
-        memcpy(rq, a->src_q, sizeof rq);
-    } else if (end == END_SOURCE_PARENT_OF_TARGET || end == END_FULL) {
-        double inv_q[4] = {-a->tgt_q[0], -a->tgt_q[1], -a->tgt_q[2], a->tgt_q[3]};
-        double neg_t[3] = {-a->tgt_t[0], -a->tgt_t[1], -a->tgt_t[2]};
-        double inv_t[3];
-        quat_rotate(inv_q, neg_t, inv_t);
-        if (end == END_SOURCE_PARENT_OF_TARGET) {
-            memcpy(rt, inv_t, sizeof rt);
-            memcpy(rq, inv_q, sizeof rq);
-        } else {
-            double r[3];
-            quat_rotate(inv_q, a->src_t, r);
-            for (int i = 0; i < 3; i++) rt[i] = r[i] + inv_t[i];
-            quat_mul(inv_q, a->src_q, rq);
-        }
-    }
+    double rt[3], rq[4];
+    accum_result(end, a->src_t, a->src_q, a->tgt_t, a->tgt_q, rt, rq);
     xform_from_tq(out, rt, rq);
 }
 

@@ -1,0 +1,161 @@
+/*
+ * tf2's arithmetic, shared by the scalar lookup (lookup.c) and the batch kernel (batch.c).
+ *
+ * Every function here is inline and does its operations in tf2's order, so that a batch
+ * lookup gives bit for bit the result of the same lookup done alone (the build forbids FMA
+ * contraction, so a vectorised copy rounds exactly as the scalar one does).
+ */
+#ifndef SHMTF_TFMATH_H
+#define SHMTF_TFMATH_H
+
+#include <math.h>
+#include <string.h>
+
+static inline void quat_mul(const double a[4], const double b[4], double out[4]) {
+    double r[4];
+    r[0] = a[3] * b[0] + a[0] * b[3] + a[1] * b[2] - a[2] * b[1];
+    r[1] = a[3] * b[1] + a[1] * b[3] + a[2] * b[0] - a[0] * b[2];
+    r[2] = a[3] * b[2] + a[2] * b[3] + a[0] * b[1] - a[1] * b[0];
+    r[3] = a[3] * b[3] - a[0] * b[0] - a[1] * b[1] - a[2] * b[2];
+    memcpy(out, r, sizeof r);
+}
+
+/*
+ * tf2 quatRotate(q, v) = (q * v) * q.inverse(), where inverse() is the conjugate, expanded:
+ * (w^2 - |u|^2) v + 2 (u.v) u + 2 w (u x v) with u = (x, y, z). Algebraically identical for any
+ * q (tf2 does not renormalize, so a slightly non-unit q scales v by |q|^2 in both), in about
+ * half the operations; results agree with tf2's two products to rounding.
+ */
+static inline void quat_rotate(const double q[4], const double v[3], double out[3]) {
+    double x = q[0], y = q[1], z = q[2], w = q[3];
+    double uv = x * v[0] + y * v[1] + z * v[2];
+    double k = w * w - (x * x + y * y + z * z);
+    double cx = y * v[2] - z * v[1], cy = z * v[0] - x * v[2], cz = x * v[1] - y * v[0];
+    out[0] = k * v[0] + 2.0 * (uv * x + w * cx);
+    out[1] = k * v[1] + 2.0 * (uv * y + w * cy);
+    out[2] = k * v[2] + 2.0 * (uv * z + w * cz);
+}
+
+/* tf2 Matrix3x3::setRotation */
+static inline void matrix_from_quat(const double q[4], double m[9]) {
+    double d = q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3];
+    double s = 2.0 / d;
+    double xs = q[0] * s, ys = q[1] * s, zs = q[2] * s;
+    double wx = q[3] * xs, wy = q[3] * ys, wz = q[3] * zs;
+    double xx = q[0] * xs, xy = q[0] * ys, xz = q[0] * zs;
+    double yy = q[1] * ys, yz = q[1] * zs, zz = q[2] * zs;
+    m[0] = 1.0 - (yy + zz); m[1] = xy - wz;         m[2] = xz + wy;
+    m[3] = xy + wz;         m[4] = 1.0 - (xx + zz); m[5] = yz - wx;
+    m[6] = xz - wy;         m[7] = yz + wx;         m[8] = 1.0 - (xx + yy);
+}
+
+/* tf2 Matrix3x3::getRotation */
+static inline void quat_from_matrix(const double m[9], double q[4]) {
+    double trace = m[0] + m[4] + m[8];
+    double temp[4];
+    if (trace > 0.0) {
+        double s = sqrt(trace + 1.0);
+        temp[3] = s * 0.5;
+        s = 0.5 / s;
+        temp[0] = (m[7] - m[5]) * s;
+        temp[1] = (m[2] - m[6]) * s;
+        temp[2] = (m[3] - m[1]) * s;
+    } else {
+        int i = m[0] < m[4] ? (m[4] < m[8] ? 2 : 1) : (m[0] < m[8] ? 2 : 0);
+        int j = (i + 1) % 3;
+        int k = (i + 2) % 3;
+        double s = sqrt(m[i * 3 + i] - m[j * 3 + j] - m[k * 3 + k] + 1.0);
+        temp[i] = s * 0.5;
+        s = 0.5 / s;
+        temp[3] = (m[k * 3 + j] - m[j * 3 + k]) * s;
+        temp[j] = (m[j * 3 + i] + m[i * 3 + j]) * s;
+        temp[k] = (m[k * 3 + i] + m[i * 3 + k]) * s;
+    }
+    memcpy(q, temp, sizeof temp);
+}
+
+/*
+ * sin(x) for |x| <= 0.5 by its Taylor series to x^17 (truncation error below 1e-21, so the
+ * result is within an ulp or two of libm's); slerp between neighbouring samples lives here.
+ * Branch-free, so that the batch kernel can run it on a vector of stamps.
+ */
+static inline double sin_taylor(double x) {
+    double x2 = x * x;
+    double p = 1.0 / 355687428096000.0;           /* 1/17! */
+    p = p * x2 - 1.0 / 1307674368000.0;           /* 1/15! */
+    p = p * x2 + 1.0 / 6227020800.0;              /* 1/13! */
+    p = p * x2 - 1.0 / 39916800.0;                /* 1/11! */
+    p = p * x2 + 1.0 / 362880.0;                  /* 1/9! */
+    p = p * x2 - 1.0 / 5040.0;                    /* 1/7! */
+    p = p * x2 + 1.0 / 120.0;                     /* 1/5! */
+    p = p * x2 - 1.0 / 6.0;                       /* 1/3! */
+    return x + x * x2 * p;
+}
+
+#define SIN_TAYLOR_MAX 0.5 /* sin_taylor is exact enough up to here */
+
+/* The sine slerp uses: the series near zero, libm beyond. */
+static inline double sin_slerp(double x) {
+    if (x > SIN_TAYLOR_MAX || x < -SIN_TAYLOR_MAX) return sin(x);
+    return sin_taylor(x);
+}
+
+/* tf2 TimeCache::interpolate's two formulas, for one component: lerp and slerp. */
+static inline double lerp1(double s, double ratio, double a, double b) { return s * a + ratio * b; }
+static inline double slerp1(double a, double b, double s0, double s1, double sign, double inv_sin) {
+    return (a * s0 + sign * b * s1) * inv_sin;
+}
+
+/* tf2 Quaternion::slerp constants: theta = angleShortestPath / 2, with tf2Acos clamping. */
+static inline void slerp_constants(const double a[4], const double b[4], double *theta, double *sign,
+                                   double *inv_sin, int *same) {
+    double dot = a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3];
+    double s = sqrt((a[0] * a[0] + a[1] * a[1] + a[2] * a[2] + a[3] * a[3]) *
+                    (b[0] * b[0] + b[1] * b[1] + b[2] * b[2] + b[3] * b[3]));
+    double x = (dot < 0 ? -dot : dot) / s;
+    if (x < -1.0) x = -1.0;
+    if (x > 1.0) x = 1.0;
+    *theta = acos(x) * 2.0 / 2.0;
+    *sign = dot < 0 ? -1.0 : 1.0;
+    *same = (*theta == 0.0);
+    *inv_sin = *same ? 0.0 : 1.0 / sin_slerp(*theta);
+}
+
+/* tf2 TransformAccum::accum for one leg: (vec, quat) = st * (vec, quat). */
+static inline void accum_leg(const double st_t[3], const double st_q[4], double vec[3], double quat[4]) {
+    double r[3];
+    quat_rotate(st_q, vec, r);
+    for (int i = 0; i < 3; i++) vec[i] = r[i] + st_t[i];
+    quat_mul(st_q, quat, quat);
+}
+
+/* How tf2's walk ended: which of TransformAccum::finalize's cases applies. */
+enum walk_ending { END_IDENTITY, END_TARGET_PARENT_OF_SOURCE, END_SOURCE_PARENT_OF_TARGET, END_FULL };
+
+/* tf2 TransformAccum::finalize: the result's translation and rotation, before the matrix. */
+static inline void accum_result(int end, const double src_t[3], const double src_q[4], const double tgt_t[3],
+                                const double tgt_q[4], double rt[3], double rq[4]) {
+    rt[0] = rt[1] = rt[2] = 0.0;
+    rq[0] = rq[1] = rq[2] = 0.0;
+    rq[3] = 1.0;
+    if (end == END_TARGET_PARENT_OF_SOURCE) {
+        memcpy(rt, src_t, 3 * sizeof(double));
+        memcpy(rq, src_q, 4 * sizeof(double));
+    } else if (end == END_SOURCE_PARENT_OF_TARGET || end == END_FULL) {
+        double inv_q[4] = {-tgt_q[0], -tgt_q[1], -tgt_q[2], tgt_q[3]};
+        double neg_t[3] = {-tgt_t[0], -tgt_t[1], -tgt_t[2]};
+        double inv_t[3];
+        quat_rotate(inv_q, neg_t, inv_t);
+        if (end == END_SOURCE_PARENT_OF_TARGET) {
+            memcpy(rt, inv_t, sizeof inv_t);
+            memcpy(rq, inv_q, sizeof inv_q);
+        } else {
+            double r[3];
+            quat_rotate(inv_q, src_t, r);
+            for (int i = 0; i < 3; i++) rt[i] = r[i] + inv_t[i];
+            quat_mul(inv_q, src_q, rq);
+        }
+    }
+}
+
+#endif
