@@ -18,6 +18,23 @@ exactly tf2_ros TransformListener's QoS and apply the same time rules:
   tf2_ros does; the jump is caught by an rclpy clock jump callback the moment
   ``/clock`` jumps, and by comparing successive timer readings otherwise.
 
+Two ways to take the messages:
+
+* ``thread=False`` (the fallback's): ordinary subscriptions on the node, whose
+  executor runs a callback per wake-up; each callback also takes what is
+  already queued on its subscription;
+* ``thread=True`` (the writer's): an :class:`~shmtf.writer.ingest.IngestLoop`,
+  subscriptions that no executor sees, taken by a thread of their own that
+  waits on just them; the executor keeps the timer, ``/clock``, the jump
+  callback and the parameter services, and no longer wakes per message. The
+  heartbeat then also stands for that thread: a tick skips the beat while the
+  thread is dead or has not come round for half a second, so readers see the
+  writer stale.
+
+Either way every store call goes through :class:`TransformStore`, which
+serialises them with its lock (one writer at a time for the seqlocks, whatever
+thread calls).
+
 rclpy and tf2_msgs are imported when this module is, so only ROS-side code
 imports it.
 """
@@ -25,6 +42,7 @@ imports it.
 from __future__ import annotations
 
 import logging
+import time
 from typing import TYPE_CHECKING, Any
 
 from rclpy.clock import Clock, ClockChange, JumpThreshold, TimeJump
@@ -33,6 +51,7 @@ from rclpy.duration import Duration
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from shmtf.writer.clock import DEFAULT_JUMP_THRESHOLD_NS, BackwardJumpDetector
 from shmtf.writer.config import DEFAULT_HEARTBEAT_HZ
+from shmtf.writer.ingest import IngestLoop
 
 from shmtf.errors import RosDependencyError
 
@@ -56,6 +75,9 @@ _DRAIN_LIMIT = 256
 
 #: The authority tf2_ros's C++ TransformListener records (DDS does not tell who published).
 AUTHORITY = "Authority undetectable"
+
+#: Seconds between log lines saying the heartbeat is withheld because ingest is unhealthy.
+_WITHHELD_REPORT_PERIOD_S = 5.0
 
 
 def tf_qos() -> QoSProfile:
@@ -106,6 +128,8 @@ class StoreListener:
         node: the rclpy node that owns the subscriptions and timer (it must be spun).
         store: where transforms go; the listener does not own it (``close`` leaves it open).
         raw: take serialized bytes and parse them in C (fast), or generated messages.
+        thread: take /tf and /tf_static on a thread of their own instead of in the node's
+            executor (see the module docstring); ``close`` joins it.
         heartbeat_hz: rate at which the node's ROS time is written into the header.
         authority: recorded as each sample's publisher (the "broadcaster" of allFramesAsYAML).
         jump_threshold_ns: clear the dynamic history when ROS time jumps back by more.
@@ -117,6 +141,7 @@ class StoreListener:
         store: TransformStore,
         *,
         raw: bool = True,
+        thread: bool = False,
         heartbeat_hz: float = DEFAULT_HEARTBEAT_HZ,
         authority: str = AUTHORITY,
         jump_threshold_ns: int = DEFAULT_JUMP_THRESHOLD_NS,
@@ -132,30 +157,59 @@ class StoreListener:
         self._detector = BackwardJumpDetector(jump_threshold_ns)
         self._closed = False
         self._can_drain = True
-        on_tf, on_static = (
-            (self._on_tf_raw, self._on_static_raw)
-            if raw
-            else (self._on_tf_typed, self._on_static_typed)
-        )
-        self._subs = [
-            node.create_subscription(tf_message, "/tf", on_tf, tf_qos(), raw=raw),
-            node.create_subscription(tf_message, "/tf_static", on_static, tf_static_qos(), raw=raw),
-        ]
-        # A steady timer: a node timer would run on ROS time and stop while a simulation is paused.
-        self._timer = node.create_timer(
-            1.0 / heartbeat_hz, self.tick, clock=Clock(clock_type=ClockType.STEADY_TIME)
-        )
-        self._jump_handle = self._clock.create_jump_callback(
-            JumpThreshold(
-                min_forward=None,
-                min_backward=Duration(nanoseconds=-int(jump_threshold_ns)),
-                on_clock_change=True,
-            ),
-            post_callback=self._on_jump,
-        )
+        self._withheld_at = -float("inf")
+        self._subs: list[Any] = []
+        self.ingest: IngestLoop | None = None
+        if thread:
+            self.ingest = IngestLoop(
+                node,
+                tf_message,
+                [("/tf", tf_qos(), False), ("/tf_static", tf_static_qos(), True)],
+                self._on_taken,
+                raw=raw,
+            )
+        else:
+            on_tf, on_static = (
+                (self._on_tf_raw, self._on_static_raw)
+                if raw
+                else (self._on_tf_typed, self._on_static_typed)
+            )
+            self._subs = [
+                node.create_subscription(tf_message, "/tf", on_tf, tf_qos(), raw=raw),
+                node.create_subscription(
+                    tf_message, "/tf_static", on_static, tf_static_qos(), raw=raw
+                ),
+            ]
+        try:
+            # A steady timer: a node timer would run on ROS time and stop while a simulation is
+            # paused.
+            self._timer = node.create_timer(
+                1.0 / heartbeat_hz, self.tick, clock=Clock(clock_type=ClockType.STEADY_TIME)
+            )
+            self._jump_handle = self._clock.create_jump_callback(
+                JumpThreshold(
+                    min_forward=None,
+                    min_backward=Duration(nanoseconds=-int(jump_threshold_ns)),
+                    on_clock_change=True,
+                ),
+                post_callback=self._on_jump,
+            )
+        except BaseException:
+            if self.ingest is not None:  # its subscriptions are not the node's to destroy
+                self.ingest.close()
+            raise
+        if self.ingest is not None:
+            self.ingest.start()
         self.tick()
 
     # ------------------------------------------------------------------ ingest
+
+    def _on_taken(self, msg: Any, static: bool) -> None:
+        """The ingest thread's handler: one message, raw bytes or generated."""
+        if self.raw:
+            self.store.ingest_cdr(msg, static=static, authority=self.authority)
+        else:
+            self.store.set_transforms(msg.transforms, self.authority, static=static)
 
     # A callback already taken by another executor thread may run just after close() (and the
     # store's): that one message is dropped, quietly. Any other error propagates.
@@ -218,9 +272,24 @@ class StoreListener:
         ros_active = bool(getattr(self._clock, "ros_time_is_active", False))
         return int(self._clock.now().nanoseconds), ros_active
 
+    def ingest_problem(self) -> str | None:
+        """Why the ingest thread is unhealthy (dead, or stuck), or None (also without one)."""
+        return None if self.ingest is None else self.ingest.problem()
+
     def tick(self) -> None:
-        """Write the node's ROS time and a heartbeat into the header; notice backward jumps."""
+        """Write the node's ROS time and a heartbeat into the header; notice backward jumps.
+
+        With an ingest thread, no heartbeat is written while :meth:`ingest_problem` reports one
+        (logged every 5 s), so that readers see the writer stale.
+        """
         if self._closed:
+            return
+        problem = self.ingest_problem()
+        if problem is not None:
+            mono = time.monotonic()
+            if mono - self._withheld_at >= _WITHHELD_REPORT_PERIOD_S:
+                self._withheld_at = mono
+                log.error("%s: heartbeat withheld, readers will see this writer stale", problem)
             return
         now, sim = self.now_ns()
         jump = self._detector.observe(now)
@@ -259,10 +328,13 @@ class StoreListener:
     # ------------------------------------------------------------------ lifetime
 
     def close(self) -> None:
-        """Destroy the subscriptions, timer and jump callback; the store stays open."""
+        """Stop and join the ingest thread (if any), destroy the subscriptions, timer and jump
+        callback; the store stays open."""
         if self._closed:
             return
         self._closed = True
+        if self.ingest is not None:
+            self.ingest.close()
         self._jump_handle.unregister()
         self.node.destroy_timer(self._timer)
         for sub in self._subs:

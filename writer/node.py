@@ -7,10 +7,16 @@
 It checks that ROS is importable, starts rclpy with *its own* signal handling
 (so that SIGINT and SIGTERM both end in a clean shutdown: the segment marked
 closed, readers keep its last data), creates
-:class:`~shmtf.writer.writer_node.WriterNode` and spins it until a signal.
-An exception escaping a callback (a message that rclpy cannot deserialize on
-the generated-message path, say) is logged, rate-limited, and the writer goes
-on: one bad publisher must not take every node's transforms away.
+:class:`~shmtf.writer.writer_node.WriterNode` and spins it with a
+single-threaded executor until a signal. The executor runs the heartbeat timer,
+``/clock`` and the parameter services; /tf and /tf_static are taken by the
+node's ingest thread, which the shutdown stops and joins before the segment is
+marked closed. An exception escaping a callback, or from one message on the
+ingest thread (a message that rclpy cannot deserialize on the generated-message
+path, say), is logged, rate-limited, and the writer goes on: one bad publisher
+must not take every node's transforms away. If the ingest thread itself ends
+with an error, the writer shuts down cleanly and exits with code 1, so that
+systemd restarts it.
 
 Exit codes (also in docs/writer.md; systemd's ``RestartPreventExitStatus`` uses them):
 
@@ -196,6 +202,13 @@ def _spin(node: WriterNode, stop: _Stop) -> None:
     held, last_report = 0, -float("inf")
     try:
         while stop.signal is None:
+            ingest = node.listener.ingest if node.listener is not None else None
+            if ingest is not None and ingest.error is not None:
+                raise _Exit(
+                    ExitCode.ERROR,
+                    f"the /tf ingest thread stopped: {type(ingest.error).__name__}: "
+                    f"{ingest.error}",
+                )
             try:
                 executor.spin_once(timeout_sec=_SPIN_TIMEOUT_S)
             except (ExternalShutdownException, KeyboardInterrupt):
@@ -219,7 +232,13 @@ def _shutdown(node: WriterNode, stop: _Stop) -> None:
     """Mark the segment closed, then leave the ROS graph."""
     name = node.store.name if node.store is not None else "?"
     counters = node.store.counters() if node.store is not None else {}
-    why = signal.Signals(stop.signal).name if stop.signal is not None else "ROS shutdown"
+    ingest = node.listener.ingest if node.listener is not None else None
+    if stop.signal is not None:
+        why = signal.Signals(stop.signal).name
+    elif ingest is not None and ingest.error is not None:
+        why = "the /tf ingest thread failed"
+    else:
+        why = "ROS shutdown"
     node.close()
     node.get_logger().info(
         f"{why}: segment {name} marked closed after {counters.get('messages', 0)} messages, "

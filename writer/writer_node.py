@@ -3,8 +3,12 @@
 It declares the writer's ROS parameters, creates the segment (a new
 incarnation; refused with ``WriterRunningError`` while another writer lives),
 routes shmtf's Python logging into rclpy's logger and attaches a
-:class:`~shmtf.writer.listener.StoreListener`. The program around it (argument
-handling, signals, exit codes) is ``shmtf.writer.node``.
+:class:`~shmtf.writer.listener.StoreListener` with an ingest thread: /tf and
+/tf_static are taken by a thread of their own that waits on just them
+(:mod:`shmtf.writer.ingest`), and the executor that spins this node runs only
+the heartbeat timer, ``/clock``, the jump callback and the parameter services.
+The program around it (argument handling, signals, exit codes) is
+``shmtf.writer.node``.
 
 Its parameters are in :mod:`shmtf.writer.config`.
 """
@@ -45,8 +49,9 @@ class WriterNode(Node):
             self.config = WriterConfig.from_node(self)
             caps = self.config.capacities
             self._log_handler = route_to_rclpy(self.get_logger())
-            # heartbeat_hz=0: the listener's timer beats from the executor, so a hung executor
-            # shows as a stale writer instead of being masked by a thread that keeps beating.
+            # heartbeat_hz=0: the listener's timer beats from the executor, and only while the
+            # ingest thread comes round, so a hung executor or a hung ingest thread shows as a
+            # stale writer instead of being masked by a thread that keeps beating.
             self.store = TransformStore.create(
                 self.config.segment,
                 max_frames=caps.max_frames,
@@ -56,7 +61,11 @@ class WriterNode(Node):
                 heartbeat_hz=0,
             )
             self.listener = StoreListener(
-                self, self.store, raw=self.config.raw, heartbeat_hz=self.config.heartbeat_hz
+                self,
+                self.store,
+                raw=self.config.raw,
+                thread=True,
+                heartbeat_hz=self.config.heartbeat_hz,
             )
         except BaseException:
             self.close()
@@ -65,7 +74,7 @@ class WriterNode(Node):
         self.get_logger().info(
             f"pid {os.getpid()} writing /tf and /tf_static into {self.store.name} "
             f"(ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '') or '0'}, "
-            f"{'raw CDR' if self.config.raw else 'generated-message'} ingest, "
+            f"{'raw CDR' if self.config.raw else 'generated-message'} ingest on its own thread, "
             f"{'sim time from /clock' if self.config.use_sim_time else 'system time'}, "
             f"heartbeat {self.config.heartbeat_hz:g} Hz)"
         )
