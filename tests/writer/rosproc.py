@@ -12,7 +12,10 @@ Roles:
     ``/clock``. Commands: ``tf`` / ``static`` (``transforms``: a list of
     ``[parent, child, stamp_ns, [x, y, z], [qx, qy, qz, qw]]``), ``raw`` (``topic``,
     ``hex``: bytes published as they are), ``clock`` (``ns``), ``wait_subs`` (``topic``,
-    ``count``: wait until that many subscriptions are matched).
+    ``count``: wait until that many subscriptions are matched), ``flood`` (``count``, ``rate``,
+    ``parent``, ``child``: that many /tf messages of one transform ``parent -> child``, paced at
+    ``rate`` a second, each stamped with the system clock just before it is published; replies
+    once all are sent, with ``sent`` and ``seconds``).
 ``reader SEGMENT TARGET SOURCE``
     no ROS: an ``shmtf.Buffer`` looking ``TARGET <- SOURCE`` up in a loop on a thread;
     ``stats`` replies with counts of successes and of each exception type, the last
@@ -87,6 +90,20 @@ def role_pub(name: str) -> None:
             msg = Clock()
             msg.clock.sec, msg.clock.nanosec = divmod(int(cmd["ns"]), 1_000_000_000)
             pubs["/clock"].publish(msg)
+        elif op == "flood":
+            t = transform_msg([cmd["parent"], cmd["child"], 0, [1.0, 0.0, 0.0], [0, 0, 0, 1]])
+            msg = TFMessage(transforms=[t])
+            stamp = msg.transforms[0].header.stamp
+            period = 1.0 / float(cmd["rate"])
+            t0 = time.monotonic()
+            for i in range(int(cmd["count"])):
+                delay = t0 + i * period - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+                stamp.sec, stamp.nanosec = divmod(time.time_ns(), 1_000_000_000)
+                pubs["/tf"].publish(msg)
+            reply["sent"] = int(cmd["count"])
+            reply["seconds"] = time.monotonic() - t0
         elif op == "wait_subs":
             deadline = time.monotonic() + float(cmd.get("timeout", 15.0))
             pub = pubs[cmd["topic"]]

@@ -411,3 +411,79 @@ def test_sim_time_follows_clock_and_a_backward_jump_clears_the_dynamic_history(p
     assert (
         "jumped back by 60.000 s" in writer.output() or "jumped back by 59.500 s" in writer.output()
     )
+
+
+def _voluntary_switches(pid: int, tid: int) -> int:
+    """How often thread ``tid`` of ``pid`` has blocked (each wake-up from a wait is one)."""
+    with open(f"/proc/{pid}/task/{tid}/status") as f:
+        for line in f:
+            if line.startswith("voluntary_ctxt_switches:"):
+                return int(line.split()[1])
+    raise AssertionError(f"no voluntary_ctxt_switches for {pid}/{tid}")
+
+
+def test_a_tf_flood_is_all_stored_promptly_without_waking_the_executor_and_sigterm_joins(
+    procs, segment
+):
+    """1000 msg/s from a real publisher: every message stored, visible within milliseconds,
+    taken by the ingest thread while the main thread (the executor) sleeps; SIGTERM mid-flood
+    still stops the writer cleanly."""
+    p = prefix()
+    writer, pub = writer_with_publisher(procs, segment)
+    parent, child = p + "map", p + "flood"
+    n, rate = 3000, 1000.0
+    pub.call("tf", transforms=[tf(parent, child, S)])  # the frame exists before the flood
+    wait_counter(segment, "stored", 1)
+    before = counters(segment)
+    main_before = _voluntary_switches(writer.pid, writer.pid)  # tid == pid: the executor
+
+    lags_us: list[float] = []
+    pub.send("flood", count=n, rate=rate, parent=parent, child=child)
+    with shmtf.Buffer(name=segment, timeout=1.0) as buf:
+        last = buf.lookup(parent, child).stamp_ns
+        deadline = time.monotonic() + n / rate + 20.0
+        while time.monotonic() < deadline and len(lags_us) < n:
+            stamp = buf.lookup(parent, child).stamp_ns
+            if stamp != last:
+                lags_us.append((time.time_ns() - stamp) / 1e3)
+                last = stamp
+            if not pub.events.empty():
+                break
+            time.sleep(0.0005)
+    reply = pub.wait_event("reply", 30.0)
+    assert reply["sent"] == n
+    after = wait_until(
+        lambda: (c := counters(segment))["messages"] - before["messages"] >= n and c,
+        15.0,
+        f"{n} more messages",
+    )
+    main_wakes = _voluntary_switches(writer.pid, writer.pid) - main_before
+    assert after["messages"] - before["messages"] == n  # none lost (reliable, depth 100)
+    assert after["stored"] - before["stored"] == n
+    assert after["rejected"] == 0
+    lags_us.sort()
+    p50, p90 = lags_us[len(lags_us) // 2], lags_us[int(len(lags_us) * 0.9)]
+    print(
+        f"flood of {n} at {rate:g} msg/s in {reply['seconds']:.2f} s: newest stamp seen "
+        f"{p50:.0f} / {p90:.0f} / {lags_us[-1]:.0f} µs (p50 / p90 / max) after its publish "
+        f"({len(lags_us)} polls saw a new one); the main thread blocked {main_wakes} times"
+    )
+    # A backed-up queue would show as ~depth / rate = 100 ms; a poll sees a stamp that is up
+    # to one message period (1 ms) plus one poll gap old even if delivery were instant.
+    assert p50 < 5_000 and p90 < 20_000, (p50, p90)
+    # The executor wakes for its 20 Hz heartbeat and 10 Hz spin timeout, not for /tf:
+    # ~30 a second, against one per message when it took them.
+    assert main_wakes < n / 5, main_wakes
+
+    # SIGTERM in the middle of a flood: the ingest thread is stopped and joined, exit 0.
+    pub.send("flood", count=3000, rate=rate, parent=parent, child=child)
+    wait_until(
+        lambda: counters(segment)["messages"] >= after["messages"] + 200, 15.0, "the second flood"
+    )
+    t0 = time.monotonic()
+    writer.signal(signal.SIGTERM)
+    assert writer.wait_exit(10.0) == 0, writer.output()
+    assert time.monotonic() - t0 < 5.0
+    assert snapshot(segment).status is WriterStatus.CLOSED
+    out = writer.output()
+    assert "SIGTERM" in out and "marked closed" in out and "did not stop" not in out, out

@@ -98,11 +98,15 @@ class Proc:
             + "\n".join((self.out + self.err)[-30:])
         )
 
-    def call(self, op: str, timeout: float = 20.0, **args: Any) -> dict[str, Any]:
-        """Send one command and return its reply."""
+    def send(self, op: str, **args: Any) -> None:
+        """Send one command; its reply is the next ``reply`` event (:meth:`wait_event`)."""
         assert self.proc.stdin is not None
         self.proc.stdin.write(json.dumps({"op": op, **args}) + "\n")
         self.proc.stdin.flush()
+
+    def call(self, op: str, timeout: float = 20.0, **args: Any) -> dict[str, Any]:
+        """Send one command and return its reply."""
+        self.send(op, **args)
         return self.wait_event("reply", timeout)
 
     def wait_exit(self, timeout: float = 15.0) -> int:

@@ -1,0 +1,121 @@
+"""The writer's ingest thread in this process: a publisher and a StoreListener(thread=True).
+
+Both nodes live in one rclpy context of their own on an unused domain, and no executor spins
+either: whatever reaches the store was taken by the listener's ingest thread. The end-to-end
+behaviour (a flood from another process, the executor asleep, SIGTERM) is in
+test_writer_e2e.py.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import time
+import uuid
+from collections.abc import Iterator
+
+import pytest
+from shmtf.reader import snapshot
+from shmtf.writer import TransformStore
+from writer_helpers import S, module_domain, needs_ros, wait_until
+
+pytestmark = [pytest.mark.slow, pytest.mark.ros, needs_ros]
+
+
+@pytest.fixture
+def store() -> Iterator[TransformStore]:
+    st = TransformStore.create(
+        f"/shmtf_wingest_{os.getpid()}_{uuid.uuid4().hex[:10]}", max_frames=64, heartbeat_hz=0
+    )
+    try:
+        yield st
+    finally:
+        st.close()
+        st.unlink()
+
+
+@pytest.fixture
+def ros_context() -> Iterator[object]:
+    import rclpy
+    from rclpy.context import Context
+
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=module_domain(__name__), signal_handler_options=None)
+    try:
+        yield ctx
+    finally:
+        rclpy.try_shutdown(context=ctx)
+
+
+def _tf(child: str, stamp_ns: int) -> object:
+    from geometry_msgs.msg import TransformStamped
+    from tf2_msgs.msg import TFMessage
+
+    m = TransformStamped()
+    m.header.frame_id, m.child_frame_id = "map", child
+    m.header.stamp.sec, m.header.stamp.nanosec = divmod(stamp_ns, S)
+    m.transform.rotation.w = 1.0
+    return TFMessage(transforms=[m])
+
+
+def _heartbeat(store: TransformStore) -> int:
+    """The header's heartbeat, read through a mapping of our own (no lock of the store's)."""
+    return int(snapshot(store.name).header["heartbeat_mono_ns"])
+
+
+@pytest.mark.parametrize("raw", [True, False], ids=["raw", "typed"])
+def test_the_ingest_thread_feeds_the_store_without_an_executor_and_a_stall_stops_the_heartbeat(
+    ros_context, store, raw, caplog
+):
+    import rclpy
+    from shmtf.writer.listener import StoreListener, tf_qos, tf_static_qos
+    from tf2_msgs.msg import TFMessage
+
+    node = rclpy.create_node("shmtf_test_ingest", context=ros_context)
+    pub_node = rclpy.create_node("shmtf_test_ingest_pub", context=ros_context)
+    listener = None
+    try:
+        pub = pub_node.create_publisher(TFMessage, "/tf", tf_qos())
+        static_pub = pub_node.create_publisher(TFMessage, "/tf_static", tf_static_qos())
+        listener = StoreListener(node, store, raw=raw, thread=True)
+        assert listener.ingest is not None and listener.ingest.alive
+        assert list(node.subscriptions) == []  # nothing for an executor to wake for
+        wait_until(lambda: pub.get_subscription_count() >= 1, 15.0, "/tf matched")
+        wait_until(lambda: static_pub.get_subscription_count() >= 1, 15.0, "/tf_static matched")
+
+        pub.publish(_tf("odom", 1 * S))
+        static_pub.publish(_tf("lidar", 0))
+        wait_until(lambda: store.counters()["stored"] == 2, 10.0, "two transforms stored")
+        kinds = {f.name: f.kind for f in snapshot(store.name).frames}
+        assert kinds["odom"] == "dynamic" and kinds["lidar"] == "static"
+        assert listener.ingest_problem() is None
+
+        # A stuck ingest thread: hold the store's lock, so that it blocks on the next message.
+        beat = _heartbeat(store)
+        with caplog.at_level(logging.ERROR, logger="shmtf.writer.listener"), store._lock:
+            pub.publish(_tf("odom", 2 * S))
+            time.sleep(0.8)  # past the loop's 0.5 s
+            problem = listener.ingest_problem()
+            assert problem is not None and "has not come round" in problem, problem
+            listener.tick()  # the executor's heartbeat timer, by hand
+            assert _heartbeat(store) == beat  # withheld: readers will call the writer stale
+        assert "heartbeat withheld" in caplog.text
+        wait_until(lambda: listener.ingest_problem() is None, 5.0, "the thread coming round")
+        listener.tick()
+        assert _heartbeat(store) > beat
+        assert store.counters()["stored"] == 3  # the message it was stuck on, stored
+
+        # A thread that has stopped: no more heartbeats either.
+        assert listener.ingest.close() is True  # stopped and joined
+        assert not listener.ingest.alive
+        assert listener.ingest_problem() == "the /tf ingest thread is not running"
+        beat = _heartbeat(store)
+        time.sleep(0.01)
+        listener.tick()
+        assert _heartbeat(store) == beat
+    finally:
+        if listener is not None:
+            listener.close()
+            assert listener.ingest is not None and not listener.ingest.alive
+        pub_node.destroy_node()
+        node.destroy_node()
