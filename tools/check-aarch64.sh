@@ -7,9 +7,9 @@ CORE="$(cd "$(dirname "${BASH_SOURCE[0]}")/../shmtf/core" && pwd)"
 CC="${CC_AARCH64:-aarch64-linux-gnu-gcc}"
 out="$(mktemp -d)"
 trap 'rm -rf "$out"' EXIT
-for f in segment lookup store cdr; do
+for f in segment lookup batch store cdr; do
     "$CC" -std=c11 -O3 -Wall -Wextra -Werror -Wno-missing-field-initializers \
-        -fno-math-errno -ffp-contract=off -I"$CORE" -c "$CORE/$f.c" -o "$out/$f.o"
+        -fno-math-errno -fno-trapping-math -ffp-contract=off -I"$CORE" -c "$CORE/$f.c" -o "$out/$f.o"
 done
 objdump="${CC%gcc}objdump"
 printf 'aarch64 build ok; ordering instructions per object:\n'

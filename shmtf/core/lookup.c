@@ -19,11 +19,6 @@
  * So: spin briefly, then sleep-poll, and give up only after SHMTF_CONTENDED_NS of wall time,
  * which only a writer that died mid-write causes.
  */
-typedef struct {
-    uint32_t spins;
-    int64_t deadline;
-} backoff_t;
-
 static int64_t now_ns(void) {
     struct timespec ts;
     clock_gettime(CLOCK_MONOTONIC, &ts);
@@ -31,7 +26,7 @@ static int64_t now_ns(void) {
 }
 
 /* Returns 0 to try again, -1 when the frame has been busy for too long. */
-static int backoff(backoff_t *b) {
+int seg_backoff(backoff_t *b) {
     if (b->spins < SHMTF_SPINS) {
         b->spins++;
         cpu_relax();
@@ -131,7 +126,7 @@ static inline cursor_t *cursor_for(walk_ctx_t *ctx, uint32_t id) {
 }
 
 /* A parent id is valid if it names a published frame; the count may have grown since the snapshot. */
-static int parent_ok(walk_ctx_t *ctx, uint32_t parent) {
+int walk_parent_ok(walk_ctx_t *ctx, uint32_t parent) {
     if (parent <= ctx->frame_count) return 1;
     uint32_t fc = ld32_acq(ctx->seg->base + H_FRAME_COUNT);
     if (fc > ctx->seg->max_frames) return 0;
@@ -175,7 +170,7 @@ static int frame_get(walk_ctx_t *ctx, uint32_t id, int64_t time, sample_t *out, 
     for (backoff_t b = {0, 0};; ) {
         uint64_t seq = seq_read_begin(fr);
         if (seq & 1) {
-            if (backoff(&b) < 0) break;
+            if (seg_backoff(&b) < 0) break;
             continue;
         }
         uint32_t kind = ld32(fr + F_KIND);
@@ -231,12 +226,12 @@ static int frame_get(walk_ctx_t *ctx, uint32_t id, int64_t time, sample_t *out, 
             status = GD_CORRUPT;
         }
         if (seq_read_retry(fr, seq)) {
-            if (backoff(&b) < 0) break;
+            if (seg_backoff(&b) < 0) break;
             continue;
         }
         /* consistent from here on */
         if (status != GD_OK) return status;
-        if (!parent_ok(ctx, c->lo.parent) || (bracket && !parent_ok(ctx, c->hi.parent))) return GD_CORRUPT;
+        if (!walk_parent_ok(ctx, c->lo.parent) || (bracket && !walk_parent_ok(ctx, c->hi.parent))) return GD_CORRUPT;
         c->kind = kind;
         c->seq = seq;
         c->has_hi = bracket;
@@ -273,7 +268,7 @@ int frame_latest(walk_ctx_t *ctx, uint32_t id, int64_t *stamp, uint32_t *parent)
     for (backoff_t b = {0, 0};; ) {
         uint64_t seq = seq_read_begin(fr);
         if (seq & 1) {
-            if (backoff(&b) < 0) break;
+            if (seg_backoff(&b) < 0) break;
             continue;
         }
         uint32_t kind = ld32(fr + F_KIND);
@@ -297,10 +292,10 @@ int frame_latest(walk_ctx_t *ctx, uint32_t id, int64_t *stamp, uint32_t *parent)
             status = GD_CORRUPT;
         }
         if (seq_read_retry(fr, seq)) {
-            if (backoff(&b) < 0) break;
+            if (seg_backoff(&b) < 0) break;
             continue;
         }
-        if (status == GD_OK && !parent_ok(ctx, par)) status = GD_CORRUPT;
+        if (status == GD_OK && !walk_parent_ok(ctx, par)) status = GD_CORRUPT;
         *stamp = st;
         *parent = par;
         if (status == GD_OK || status == GD_NO_CACHE) {
@@ -499,7 +494,7 @@ int frame_read_info(const seg_t *s, uint32_t id, frame_info_t *info) {
     for (backoff_t b = {0, 0};; ) {
         uint64_t seq = seq_read_begin(fr);
         if (seq & 1) {
-            if (backoff(&b) < 0) break;
+            if (seg_backoff(&b) < 0) break;
             continue;
         }
         int status = GD_OK;
@@ -536,7 +531,7 @@ int frame_read_info(const seg_t *s, uint32_t id, frame_info_t *info) {
             status = GD_CORRUPT;
         }
         if (seq_read_retry(fr, seq)) {
-            if (backoff(&b) < 0) break;
+            if (seg_backoff(&b) < 0) break;
             continue;
         }
         return status;
@@ -549,7 +544,7 @@ int frame_read_samples(const seg_t *s, uint32_t id, sample_t *out, uint32_t cap)
     for (backoff_t b = {0, 0};; ) {
         uint64_t seq = seq_read_begin(fr);
         if (seq & 1) {
-            if (backoff(&b) < 0) break;
+            if (seg_backoff(&b) < 0) break;
             continue;
         }
         uint32_t kind = ld32(fr + F_KIND);
@@ -569,7 +564,7 @@ int frame_read_samples(const seg_t *s, uint32_t id, sample_t *out, uint32_t cap)
             status = GD_CORRUPT;
         }
         if (seq_read_retry(fr, seq)) {
-            if (backoff(&b) < 0) break;
+            if (seg_backoff(&b) < 0) break;
             continue;
         }
         return status == GD_OK ? n : -status;

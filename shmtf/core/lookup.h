@@ -68,6 +68,17 @@ typedef struct {
     cursor_t cur[SHMTF_NCURSORS];
 } walk_ctx_t;
 
+/* Waiting out a frame the writer holds (lookup.c): spin, then sleep-poll up to SHMTF_CONTENDED_NS. */
+typedef struct {
+    uint32_t spins;
+    int64_t deadline;
+} backoff_t;
+/* Returns 0 to try again, -1 when the frame has been busy for too long. */
+int seg_backoff(backoff_t *b);
+
+/* A parent id read from a sample names a published frame (re-reading the frame count if needed). */
+int walk_parent_ok(walk_ctx_t *ctx, uint32_t parent);
+
 void walk_ctx_init(walk_ctx_t *ctx, const seg_t *seg);
 /* Re-read the frame count before reusing a context for a new lookup; cursors stay. */
 void walk_ctx_refresh(walk_ctx_t *ctx);

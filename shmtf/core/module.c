@@ -15,6 +15,7 @@
 #include <stdlib.h>
 #include <time.h>
 
+#include "batch.h"
 #include "lookup.h"
 #include "store.h"
 
@@ -660,12 +661,35 @@ static PyObject *batch(ReaderObject *r, PyObject *args, int mode) {
     walk_err_t err = {.code = WALK_OK};
     Py_ssize_t failed = -1;
     double *oa = av.buf, *ob = bv.buf;
+    Py_ssize_t done = 0; /* stamps the batch kernel answered */
     Py_BEGIN_ALLOW_THREADS;
     xform_t x;
     int64_t t_out, prev = 0;
     int have_prev = 0;
     Py_ssize_t steps = mode ? n : ns;
-    for (Py_ssize_t i = 0; i < steps; i++) {
+    /* Many stamps: walk the chain once for the whole batch when its shape cannot change. */
+    if (!identity && ns >= BATCH_MIN_STAMPS) {
+        int64_t tmin = stamps[0], tmax = stamps[0];
+        int sorted = 1, zero = 0;
+        for (Py_ssize_t i = 0; i < ns; i++) {
+            int64_t t = stamps[i];
+            zero |= t == 0;
+            sorted &= t >= prev || i == 0;
+            tmin = t < tmin ? t : tmin;
+            tmax = t > tmax ? t : tmax;
+            prev = t;
+        }
+        prev = 0;
+        batch_plan_t plan;
+        batch_plan_init(&plan);
+        if (!zero && batch_plan(&ctx, tid, sid, tmin, tmax, (size_t)ns, &plan)) {
+            batch_run(&plan, stamps, (size_t)ns, sorted, mode, mode ? NULL : oa, mode ? NULL : ob,
+                      mode ? oa : NULL, mode ? ob : NULL);
+            done = steps;
+        }
+        batch_plan_free(&plan);
+    }
+    for (Py_ssize_t i = done; i < steps; i++) {
         int64_t stamp = stamps[ns == 1 ? 0 : i];
         if (!have_prev || stamp != prev) {
             if (identity) {
@@ -690,7 +714,7 @@ static PyObject *batch(ReaderObject *r, PyObject *args, int mode) {
         raise_walk(r, &err, tid, sid);
         goto out;
     }
-    result = Py_NewRef(Py_None);
+    result = PyBool_FromLong(done > 0); /* whether the batch kernel answered (tests, benches) */
 out:
     PyBuffer_Release(&sv);
     PyBuffer_Release(&av);
@@ -891,9 +915,9 @@ static PyMethodDef reader_methods[] = {
     {"can_transform_full", (PyCFunction)reader_can_transform_full, METH_VARARGS,
      "can_transform_full(target, target_time, source, source_time, fixed) -> (bool, str)"},
     {"lookup_many", (PyCFunction)reader_lookup_many, METH_VARARGS,
-     "lookup_many(target, source, stamps_int64, out_t_Nx3, out_q_Nx4)"},
+     "lookup_many(target, source, stamps_int64, out_t_Nx3, out_q_Nx4) -> batched: bool"},
     {"transform_points", (PyCFunction)reader_transform_points, METH_VARARGS,
-     "transform_points(target, source, stamps_int64 (1 or N), points_Nx3, out_Nx3)"},
+     "transform_points(target, source, stamps_int64 (1 or N), points_Nx3, out_Nx3) -> batched: bool"},
     {"all_frames_as_string", (PyCFunction)reader_all_frames_as_string, METH_NOARGS, NULL},
     {"frames", (PyCFunction)reader_frames, METH_NOARGS, "per-frame bookkeeping, in frame id order"},
     {"samples", (PyCFunction)reader_samples, METH_O, "samples(name) -> [(stamp, parent, t, q)], oldest first"},

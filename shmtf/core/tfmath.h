@@ -17,7 +17,7 @@ static inline void quat_mul(const double a[4], const double b[4], double out[4])
     r[1] = a[3] * b[1] + a[1] * b[3] + a[2] * b[0] - a[0] * b[2];
     r[2] = a[3] * b[2] + a[2] * b[3] + a[0] * b[1] - a[1] * b[0];
     r[3] = a[3] * b[3] - a[0] * b[0] - a[1] * b[1] - a[2] * b[2];
-    memcpy(out, r, sizeof r);
+    for (int i = 0; i < 4; i++) out[i] = r[i];
 }
 
 /*
@@ -71,7 +71,7 @@ static inline void quat_from_matrix(const double m[9], double q[4]) {
         temp[j] = (m[j * 3 + i] + m[i * 3 + j]) * s;
         temp[k] = (m[k * 3 + i] + m[i * 3 + k]) * s;
     }
-    memcpy(q, temp, sizeof temp);
+    for (int i = 0; i < 4; i++) q[i] = temp[i];
 }
 
 /*
@@ -139,16 +139,16 @@ static inline void accum_result(int end, const double src_t[3], const double src
     rq[0] = rq[1] = rq[2] = 0.0;
     rq[3] = 1.0;
     if (end == END_TARGET_PARENT_OF_SOURCE) {
-        memcpy(rt, src_t, 3 * sizeof(double));
-        memcpy(rq, src_q, 4 * sizeof(double));
+        for (int i = 0; i < 3; i++) rt[i] = src_t[i];
+        for (int i = 0; i < 4; i++) rq[i] = src_q[i];
     } else if (end == END_SOURCE_PARENT_OF_TARGET || end == END_FULL) {
         double inv_q[4] = {-tgt_q[0], -tgt_q[1], -tgt_q[2], tgt_q[3]};
         double neg_t[3] = {-tgt_t[0], -tgt_t[1], -tgt_t[2]};
         double inv_t[3];
         quat_rotate(inv_q, neg_t, inv_t);
         if (end == END_SOURCE_PARENT_OF_TARGET) {
-            memcpy(rt, inv_t, sizeof inv_t);
-            memcpy(rq, inv_q, sizeof inv_q);
+            for (int i = 0; i < 3; i++) rt[i] = inv_t[i];
+            for (int i = 0; i < 4; i++) rq[i] = inv_q[i];
         } else {
             double r[3];
             quat_rotate(inv_q, src_t, r);

@@ -1,0 +1,426 @@
+/*
+ * Batch lookups (batch.h): plan the chain once, copy each frame's samples over the span,
+ * then run tf2's interpolation and accumulation over blocks of stamps.
+ *
+ * The per-stamp arithmetic is tfmath.h's, called lane by lane on structure-of-arrays
+ * blocks so that the compiler vectorises it; the operations and their order are those of
+ * shmtf_lookup, so each lane rounds exactly as the scalar lookup does. What cannot be
+ * vectorised exactly (libm's sine for wide slerps, the non-positive-trace branch of
+ * tf2's matrix-to-quaternion) is done per lane, in scalar, by the same functions.
+ */
+#include <stdlib.h>
+
+#include "batch.h"
+#include "tfmath.h"
+
+#define BLOCK 32 /* stamps per block: the block's working arrays stay in L1 */
+
+/* Per-lane working arrays of one block. */
+typedef struct {
+    /* the bracket of the leg being interpolated */
+    double num[BLOCK], den[BLOCK], theta[BLOCK], sign[BLOCK], inv_sin[BLOCK];
+    double t_lo[BLOCK], q_lo[BLOCK]; /* 1.0: take the older sample's translation / rotation as is */
+    double lt[3][BLOCK], ht[3][BLOCK], lq[4][BLOCK], hq[4][BLOCK];
+    /* the leg's sample at each stamp */
+    double st_t[3][BLOCK], st_q[4][BLOCK];
+    /* tf2's TransformAccum, source side and target side */
+    double src_t[3][BLOCK], src_q[4][BLOCK], tgt_t[3][BLOCK], tgt_q[4][BLOCK];
+    /* the result */
+    double rt[3][BLOCK], m[9][BLOCK], q[4][BLOCK], trace[BLOCK];
+} block_t;
+
+/* ---------------------------------------------------------------- planning */
+
+void batch_plan_init(batch_plan_t *p) { memset(p, 0, sizeof *p); }
+
+void batch_plan_free(batch_plan_t *p) {
+    for (int i = 0; i <= BATCH_MAX_LEGS; i++) {
+        free(p->legs[i].mem);
+        p->legs[i].mem = NULL;
+        p->legs[i].cap = 0;
+    }
+}
+
+static int leg_reserve(batch_leg_t *L, uint32_t n) {
+    if (n <= L->cap) return 0;
+    size_t m = (size_t)n + 1;
+    void *mem = malloc(m * sizeof(int64_t) + m * sizeof(batch_bracket_t));
+    if (!mem) return -1;
+    free(L->mem);
+    L->mem = mem;
+    L->cap = n;
+    L->br = mem;
+    L->stamp = (int64_t *)(void *)(L->br + m);
+    return 0;
+}
+
+static inline int64_t ring_stamp(const seg_t *s, uint8_t *fr, uint32_t start, uint32_t i) {
+    return (int64_t)ld64(seg_slot(s, fr, ring_pos(s, start, i)) + S_STAMP);
+}
+
+/* Largest i in [0, count) with stamp(i) <= t, given stamp(0) <= t. */
+static uint32_t ring_find_le(const seg_t *s, uint8_t *fr, uint32_t start, uint32_t count, int64_t t) {
+    uint32_t lo = 0, hi = count;
+    while (hi - lo > 1) {
+        uint32_t mid = lo + (hi - lo) / 2;
+        if (ring_stamp(s, fr, start, mid) <= t) lo = mid;
+        else hi = mid;
+    }
+    return lo;
+}
+
+enum { LEG_OK, LEG_ROOT, LEG_NO };
+
+/*
+ * Read frame `id` for every stamp in [tmin, tmax]: LEG_ROOT for a frame with no cache,
+ * LEG_OK when one parent answers the whole span (static, or dynamic with the span inside
+ * its cache), LEG_NO for anything else (the per-stamp path then decides, and raises).
+ */
+static int leg_read(walk_ctx_t *ctx, uint32_t id, int64_t tmin, int64_t tmax, size_t nstamps,
+                    batch_leg_t *L, uint32_t *parent_out) {
+    const seg_t *s = ctx->seg;
+    uint8_t *fr = seg_frame(s, id - 1);
+    uint32_t parent = 0, n = 0, a = 0, b = 0, count = 0;
+    int mixed = 0;
+    for (backoff_t bo = {0, 0};;) {
+        uint64_t seq = seq_read_begin(fr);
+        if (seq & 1) {
+            if (seg_backoff(&bo) < 0) return LEG_NO;
+            continue;
+        }
+        uint32_t kind = ld32(fr + F_KIND);
+        int status = LEG_OK;
+        mixed = 0;
+        if (kind == KIND_NONE) {
+            status = LEG_ROOT;
+        } else if (kind == KIND_STATIC) {
+            if (ld32(fr + F_COUNT) == 0) {
+                status = LEG_NO;
+            } else {
+                sample_t st;
+                sample_load(seg_slot(s, fr, 0), &st);
+                memcpy(L->st_t, st.t, sizeof st.t);
+                memcpy(L->st_q, st.q, sizeof st.q);
+                parent = st.parent;
+            }
+        } else if (kind == KIND_DYNAMIC) {
+            uint32_t start = ld32(fr + F_START);
+            count = ld32(fr + F_COUNT);
+            int64_t oldest = 0, newest = 0;
+            if (start >= s->ring_capacity || count > s->ring_capacity || count < 2) {
+                status = LEG_NO;
+            } else {
+                oldest = ring_stamp(s, fr, start, 0);
+                newest = ring_stamp(s, fr, start, count - 1);
+                if (tmin < oldest || tmax > newest) status = LEG_NO;
+            }
+            if (status == LEG_OK) {
+                a = ring_find_le(s, fr, start, count, tmin);
+                b = tmax == newest ? count - 1 : ring_find_le(s, fr, start, count, tmax) + 1;
+                if (b >= count || b <= a) b = count - 1; /* a torn read; the retry below catches it */
+                n = b - a + 1;
+                /* copying pays when the span's samples are not many more than the stamps */
+                if (n < 2 || (size_t)n > 8 * nstamps + 64 || leg_reserve(L, n) < 0) {
+                    status = LEG_NO;
+                } else {
+                    parent = ld32(seg_slot(s, fr, ring_pos(s, start, a)) + S_PARENT);
+                    for (uint32_t i = 0; i < n; i++) {
+                        const uint8_t *slot = seg_slot(s, fr, ring_pos(s, start, a + i));
+                        batch_bracket_t *lo = &L->br[i], *hi = &L->br[i ? i - 1 : 0];
+                        L->stamp[i] = (int64_t)ld64(slot + S_STAMP);
+                        mixed |= ld32(slot + S_PARENT) != parent;
+                        for (int c = 0; c < 3; c++) lo->lt[c] = hi->ht[c] = ldf64(slot + S_T + 8 * c);
+                        for (int c = 0; c < 4; c++) lo->lq[c] = hi->hq[c] = ldf64(slot + S_Q + 8 * c);
+                    }
+                }
+            }
+        } else {
+            status = LEG_NO;
+        }
+        if (seq_read_retry(fr, seq)) {
+            if (seg_backoff(&bo) < 0) return LEG_NO;
+            continue;
+        }
+        if (status != LEG_OK) return status;
+        L->is_static = kind == KIND_STATIC;
+        break;
+    }
+    /* consistent from here on */
+    if (parent == 0 || mixed || !walk_parent_ok(ctx, parent)) return LEG_NO;
+    if (!L->is_static) {
+        for (uint32_t i = 0; i + 1 < n; i++)
+            if (L->stamp[i + 1] <= L->stamp[i]) return LEG_NO; /* corrupt: the scalar path says so */
+        if (L->stamp[0] > tmin || L->stamp[n - 1] < tmax) return LEG_NO;
+        L->n = n;
+        L->oldest_in = a == 0;
+        L->newest_in = b == count - 1;
+        L->inv_step = (double)(n - 1) / (double)(L->stamp[n - 1] - L->stamp[0]);
+        L->stamp[n] = INT64_MAX;
+        for (uint32_t i = 0; i + 1 < n; i++) {
+            L->br[i].den = (double)(L->stamp[i + 1] - L->stamp[i]);
+            L->br[i].ready = 0;
+        }
+        batch_bracket_t *last = &L->br[n - 1];
+        for (int c = 0; c < 3; c++) last->ht[c] = last->lt[c];
+        for (int c = 0; c < 4; c++) last->hq[c] = last->lq[c];
+        last->den = 1.0;
+        last->theta = 0.0;
+        last->sign = 1.0;
+        last->inv_sin = 0.0;
+        last->ready = 1;
+        L->k = 0;
+    }
+    *parent_out = parent;
+    return LEG_OK;
+}
+
+/* tf2 walkToTopParent's two loops, over frames instead of samples (see shmtf_lookup). */
+int batch_plan(walk_ctx_t *ctx, uint32_t target, uint32_t source, int64_t tmin, int64_t tmax,
+               size_t nstamps, batch_plan_t *p) {
+    p->nlegs = 0;
+    uint32_t frame = source, top = source, parent = 0, depth = 0;
+    for (;;) {
+        if (p->nlegs > BATCH_MAX_LEGS) return 0;
+        batch_leg_t *L = &p->legs[p->nlegs];
+        int r = leg_read(ctx, frame, tmin, tmax, nstamps, L, &parent);
+        if (r == LEG_ROOT) {
+            top = frame;
+            break;
+        }
+        if (r != LEG_OK) return 0;
+        if (frame == target) {
+            p->end = END_TARGET_PARENT_OF_SOURCE;
+            return 1;
+        }
+        L->source_side = 1;
+        p->nlegs++;
+        top = frame;
+        frame = parent;
+        if (++depth > SHMTF_MAX_GRAPH_DEPTH) return 0;
+    }
+    frame = target;
+    depth = 0;
+    while (frame != top) {
+        if (p->nlegs > BATCH_MAX_LEGS) return 0;
+        batch_leg_t *L = &p->legs[p->nlegs];
+        int r = leg_read(ctx, frame, tmin, tmax, nstamps, L, &parent);
+        if (r == LEG_ROOT) break;
+        if (r != LEG_OK) return 0;
+        if (frame == source) {
+            p->end = END_SOURCE_PARENT_OF_TARGET;
+            return 1;
+        }
+        L->source_side = 0;
+        p->nlegs++;
+        frame = parent;
+        if (++depth > SHMTF_MAX_GRAPH_DEPTH) return 0;
+    }
+    if (frame != top) return 0;
+    p->end = END_FULL;
+    return 1;
+}
+
+/* ---------------------------------------------------------------- running */
+
+/* Largest k in [lo, hi] with stamp[k] <= t, given stamp[lo] <= t. */
+static inline uint32_t bisect_le(const int64_t *stamp, uint32_t lo, uint32_t hi, int64_t t) {
+    while (lo < hi) {
+        uint32_t mid = lo + (hi - lo + 1) / 2;
+        if (stamp[mid] <= t) lo = mid;
+        else hi = mid - 1;
+    }
+    return lo;
+}
+
+/*
+ * The bracket of t: the largest k with stamp[k] <= t. Starts from the last answer (a sweep
+ * moves forward a step at a time) or from where t would fall if samples were evenly spaced,
+ * walks a few steps, and bisects what is left.
+ */
+static inline uint32_t leg_find(batch_leg_t *L, int64_t t, int sorted) {
+    const int64_t *st = L->stamp; /* st[n] is INT64_MAX */
+    uint32_t n = L->n, k;
+    if (sorted) {
+        k = L->k;
+    } else {
+        double f = (double)(t - st[0]) * L->inv_step;
+        k = f >= (double)(n - 1) ? n - 1 : (uint32_t)f;
+    }
+    if (st[k] > t) {
+        for (int i = 0; i < 4 && k > 0 && st[k] > t; i++) k--;
+        if (st[k] > t) k = bisect_le(st, 0, k, t);
+    } else {
+        for (int i = 0; i < 4 && st[k + 1] <= t; i++) k++;
+        if (st[k + 1] <= t) k = bisect_le(st, k + 1, n - 1, t);
+    }
+    return k;
+}
+
+/* Gather each lane's bracket of a dynamic leg; returns 0 if some lane needs libm's sine. */
+static int leg_gather(batch_leg_t *L, const int64_t *stamps, int m, int sorted, block_t *B) {
+    int taylor = 1;
+    for (int j = 0; j < m; j++) {
+        int64_t t = stamps[j];
+        uint32_t k = leg_find(L, t, sorted);
+        batch_bracket_t *b = &L->br[k];
+        L->k = k;
+        if (!b->ready) {
+            int same;
+            slerp_constants(b->lq, b->hq, &b->theta, &b->sign, &b->inv_sin, &same);
+            b->ready = 1;
+        }
+        /* tf2 TimeCache::getData: the oldest and the newest sample are returned as they are */
+        int exact = (L->oldest_in && k == 0 && t == L->stamp[0]) || (L->newest_in && k == L->n - 1);
+        B->num[j] = (double)(t - L->stamp[k]);
+        B->den[j] = b->den;
+        B->theta[j] = b->theta;
+        B->sign[j] = b->sign;
+        B->inv_sin[j] = b->inv_sin;
+        B->t_lo[j] = exact ? 1.0 : 0.0;
+        B->q_lo[j] = exact || b->theta == 0.0 ? 1.0 : 0.0;
+        if (b->theta > SIN_TAYLOR_MAX) taylor = 0;
+        for (int c = 0; c < 3; c++) {
+            B->lt[c][j] = b->lt[c];
+            B->ht[c][j] = b->ht[c];
+        }
+        for (int c = 0; c < 4; c++) {
+            B->lq[c][j] = b->lq[c];
+            B->hq[c][j] = b->hq[c];
+        }
+    }
+    return taylor;
+}
+
+#define ALWAYS_INLINE static inline __attribute__((always_inline))
+
+/* tf2 TimeCache::interpolate, lane by lane (interpolate() in lookup.c). */
+ALWAYS_INLINE void leg_interpolate(block_t *B, int m, int taylor) {
+    /* every value is computed for every lane and then selected, so that the loop has no
+     * branch (and no conditional load) and vectorises on AVX2 as well as AVX-512 */
+    for (int j = 0; j < m; j++) {
+        double ratio = B->num[j] / B->den[j];
+        double s = 1.0 - ratio;
+        int keep_t = B->t_lo[j] != 0.0, keep_q = B->q_lo[j] != 0.0;
+        for (int c = 0; c < 3; c++) {
+            double lo = B->lt[c][j], hi = B->ht[c][j];
+            double v = lerp1(s, ratio, lo, hi);
+            B->st_t[c][j] = keep_t ? lo : v;
+        }
+        double a0 = (1.0 - ratio) * B->theta[j], a1 = ratio * B->theta[j];
+        double s0 = taylor ? sin_taylor(a0) : sin_slerp(a0);
+        double s1 = taylor ? sin_taylor(a1) : sin_slerp(a1);
+        double sign = B->sign[j], inv_sin = B->inv_sin[j];
+        for (int c = 0; c < 4; c++) {
+            double lo = B->lq[c][j], hi = B->hq[c][j];
+            double v = slerp1(lo, hi, s0, s1, sign, inv_sin);
+            B->st_q[c][j] = keep_q ? lo : v;
+        }
+    }
+}
+
+/* tf2 TransformAccum::accum, lane by lane, into one side's accumulator. */
+ALWAYS_INLINE void leg_accumulate(block_t *B, int m, double (*vt)[BLOCK], double (*vq)[BLOCK]) {
+    for (int j = 0; j < m; j++) {
+        double st_t[3] = {B->st_t[0][j], B->st_t[1][j], B->st_t[2][j]};
+        double st_q[4] = {B->st_q[0][j], B->st_q[1][j], B->st_q[2][j], B->st_q[3][j]};
+        double vec[3] = {vt[0][j], vt[1][j], vt[2][j]};
+        double quat[4] = {vq[0][j], vq[1][j], vq[2][j], vq[3][j]};
+        accum_leg(st_t, st_q, vec, quat);
+        for (int c = 0; c < 3; c++) vt[c][j] = vec[c];
+        for (int c = 0; c < 4; c++) vq[c][j] = quat[c];
+    }
+}
+
+/* TransformAccum::finalize and tf2::Transform's matrix, lane by lane; `end` is a constant. */
+ALWAYS_INLINE void block_finalize(block_t *B, int m, int end) {
+    for (int j = 0; j < m; j++) {
+        double src_t[3] = {B->src_t[0][j], B->src_t[1][j], B->src_t[2][j]};
+        double src_q[4] = {B->src_q[0][j], B->src_q[1][j], B->src_q[2][j], B->src_q[3][j]};
+        double tgt_t[3] = {B->tgt_t[0][j], B->tgt_t[1][j], B->tgt_t[2][j]};
+        double tgt_q[4] = {B->tgt_q[0][j], B->tgt_q[1][j], B->tgt_q[2][j], B->tgt_q[3][j]};
+        double rt[3], rq[4], mm[9];
+        accum_result(end, src_t, src_q, tgt_t, tgt_q, rt, rq);
+        matrix_from_quat(rq, mm);
+        for (int c = 0; c < 3; c++) B->rt[c][j] = rt[c];
+        for (int c = 0; c < 9; c++) B->m[c][j] = mm[c];
+        /* Matrix3x3::getRotation's positive-trace branch; the other lanes are redone below */
+        double trace = mm[0] + mm[4] + mm[8];
+        double s = sqrt(trace + 1.0);
+        double w = s * 0.5;
+        s = 0.5 / s;
+        B->q[0][j] = (mm[7] - mm[5]) * s;
+        B->q[1][j] = (mm[2] - mm[6]) * s;
+        B->q[2][j] = (mm[3] - mm[1]) * s;
+        B->q[3][j] = w;
+        B->trace[j] = trace;
+    }
+}
+
+static void block_init_accum(block_t *B, int m) {
+    for (int c = 0; c < 3; c++)
+        for (int j = 0; j < m; j++) B->src_t[c][j] = B->tgt_t[c][j] = 0.0;
+    for (int c = 0; c < 4; c++)
+        for (int j = 0; j < m; j++) B->src_q[c][j] = B->tgt_q[c][j] = c == 3 ? 1.0 : 0.0;
+}
+
+/* One block of m <= BLOCK stamps, compiled for several vector widths on x86-64. */
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__) && defined(__has_attribute)
+#if __has_attribute(target_clones)
+__attribute__((target_clones("arch=x86-64-v4", "arch=x86-64-v3", "default")))
+#endif
+#endif
+static void run_block(batch_plan_t *p, const int64_t *stamps, int m, int sorted, block_t *B) {
+    block_init_accum(B, m);
+    for (int l = 0; l < p->nlegs; l++) {
+        batch_leg_t *L = &p->legs[l];
+        if (L->is_static) {
+            for (int c = 0; c < 3; c++)
+                for (int j = 0; j < m; j++) B->st_t[c][j] = L->st_t[c];
+            for (int c = 0; c < 4; c++)
+                for (int j = 0; j < m; j++) B->st_q[c][j] = L->st_q[c];
+        } else if (leg_gather(L, stamps, m, sorted, B)) {
+            leg_interpolate(B, m, 1);
+        } else {
+            leg_interpolate(B, m, 0);
+        }
+        if (L->source_side) leg_accumulate(B, m, B->src_t, B->src_q);
+        else leg_accumulate(B, m, B->tgt_t, B->tgt_q);
+    }
+    switch (p->end) {
+    case END_TARGET_PARENT_OF_SOURCE: block_finalize(B, m, END_TARGET_PARENT_OF_SOURCE); break;
+    case END_SOURCE_PARENT_OF_TARGET: block_finalize(B, m, END_SOURCE_PARENT_OF_TARGET); break;
+    default: block_finalize(B, m, END_FULL); break;
+    }
+}
+
+void batch_run(batch_plan_t *p, const int64_t *stamps, size_t n, int sorted, int mode, double *out_t,
+               double *out_q, const double *points, double *out_p) {
+    block_t B;
+    for (size_t i0 = 0; i0 < n; i0 += BLOCK) {
+        int m = n - i0 < BLOCK ? (int)(n - i0) : BLOCK;
+        run_block(p, stamps + i0, m, sorted, &B);
+        if (mode == 1) {
+            for (int j = 0; j < m; j++) {
+                const double *pt = points + 3 * (i0 + j);
+                double *o = out_p + 3 * (i0 + j);
+                double r[3];
+                for (int c = 0; c < 3; c++)
+                    r[c] = B.m[3 * c][j] * pt[0] + B.m[3 * c + 1][j] * pt[1] + B.m[3 * c + 2][j] * pt[2] +
+                           B.rt[c][j];
+                memcpy(o, r, sizeof r);
+            }
+            continue;
+        }
+        for (int j = 0; j < m; j++) {
+            double *ot = out_t + 3 * (i0 + j), *oq = out_q + 4 * (i0 + j);
+            for (int c = 0; c < 3; c++) ot[c] = B.rt[c][j];
+            if (B.trace[j] > 0.0) {
+                for (int c = 0; c < 4; c++) oq[c] = B.q[c][j];
+            } else {
+                double mm[9];
+                for (int c = 0; c < 9; c++) mm[c] = B.m[c][j];
+                quat_from_matrix(mm, oq);
+            }
+        }
+    }
+}

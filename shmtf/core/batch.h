@@ -1,0 +1,73 @@
+/*
+ * Batch lookups: one frame pair at many stamps, with tf2's walk done once per batch.
+ *
+ * For the common case (every frame on the chain keeps one parent over the batch's time
+ * span, and every stamp lies inside every dynamic frame's cache) the walk has the same
+ * shape at every stamp. batch_plan checks that case and copies each frame's samples over
+ * the span out of the segment under its seqlock; batch_run then interpolates and composes
+ * the chain for blocks of stamps at a time, vectorised where the CPU allows.
+ *
+ * Results are bit for bit those of shmtf_lookup at each stamp (same operations, same
+ * order, no FMA contraction). When the case does not hold, batch_plan says so and the
+ * caller does one shmtf_lookup per stamp, which raises tf2's error for the first stamp
+ * that fails.
+ */
+#ifndef SHMTF_BATCH_H
+#define SHMTF_BATCH_H
+
+#include <stddef.h>
+
+#include "lookup.h"
+
+#define BATCH_MAX_LEGS 32  /* longer chains take the per-stamp path */
+#define BATCH_MIN_STAMPS 8 /* fewer stamps take the per-stamp path */
+
+/* One bracket (samples k and k + 1) of a dynamic leg, with its slerp constants: one stamp's
+ * interpolation reads one record. */
+typedef struct {
+    double lt[3], lq[4], ht[3], hq[4];
+    double den;                  /* stamp[k + 1] - stamp[k] */
+    double theta, sign, inv_sin; /* computed on first use */
+    int ready;
+} batch_bracket_t;
+
+/* One frame on the chain: its sample (static) or its samples over the batch's span. */
+typedef struct {
+    int source_side; /* accumulated into the source side (1) or the target side (0) */
+    int is_static;
+    double st_t[3], st_q[4];  /* the static sample */
+    uint32_t n;               /* dynamic: samples copied, n >= 2 */
+    int oldest_in, newest_in; /* the copy begins at the frame's oldest / ends at its newest */
+    double inv_step;          /* (n - 1) / (stamp[n - 1] - stamp[0]): where a stamp should fall */
+    uint32_t cap;
+    void *mem;
+    int64_t *stamp;           /* n + 1, the last one INT64_MAX */
+    batch_bracket_t *br;      /* n: br[n - 1] is sample n - 1 twice, taken as it is */
+    uint32_t k;               /* search cursor, kept across stamps */
+} batch_leg_t;
+
+typedef struct {
+    int end; /* enum walk_ending */
+    int nlegs;
+    batch_leg_t legs[BATCH_MAX_LEGS + 1];
+} batch_plan_t;
+
+void batch_plan_init(batch_plan_t *p);
+void batch_plan_free(batch_plan_t *p);
+
+/*
+ * Plan the lookup of source in target for stamps in [tmin, tmax] (no stamp 0). Returns 1
+ * when the batch path applies, 0 when the caller must look each stamp up alone.
+ * `nstamps` bounds how much copying is worth it.
+ */
+int batch_plan(walk_ctx_t *ctx, uint32_t target, uint32_t source, int64_t tmin, int64_t tmax,
+               size_t nstamps, batch_plan_t *p);
+
+/*
+ * Answer `n` stamps with a plan. Mode 0 writes out_t (n, 3) and out_q (n, 4); mode 1 maps
+ * points (n, 3) into out_p (n, 3). `sorted`: stamps never decrease (a sweep).
+ */
+void batch_run(batch_plan_t *p, const int64_t *stamps, size_t n, int sorted, int mode, double *out_t,
+               double *out_q, const double *points, double *out_p);
+
+#endif
