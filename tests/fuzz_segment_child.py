@@ -101,6 +101,14 @@ class Layout:
         frames = fd.decode(data)["frames"]
         self.stamps = sorted({s["stamp_ns"] for f in frames for s in f["samples"]})
         self.names = [f["name"] for f in frames]
+        # (parent, child, first stamp, last stamp) of each frame with two samples or more:
+        # a sweep over that span is what the batch kernel answers
+        self.spans = [
+            (frames[f["samples"][0]["parent"] - 1]["name"], f["name"],
+             f["samples"][0]["stamp_ns"], f["samples"][-1]["stamp_ns"])
+            for f in frames
+            if len(f["samples"]) >= 2 and 0 < f["samples"][0]["parent"] <= len(frames)
+        ]
 
     def frame(self, i: int) -> int:
         return 4096 + i * self.stride
@@ -288,10 +296,15 @@ def exercise(run: Run, reader: Any, rng: random.Random, lay: Layout) -> None:
         run.call("can_transform", reader.can_transform, a, b, t)
     if names:
         a, b = rng.choice(names), rng.choice(names)
-        stamps = np.array([rng.choice(times) for _ in range(4)], dtype=np.int64)
-        out_t, out_q = np.empty((4, 3)), np.empty((4, 4))
+        # a few odd times, or a sweep over one frame's span, which the batch kernel answers
+        picks = [rng.choice(times) for _ in range(4)]
+        if lay.spans and rng.random() < 0.8:
+            a, b, lo, hi = rng.choice(lay.spans)
+            picks = [lo + (hi - lo) * i // 15 for i in range(16)] + picks[: rng.randrange(2)]
+        stamps = np.array(picks, dtype=np.int64)
+        out_t, out_q = np.empty((len(stamps), 3)), np.empty((len(stamps), 4))
         run.call("lookup_many", reader.lookup_many, a, b, stamps, out_t, out_q)
-        pts, out = np.ones((4, 3)), np.empty((4, 3))
+        pts, out = np.ones((len(stamps), 3)), np.empty((len(stamps), 3))
         run.call("transform_points", reader.transform_points, a, b, stamps, pts, out)
         c = rng.choice(names)
         run.call("lookup_full", reader.lookup_full, a, rng.choice(times), b, rng.choice(times), c)

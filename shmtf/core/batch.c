@@ -41,10 +41,22 @@ void batch_plan_free(batch_plan_t *p) {
     }
 }
 
+static size_t leg_bytes(uint32_t n) {
+    size_t m = (size_t)n + 1;
+    return m * sizeof(int64_t) + m * sizeof(batch_bracket_t);
+}
+
+void batch_plan_trim(batch_plan_t *p, size_t max_bytes) {
+    size_t total = 0;
+    for (int i = 0; i <= BATCH_MAX_LEGS; i++)
+        if (p->legs[i].mem) total += leg_bytes(p->legs[i].cap);
+    if (total > max_bytes) batch_plan_free(p);
+}
+
 static int leg_reserve(batch_leg_t *L, uint32_t n) {
     if (n <= L->cap) return 0;
     size_t m = (size_t)n + 1;
-    void *mem = malloc(m * sizeof(int64_t) + m * sizeof(batch_bracket_t));
+    void *mem = malloc(leg_bytes(n));
     if (!mem) return -1;
     free(L->mem);
     L->mem = mem;
@@ -243,8 +255,10 @@ static inline uint32_t leg_find(batch_leg_t *L, int64_t t, int sorted) {
     if (sorted) {
         k = L->k;
     } else {
-        double f = (double)(t - st[0]) * L->inv_step;
-        k = f >= (double)(n - 1) ? n - 1 : (uint32_t)f;
+        /* a guess only: the steps below make it exact whatever it is (NaN, negative, huge) */
+        double f = ((double)t - (double)st[0]) * L->inv_step;
+        k = 0;
+        if (f > 0.0) k = f >= (double)(n - 1) ? n - 1 : (uint32_t)f;
     }
     if (st[k] > t) {
         for (int i = 0; i < 4 && k > 0 && st[k] > t; i++) k--;

@@ -54,6 +54,9 @@ typedef struct {
 
 void batch_plan_init(batch_plan_t *p);
 void batch_plan_free(batch_plan_t *p);
+/* Free the buffers of a plan kept for reuse if they hold more than max_bytes. */
+void batch_plan_trim(batch_plan_t *p, size_t max_bytes);
+#define BATCH_KEEP_BYTES ((size_t)16 << 20)
 
 /*
  * Plan the lookup of source in target for stamps in [tmin, tmax] (no stamp 0). Returns 1

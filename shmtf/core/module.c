@@ -227,6 +227,10 @@ typedef struct {
     PyObject *names; /* dict: name -> id */
     PyObject *ids;   /* list: id - 1 -> name */
     walk_ctx_t ctx;  /* cursors kept across scalar lookups (used under the GIL only) */
+    /* The batch kernel's buffers, kept across calls (a fresh 100 kB+ allocation is a fresh
+     * mmap, paid again in page faults); one thread at a time owns them, others allocate. */
+    batch_plan_t *plan;
+    atomic_int plan_busy;
 } ReaderObject;
 
 static int reader_refresh(ReaderObject *r) {
@@ -414,6 +418,10 @@ static int reader_init(ReaderObject *r, PyObject *args, PyObject *kw) {
 }
 
 static void reader_dealloc(ReaderObject *r) {
+    if (r->plan) {
+        batch_plan_free(r->plan);
+        free(r->plan);
+    }
     if (r->has_view) PyBuffer_Release(&r->view);
     Py_XDECREF(r->names);
     Py_XDECREF(r->ids);
@@ -680,14 +688,24 @@ static PyObject *batch(ReaderObject *r, PyObject *args, int mode) {
             prev = t;
         }
         prev = 0;
-        batch_plan_t plan;
-        batch_plan_init(&plan);
-        if (!zero && batch_plan(&ctx, tid, sid, tmin, tmax, (size_t)ns, &plan)) {
-            batch_run(&plan, stamps, (size_t)ns, sorted, mode, mode ? NULL : oa, mode ? NULL : ob,
+        int mine = !atomic_exchange_explicit(&r->plan_busy, 1, memory_order_acquire);
+        batch_plan_t *plan = mine ? r->plan : NULL;
+        if (!plan && (plan = malloc(sizeof *plan)) != NULL) {
+            batch_plan_init(plan);
+            if (mine) r->plan = plan;
+        }
+        if (plan && !zero && batch_plan(&ctx, tid, sid, tmin, tmax, (size_t)ns, plan)) {
+            batch_run(plan, stamps, (size_t)ns, sorted, mode, mode ? NULL : oa, mode ? NULL : ob,
                       mode ? oa : NULL, mode ? ob : NULL);
             done = steps;
         }
-        batch_plan_free(&plan);
+        if (mine) {
+            batch_plan_trim(plan, BATCH_KEEP_BYTES);
+            atomic_store_explicit(&r->plan_busy, 0, memory_order_release);
+        } else if (plan) {
+            batch_plan_free(plan);
+            free(plan);
+        }
     }
     for (Py_ssize_t i = done; i < steps; i++) {
         int64_t stamp = stamps[ns == 1 ? 0 : i];
