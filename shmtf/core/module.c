@@ -219,6 +219,8 @@ static PyTypeObject TransformType = {
 
 /* ================================================================ Reader */
 
+#define NAME_CACHE 8 /* a power of two */
+
 typedef struct {
     PyObject_HEAD
     Py_buffer view;
@@ -231,6 +233,10 @@ typedef struct {
      * mmap, paid again in page faults); one thread at a time owns them, others allocate. */
     batch_plan_t *plan;
     atomic_int plan_busy;
+    /* Name -> id for the last names looked up, keyed by the str object (held): a node passes
+     * the same strings again and again. Ids of a reader never change (names only get added). */
+    PyObject *nc_name[NAME_CACHE];
+    uint32_t nc_id[NAME_CACHE];
 } ReaderObject;
 
 static int reader_refresh(ReaderObject *r) {
@@ -253,6 +259,7 @@ static int reader_refresh(ReaderObject *r) {
             PyErr_Format(E_Corrupt, "corrupt segment: frame %u has a name that is not UTF-8", id);
             return -1;
         }
+        PyUnicode_InternInPlace(&name); /* the dict then matches a caller's literal by identity */
         PyObject *idv = PyLong_FromUnsignedLong(id);
         int rc = idv ? PyDict_SetItem(r->names, name, idv) : -1;
         if (rc == 0) rc = PyList_Append(r->ids, name);
@@ -300,6 +307,8 @@ static int reader_check_state(ReaderObject *r) {
 
 /* tf2 BufferCore::validateFrameId; returns the id, or 0 with an exception set */
 static uint32_t validate_frame(ReaderObject *r, PyObject *name, const char *arg) {
+    unsigned slot = (unsigned)((uintptr_t)name >> 4) & (NAME_CACHE - 1);
+    if (r->nc_name[slot] == name) return r->nc_id[slot]; /* validated and found before */
     if (!PyUnicode_Check(name)) {
         PyErr_Format(PyExc_TypeError, "%s must be str, not %.100s", arg, Py_TYPE(name)->tp_name);
         return 0;
@@ -321,6 +330,9 @@ static uint32_t validate_frame(ReaderObject *r, PyObject *name, const char *arg)
         PyErr_Format(E_Lookup, "\"%U\" passed to %s does not exist. ", name, arg);
         return 0;
     }
+    Py_INCREF(name);
+    Py_XSETREF(r->nc_name[slot], name);
+    r->nc_id[slot] = (uint32_t)id;
     return (uint32_t)id;
 }
 
@@ -418,6 +430,7 @@ static int reader_init(ReaderObject *r, PyObject *args, PyObject *kw) {
 }
 
 static void reader_dealloc(ReaderObject *r) {
+    for (int i = 0; i < NAME_CACHE; i++) Py_XDECREF(r->nc_name[i]);
     if (r->plan) {
         batch_plan_free(r->plan);
         free(r->plan);
@@ -453,6 +466,13 @@ static int identity_time(ReaderObject *r, PyObject *frame, int64_t time, int64_t
     return 0;
 }
 
+/* Whether two frame names are the same string (pointers and lengths first: the common case). */
+static int same_name(PyObject *a, PyObject *b) {
+    if (a == b) return PyUnicode_Check(a);
+    if (!PyUnicode_Check(a) || !PyUnicode_Check(b) || PyUnicode_GET_LENGTH(a) != PyUnicode_GET_LENGTH(b)) return 0;
+    return PyUnicode_Compare(a, b) == 0;
+}
+
 /* Identity lookups (target == source) short-circuit before validation, as in tf2. */
 static PyObject *identity_result(ReaderObject *r, PyObject *frame, int64_t time) {
     xform_t x;
@@ -478,8 +498,7 @@ static int lookup_one(ReaderObject *r, walk_ctx_t *ctx, PyObject *target, PyObje
 
 /* lookup(target, source, time) once the time is known; the reader's state is checked by the caller. */
 static PyObject *lookup_at(ReaderObject *r, PyObject *target, PyObject *source, int64_t time) {
-    if (PyUnicode_Check(target) && PyUnicode_Check(source) && PyUnicode_Compare(target, source) == 0)
-        return identity_result(r, target, time);
+    if (same_name(target, source)) return identity_result(r, target, time);
     walk_ctx_refresh(&r->ctx);
     xform_t x;
     int64_t t_out;
