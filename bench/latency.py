@@ -16,7 +16,9 @@ figure) are reported with the latencies. A message is missed only if two arrive 
 poll.
 
 Scenarios: the real writer on its raw path and on its generated-message path, and, as the
-floor, no writer but a raw rclpy subscriber timing its own callbacks; each with the measured
+floor, no writer but a raw rclpy subscriber timing its own callbacks (spun by rclpy's executor,
+as any node's subscriptions are; the writer's ingest thread waits on its subscriptions itself,
+so it can come in under this floor); each with the measured
 stream alone (100 msg/s), and with a background /tf load (the simulated robot plus a flood of
 500 msg/s x 2 transforms) through the same writer.
 
@@ -168,7 +170,7 @@ def scenario(path: str, background: bool, seconds: float, poll_us: float,
 
     ``path`` "raw" or "generated": the real writer on that path and a poller process reading
     the segment; "rclpy": no writer, a raw rclpy subscriber timing its own receipt (the floor
-    that any subscriber, the writer included, pays before doing anything).
+    that a subscriber spun by rclpy's executor pays before doing anything).
     """
     domain = procs.random_domain()
     segment = procs.unique_segment("latency")
@@ -277,8 +279,9 @@ def markdown(meta: dict[str, Any], rows: list[dict[str, Any]], quick: bool) -> s
         "the stamp: publish to visible, with no poll resolution in it. 'seen by poller' is "
         "time.time_ns() - stamp when the poll noticed it, which adds up to one poll gap (shown). "
         "Floor rows: no writer; a raw rclpy subscription (the writer's QoS) records "
-        "time.time_ns() - stamp on entering its callback, which is what any rclpy subscriber, "
-        "the writer included, waits before it can do anything. Loopback DDS "
+        "time.time_ns() - stamp on entering its callback, which is what a subscriber spun by "
+        "rclpy's executor waits before it can do anything (the writer's ingest thread waits on "
+        "its subscriptions itself, without the executor, so it can come in under it). Loopback DDS "
         "(ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST). CPU figures over the first half of each "
         "run: the consumer's (writer or subscriber), the rest of the machine's ('other procs', "
         "the poller excluded) and what the hypervisor stole from this VM.",
