@@ -172,6 +172,17 @@ static int leg_read(walk_ctx_t *ctx, uint32_t id, int64_t tmin, int64_t tmax, si
             L->br[i].den = (double)(L->stamp[i + 1] - L->stamp[i]);
             L->br[i].ready = 0;
         }
+        /* Stamps at least as many as samples: nearly every bracket will be used, and working
+         * their slerp constants out here, back to back, overlaps the long acos-sqrt-divide
+         * chains of neighbouring brackets (inside the stamp loop each one stalls it). */
+        if ((size_t)n <= nstamps) {
+            for (uint32_t i = 0; i + 1 < n; i++) {
+                batch_bracket_t *b = &L->br[i];
+                int same;
+                slerp_constants(b->lq, b->hq, &b->theta, &b->sign, &b->inv_sin, &same);
+                b->ready = 1;
+            }
+        }
         batch_bracket_t *last = &L->br[n - 1];
         for (int c = 0; c < 3; c++) last->ht[c] = last->lt[c];
         for (int c = 0; c < 4; c++) last->hq[c] = last->lq[c];
@@ -272,12 +283,22 @@ static inline uint32_t leg_find(batch_leg_t *L, int64_t t, int sorted) {
 
 /* Gather each lane's bracket of a dynamic leg; returns 0 if some lane needs libm's sine. */
 static int leg_gather(batch_leg_t *L, const int64_t *stamps, int m, int sorted, block_t *B) {
+    /* First every lane's bracket, asking for its record early: with stamps in random order
+     * the records are scattered over the span's copy, and the loads then overlap. */
+    uint32_t ks[BLOCK];
+    for (int j = 0; j < m; j++) {
+        uint32_t k = leg_find(L, stamps[j], sorted);
+        L->k = k;
+        ks[j] = k;
+        __builtin_prefetch(&L->br[k]);
+        __builtin_prefetch((const char *)&L->br[k] + 64);
+        __builtin_prefetch((const char *)&L->br[k] + 128);
+    }
     int taylor = 1;
     for (int j = 0; j < m; j++) {
         int64_t t = stamps[j];
-        uint32_t k = leg_find(L, t, sorted);
+        uint32_t k = ks[j];
         batch_bracket_t *b = &L->br[k];
-        L->k = k;
         if (!b->ready) {
             int same;
             slerp_constants(b->lq, b->hq, &b->theta, &b->sign, &b->inv_sin, &same);
@@ -332,8 +353,16 @@ ALWAYS_INLINE void leg_interpolate(block_t *B, int m, int taylor) {
     }
 }
 
-/* tf2 TransformAccum::accum, lane by lane, into one side's accumulator. */
-ALWAYS_INLINE void leg_accumulate(block_t *B, int m, double (*vt)[BLOCK], double (*vq)[BLOCK]) {
+/* tf2 TransformAccum::accum, lane by lane, into one side's accumulator (accum_side: a side's
+ * first leg is taken as it is). */
+ALWAYS_INLINE void leg_accumulate(block_t *B, int m, double (*vt)[BLOCK], double (*vq)[BLOCK], int legs_before) {
+    if (legs_before == 0) {
+        for (int c = 0; c < 3; c++)
+            for (int j = 0; j < m; j++) vt[c][j] = B->st_t[c][j];
+        for (int c = 0; c < 4; c++)
+            for (int j = 0; j < m; j++) vq[c][j] = B->st_q[c][j];
+        return;
+    }
     for (int j = 0; j < m; j++) {
         double st_t[3] = {B->st_t[0][j], B->st_t[1][j], B->st_t[2][j]};
         double st_q[4] = {B->st_q[0][j], B->st_q[1][j], B->st_q[2][j], B->st_q[3][j]};
@@ -385,6 +414,7 @@ __attribute__((target_clones("arch=x86-64-v4", "arch=x86-64-v3", "default")))
 #endif
 static void run_block(batch_plan_t *p, const int64_t *stamps, int m, int sorted, block_t *B) {
     block_init_accum(B, m);
+    int src_n = 0, tgt_n = 0;
     for (int l = 0; l < p->nlegs; l++) {
         batch_leg_t *L = &p->legs[l];
         if (L->is_static) {
@@ -397,10 +427,11 @@ static void run_block(batch_plan_t *p, const int64_t *stamps, int m, int sorted,
         } else {
             leg_interpolate(B, m, 0);
         }
-        if (L->source_side) leg_accumulate(B, m, B->src_t, B->src_q);
-        else leg_accumulate(B, m, B->tgt_t, B->tgt_q);
+        if (L->source_side) leg_accumulate(B, m, B->src_t, B->src_q, src_n++);
+        else leg_accumulate(B, m, B->tgt_t, B->tgt_q, tgt_n++);
     }
-    switch (p->end) {
+    switch (accum_ending(p->end, src_n, tgt_n)) {
+    case END_IDENTITY: block_finalize(B, m, END_IDENTITY); break;
     case END_TARGET_PARENT_OF_SOURCE: block_finalize(B, m, END_TARGET_PARENT_OF_SOURCE); break;
     case END_SOURCE_PARENT_OF_TARGET: block_finalize(B, m, END_SOURCE_PARENT_OF_TARGET); break;
     default: block_finalize(B, m, END_FULL); break;

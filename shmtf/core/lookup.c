@@ -315,22 +315,23 @@ int frame_latest(walk_ctx_t *ctx, uint32_t id, int64_t *stamp, uint32_t *parent)
 typedef struct {
     sample_t st;
     double src_t[3], src_q[4], tgt_t[3], tgt_q[4];
+    int src_n, tgt_n; /* legs accumulated on each side */
 } accum_t;
 
 static void accum_init(accum_t *a) {
-    memset(a, 0, sizeof *a);
-    a->src_q[3] = 1.0;
-    a->tgt_q[3] = 1.0;
+    for (int i = 0; i < 3; i++) a->src_t[i] = a->tgt_t[i] = 0.0;
+    for (int i = 0; i < 4; i++) a->src_q[i] = a->tgt_q[i] = i == 3 ? 1.0 : 0.0;
+    a->src_n = a->tgt_n = 0;
 }
 
 static inline void accum_step(accum_t *a, int source) {
-    if (source) accum_leg(a->st.t, a->st.q, a->src_t, a->src_q);
-    else accum_leg(a->st.t, a->st.q, a->tgt_t, a->tgt_q);
+    if (source) accum_side(a->st.t, a->st.q, a->src_t, a->src_q, a->src_n++);
+    else accum_side(a->st.t, a->st.q, a->tgt_t, a->tgt_q, a->tgt_n++);
 }
 
 static void accum_finalize(const accum_t *a, int end, xform_t *out) {
     double rt[3], rq[4];
-    accum_result(end, a->src_t, a->src_q, a->tgt_t, a->tgt_q, rt, rq);
+    accum_result(accum_ending(end, a->src_n, a->tgt_n), a->src_t, a->src_q, a->tgt_t, a->tgt_q, rt, rq);
     xform_from_tq(out, rt, rq);
 }
 

@@ -129,8 +129,34 @@ static inline void accum_leg(const double st_t[3], const double st_q[4], double 
     quat_mul(st_q, quat, quat);
 }
 
+/*
+ * One leg into a side's accumulator, which starts as the identity. The first leg of a side
+ * is taken as it is: tf2's product with the identity gives the same numbers (it adds and
+ * multiplies zeros; at most the sign of a zero component can differ), so the multiply is
+ * skipped. Both the scalar and the batch lookup do this, so they still agree bit for bit.
+ */
+static inline void accum_side(const double st_t[3], const double st_q[4], double vec[3], double quat[4],
+                              int legs_before) {
+    if (legs_before == 0) {
+        for (int i = 0; i < 3; i++) vec[i] = st_t[i];
+        for (int i = 0; i < 4; i++) quat[i] = st_q[i];
+    } else {
+        accum_leg(st_t, st_q, vec, quat);
+    }
+}
+
 /* How tf2's walk ended: which of TransformAccum::finalize's cases applies. */
 enum walk_ending { END_IDENTITY, END_TARGET_PARENT_OF_SOURCE, END_SOURCE_PARENT_OF_TARGET, END_FULL };
+
+/*
+ * The ending finalize is computed with, given how many legs each side holds: a side with none
+ * is the identity, and composing with it (or with its inverse) changes no number, as above.
+ */
+static inline int accum_ending(int end, int src_n, int tgt_n) {
+    if (end == END_FULL && tgt_n == 0) return src_n == 0 ? END_IDENTITY : END_TARGET_PARENT_OF_SOURCE;
+    if (end == END_FULL && src_n == 0) return END_SOURCE_PARENT_OF_TARGET;
+    return end;
+}
 
 /* tf2 TransformAccum::finalize: the result's translation and rotation, before the matrix. */
 static inline void accum_result(int end, const double src_t[3], const double src_q[4], const double tgt_t[3],
