@@ -176,11 +176,18 @@ static int leg_read(walk_ctx_t *ctx, uint32_t id, int64_t tmin, int64_t tmax, si
          * their slerp constants out here, back to back, overlaps the long acos-sqrt-divide
          * chains of neighbouring brackets (inside the stamp loop each one stalls it). */
         if ((size_t)n <= nstamps) {
-            for (uint32_t i = 0; i + 1 < n; i++) {
-                batch_bracket_t *b = &L->br[i];
-                int same;
-                slerp_constants(b->lq, b->hq, &b->theta, &b->sign, &b->inv_sin, &same);
-                b->ready = 1;
+            enum { CHUNK = 64 };
+            double x[CHUNK];
+            for (uint32_t i0 = 0; i0 + 1 < n; i0 += CHUNK) {
+                uint32_t cn = n - 1 - i0 < CHUNK ? n - 1 - i0 : CHUNK;
+                batch_bracket_t *br = L->br + i0;
+                for (uint32_t j = 0; j < cn; j++) x[j] = slerp_cos(br[j].lq, br[j].hq, &br[j].sign);
+                for (uint32_t j = 0; j < cn; j++) x[j] = slerp_theta(x[j]);
+                for (uint32_t j = 0; j < cn; j++) {
+                    br[j].theta = x[j];
+                    br[j].inv_sin = slerp_inv_sin(x[j]);
+                    br[j].ready = 1;
+                }
             }
         }
         batch_bracket_t *last = &L->br[n - 1];

@@ -107,18 +107,27 @@ static inline double slerp1(double a, double b, double s0, double s1, double sig
 }
 
 /* tf2 Quaternion::slerp constants: theta = angleShortestPath / 2, with tf2Acos clamping. */
-static inline void slerp_constants(const double a[4], const double b[4], double *theta, double *sign,
-                                   double *inv_sin, int *same) {
+/* Its three steps, which a batch runs as three loops over many brackets (the acos calls then
+ * overlap with the arithmetic of other brackets instead of stalling on it). */
+static inline double slerp_cos(const double a[4], const double b[4], double *sign) {
     double dot = a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3];
     double s = sqrt((a[0] * a[0] + a[1] * a[1] + a[2] * a[2] + a[3] * a[3]) *
                     (b[0] * b[0] + b[1] * b[1] + b[2] * b[2] + b[3] * b[3]));
     double x = (dot < 0 ? -dot : dot) / s;
     if (x < -1.0) x = -1.0;
     if (x > 1.0) x = 1.0;
-    *theta = acos(x) * 2.0 / 2.0;
     *sign = dot < 0 ? -1.0 : 1.0;
+    return x;
+}
+static inline double slerp_theta(double x) { return acos(x) * 2.0 / 2.0; }
+static inline double slerp_inv_sin(double theta) { return theta == 0.0 ? 0.0 : 1.0 / sin_slerp(theta); }
+
+static inline void slerp_constants(const double a[4], const double b[4], double *theta, double *sign,
+                                   double *inv_sin, int *same) {
+    double x = slerp_cos(a, b, sign);
+    *theta = slerp_theta(x);
     *same = (*theta == 0.0);
-    *inv_sin = *same ? 0.0 : 1.0 / sin_slerp(*theta);
+    *inv_sin = slerp_inv_sin(*theta);
 }
 
 /* tf2 TransformAccum::accum for one leg: (vec, quat) = st * (vec, quat). */
