@@ -17,10 +17,11 @@
 
 /* Per-lane working arrays of one block. */
 typedef struct {
-    /* the bracket of the leg being interpolated */
-    double num[BLOCK], den[BLOCK], theta[BLOCK], sign[BLOCK], inv_sin[BLOCK];
-    double t_lo[BLOCK], q_lo[BLOCK]; /* 1.0: take the older sample's translation / rotation as is */
-    double lt[3][BLOCK], ht[3][BLOCK], lq[4][BLOCK], hq[4][BLOCK];
+    /* the bracket of the leg being interpolated: index, time into it, and whether the older
+     * sample's translation / rotation is taken as it is (1.0) */
+    int64_t k[BLOCK];
+    double num[BLOCK];
+    uint64_t t_lo[BLOCK], q_lo[BLOCK]; /* all ones: take the older sample's value as it is */
     /* the leg's sample at each stamp */
     double st_t[3][BLOCK], st_q[4][BLOCK];
     /* tf2's TransformAccum, source side and target side */
@@ -43,7 +44,7 @@ void batch_plan_free(batch_plan_t *p) {
 
 static size_t leg_bytes(uint32_t n) {
     size_t m = (size_t)n + 1;
-    return m * sizeof(int64_t) + m * sizeof(batch_bracket_t);
+    return m * sizeof(int64_t) + 11 * m * sizeof(double) + m;
 }
 
 void batch_plan_trim(batch_plan_t *p, size_t max_bytes) {
@@ -61,8 +62,20 @@ static int leg_reserve(batch_leg_t *L, uint32_t n) {
     free(L->mem);
     L->mem = mem;
     L->cap = n;
-    L->br = mem;
-    L->stamp = (int64_t *)(void *)(L->br + m);
+    double *d = mem;
+    L->stamp = (int64_t *)(void *)d;
+    d += m;
+    for (int c = 0; c < 3; c++, d += m) L->t[c] = d;
+    for (int c = 0; c < 4; c++, d += m) L->q[c] = d;
+    L->den = d;
+    d += m;
+    L->theta = d;
+    d += m;
+    L->sign = d;
+    d += m;
+    L->inv_sin = d;
+    d += m;
+    L->ready = (unsigned char *)d;
     return 0;
 }
 
@@ -138,11 +151,10 @@ static int leg_read(walk_ctx_t *ctx, uint32_t id, int64_t tmin, int64_t tmax, si
                     parent = ld32(seg_slot(s, fr, ring_pos(s, start, a)) + S_PARENT);
                     for (uint32_t i = 0; i < n; i++) {
                         const uint8_t *slot = seg_slot(s, fr, ring_pos(s, start, a + i));
-                        batch_bracket_t *lo = &L->br[i], *hi = &L->br[i ? i - 1 : 0];
                         L->stamp[i] = (int64_t)ld64(slot + S_STAMP);
                         mixed |= ld32(slot + S_PARENT) != parent;
-                        for (int c = 0; c < 3; c++) lo->lt[c] = hi->ht[c] = ldf64(slot + S_T + 8 * c);
-                        for (int c = 0; c < 4; c++) lo->lq[c] = hi->hq[c] = ldf64(slot + S_Q + 8 * c);
+                        for (int c = 0; c < 3; c++) L->t[c][i] = ldf64(slot + S_T + 8 * c);
+                        for (int c = 0; c < 4; c++) L->q[c][i] = ldf64(slot + S_Q + 8 * c);
                     }
                 }
             }
@@ -168,36 +180,37 @@ static int leg_read(walk_ctx_t *ctx, uint32_t id, int64_t tmin, int64_t tmax, si
         L->newest_in = b == count - 1;
         L->inv_step = (double)(n - 1) / (double)(L->stamp[n - 1] - L->stamp[0]);
         L->stamp[n] = INT64_MAX;
-        for (uint32_t i = 0; i + 1 < n; i++) {
-            L->br[i].den = (double)(L->stamp[i + 1] - L->stamp[i]);
-            L->br[i].ready = 0;
-        }
-        /* Stamps at least as many as samples: nearly every bracket will be used, and working
-         * their slerp constants out here, back to back, overlaps the long acos-sqrt-divide
-         * chains of neighbouring brackets (inside the stamp loop each one stalls it). */
-        if ((size_t)n <= nstamps) {
+        for (uint32_t i = 0; i + 1 < n; i++) L->den[i] = (double)(L->stamp[i + 1] - L->stamp[i]);
+        memset(L->ready, 0, n);
+        for (int c = 0; c < 3; c++) L->t[c][n] = L->t[c][n - 1];
+        for (int c = 0; c < 4; c++) L->q[c][n] = L->q[c][n - 1];
+        L->den[n - 1] = 1.0; /* bracket n - 1 is only ever the newest sample, taken as it is */
+        L->theta[n - 1] = 0.0;
+        L->sign[n - 1] = 1.0;
+        L->inv_sin[n - 1] = 0.0;
+        L->ready[n - 1] = 1;
+        /* Stamps at least as many as samples: nearly every bracket will be used. Their slerp
+         * constants are worked out here, in three loops over many brackets, so that the acos
+         * calls overlap the other brackets' arithmetic instead of stalling the stamp loop. */
+        L->all_ready = (size_t)n <= nstamps;
+        if (L->all_ready) {
             enum { CHUNK = 64 };
             double x[CHUNK];
             for (uint32_t i0 = 0; i0 + 1 < n; i0 += CHUNK) {
                 uint32_t cn = n - 1 - i0 < CHUNK ? n - 1 - i0 : CHUNK;
-                batch_bracket_t *br = L->br + i0;
-                for (uint32_t j = 0; j < cn; j++) x[j] = slerp_cos(br[j].lq, br[j].hq, &br[j].sign);
+                for (uint32_t j = 0; j < cn; j++) {
+                    uint32_t i = i0 + j;
+                    double qa[4] = {L->q[0][i], L->q[1][i], L->q[2][i], L->q[3][i]};
+                    double qb[4] = {L->q[0][i + 1], L->q[1][i + 1], L->q[2][i + 1], L->q[3][i + 1]};
+                    x[j] = slerp_cos(qa, qb, &L->sign[i]);
+                }
                 for (uint32_t j = 0; j < cn; j++) x[j] = slerp_theta(x[j]);
                 for (uint32_t j = 0; j < cn; j++) {
-                    br[j].theta = x[j];
-                    br[j].inv_sin = slerp_inv_sin(x[j]);
-                    br[j].ready = 1;
+                    L->theta[i0 + j] = x[j];
+                    L->inv_sin[i0 + j] = slerp_inv_sin(x[j]);
                 }
             }
         }
-        batch_bracket_t *last = &L->br[n - 1];
-        for (int c = 0; c < 3; c++) last->ht[c] = last->lt[c];
-        for (int c = 0; c < 4; c++) last->hq[c] = last->lq[c];
-        last->den = 1.0;
-        last->theta = 0.0;
-        last->sign = 1.0;
-        last->inv_sin = 0.0;
-        last->ready = 1;
         L->k = 0;
     }
     *parent_out = parent;
@@ -288,75 +301,79 @@ static inline uint32_t leg_find(batch_leg_t *L, int64_t t, int sorted) {
     return k;
 }
 
-/* Gather each lane's bracket of a dynamic leg; returns 0 if some lane needs libm's sine. */
-static int leg_gather(batch_leg_t *L, const int64_t *stamps, int m, int sorted, block_t *B) {
-    /* First every lane's bracket, asking for its record early: with stamps in random order
-     * the records are scattered over the span's copy, and the loads then overlap. */
-    uint32_t ks[BLOCK];
-    for (int j = 0; j < m; j++) {
-        uint32_t k = leg_find(L, stamps[j], sorted);
-        L->k = k;
-        ks[j] = k;
-        __builtin_prefetch(&L->br[k]);
-        __builtin_prefetch((const char *)&L->br[k] + 64);
-        __builtin_prefetch((const char *)&L->br[k] + 128);
-    }
-    int taylor = 1;
+/* Each lane's bracket of a dynamic leg; returns 0 if some lane needs libm's sine. */
+static int leg_brackets(batch_leg_t *L, const int64_t *stamps, int m, int sorted, block_t *B) {
+    int wide = 0;
     for (int j = 0; j < m; j++) {
         int64_t t = stamps[j];
-        uint32_t k = ks[j];
-        batch_bracket_t *b = &L->br[k];
-        if (!b->ready) {
+        uint32_t k = leg_find(L, t, sorted);
+        L->k = k;
+        if (!L->all_ready && !L->ready[k]) {
+            double qa[4] = {L->q[0][k], L->q[1][k], L->q[2][k], L->q[3][k]};
+            double qb[4] = {L->q[0][k + 1], L->q[1][k + 1], L->q[2][k + 1], L->q[3][k + 1]};
             int same;
-            slerp_constants(b->lq, b->hq, &b->theta, &b->sign, &b->inv_sin, &same);
-            b->ready = 1;
+            slerp_constants(qa, qb, &L->theta[k], &L->sign[k], &L->inv_sin[k], &same);
+            L->ready[k] = 1;
         }
         /* tf2 TimeCache::getData: the oldest and the newest sample are returned as they are */
         int exact = (L->oldest_in && k == 0 && t == L->stamp[0]) || (L->newest_in && k == L->n - 1);
+        double theta = L->theta[k];
+        B->k[j] = (int64_t)k;
         B->num[j] = (double)(t - L->stamp[k]);
-        B->den[j] = b->den;
-        B->theta[j] = b->theta;
-        B->sign[j] = b->sign;
-        B->inv_sin[j] = b->inv_sin;
-        B->t_lo[j] = exact ? 1.0 : 0.0;
-        B->q_lo[j] = exact || b->theta == 0.0 ? 1.0 : 0.0;
-        if (b->theta > SIN_TAYLOR_MAX) taylor = 0;
-        for (int c = 0; c < 3; c++) {
-            B->lt[c][j] = b->lt[c];
-            B->ht[c][j] = b->ht[c];
-        }
-        for (int c = 0; c < 4; c++) {
-            B->lq[c][j] = b->lq[c];
-            B->hq[c][j] = b->hq[c];
-        }
+        B->t_lo[j] = exact ? ~(uint64_t)0 : 0;
+        B->q_lo[j] = exact || theta == 0.0 ? ~(uint64_t)0 : 0;
+        wide |= theta > SIN_TAYLOR_MAX;
     }
-    return taylor;
+    return !wide;
 }
 
 #define ALWAYS_INLINE static inline __attribute__((always_inline))
 
-/* tf2 TimeCache::interpolate, lane by lane (interpolate() in lookup.c). */
-ALWAYS_INLINE void leg_interpolate(block_t *B, int m, int taylor) {
-    /* every value is computed for every lane and then selected, so that the loop has no
-     * branch (and no conditional load) and vectorises on AVX2 as well as AVX-512 */
+/* mask ? a : b, bit for bit, as integer operations: GCC 12 does not vectorise a ?: whose arms
+ * are loaded by index, and this does. */
+ALWAYS_INLINE double pick(uint64_t mask, double a, double b) {
+    uint64_t ia, ib;
+    memcpy(&ia, &a, sizeof ia);
+    memcpy(&ib, &b, sizeof ib);
+    uint64_t r = (ia & mask) | (ib & ~mask);
+    double d;
+    memcpy(&d, &r, sizeof d);
+    return d;
+}
+
+/* tf2 TimeCache::interpolate, lane by lane (interpolate() in lookup.c). Every value is computed
+ * for every lane and then selected, so that the loop has no branch and vectorises; samples and
+ * constants are loaded by the lane's bracket index. */
+ALWAYS_INLINE void leg_interpolate(block_t *restrict B, const batch_leg_t *L, int m, int taylor) {
+    const double *restrict t0 = L->t[0], *restrict t1 = L->t[1], *restrict t2 = L->t[2];
+    const double *restrict q0 = L->q[0], *restrict q1 = L->q[1], *restrict q2 = L->q[2], *restrict q3 = L->q[3];
+    const double *restrict den = L->den, *restrict th = L->theta, *restrict sg = L->sign, *restrict is = L->inv_sin;
     for (int j = 0; j < m; j++) {
-        double ratio = B->num[j] / B->den[j];
+        int64_t k = B->k[j];
+        double ratio = B->num[j] / den[k];
         double s = 1.0 - ratio;
-        int keep_t = B->t_lo[j] != 0.0, keep_q = B->q_lo[j] != 0.0;
-        for (int c = 0; c < 3; c++) {
-            double lo = B->lt[c][j], hi = B->ht[c][j];
-            double v = lerp1(s, ratio, lo, hi);
-            B->st_t[c][j] = keep_t ? lo : v;
-        }
-        double a0 = (1.0 - ratio) * B->theta[j], a1 = ratio * B->theta[j];
+        uint64_t keep_t = B->t_lo[j], keep_q = B->q_lo[j];
+        double lt0 = t0[k], lt1 = t1[k], lt2 = t2[k]; /* loaded once, outside the selects */
+        double v0 = lerp1(s, ratio, lt0, t0[k + 1]);
+        double v1 = lerp1(s, ratio, lt1, t1[k + 1]);
+        double v2 = lerp1(s, ratio, lt2, t2[k + 1]);
+        B->st_t[0][j] = pick(keep_t, lt0, v0);
+        B->st_t[1][j] = pick(keep_t, lt1, v1);
+        B->st_t[2][j] = pick(keep_t, lt2, v2);
+        double theta = th[k];
+        double a0 = (1.0 - ratio) * theta, a1 = ratio * theta;
         double s0 = taylor ? sin_taylor(a0) : sin_slerp(a0);
         double s1 = taylor ? sin_taylor(a1) : sin_slerp(a1);
-        double sign = B->sign[j], inv_sin = B->inv_sin[j];
-        for (int c = 0; c < 4; c++) {
-            double lo = B->lq[c][j], hi = B->hq[c][j];
-            double v = slerp1(lo, hi, s0, s1, sign, inv_sin);
-            B->st_q[c][j] = keep_q ? lo : v;
-        }
+        double sign = sg[k], inv_sin = is[k];
+        double lq0 = q0[k], lq1 = q1[k], lq2 = q2[k], lq3 = q3[k];
+        double w0 = slerp1(lq0, q0[k + 1], s0, s1, sign, inv_sin);
+        double w1 = slerp1(lq1, q1[k + 1], s0, s1, sign, inv_sin);
+        double w2 = slerp1(lq2, q2[k + 1], s0, s1, sign, inv_sin);
+        double w3 = slerp1(lq3, q3[k + 1], s0, s1, sign, inv_sin);
+        B->st_q[0][j] = pick(keep_q, lq0, w0);
+        B->st_q[1][j] = pick(keep_q, lq1, w1);
+        B->st_q[2][j] = pick(keep_q, lq2, w2);
+        B->st_q[3][j] = pick(keep_q, lq3, w3);
     }
 }
 
@@ -419,7 +436,7 @@ static void block_init_accum(block_t *B, int m) {
 __attribute__((target_clones("arch=x86-64-v4", "arch=x86-64-v3", "default")))
 #endif
 #endif
-static void run_block(batch_plan_t *p, const int64_t *stamps, int m, int sorted, block_t *B) {
+static void run_block(batch_plan_t *p, const int64_t *stamps, int m, int sorted, block_t *restrict B) {
     block_init_accum(B, m);
     int src_n = 0, tgt_n = 0;
     for (int l = 0; l < p->nlegs; l++) {
@@ -429,10 +446,10 @@ static void run_block(batch_plan_t *p, const int64_t *stamps, int m, int sorted,
                 for (int j = 0; j < m; j++) B->st_t[c][j] = L->st_t[c];
             for (int c = 0; c < 4; c++)
                 for (int j = 0; j < m; j++) B->st_q[c][j] = L->st_q[c];
-        } else if (leg_gather(L, stamps, m, sorted, B)) {
-            leg_interpolate(B, m, 1);
+        } else if (leg_brackets(L, stamps, m, sorted, B)) {
+            leg_interpolate(B, L, m, 1);
         } else {
-            leg_interpolate(B, m, 0);
+            leg_interpolate(B, L, m, 0);
         }
         if (L->source_side) leg_accumulate(B, m, B->src_t, B->src_q, src_n++);
         else leg_accumulate(B, m, B->tgt_t, B->tgt_q, tgt_n++);

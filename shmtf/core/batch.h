@@ -22,16 +22,9 @@
 #define BATCH_MAX_LEGS 32  /* longer chains take the per-stamp path */
 #define BATCH_MIN_STAMPS 8 /* fewer stamps take the per-stamp path */
 
-/* One bracket (samples k and k + 1) of a dynamic leg, with its slerp constants: one stamp's
- * interpolation reads one record. */
-typedef struct {
-    double lt[3], lq[4], ht[3], hq[4];
-    double den;                  /* stamp[k + 1] - stamp[k] */
-    double theta, sign, inv_sin; /* computed on first use */
-    int ready;
-} batch_bracket_t;
-
-/* One frame on the chain: its sample (static) or its samples over the batch's span. */
+/* One frame on the chain: its sample (static) or its samples over the batch's span, one array
+ * per field, so that the kernel's loop over stamps loads sample k and k + 1 of each field by
+ * index and vectorises. */
 typedef struct {
     int source_side; /* accumulated into the source side (1) or the target side (0) */
     int is_static;
@@ -42,7 +35,11 @@ typedef struct {
     uint32_t cap;
     void *mem;
     int64_t *stamp;           /* n + 1, the last one INT64_MAX */
-    batch_bracket_t *br;      /* n: br[n - 1] is sample n - 1 twice, taken as it is */
+    double *t[3], *q[4];      /* n + 1: sample n repeats n - 1, so that k + 1 is always valid */
+    double *den;              /* n: bracket k = (k, k + 1); den[k] = stamp[k + 1] - stamp[k] */
+    double *theta, *sign, *inv_sin; /* n: bracket k's slerp constants, once ready[k] */
+    unsigned char *ready;     /* n */
+    int all_ready;
     uint32_t k;               /* search cursor, kept across stamps */
 } batch_leg_t;
 
