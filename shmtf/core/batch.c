@@ -276,21 +276,23 @@ static inline uint32_t bisect_le(const int64_t *stamp, uint32_t lo, uint32_t hi,
 }
 
 /*
- * The bracket of t: the largest k with stamp[k] <= t. Starts from the last answer (a sweep
- * moves forward a step at a time) or from where t would fall if samples were evenly spaced,
- * walks a few steps, and bisects what is left.
+ * The bracket of t: the largest k with stamp[k] <= t (stamp[0] <= t holds). Sorted stamps
+ * walk forward from the last answer: over a whole batch that is at most n steps. Unsorted
+ * ones start where t would fall if samples were evenly spaced, step a few times, and bisect
+ * what is left.
  */
-static inline uint32_t leg_find(batch_leg_t *L, int64_t t, int sorted) {
+static inline __attribute__((always_inline)) uint32_t leg_find(const batch_leg_t *L, uint32_t k, int64_t t,
+                                                                int sorted) {
     const int64_t *st = L->stamp; /* st[n] is INT64_MAX */
-    uint32_t n = L->n, k;
+    uint32_t n = L->n;
     if (sorted) {
-        k = L->k;
-    } else {
-        /* a guess only: the steps below make it exact whatever it is (NaN, negative, huge) */
-        double f = ((double)t - (double)st[0]) * L->inv_step;
-        k = 0;
-        if (f > 0.0) k = f >= (double)(n - 1) ? n - 1 : (uint32_t)f;
+        while (st[k + 1] <= t) k++;
+        return k;
     }
+    /* a guess only: the steps below make it exact whatever it is (NaN, negative, huge) */
+    double f = ((double)t - (double)st[0]) * L->inv_step;
+    k = 0;
+    if (f > 0.0) k = f >= (double)(n - 1) ? n - 1 : (uint32_t)f;
     if (st[k] > t) {
         for (int i = 0; i < 4 && k > 0 && st[k] > t; i++) k--;
         if (st[k] > t) k = bisect_le(st, 0, k, t);
@@ -302,29 +304,39 @@ static inline uint32_t leg_find(batch_leg_t *L, int64_t t, int sorted) {
 }
 
 /* Each lane's bracket of a dynamic leg; returns 0 if some lane needs libm's sine. */
-static int leg_brackets(batch_leg_t *L, const int64_t *stamps, int m, int sorted, block_t *B) {
+static inline __attribute__((always_inline)) int leg_brackets_as(batch_leg_t *L, const int64_t *stamps, int m,
+                                                                  int sorted, int all_ready, block_t *B) {
+    /* tf2 TimeCache::getData: the oldest and the newest sample are returned as they are; as
+     * bracket numbers (UINT32_MAX: not in this copy), so that the test has no branch */
+    const uint32_t k_oldest = L->oldest_in ? 0 : UINT32_MAX, k_newest = L->newest_in ? L->n - 1 : UINT32_MAX;
+    const int64_t t_oldest = L->stamp[0];
+    uint32_t k = L->k;
     int wide = 0;
     for (int j = 0; j < m; j++) {
         int64_t t = stamps[j];
-        uint32_t k = leg_find(L, t, sorted);
-        L->k = k;
-        if (!L->all_ready && !L->ready[k]) {
+        k = leg_find(L, k, t, sorted);
+        if (!all_ready && !L->ready[k]) {
             double qa[4] = {L->q[0][k], L->q[1][k], L->q[2][k], L->q[3][k]};
             double qb[4] = {L->q[0][k + 1], L->q[1][k + 1], L->q[2][k + 1], L->q[3][k + 1]};
             int same;
             slerp_constants(qa, qb, &L->theta[k], &L->sign[k], &L->inv_sin[k], &same);
             L->ready[k] = 1;
         }
-        /* tf2 TimeCache::getData: the oldest and the newest sample are returned as they are */
-        int exact = (L->oldest_in && k == 0 && t == L->stamp[0]) || (L->newest_in && k == L->n - 1);
+        uint64_t exact = (uint64_t)((k == k_oldest) & (t == t_oldest)) | (uint64_t)(k == k_newest);
         double theta = L->theta[k];
         B->k[j] = (int64_t)k;
         B->num[j] = (double)(t - L->stamp[k]);
-        B->t_lo[j] = exact ? ~(uint64_t)0 : 0;
-        B->q_lo[j] = exact || theta == 0.0 ? ~(uint64_t)0 : 0;
+        B->t_lo[j] = (uint64_t)0 - exact;
+        B->q_lo[j] = (uint64_t)0 - (exact | (uint64_t)(theta == 0.0));
         wide |= theta > SIN_TAYLOR_MAX;
     }
+    L->k = k;
     return !wide;
+}
+
+static int leg_brackets(batch_leg_t *L, const int64_t *stamps, int m, int sorted, block_t *B) {
+    if (sorted) return L->all_ready ? leg_brackets_as(L, stamps, m, 1, 1, B) : leg_brackets_as(L, stamps, m, 1, 0, B);
+    return L->all_ready ? leg_brackets_as(L, stamps, m, 0, 1, B) : leg_brackets_as(L, stamps, m, 0, 0, B);
 }
 
 #define ALWAYS_INLINE static inline __attribute__((always_inline))
