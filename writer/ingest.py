@@ -40,6 +40,7 @@ from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
 
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from shmtf.writer.throttle import ReportThrottle
 
 if TYPE_CHECKING:
     from rclpy.node import Node
@@ -137,7 +138,7 @@ class IngestLoop:
     def _loop(self, wait_set: Any) -> None:
         subs, guard = self._subs, self._guard
         msg_type, raw, handle, limit = self._msg_type, self._raw, self._handle, self._take_limit
-        held, last_report = 0, -float("inf")
+        throttle = ReportThrottle(_ERROR_REPORT_PERIOD_S)
         while not self._stopping:
             self.last_pass_ns = time.monotonic_ns()
             wait_set.clear_entities()
@@ -156,18 +157,14 @@ class IngestLoop:
                         self.taken += 1
                         handle(taken[0], key)
                     except Exception as exc:  # one message's trouble never stops the writer
-                        now = time.monotonic()
-                        if now - last_report < _ERROR_REPORT_PERIOD_S:
-                            held += 1
-                            continue
-                        extra = f" ({held} more since the last report)" if held else ""
-                        log.error(
-                            "dropped a message: %s: %s%s; still running",
-                            type(exc).__name__,
-                            exc,
-                            extra,
-                        )
-                        held, last_report = 0, now
+                        extra = throttle.admit()
+                        if extra is not None:
+                            log.error(
+                                "dropped a message: %s: %s%s; still running",
+                                type(exc).__name__,
+                                exc,
+                                extra,
+                            )
 
     # ------------------------------------------------------------------ health
 

@@ -35,10 +35,11 @@ import enum
 import os
 import signal
 import sys
-import time
 from collections.abc import Sequence
 from types import FrameType
 from typing import TYPE_CHECKING, Any
+
+from shmtf.writer.throttle import ReportThrottle
 
 from shmtf.errors import RosDependencyError, WriterConfigError, WriterRunningError
 
@@ -199,7 +200,7 @@ def _spin(node: WriterNode, stop: _Stop) -> None:
     executor = SingleThreadedExecutor(context=node.context)
     executor.add_node(node)
     logger = node.get_logger()
-    held, last_report = 0, -float("inf")
+    throttle = ReportThrottle(_ERROR_REPORT_PERIOD_S)
     try:
         while stop.signal is None:
             ingest = node.listener.ingest if node.listener is not None else None
@@ -214,15 +215,11 @@ def _spin(node: WriterNode, stop: _Stop) -> None:
             except (ExternalShutdownException, KeyboardInterrupt):
                 break
             except Exception as exc:
-                now = time.monotonic()
-                if now - last_report < _ERROR_REPORT_PERIOD_S:
-                    held += 1
-                    continue
-                extra = f" ({held} more since the last report)" if held else ""
-                logger.error(
-                    f"dropped a message: {type(exc).__name__}: {exc}{extra}; still running"
-                )
-                held, last_report = 0, now
+                extra = throttle.admit()
+                if extra is not None:
+                    logger.error(
+                        f"dropped a message: {type(exc).__name__}: {exc}{extra}; still running"
+                    )
     finally:
         executor.remove_node(node)
         executor.shutdown(timeout_sec=1.0)

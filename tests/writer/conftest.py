@@ -52,3 +52,18 @@ def segment() -> Iterator[str]:
         from shmtf.segment import unlink_segment
 
         unlink_segment(name)
+
+
+@pytest.fixture
+def ros_context(request: pytest.FixtureRequest) -> Iterator[object]:
+    """An rclpy context of its own on the test module's ROS domain, shut down afterwards."""
+    import rclpy
+    from rclpy.context import Context
+
+    ctx = Context()
+    domain = module_domain(request.module.__name__)
+    rclpy.init(context=ctx, domain_id=domain, signal_handler_options=None)
+    try:
+        yield ctx
+    finally:
+        rclpy.try_shutdown(context=ctx)

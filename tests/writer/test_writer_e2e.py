@@ -231,7 +231,9 @@ def test_malformed_cdr_is_counted_and_dropped_and_the_writer_keeps_running(procs
     if raw:
         assert c["TF_MALFORMED_MESSAGE"] == 3 and c["messages"] == 4
         # the log line can trail the counters a little (the writer's output is read through a pipe)
-        wait_until(lambda: "TF_MALFORMED_MESSAGE" in writer.output(), 10.0, "the malformed log line")
+        wait_until(
+            lambda: "TF_MALFORMED_MESSAGE" in writer.output(), 10.0, "the malformed log line"
+        )
     else:
         # Fast DDS drops what it cannot deserialize before rclpy sees it: on the generated-message
         # path junk is invisible, hence not counted (a limit of that path, see docs/writer.md)

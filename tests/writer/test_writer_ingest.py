@@ -17,7 +17,7 @@ from collections.abc import Iterator
 import pytest
 from shmtf.reader import snapshot
 from shmtf.writer import TransformStore
-from writer_helpers import S, module_domain, needs_ros, wait_until
+from writer_helpers import S, needs_ros, wait_until
 
 pytestmark = [pytest.mark.slow, pytest.mark.ros, needs_ros]
 
@@ -33,18 +33,6 @@ def store() -> Iterator[TransformStore]:
         st.close()
         st.unlink()
 
-
-@pytest.fixture
-def ros_context() -> Iterator[object]:
-    import rclpy
-    from rclpy.context import Context
-
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=module_domain(__name__), signal_handler_options=None)
-    try:
-        yield ctx
-    finally:
-        rclpy.try_shutdown(context=ctx)
 
 
 def _tf(child: str, stamp_ns: int) -> object:

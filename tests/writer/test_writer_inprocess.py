@@ -22,7 +22,7 @@ from shmtf.writer.clock import BackwardJumpDetector
 from shmtf.writer.config import WriterConfig
 from shmtf.writer.logbridge import RclpyLogHandler, route_to_rclpy
 from shmtf.writer.node import ExitCode, main
-from writer_helpers import S, module_domain, needs_ros
+from writer_helpers import S, needs_ros
 
 import shmtf
 from shmtf import _core
@@ -372,18 +372,6 @@ def test_python_log_records_reach_the_rclpy_logger_at_their_severity():
 
 # --------------------------------------------------------------------------- rclpy, no traffic
 
-
-@pytest.fixture
-def ros_context() -> Iterator[object]:
-    import rclpy
-    from rclpy.context import Context
-
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=module_domain(__name__), signal_handler_options=None)
-    try:
-        yield ctx
-    finally:
-        rclpy.try_shutdown(context=ctx)
 
 
 @needs_ros
