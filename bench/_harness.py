@@ -77,6 +77,28 @@ def write(name: str, data: dict[str, Any], markdown: str) -> tuple[Path, Path]:
     return js, md
 
 
+def publish(name: str, data: dict[str, Any], markdown: str) -> None:
+    """:func:`write` the results, then print the Markdown and where both went."""
+    js, md = write(name, data, markdown)
+    print(markdown)
+    print(f"wrote {js} and {md}")
+
+
+def spin_until_stopped(node: Any) -> int:
+    """Spin a role process's rclpy node until Ctrl-C or shutdown, then tear it down; 0."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
 def md_table(headers: Sequence[str], rows: Sequence[Sequence[object]]) -> str:
     """A Markdown table; numbers right-aligned."""
     out = ["| " + " | ".join(headers) + " |",

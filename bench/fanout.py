@@ -213,7 +213,6 @@ class DictBuffer:
 def role_listener(name: str) -> int:
     """A listener process: rclpy node, /tf and /tf_static into a DictBuffer, lookups at 20 Hz."""
     import rclpy
-    from rclpy.executors import ExternalShutdownException
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from tf2_msgs.msg import TFMessage
 
@@ -247,14 +246,7 @@ def role_listener(name: str) -> int:
     node.create_subscription(TFMessage, "/tf_static", lambda m: on_tf(m, True), static_qos)
     node.create_timer(1.0 / LOOKUP_HZ, on_timer)
     node.create_timer(1.0, lambda: emit("tick", inserted=buf.inserted, **counts))
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return h.spin_until_stopped(node)
 
 
 NOT_COUNTED = ("fanout_observer", "shmtf_simrobot")
@@ -517,9 +509,7 @@ def main() -> int:
     meta["wall_s"] = time.monotonic() - t0
     md = markdown(meta, points, args.quick)
     name = "fanout-quick" if args.quick else "fanout"
-    js, mdp = h.write(name, {"meta": meta, "points": points}, md)
-    print(md)
-    print(f"wrote {js} and {mdp}")
+    h.publish(name, {"meta": meta, "points": points}, md)
     return 0
 
 

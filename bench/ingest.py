@@ -125,7 +125,6 @@ def role_counter() -> int:
     import json
 
     import rclpy
-    from rclpy.executors import ExternalShutdownException
     from rclpy.qos import QoSProfile
     from tf2_msgs.msg import TFMessage
 
@@ -141,14 +140,7 @@ def role_counter() -> int:
 
     node.create_subscription(TFMessage, "/tf", on_tf, QoSProfile(depth=100), raw=True)
     node.create_timer(0.5, tick)
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return h.spin_until_stopped(node)
 
 
 Taken = tuple[float, int, int, int, dict[str, int]]
@@ -348,10 +340,8 @@ def main() -> int:
     h.finish(meta)
     meta["wall_s"] = time.monotonic() - t0
     md = markdown(meta, inproc, dds, args.quick)
-    js, mdp = h.write("ingest-quick" if args.quick else "ingest",
-                      {"meta": meta, "in_process": inproc, "dds": dds}, md)
-    print(md)
-    print(f"wrote {js} and {mdp}")
+    h.publish("ingest-quick" if args.quick else "ingest",
+              {"meta": meta, "in_process": inproc, "dds": dds}, md)
     return 0
 
 

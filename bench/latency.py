@@ -316,9 +316,7 @@ def main() -> int:
     h.finish(meta)
     md = markdown(meta, rows, args.quick)
     name = "latency-quick" if args.quick else "latency"
-    js, mdp = h.write(name, {"meta": meta, "rows": rows}, md)
-    print(md)
-    print(f"wrote {js} and {mdp}")
+    h.publish(name, {"meta": meta, "rows": rows}, md)
     return 0
 
 
