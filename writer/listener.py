@@ -42,7 +42,6 @@ imports it.
 from __future__ import annotations
 
 import logging
-import time
 from typing import TYPE_CHECKING, Any
 
 from rclpy.clock import Clock, ClockChange, JumpThreshold, TimeJump
@@ -52,6 +51,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from shmtf.writer.clock import DEFAULT_JUMP_THRESHOLD_NS, BackwardJumpDetector
 from shmtf.writer.config import DEFAULT_HEARTBEAT_HZ
 from shmtf.writer.ingest import IngestLoop
+from shmtf.writer.throttle import ReportThrottle
 
 from shmtf.errors import RosDependencyError
 
@@ -157,7 +157,7 @@ class StoreListener:
         self._detector = BackwardJumpDetector(jump_threshold_ns)
         self._closed = False
         self._can_drain = True
-        self._withheld_at = -float("inf")
+        self._withheld_report = ReportThrottle(_WITHHELD_REPORT_PERIOD_S)
         self._subs: list[Any] = []
         self.ingest: IngestLoop | None = None
         if thread:
@@ -286,9 +286,7 @@ class StoreListener:
             return
         problem = self.ingest_problem()
         if problem is not None:
-            mono = time.monotonic()
-            if mono - self._withheld_at >= _WITHHELD_REPORT_PERIOD_S:
-                self._withheld_at = mono
+            if self._withheld_report.admit() is not None:
                 log.error("%s: heartbeat withheld, readers will see this writer stale", problem)
             return
         now, sim = self.now_ns()
