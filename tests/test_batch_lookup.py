@@ -40,7 +40,7 @@ def first_failure(buf, target: str, source: str, stamps: np.ndarray) -> type[Exc
     for stamp in stamps:
         try:
             buf.lookup(target, source, int(stamp))
-        except Exception as exc:  # noqa: BLE001 - the type is what is compared
+        except Exception as exc:  # the type is what is compared
             return type(exc)
     return None
 
@@ -85,11 +85,15 @@ def robot(store, *, rate_hz: int = 100, seconds: float = 2.0, spin: float = 0.3)
     period = S // rate_hz
     stamps = [S + i * period for i in range(int(seconds * rate_hz) + 1)]
     for i, t in enumerate(stamps):
-        store.set_transform("map", "odom", t + 3 * MS, (0.01 * i, 0.0, 0.0), axis_angle((0, 0, 1), 0.001 * i))
+        store.set_transform(
+            "map", "odom", t + 3 * MS, (0.01 * i, 0.0, 0.0), axis_angle((0, 0, 1), 0.001 * i)
+        )
         store.set_transform(
             "odom", "base", t, (0.1 * i, 0.02 * i, 0.0), axis_angle((0.1, 0.2, 1.0), spin * i)
         )
-    store.set_transform("base", "laser", 0, (0.2, 0.0, 0.3), axis_angle((1, 0, 0), 0.1), static=True)
+    store.set_transform(
+        "base", "laser", 0, (0.2, 0.0, 0.3), axis_angle((1, 0, 0), 0.1), static=True
+    )
     store.set_transform("base", "cam", 0, (0.3, 0.1, 0.5), axis_angle((0, 1, 0), 0.2), static=True)
     store.set_transform("cam", "optical", 0, (0.0, 0.0, 0.0), (-0.5, 0.5, -0.5, 0.5), static=True)
     return stamps
@@ -110,12 +114,16 @@ PAIRS = [
 def test_a_sorted_sweep_equals_one_lookup_per_stamp(target: str, source: str, spin: float) -> None:
     with open_store_and_buffer() as (store, buf):
         robot(store, spin=spin)
-        sweep = np.linspace(1 * S + 500 * MS, 1 * S + 600 * MS, 1000, endpoint=False).astype(np.int64)
+        sweep = np.linspace(1 * S + 500 * MS, 1 * S + 600 * MS, 1000, endpoint=False).astype(
+            np.int64
+        )
         assert_batch_matches(buf, target, source, sweep)
 
 
 @pytest.mark.parametrize(("target", "source"), PAIRS)
-def test_unsorted_stamps_over_the_whole_window_equal_one_lookup_per_stamp(target: str, source: str) -> None:
+def test_unsorted_stamps_over_the_whole_window_equal_one_lookup_per_stamp(
+    target: str, source: str
+) -> None:
     with open_store_and_buffer() as (store, buf):
         stamps = robot(store)
         lo, hi = stamps[0] + 3 * MS, stamps[-1]  # the window both dynamic frames answer
@@ -142,8 +150,12 @@ def test_a_batch_across_a_reparented_frame_equals_one_lookup_per_stamp() -> None
     with open_store_and_buffer() as (store, buf):
         for i in range(100):
             parent = "map" if i < 50 else "odom"
-            store.set_transform(parent, "base", S + i * 10 * MS, (0.1 * i, 0, 0), axis_angle((0, 0, 1), 0.01 * i))
-        store.set_transform("map", "odom", 0, (1.0, 2.0, 0.0), axis_angle((0, 0, 1), 0.5), static=True)
+            store.set_transform(
+                parent, "base", S + i * 10 * MS, (0.1 * i, 0, 0), axis_angle((0, 0, 1), 0.01 * i)
+            )
+        store.set_transform(
+            "map", "odom", 0, (1.0, 2.0, 0.0), axis_angle((0, 0, 1), 0.5), static=True
+        )
         sweep = np.arange(S, S + 990 * MS, 3 * MS, dtype=np.int64)
         assert_batch_matches(buf, "map", "base", sweep, kernel=False)
         assert_batch_matches(buf, "map", "base", sweep[sweep > S + 500 * MS])  # one parent again
@@ -174,14 +186,20 @@ def test_a_batch_with_time_zero_stamps_equals_one_lookup_per_stamp() -> None:
     picks=st.lists(st.floats(0.0, 1.0), min_size=8, max_size=80),
     sort=st.booleans(),
 )
-def test_random_rings_and_stamps_batch_equals_one_lookup_per_stamp(spins, gaps_ms, picks, sort) -> None:
+def test_random_rings_and_stamps_batch_equals_one_lookup_per_stamp(
+    spins, gaps_ms, picks, sort
+) -> None:
     with open_store_and_buffer() as (store, buf):
         t = S
         times = []
         for i, angle in enumerate(spins):
             times.append(t)
-            store.set_transform("a", "b", t, (0.1 * i, -0.2 * i, 0.05), axis_angle((0.3, -0.4, 1.0), angle))
-            store.set_transform("b", "c", t + MS // 2, (0.01, 0.02 * i, 0.0), axis_angle((1.0, 0.0, 0.2), -angle))
+            store.set_transform(
+                "a", "b", t, (0.1 * i, -0.2 * i, 0.05), axis_angle((0.3, -0.4, 1.0), angle)
+            )
+            store.set_transform(
+                "b", "c", t + MS // 2, (0.01, 0.02 * i, 0.0), axis_angle((1.0, 0.0, 0.2), -angle)
+            )
             t += gaps_ms[i % len(gaps_ms)] * MS
         lo, hi = times[0] + MS // 2, times[-1]
         stamps = np.array([lo + int(p * (hi - lo)) for p in picks], dtype=np.int64)

@@ -309,6 +309,13 @@ def test_buffer_refuses_a_truncated_segment_in_dev_shm(closed_segment):
             shmtf.Buffer(name=name, timeout=0.2)
 
 
+def poke_u32(path, offset: int, value: int) -> None:
+    """Overwrite one little-endian u32 of a segment file in /dev/shm."""
+    with open(path, "r+b") as f:
+        f.seek(offset)
+        f.write(struct.pack("<I", value))
+
+
 def test_buffer_refuses_a_segment_smaller_than_its_header_in_dev_shm(closed_segment):
     name, path = closed_segment
     os.truncate(path, 100)
@@ -320,9 +327,7 @@ def test_buffer_refuses_a_segment_smaller_than_its_header_in_dev_shm(closed_segm
 
 def test_buffer_refuses_another_format_version_in_dev_shm(closed_segment):
     name, path = closed_segment
-    with open(path, "r+b") as f:
-        f.seek(8)
-        f.write(struct.pack("<I", 7))
+    poke_u32(path, 8, 7)  # format version
     with pytest.raises(shmtf.SegmentVersionError, match="7"):
         shmtf.Buffer(name=name, timeout=0.2)
 
@@ -338,9 +343,7 @@ def test_buffer_refuses_foreign_data_in_dev_shm_within_its_timeout(closed_segmen
 
 def test_buffer_refuses_frame_count_past_capacity_in_dev_shm(closed_segment):
     name, path = closed_segment
-    with open(path, "r+b") as f:
-        f.seek(100)
-        f.write(struct.pack("<I", 9))
+    poke_u32(path, 100, 9)  # frame count
     with pytest.raises(shmtf.SegmentCorruptError, match="frame count"):
         shmtf.Buffer(name=name, timeout=0.2)
 

@@ -71,16 +71,16 @@ class WriterProc:
                 self.kill()
 
 
-def run_create(name: str | None, env: dict[str, str] | None = None) -> dict:
+def run_json(args: list[str], env: dict[str, str] | None = None) -> dict:
+    """Run a Python child to the end and parse the JSON it prints."""
     out = subprocess.run(
-        [sys.executable, str(PROCS), "create", name or "-"],
-        capture_output=True,
-        text=True,
-        timeout=60,
-        env=env,
-        check=True,
+        [sys.executable, *args], capture_output=True, text=True, timeout=60, env=env, check=True
     )
     return json.loads(out.stdout)
+
+
+def run_create(name: str | None, env: dict[str, str] | None = None) -> dict:
+    return run_json([str(PROCS), "create", name or "-"], env)
 
 
 def unlink(name: str) -> None:
@@ -322,15 +322,7 @@ except shmtf.SegmentNotFoundError as exc:
 
 
 def read_default(env: dict[str, str]) -> dict:
-    out = subprocess.run(
-        [sys.executable, "-c", READ_DEFAULT],
-        capture_output=True,
-        text=True,
-        timeout=60,
-        env=env,
-        check=True,
-    )
-    return json.loads(out.stdout)
+    return run_json(["-c", READ_DEFAULT], env)
 
 
 def test_writer_and_readers_without_a_name_meet_on_their_ros_domain(writers):
