@@ -435,13 +435,6 @@ ALWAYS_INLINE void block_finalize(block_t *B, int m, int end) {
     }
 }
 
-static void block_init_accum(block_t *B, int m) {
-    for (int c = 0; c < 3; c++)
-        for (int j = 0; j < m; j++) B->src_t[c][j] = B->tgt_t[c][j] = 0.0;
-    for (int c = 0; c < 4; c++)
-        for (int j = 0; j < m; j++) B->src_q[c][j] = B->tgt_q[c][j] = c == 3 ? 1.0 : 0.0;
-}
-
 /* One block of m <= BLOCK stamps, compiled for several vector widths on x86-64. */
 #if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__) && defined(__has_attribute)
 #if __has_attribute(target_clones)
@@ -449,7 +442,8 @@ __attribute__((target_clones("arch=x86-64-v4", "arch=x86-64-v3", "default")))
 #endif
 #endif
 static void run_block(batch_plan_t *p, const int64_t *stamps, int m, int sorted, block_t *restrict B) {
-    block_init_accum(B, m);
+    /* No accumulator needs clearing: a side's first leg is copied into it (leg_accumulate),
+     * and finalize reads only the sides that received a leg (accum_ending). */
     int src_n = 0, tgt_n = 0;
     for (int l = 0; l < p->nlegs; l++) {
         batch_leg_t *L = &p->legs[l];
