@@ -134,6 +134,43 @@ def test_unsorted_stamps_over_the_whole_window_equal_one_lookup_per_stamp(
         assert_batch_matches(buf, target, source, rnd)
 
 
+@pytest.mark.parametrize("spin", [0.01, 1.5])
+def test_fewer_stamps_than_samples_equal_one_lookup_per_stamp(spin: float) -> None:
+    # with fewer stamps than samples the plan leaves the slerp constants to the first stamp
+    # that lands in each bracket
+    with open_store_and_buffer() as (store, buf):
+        stamps = robot(store, spin=spin)
+        rnd = np.random.default_rng(11).integers(stamps[0] + 3 * MS, stamps[-1], 60, dtype=np.int64)
+        assert_batch_matches(buf, "map", "optical", rnd)
+        assert_batch_matches(buf, "map", "optical", np.sort(rnd))
+
+
+def test_unevenly_spaced_samples_equal_one_lookup_per_stamp() -> None:
+    # unsorted stamps are first guessed as if the samples were evenly spaced: bursts and gaps
+    # make the guess wrong by one, by a few, and by far
+    with open_store_and_buffer() as (store, buf):
+        t, times = S, []
+        gaps = [1 * MS] * 60 + [400 * MS] + [3 * MS] * 30 + [50 * MS] * 4 + [1 * MS] * 60
+        for i, gap in enumerate(gaps):
+            times.append(t)
+            store.set_transform("a", "b", t, (0.1 * i, 0.0, 0.0), axis_angle((0, 0, 1), 0.02 * i))
+            t += gap
+        rnd = np.random.default_rng(3).integers(times[0], times[-1] + 1, 2000, dtype=np.int64)
+        rnd[::9] = np.array(times)[np.arange(len(rnd[::9])) % len(times)]
+        assert_batch_matches(buf, "a", "b", rnd)
+
+
+def test_a_span_of_over_52_days_is_looked_up_per_stamp() -> None:
+    # the kernel converts stamp differences to double exactly only below 2^52 ns
+    day = 86_400 * S
+    with open_store_and_buffer(cache_time_ns=100 * day) as (store, buf):
+        for i, t in enumerate((S, S + 30 * day, S + 60 * day)):
+            store.set_transform("a", "b", t, (1.0 * i, 0.0, 0.0), axis_angle((0, 0, 1), 0.1 * i))
+        stamps = np.linspace(S, S + 60 * day, 50).astype(np.int64)
+        assert_batch_matches(buf, "a", "b", stamps, kernel=False)
+        assert_batch_matches(buf, "a", "b", stamps[stamps >= S + 30 * day])
+
+
 def test_stamps_at_the_oldest_and_newest_sample_are_taken_as_they_are() -> None:
     with open_store_and_buffer() as (store, buf):
         stamps = robot(store)

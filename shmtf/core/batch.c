@@ -15,13 +15,33 @@
 
 #define BLOCK 32 /* stamps per block: the block's working arrays stay in L1 */
 
+#define ALWAYS_INLINE static inline __attribute__((always_inline))
+
+/* The loops that vectorise are compiled for several vector widths on x86-64, the choice made
+ * at run time; elsewhere (aarch64: NEON) once. */
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__) && defined(__has_attribute)
+#if __has_attribute(target_clones)
+#define VECTOR_CLONES __attribute__((target_clones("arch=x86-64-v4", "arch=x86-64-v3", "default")))
+#endif
+#endif
+#ifndef VECTOR_CLONES
+#define VECTOR_CLONES
+#endif
+
+/* d as a double, exactly, for 0 <= d < 2^52: the bits of 2^52 + d, less 2^52. Unlike a
+ * conversion from int64, this vectorises without AVX-512, and it rounds the same (not at all). */
+ALWAYS_INLINE double u52_to_double(uint64_t d) {
+    uint64_t bits = d | UINT64_C(0x4330000000000000);
+    double x;
+    memcpy(&x, &bits, sizeof x);
+    return x - 4503599627370496.0;
+}
+
 /* Per-lane working arrays of one block. */
 typedef struct {
-    /* the bracket of the leg being interpolated: index, time into it, and whether the older
-     * sample's translation / rotation is taken as it is (1.0) */
+    /* the bracket of the leg being interpolated, and (unsorted stamps) where it was guessed */
     int64_t k[BLOCK];
-    double num[BLOCK];
-    uint64_t t_lo[BLOCK], q_lo[BLOCK]; /* all ones: take the older sample's value as it is */
+    int32_t guess[BLOCK];
     /* the leg's sample at each stamp */
     double st_t[3][BLOCK], st_q[4][BLOCK];
     /* tf2's TransformAccum, source side and target side */
@@ -31,6 +51,23 @@ typedef struct {
 } block_t;
 
 /* ---------------------------------------------------------------- planning */
+
+VECTOR_CLONES
+int batch_scan(const int64_t *restrict stamps, size_t n, int64_t *tmin, int64_t *tmax, int *sorted) {
+    int64_t lo = stamps[0], hi = stamps[0];
+    int zero = 0, unsorted = 0;
+    for (size_t i = 0; i < n; i++) {
+        int64_t t = stamps[i];
+        lo = t < lo ? t : lo;
+        hi = t > hi ? t : hi;
+        zero |= t == 0;
+    }
+    for (size_t i = 0; i + 1 < n; i++) unsorted |= stamps[i + 1] < stamps[i];
+    *tmin = lo;
+    *tmax = hi;
+    *sorted = !unsorted;
+    return zero;
+}
 
 void batch_plan_init(batch_plan_t *p) { memset(p, 0, sizeof *p); }
 
@@ -92,6 +129,59 @@ static uint32_t ring_find_le(const seg_t *s, uint8_t *fr, uint32_t start, uint32
         else hi = mid;
     }
     return lo;
+}
+
+/*
+ * A dynamic leg's copy of n samples, made ready to run: stamps checked, the sentinels, and
+ * every bracket's interpolation denominator. When the stamps are at least as many as the
+ * samples, nearly every bracket will be used, so its slerp constants are worked out here,
+ * in loops over all brackets: the arithmetic vectorises, and the acos calls overlap each
+ * other instead of stalling the stamp loop. Returns 0 if the copy cannot be run.
+ */
+VECTOR_CLONES
+static int leg_prepare(batch_leg_t *restrict L, size_t nstamps) {
+    const uint32_t n = L->n, nb = n - 1; /* n >= 2 samples, nb brackets */
+    int64_t *restrict st = L->stamp;
+    double *restrict den = L->den, *restrict th = L->theta, *restrict sg = L->sign, *restrict is = L->inv_sin;
+    const double *restrict q0 = L->q[0], *restrict q1 = L->q[1], *restrict q2 = L->q[2], *restrict q3 = L->q[3];
+    int bad = 0;
+    for (uint32_t i = 0; i < nb; i++) bad |= st[i + 1] <= st[i];
+    if (bad || (uint64_t)st[nb] - (uint64_t)st[0] >= (UINT64_C(1) << 52)) return 0;
+    for (uint32_t i = 0; i < nb; i++) den[i] = u52_to_double((uint64_t)(st[i + 1] - st[i]));
+    L->inv_step = (double)nb / (double)(st[nb] - st[0]);
+    st[n] = INT64_MAX;
+    for (int c = 0; c < 3; c++) L->t[c][n] = L->t[c][nb];
+    for (int c = 0; c < 4; c++) L->q[c][n] = L->q[c][nb];
+    /* bracket n - 1 is only ever the newest sample, taken as it is */
+    den[nb] = 1.0;
+    th[nb] = 0.0;
+    sg[nb] = 1.0;
+    is[nb] = 0.0;
+    L->wide = 0;
+    L->all_ready = (size_t)n <= nstamps;
+    if (!L->all_ready) {
+        memset(L->ready, 0, nb);
+        L->ready[nb] = 1;
+        return 1;
+    }
+    /* slerp_constants, step by step over all brackets */
+    for (uint32_t i = 0; i < nb; i++) {
+        double qa[4] = {q0[i], q1[i], q2[i], q3[i]};
+        double qb[4] = {q0[i + 1], q1[i + 1], q2[i + 1], q3[i + 1]};
+        th[i] = slerp_cos(qa, qb, &sg[i]);
+    }
+    for (uint32_t i = 0; i < nb; i++) th[i] = slerp_theta(th[i]);
+    int wide = 0;
+    for (uint32_t i = 0; i < nb; i++) {
+        double x = th[i];
+        wide |= x > SIN_TAYLOR_MAX;
+        is[i] = x == 0.0 ? 0.0 : 1.0 / sin_taylor(x);
+    }
+    if (wide) {
+        for (uint32_t i = 0; i < nb; i++) is[i] = slerp_inv_sin(th[i]);
+    }
+    L->wide = wide;
+    return 1;
 }
 
 enum { LEG_OK, LEG_ROOT, LEG_NO };
@@ -172,45 +262,12 @@ static int leg_read(walk_ctx_t *ctx, uint32_t id, int64_t tmin, int64_t tmax, si
     /* consistent from here on */
     if (parent == 0 || mixed || !walk_parent_ok(ctx, parent)) return LEG_NO;
     if (!L->is_static) {
-        for (uint32_t i = 0; i + 1 < n; i++)
-            if (L->stamp[i + 1] <= L->stamp[i]) return LEG_NO; /* corrupt: the scalar path says so */
-        if (L->stamp[0] > tmin || L->stamp[n - 1] < tmax) return LEG_NO;
         L->n = n;
+        /* not the span, corrupt (the scalar path says so), or a span whose stamp differences do
+         * not fit the kernel's exact conversion (2^52 ns, 52 days: the per-stamp path serves it) */
+        if (L->stamp[0] > tmin || L->stamp[n - 1] < tmax || !leg_prepare(L, nstamps)) return LEG_NO;
         L->oldest_in = a == 0;
         L->newest_in = b == count - 1;
-        L->inv_step = (double)(n - 1) / (double)(L->stamp[n - 1] - L->stamp[0]);
-        L->stamp[n] = INT64_MAX;
-        for (uint32_t i = 0; i + 1 < n; i++) L->den[i] = (double)(L->stamp[i + 1] - L->stamp[i]);
-        memset(L->ready, 0, n);
-        for (int c = 0; c < 3; c++) L->t[c][n] = L->t[c][n - 1];
-        for (int c = 0; c < 4; c++) L->q[c][n] = L->q[c][n - 1];
-        L->den[n - 1] = 1.0; /* bracket n - 1 is only ever the newest sample, taken as it is */
-        L->theta[n - 1] = 0.0;
-        L->sign[n - 1] = 1.0;
-        L->inv_sin[n - 1] = 0.0;
-        L->ready[n - 1] = 1;
-        /* Stamps at least as many as samples: nearly every bracket will be used. Their slerp
-         * constants are worked out here, in three loops over many brackets, so that the acos
-         * calls overlap the other brackets' arithmetic instead of stalling the stamp loop. */
-        L->all_ready = (size_t)n <= nstamps;
-        if (L->all_ready) {
-            enum { CHUNK = 64 };
-            double x[CHUNK];
-            for (uint32_t i0 = 0; i0 + 1 < n; i0 += CHUNK) {
-                uint32_t cn = n - 1 - i0 < CHUNK ? n - 1 - i0 : CHUNK;
-                for (uint32_t j = 0; j < cn; j++) {
-                    uint32_t i = i0 + j;
-                    double qa[4] = {L->q[0][i], L->q[1][i], L->q[2][i], L->q[3][i]};
-                    double qb[4] = {L->q[0][i + 1], L->q[1][i + 1], L->q[2][i + 1], L->q[3][i + 1]};
-                    x[j] = slerp_cos(qa, qb, &L->sign[i]);
-                }
-                for (uint32_t j = 0; j < cn; j++) x[j] = slerp_theta(x[j]);
-                for (uint32_t j = 0; j < cn; j++) {
-                    L->theta[i0 + j] = x[j];
-                    L->inv_sin[i0 + j] = slerp_inv_sin(x[j]);
-                }
-            }
-        }
         L->k = 0;
     }
     *parent_out = parent;
@@ -275,71 +332,64 @@ static inline uint32_t bisect_le(const int64_t *stamp, uint32_t lo, uint32_t hi,
     return lo;
 }
 
-/*
- * The bracket of t: the largest k with stamp[k] <= t (stamp[0] <= t holds). Sorted stamps
- * walk forward from the last answer: over a whole batch that is at most n steps. Unsorted
- * ones start where t would fall if samples were evenly spaced, step a few times, and bisect
- * what is left.
- */
-static inline __attribute__((always_inline)) uint32_t leg_find(const batch_leg_t *L, uint32_t k, int64_t t,
-                                                                int sorted) {
-    const int64_t *st = L->stamp; /* st[n] is INT64_MAX */
-    uint32_t n = L->n;
-    if (sorted) {
-        while (st[k + 1] <= t) k++;
-        return k;
-    }
-    /* a guess only: the steps below make it exact whatever it is (NaN, negative, huge) */
-    double f = ((double)t - (double)st[0]) * L->inv_step;
-    k = 0;
-    if (f > 0.0) k = f >= (double)(n - 1) ? n - 1 : (uint32_t)f;
+/* The bracket of t when a guess k was wrong: step a few times, then bisect what is left. */
+static __attribute__((noinline, cold)) uint32_t leg_correct(const batch_leg_t *L, uint32_t k, int64_t t) {
+    const int64_t *st = L->stamp; /* st[n] is INT64_MAX, and st[0] <= t */
     if (st[k] > t) {
         for (int i = 0; i < 4 && k > 0 && st[k] > t; i++) k--;
-        if (st[k] > t) k = bisect_le(st, 0, k, t);
-    } else {
-        for (int i = 0; i < 4 && st[k + 1] <= t; i++) k++;
-        if (st[k + 1] <= t) k = bisect_le(st, k + 1, n - 1, t);
+        return st[k] > t ? bisect_le(st, 0, k, t) : k;
     }
-    return k;
+    for (int i = 0; i < 4 && st[k + 1] <= t; i++) k++;
+    return st[k + 1] <= t ? bisect_le(st, k + 1, L->n - 1, t) : k;
 }
 
-/* Each lane's bracket of a dynamic leg; returns 0 if some lane needs libm's sine. */
-static inline __attribute__((always_inline)) int leg_brackets_as(batch_leg_t *L, const int64_t *stamps, int m,
-                                                                  int sorted, int all_ready, block_t *B) {
-    /* tf2 TimeCache::getData: the oldest and the newest sample are returned as they are; as
-     * bracket numbers (UINT32_MAX: not in this copy), so that the test has no branch */
-    const uint32_t k_oldest = L->oldest_in ? 0 : UINT32_MAX, k_newest = L->newest_in ? L->n - 1 : UINT32_MAX;
-    const int64_t t_oldest = L->stamp[0];
+/* A bracket first used here gets its slerp constants (legs planned without them). */
+ALWAYS_INLINE void leg_make_ready(batch_leg_t *L, uint32_t k) {
+    if (L->ready[k]) return;
+    double qa[4] = {L->q[0][k], L->q[1][k], L->q[2][k], L->q[3][k]};
+    double qb[4] = {L->q[0][k + 1], L->q[1][k + 1], L->q[2][k + 1], L->q[3][k + 1]};
+    int same;
+    slerp_constants(qa, qb, &L->theta[k], &L->sign[k], &L->inv_sin[k], &same);
+    L->wide |= L->theta[k] > SIN_TAYLOR_MAX;
+    L->ready[k] = 1;
+}
+
+/*
+ * Each lane's bracket of a dynamic leg: the largest k with stamp[k] <= t. Sorted stamps walk
+ * forward from the last answer (over a whole batch, at most n steps). Unsorted ones are first
+ * guessed, in a vector loop, where they would fall if the samples were evenly spaced; the
+ * guess is checked, and in the rare case it is wrong, corrected.
+ */
+ALWAYS_INLINE void leg_brackets(batch_leg_t *restrict L, const int64_t *restrict stamps, int m, int sorted,
+                                block_t *restrict B) {
+    const int64_t *st = L->stamp; /* st[n] is INT64_MAX */
     uint32_t k = L->k;
-    int wide = 0;
+    if (sorted) {
+        for (int j = 0; j < m; j++) {
+            int64_t t = stamps[j];
+            while (st[k + 1] <= t) k++;
+            B->k[j] = k;
+            if (!L->all_ready) leg_make_ready(L, k);
+        }
+        L->k = k;
+        return;
+    }
+    /* every stamp is in [st[0], st[n - 1]], a span under 2^52 ns (leg_read) */
+    const int64_t st0 = st[0];
+    const double inv_step = L->inv_step, last = (double)(L->n - 1);
+    for (int j = 0; j < m; j++) {
+        double f = u52_to_double((uint64_t)(stamps[j] - st0)) * inv_step;
+        f = f < last ? f : last;
+        B->guess[j] = (int32_t)f;
+    }
     for (int j = 0; j < m; j++) {
         int64_t t = stamps[j];
-        k = leg_find(L, k, t, sorted);
-        if (!all_ready && !L->ready[k]) {
-            double qa[4] = {L->q[0][k], L->q[1][k], L->q[2][k], L->q[3][k]};
-            double qb[4] = {L->q[0][k + 1], L->q[1][k + 1], L->q[2][k + 1], L->q[3][k + 1]};
-            int same;
-            slerp_constants(qa, qb, &L->theta[k], &L->sign[k], &L->inv_sin[k], &same);
-            L->ready[k] = 1;
-        }
-        uint64_t exact = (uint64_t)((k == k_oldest) & (t == t_oldest)) | (uint64_t)(k == k_newest);
-        double theta = L->theta[k];
-        B->k[j] = (int64_t)k;
-        B->num[j] = (double)(t - L->stamp[k]);
-        B->t_lo[j] = (uint64_t)0 - exact;
-        B->q_lo[j] = (uint64_t)0 - (exact | (uint64_t)(theta == 0.0));
-        wide |= theta > SIN_TAYLOR_MAX;
+        uint32_t g = (uint32_t)B->guess[j];
+        if (__builtin_expect(st[g] > t || st[g + 1] <= t, 0)) g = leg_correct(L, g, t);
+        B->k[j] = g;
+        if (!L->all_ready) leg_make_ready(L, g);
     }
-    L->k = k;
-    return !wide;
 }
-
-static int leg_brackets(batch_leg_t *L, const int64_t *stamps, int m, int sorted, block_t *B) {
-    if (sorted) return L->all_ready ? leg_brackets_as(L, stamps, m, 1, 1, B) : leg_brackets_as(L, stamps, m, 1, 0, B);
-    return L->all_ready ? leg_brackets_as(L, stamps, m, 0, 1, B) : leg_brackets_as(L, stamps, m, 0, 0, B);
-}
-
-#define ALWAYS_INLINE static inline __attribute__((always_inline))
 
 /* mask ? a : b, bit for bit, as integer operations: GCC 12 does not vectorise a ?: whose arms
  * are loaded by index, and this does. */
@@ -353,26 +403,35 @@ ALWAYS_INLINE double pick(uint64_t mask, double a, double b) {
     return d;
 }
 
-/* tf2 TimeCache::interpolate, lane by lane (interpolate() in lookup.c). Every value is computed
- * for every lane and then selected, so that the loop has no branch and vectorises; samples and
- * constants are loaded by the lane's bracket index. */
-ALWAYS_INLINE void leg_interpolate(block_t *restrict B, const batch_leg_t *L, int m, int taylor) {
+/*
+ * tf2 TimeCache::interpolate, lane by lane (interpolate() in lookup.c), given each lane's
+ * bracket. Every value is computed for every lane and then selected, so that the loop has
+ * no branch and vectorises; samples and constants are loaded by the lane's bracket index.
+ * tf2 TimeCache::getData returns the oldest and the newest sample as they are: as bracket
+ * numbers (-1: not in this copy), so that the test has no branch.
+ */
+ALWAYS_INLINE void leg_interpolate(block_t *restrict B, const batch_leg_t *L, const int64_t *restrict stamps,
+                                   int m, int taylor) {
+    const int64_t *restrict st = L->stamp;
     const double *restrict t0 = L->t[0], *restrict t1 = L->t[1], *restrict t2 = L->t[2];
     const double *restrict q0 = L->q[0], *restrict q1 = L->q[1], *restrict q2 = L->q[2], *restrict q3 = L->q[3];
     const double *restrict den = L->den, *restrict th = L->theta, *restrict sg = L->sign, *restrict is = L->inv_sin;
+    const int64_t k_oldest = L->oldest_in ? 0 : -1, k_newest = L->newest_in ? (int64_t)L->n - 1 : -1;
+    const int64_t t_oldest = st[0];
     for (int j = 0; j < m; j++) {
-        int64_t k = B->k[j];
-        double ratio = B->num[j] / den[k];
+        int64_t k = B->k[j], t = stamps[j];
+        uint64_t exact = ((k == k_oldest) & (t == t_oldest)) | (k == k_newest) ? ~UINT64_C(0) : 0;
+        double ratio = u52_to_double((uint64_t)(t - st[k])) / den[k];
         double s = 1.0 - ratio;
-        uint64_t keep_t = B->t_lo[j], keep_q = B->q_lo[j];
         double lt0 = t0[k], lt1 = t1[k], lt2 = t2[k]; /* loaded once, outside the selects */
         double v0 = lerp1(s, ratio, lt0, t0[k + 1]);
         double v1 = lerp1(s, ratio, lt1, t1[k + 1]);
         double v2 = lerp1(s, ratio, lt2, t2[k + 1]);
-        B->st_t[0][j] = pick(keep_t, lt0, v0);
-        B->st_t[1][j] = pick(keep_t, lt1, v1);
-        B->st_t[2][j] = pick(keep_t, lt2, v2);
+        B->st_t[0][j] = pick(exact, lt0, v0);
+        B->st_t[1][j] = pick(exact, lt1, v1);
+        B->st_t[2][j] = pick(exact, lt2, v2);
         double theta = th[k];
+        uint64_t keep_q = exact | (theta == 0.0 ? ~UINT64_C(0) : 0);
         double a0 = (1.0 - ratio) * theta, a1 = ratio * theta;
         double s0 = taylor ? sin_taylor(a0) : sin_slerp(a0);
         double s1 = taylor ? sin_taylor(a1) : sin_slerp(a1);
@@ -435,12 +494,8 @@ ALWAYS_INLINE void block_finalize(block_t *B, int m, int end) {
     }
 }
 
-/* One block of m <= BLOCK stamps, compiled for several vector widths on x86-64. */
-#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__) && defined(__has_attribute)
-#if __has_attribute(target_clones)
-__attribute__((target_clones("arch=x86-64-v4", "arch=x86-64-v3", "default")))
-#endif
-#endif
+/* One block of m <= BLOCK stamps. */
+VECTOR_CLONES
 static void run_block(batch_plan_t *p, const int64_t *stamps, int m, int sorted, block_t *restrict B) {
     /* No accumulator needs clearing: a side's first leg is copied into it (leg_accumulate),
      * and finalize reads only the sides that received a leg (accum_ending). */
@@ -452,10 +507,12 @@ static void run_block(batch_plan_t *p, const int64_t *stamps, int m, int sorted,
                 for (int j = 0; j < m; j++) B->st_t[c][j] = L->st_t[c];
             for (int c = 0; c < 4; c++)
                 for (int j = 0; j < m; j++) B->st_q[c][j] = L->st_q[c];
-        } else if (leg_brackets(L, stamps, m, sorted, B)) {
-            leg_interpolate(B, L, m, 1);
         } else {
-            leg_interpolate(B, L, m, 0);
+            if (sorted) leg_brackets(L, stamps, m, 1, B);
+            else leg_brackets(L, stamps, m, 0, B);
+            /* the series serves slerps up to SIN_TAYLOR_MAX; a leg with a wider one takes libm */
+            if (!L->wide) leg_interpolate(B, L, stamps, m, 1);
+            else leg_interpolate(B, L, stamps, m, 0);
         }
         if (L->source_side) leg_accumulate(B, m, B->src_t, B->src_q, src_n++);
         else leg_accumulate(B, m, B->tgt_t, B->tgt_q, tgt_n++);

@@ -39,7 +39,8 @@ typedef struct {
     double *den;              /* n: bracket k = (k, k + 1); den[k] = stamp[k + 1] - stamp[k] */
     double *theta, *sign, *inv_sin; /* n: bracket k's slerp constants, once ready[k] */
     unsigned char *ready;     /* n */
-    int all_ready;
+    int all_ready;            /* every bracket's constants were worked out by the plan */
+    int wide;                 /* some ready bracket's slerp is wider than sin_taylor serves */
     uint32_t k;               /* search cursor, kept across stamps */
 } batch_leg_t;
 
@@ -54,6 +55,9 @@ void batch_plan_free(batch_plan_t *p);
 /* Free the buffers of a plan kept for reuse if they hold more than max_bytes. */
 void batch_plan_trim(batch_plan_t *p, size_t max_bytes);
 #define BATCH_KEEP_BYTES ((size_t)16 << 20)
+
+/* The span of n >= 1 stamps, and whether they never decrease; returns whether one is 0. */
+int batch_scan(const int64_t *stamps, size_t n, int64_t *tmin, int64_t *tmax, int *sorted);
 
 /*
  * Plan the lookup of source in target for stamps in [tmin, tmax] (no stamp 0). Returns 1

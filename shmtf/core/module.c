@@ -696,17 +696,9 @@ static PyObject *batch(ReaderObject *r, PyObject *args, int mode) {
     Py_ssize_t steps = mode ? n : ns;
     /* Many stamps: walk the chain once for the whole batch when its shape cannot change. */
     if (!identity && ns >= BATCH_MIN_STAMPS) {
-        int64_t tmin = stamps[0], tmax = stamps[0];
-        int sorted = 1, zero = 0;
-        for (Py_ssize_t i = 0; i < ns; i++) {
-            int64_t t = stamps[i];
-            zero |= t == 0;
-            sorted &= t >= prev || i == 0;
-            tmin = t < tmin ? t : tmin;
-            tmax = t > tmax ? t : tmax;
-            prev = t;
-        }
-        prev = 0;
+        int64_t tmin, tmax;
+        int sorted;
+        int zero = batch_scan(stamps, (size_t)ns, &tmin, &tmax, &sorted);
         int mine = !atomic_exchange_explicit(&r->plan_busy, 1, memory_order_acquire);
         batch_plan_t *plan = mine ? r->plan : NULL;
         if (!plan && (plan = malloc(sizeof *plan)) != NULL) {
