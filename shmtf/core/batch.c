@@ -358,9 +358,10 @@ ALWAYS_INLINE void leg_make_ready(batch_leg_t *L, uint32_t k) {
  * Each lane's bracket of a dynamic leg: the largest k with stamp[k] <= t. Sorted stamps walk
  * forward from the last answer (over a whole batch, at most n steps). Unsorted ones are first
  * guessed, in a vector loop, where they would fall if the samples were evenly spaced; the
- * guess is checked, and in the rare case it is wrong, corrected.
+ * guess is checked, and in the rare case it is wrong, corrected. Returns whether every lane
+ * has the same bracket, as a sweep's lanes nearly always have.
  */
-ALWAYS_INLINE void leg_brackets(batch_leg_t *restrict L, const int64_t *restrict stamps, int m, int sorted,
+ALWAYS_INLINE int leg_brackets(batch_leg_t *restrict L, const int64_t *restrict stamps, int m, int sorted,
                                 block_t *restrict B) {
     const int64_t *st = L->stamp; /* st[n] is INT64_MAX */
     uint32_t k = L->k;
@@ -372,7 +373,7 @@ ALWAYS_INLINE void leg_brackets(batch_leg_t *restrict L, const int64_t *restrict
             if (!L->all_ready) leg_make_ready(L, k);
         }
         L->k = k;
-        return;
+        return B->k[0] == k; /* sorted: the first and the last bracket bound the others */
     }
     /* every stamp is in [st[0], st[n - 1]], a span under 2^52 ns (leg_read) */
     const int64_t st0 = st[0];
@@ -389,6 +390,7 @@ ALWAYS_INLINE void leg_brackets(batch_leg_t *restrict L, const int64_t *restrict
         B->k[j] = g;
         if (!L->all_ready) leg_make_ready(L, g);
     }
+    return 0;
 }
 
 /* mask ? a : b, bit for bit, as integer operations: GCC 12 does not vectorise a ?: whose arms
@@ -411,15 +413,17 @@ ALWAYS_INLINE double pick(uint64_t mask, double a, double b) {
  * numbers (-1: not in this copy), so that the test has no branch.
  */
 ALWAYS_INLINE void leg_interpolate(block_t *restrict B, const batch_leg_t *L, const int64_t *restrict stamps,
-                                   int m, int taylor) {
+                                   int m, int taylor, int uniform) {
     const int64_t *restrict st = L->stamp;
     const double *restrict t0 = L->t[0], *restrict t1 = L->t[1], *restrict t2 = L->t[2];
     const double *restrict q0 = L->q[0], *restrict q1 = L->q[1], *restrict q2 = L->q[2], *restrict q3 = L->q[3];
     const double *restrict den = L->den, *restrict th = L->theta, *restrict sg = L->sign, *restrict is = L->inv_sin;
     const int64_t k_oldest = L->oldest_in ? 0 : -1, k_newest = L->newest_in ? (int64_t)L->n - 1 : -1;
     const int64_t t_oldest = st[0];
+    const int64_t k0 = B->k[0];
     for (int j = 0; j < m; j++) {
-        int64_t k = B->k[j], t = stamps[j];
+        /* uniform (a constant): every lane's bracket is k0, so the loads become broadcasts */
+        int64_t k = uniform ? k0 : B->k[j], t = stamps[j];
         uint64_t exact = ((k == k_oldest) & (t == t_oldest)) | (k == k_newest) ? ~UINT64_C(0) : 0;
         double ratio = u52_to_double((uint64_t)(t - st[k])) / den[k];
         double s = 1.0 - ratio;
@@ -508,11 +512,14 @@ static void run_block(batch_plan_t *p, const int64_t *stamps, int m, int sorted,
             for (int c = 0; c < 4; c++)
                 for (int j = 0; j < m; j++) B->st_q[c][j] = L->st_q[c];
         } else {
-            if (sorted) leg_brackets(L, stamps, m, 1, B);
-            else leg_brackets(L, stamps, m, 0, B);
+            int uniform = sorted ? leg_brackets(L, stamps, m, 1, B) : leg_brackets(L, stamps, m, 0, B);
             /* the series serves slerps up to SIN_TAYLOR_MAX; a leg with a wider one takes libm */
-            if (!L->wide) leg_interpolate(B, L, stamps, m, 1);
-            else leg_interpolate(B, L, stamps, m, 0);
+            if (!L->wide) {
+                if (uniform) leg_interpolate(B, L, stamps, m, 1, 1);
+                else leg_interpolate(B, L, stamps, m, 1, 0);
+            } else {
+                leg_interpolate(B, L, stamps, m, 0, 0);
+            }
         }
         if (L->source_side) leg_accumulate(B, m, B->src_t, B->src_q, src_n++);
         else leg_accumulate(B, m, B->tgt_t, B->tgt_q, tgt_n++);
