@@ -499,8 +499,7 @@ ALWAYS_INLINE void block_finalize(block_t *B, int m, int end) {
 }
 
 /* One block of m <= BLOCK stamps. */
-VECTOR_CLONES
-static void run_block(batch_plan_t *p, const int64_t *stamps, int m, int sorted, block_t *restrict B) {
+ALWAYS_INLINE void run_block(batch_plan_t *p, const int64_t *stamps, int m, int sorted, block_t *restrict B) {
     /* No accumulator needs clearing: a side's first leg is copied into it (leg_accumulate),
      * and finalize reads only the sides that received a leg (accum_ending). */
     int src_n = 0, tgt_n = 0;
@@ -532,34 +531,42 @@ static void run_block(batch_plan_t *p, const int64_t *stamps, int m, int sorted,
     }
 }
 
-void batch_run(batch_plan_t *p, const int64_t *stamps, size_t n, int sorted, int mode, double *out_t,
-               double *out_q, const double *points, double *out_p) {
+/* Block after block, each written out as it is done (the loops here are vectorised too). */
+VECTOR_CLONES
+static void run_blocks(batch_plan_t *p, const int64_t *stamps, size_t n, int sorted, int mode,
+                       double *out_t, double *out_q, const double *points, double *out_p) {
     block_t B;
     for (size_t i0 = 0; i0 < n; i0 += BLOCK) {
         int m = n - i0 < BLOCK ? (int)(n - i0) : BLOCK;
         run_block(p, stamps + i0, m, sorted, &B);
         if (mode == 1) {
+            const double *pt = points + 3 * i0;
+            double *o = out_p + 3 * i0;
             for (int j = 0; j < m; j++) {
-                const double *pt = points + 3 * (i0 + j);
-                double *o = out_p + 3 * (i0 + j);
-                double r[3];
+                double r[3]; /* points may be out_p: each point is read whole before it is written */
                 for (int c = 0; c < 3; c++)
-                    r[c] = B.m[3 * c][j] * pt[0] + B.m[3 * c + 1][j] * pt[1] + B.m[3 * c + 2][j] * pt[2] +
-                           B.rt[c][j];
-                memcpy(o, r, sizeof r);
+                    r[c] = B.m[3 * c][j] * pt[3 * j] + B.m[3 * c + 1][j] * pt[3 * j + 1] +
+                           B.m[3 * c + 2][j] * pt[3 * j + 2] + B.rt[c][j];
+                memcpy(o + 3 * j, r, sizeof r);
             }
             continue;
         }
+        double *ot = out_t + 3 * i0, *oq = out_q + 4 * i0;
+        for (int j = 0; j < m; j++)
+            for (int c = 0; c < 3; c++) ot[3 * j + c] = B.rt[c][j];
+        for (int j = 0; j < m; j++)
+            for (int c = 0; c < 4; c++) oq[4 * j + c] = B.q[c][j];
+        /* Matrix3x3::getRotation's other branch, for the lanes that take it */
         for (int j = 0; j < m; j++) {
-            double *ot = out_t + 3 * (i0 + j), *oq = out_q + 4 * (i0 + j);
-            for (int c = 0; c < 3; c++) ot[c] = B.rt[c][j];
-            if (B.trace[j] > 0.0) {
-                for (int c = 0; c < 4; c++) oq[c] = B.q[c][j];
-            } else {
-                double mm[9];
-                for (int c = 0; c < 9; c++) mm[c] = B.m[c][j];
-                quat_from_matrix(mm, oq);
-            }
+            if (B.trace[j] > 0.0) continue;
+            double mm[9];
+            for (int c = 0; c < 9; c++) mm[c] = B.m[c][j];
+            quat_from_matrix(mm, oq + 4 * j);
         }
     }
+}
+
+void batch_run(batch_plan_t *p, const int64_t *stamps, size_t n, int sorted, int mode, double *out_t,
+               double *out_q, const double *points, double *out_p) {
+    run_blocks(p, stamps, n, sorted, mode, out_t, out_q, points, out_p);
 }
