@@ -160,6 +160,18 @@ def test_unevenly_spaced_samples_equal_one_lookup_per_stamp() -> None:
         assert_batch_matches(buf, "a", "b", rnd)
 
 
+def test_a_ring_that_has_wrapped_equals_one_lookup_per_stamp() -> None:
+    # 150 samples through a ring of 64: the kept samples run to the ring's end and on from its start
+    with open_store_and_buffer(ring_capacity=64) as (store, buf):
+        times = [S + i * 10 * MS for i in range(150)]
+        for i, t in enumerate(times):
+            store.set_transform("a", "b", t, (0.1 * i, 0.0, 0.0), axis_angle((0, 0, 1), 0.02 * i))
+        kept = times[-64:]
+        rnd = np.random.default_rng(8).integers(kept[0], kept[-1] + 1, 500, dtype=np.int64)
+        assert_batch_matches(buf, "a", "b", rnd)
+        assert_batch_matches(buf, "a", "b", np.sort(rnd))
+
+
 def test_a_span_of_over_52_days_is_looked_up_per_stamp() -> None:
     # the kernel converts stamp differences to double exactly only below 2^52 ns
     day = 86_400 * S

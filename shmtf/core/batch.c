@@ -238,9 +238,12 @@ static int leg_read(walk_ctx_t *ctx, uint32_t id, int64_t tmin, int64_t tmax, si
                 if (n < 2 || (size_t)n > 8 * nstamps + 64 || leg_reserve(L, n) < 0) {
                     status = LEG_NO;
                 } else {
-                    parent = ld32(seg_slot(s, fr, ring_pos(s, start, a)) + S_PARENT);
-                    for (uint32_t i = 0; i < n; i++) {
-                        const uint8_t *slot = seg_slot(s, fr, ring_pos(s, start, a + i));
+                    /* slots pos.. to the ring's end, then from its start (a + n <= count) */
+                    uint32_t pos = ring_pos(s, start, a), wrap = s->ring_capacity - pos;
+                    const uint8_t *slot = seg_slot(s, fr, pos);
+                    parent = ld32(slot + S_PARENT);
+                    for (uint32_t i = 0; i < n; i++, slot += SHMTF_SAMPLE_SIZE) {
+                        if (i == wrap) slot = seg_slot(s, fr, 0);
                         L->stamp[i] = (int64_t)ld64(slot + S_STAMP);
                         mixed |= ld32(slot + S_PARENT) != parent;
                         for (int c = 0; c < 3; c++) L->t[c][i] = ldf64(slot + S_T + 8 * c);
