@@ -157,7 +157,7 @@ static int leg_prepare(batch_leg_t *restrict L, size_t nstamps) {
     th[nb] = 0.0;
     sg[nb] = 1.0;
     is[nb] = 0.0;
-    L->wide = 0;
+    L->sin_level = SIN_LEVEL_SHORT;
     L->all_ready = (size_t)n <= nstamps;
     if (!L->all_ready) {
         memset(L->ready, 0, nb);
@@ -171,16 +171,16 @@ static int leg_prepare(batch_leg_t *restrict L, size_t nstamps) {
         th[i] = slerp_cos(qa, qb, &sg[i]);
     }
     for (uint32_t i = 0; i < nb; i++) th[i] = slerp_theta(th[i]);
-    int wide = 0;
+    double widest = 0.0; /* theta is in [0, pi] */
     for (uint32_t i = 0; i < nb; i++) {
         double x = th[i];
-        wide |= x > SIN_TAYLOR_MAX;
-        is[i] = x == 0.0 ? 0.0 : 1.0 / sin_taylor(x);
+        widest = x > widest ? x : widest;
+        is[i] = x == 0.0 ? 0.0 : 1.0 / sin_series(x);
     }
-    if (wide) {
+    L->sin_level = sin_level(widest);
+    if (L->sin_level == SIN_LEVEL_LIBM) {
         for (uint32_t i = 0; i < nb; i++) is[i] = slerp_inv_sin(th[i]);
     }
-    L->wide = wide;
     return 1;
 }
 
@@ -353,7 +353,8 @@ ALWAYS_INLINE void leg_make_ready(batch_leg_t *L, uint32_t k) {
     double qb[4] = {L->q[0][k + 1], L->q[1][k + 1], L->q[2][k + 1], L->q[3][k + 1]};
     int same;
     slerp_constants(qa, qb, &L->theta[k], &L->sign[k], &L->inv_sin[k], &same);
-    L->wide |= L->theta[k] > SIN_TAYLOR_MAX;
+    int level = sin_level(L->theta[k]);
+    L->sin_level = level > L->sin_level ? level : L->sin_level;
     L->ready[k] = 1;
 }
 
@@ -408,6 +409,14 @@ ALWAYS_INLINE double pick(uint64_t mask, double a, double b) {
     return d;
 }
 
+/* The sine of a leg's slerp angles, at the leg's level (a constant): every angle is at most the
+ * leg's widest theta, so the function sin_slerp would pick is the level's. */
+ALWAYS_INLINE double leg_sin(int level, double x) {
+    if (level == SIN_LEVEL_SHORT) return sin_short(x);
+    if (level == SIN_LEVEL_SERIES) return sin_series(x);
+    return sin_slerp(x);
+}
+
 /*
  * tf2 TimeCache::interpolate, lane by lane (interpolate() in lookup.c), given each lane's
  * bracket. Every value is computed for every lane and then selected, so that the loop has
@@ -416,7 +425,7 @@ ALWAYS_INLINE double pick(uint64_t mask, double a, double b) {
  * numbers (-1: not in this copy), so that the test has no branch.
  */
 ALWAYS_INLINE void leg_interpolate(block_t *restrict B, const batch_leg_t *L, const int64_t *restrict stamps,
-                                   int m, int taylor, int uniform) {
+                                   int m, int level, int uniform) {
     const int64_t *restrict st = L->stamp;
     const double *restrict t0 = L->t[0], *restrict t1 = L->t[1], *restrict t2 = L->t[2];
     const double *restrict q0 = L->q[0], *restrict q1 = L->q[1], *restrict q2 = L->q[2], *restrict q3 = L->q[3];
@@ -440,8 +449,7 @@ ALWAYS_INLINE void leg_interpolate(block_t *restrict B, const batch_leg_t *L, co
         double theta = th[k];
         uint64_t keep_q = exact | (theta == 0.0 ? ~UINT64_C(0) : 0);
         double a0 = (1.0 - ratio) * theta, a1 = ratio * theta;
-        double s0 = taylor ? sin_taylor(a0) : sin_slerp(a0);
-        double s1 = taylor ? sin_taylor(a1) : sin_slerp(a1);
+        double s0 = leg_sin(level, a0), s1 = leg_sin(level, a1);
         double sign = sg[k], inv_sin = is[k];
         double lq0 = q0[k], lq1 = q1[k], lq2 = q2[k], lq3 = q3[k];
         double w0 = slerp1(lq0, q0[k + 1], s0, s1, sign, inv_sin);
@@ -515,12 +523,14 @@ ALWAYS_INLINE void run_block(batch_plan_t *p, const int64_t *stamps, int m, int 
                 for (int j = 0; j < m; j++) B->st_q[c][j] = L->st_q[c];
         } else {
             int uniform = sorted ? leg_brackets(L, stamps, m, 1, B) : leg_brackets(L, stamps, m, 0, B);
-            /* the series serves slerps up to SIN_TAYLOR_MAX; a leg with a wider one takes libm */
-            if (!L->wide) {
-                if (uniform) leg_interpolate(B, L, stamps, m, 1, 1);
-                else leg_interpolate(B, L, stamps, m, 1, 0);
-            } else {
-                leg_interpolate(B, L, stamps, m, 0, 0);
+            /* the sine every bracket of the leg can take (sin_level), as a constant */
+            switch (L->sin_level) {
+            case SIN_LEVEL_SHORT:
+                if (uniform) leg_interpolate(B, L, stamps, m, SIN_LEVEL_SHORT, 1);
+                else leg_interpolate(B, L, stamps, m, SIN_LEVEL_SHORT, 0);
+                break;
+            case SIN_LEVEL_SERIES: leg_interpolate(B, L, stamps, m, SIN_LEVEL_SERIES, 0); break;
+            default: leg_interpolate(B, L, stamps, m, SIN_LEVEL_LIBM, 0); break;
             }
         }
         if (L->source_side) leg_accumulate(B, m, B->src_t, B->src_q, src_n++);

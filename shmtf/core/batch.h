@@ -40,7 +40,7 @@ typedef struct {
     double *theta, *sign, *inv_sin; /* n: bracket k's slerp constants, once ready[k] */
     unsigned char *ready;     /* n */
     int all_ready;            /* every bracket's constants were worked out by the plan */
-    int wide;                 /* some ready bracket's slerp is wider than sin_taylor serves */
+    int sin_level;            /* tfmath.h's sin_level of the widest ready bracket */
     uint32_t k;               /* search cursor, kept across stamps */
 } batch_leg_t;
 

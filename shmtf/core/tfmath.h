@@ -94,10 +94,37 @@ static inline double sin_taylor(double x) {
 
 #define SIN_TAYLOR_MAX 0.5 /* sin_taylor is exact enough up to here */
 
+/*
+ * The same series to x^9, for |x| <= 1/16, where the terms left out are below 3e-20 of the
+ * result. Neighbouring samples of a frame are nearly always this close (1/16 rad of slerp
+ * angle between two samples is 7 degrees of rotation), and it is half the work.
+ */
+static inline double sin_short(double x) {
+    double x2 = x * x;
+    double p = 1.0 / 362880.0;                    /* 1/9! */
+    p = p * x2 - 1.0 / 5040.0;                    /* 1/7! */
+    p = p * x2 + 1.0 / 120.0;                     /* 1/5! */
+    p = p * x2 - 1.0 / 6.0;                       /* 1/3! */
+    return x + x * x2 * p;
+}
+
+#define SIN_SHORT_MAX 0.0625 /* sin_short is exact enough up to here */
+
+/* The sine of the series' range: the short one near zero, the long one beyond. */
+static inline double sin_series(double x) {
+    return x <= SIN_SHORT_MAX && x >= -SIN_SHORT_MAX ? sin_short(x) : sin_taylor(x);
+}
+
 /* The sine slerp uses: the series near zero, libm beyond. */
 static inline double sin_slerp(double x) {
     if (x > SIN_TAYLOR_MAX || x < -SIN_TAYLOR_MAX) return sin(x);
-    return sin_taylor(x);
+    return sin_series(x);
+}
+
+/* Which sine serves every angle up to theta: what the batch kernel runs a leg with. */
+enum { SIN_LEVEL_SHORT, SIN_LEVEL_SERIES, SIN_LEVEL_LIBM };
+static inline int sin_level(double theta) {
+    return theta <= SIN_SHORT_MAX ? SIN_LEVEL_SHORT : theta <= SIN_TAYLOR_MAX ? SIN_LEVEL_SERIES : SIN_LEVEL_LIBM;
 }
 
 /* tf2 TimeCache::interpolate's two formulas, for one component: lerp and slerp. */
