@@ -145,6 +145,22 @@ def test_fewer_stamps_than_samples_equal_one_lookup_per_stamp(spin: float) -> No
         assert_batch_matches(buf, "map", "optical", np.sort(rnd))
 
 
+@pytest.mark.parametrize("count", [2000, 40])
+def test_quaternions_that_flip_sign_between_samples_equal_one_lookup_per_stamp(count: int) -> None:
+    # q and -q are one rotation; tf2's slerp then takes the short arc with a negative sign.
+    # 2000 stamps: constants planned up front; 40: made when a bracket is first used.
+    with open_store_and_buffer() as (store, buf):
+        times = [S + i * 10 * MS for i in range(200)]
+        for i, t in enumerate(times):
+            q = axis_angle((0.2, -0.5, 1.0), 0.05 * i)
+            if i % 2:
+                q = (-q[0], -q[1], -q[2], -q[3])
+            store.set_transform("a", "b", t, (0.01 * i, 0.0, 0.0), q)
+        rnd = np.random.default_rng(4).integers(times[0], times[-1] + 1, count, dtype=np.int64)
+        assert_batch_matches(buf, "a", "b", rnd)
+        assert_batch_matches(buf, "a", "b", np.sort(rnd))
+
+
 def test_unevenly_spaced_samples_equal_one_lookup_per_stamp() -> None:
     # unsorted stamps are first guessed as if the samples were evenly spaced: bursts and gaps
     # make the guess wrong by one, by a few, and by far

@@ -42,6 +42,8 @@ typedef struct {
     /* the bracket of the leg being interpolated, and (unsorted stamps) where it was guessed */
     int64_t k[BLOCK];
     int32_t guess[BLOCK];
+    /* the lanes' bracket records, transposed: field f of lane j at rec[f][j] */
+    double rec[R_SIZE][BLOCK] __attribute__((aligned(64)));
     /* the leg's sample at each stamp */
     double st_t[3][BLOCK], st_q[4][BLOCK];
     /* tf2's TransformAccum, source side and target side */
@@ -81,7 +83,7 @@ void batch_plan_free(batch_plan_t *p) {
 
 static size_t leg_bytes(uint32_t n) {
     size_t m = (size_t)n + 1;
-    return m * sizeof(int64_t) + 11 * m * sizeof(double) + m;
+    return 64 + m * R_SIZE * sizeof(double) + m * sizeof(int64_t) + m * sizeof(double) + m;
 }
 
 void batch_plan_trim(batch_plan_t *p, size_t max_bytes) {
@@ -94,25 +96,16 @@ void batch_plan_trim(batch_plan_t *p, size_t max_bytes) {
 static int leg_reserve(batch_leg_t *L, uint32_t n) {
     if (n <= L->cap) return 0;
     size_t m = (size_t)n + 1;
-    void *mem = malloc(leg_bytes(n));
+    unsigned char *mem = malloc(leg_bytes(n));
     if (!mem) return -1;
     free(L->mem);
     L->mem = mem;
     L->cap = n;
-    double *d = mem;
-    L->stamp = (int64_t *)(void *)d;
-    d += m;
-    for (int c = 0; c < 3; c++, d += m) L->t[c] = d;
-    for (int c = 0; c < 4; c++, d += m) L->q[c] = d;
-    L->den = d;
-    d += m;
-    L->theta = d;
-    d += m;
-    L->sign = d;
-    d += m;
-    L->inv_sin = d;
-    d += m;
-    L->ready = (unsigned char *)d;
+    unsigned char *aligned = mem + (64 - (uintptr_t)mem % 64); /* records start on a cache line */
+    L->rec = (double *)(void *)aligned;
+    L->stamp = (int64_t *)(void *)(L->rec + m * R_SIZE);
+    L->den = (double *)(void *)(L->stamp + m);
+    L->ready = (unsigned char *)(L->den + m);
     return 0;
 }
 
@@ -142,21 +135,20 @@ VECTOR_CLONES
 static int leg_prepare(batch_leg_t *restrict L, size_t nstamps) {
     const uint32_t n = L->n, nb = n - 1; /* n >= 2 samples, nb brackets */
     int64_t *restrict st = L->stamp;
-    double *restrict den = L->den, *restrict th = L->theta, *restrict sg = L->sign, *restrict is = L->inv_sin;
-    const double *restrict q0 = L->q[0], *restrict q1 = L->q[1], *restrict q2 = L->q[2], *restrict q3 = L->q[3];
+    double *restrict den = L->den, *restrict rec = L->rec;
     int bad = 0;
     for (uint32_t i = 0; i < nb; i++) bad |= st[i + 1] <= st[i];
     if (bad || (uint64_t)st[nb] - (uint64_t)st[0] >= (UINT64_C(1) << 52)) return 0;
     for (uint32_t i = 0; i < nb; i++) den[i] = u52_to_double((uint64_t)(st[i + 1] - st[i]));
     L->inv_step = (double)nb / (double)(st[nb] - st[0]);
     st[n] = INT64_MAX;
-    for (int c = 0; c < 3; c++) L->t[c][n] = L->t[c][nb];
-    for (int c = 0; c < 4; c++) L->q[c][n] = L->q[c][nb];
     /* bracket n - 1 is only ever the newest sample, taken as it is */
+    double *last = rec + (size_t)nb * R_SIZE;
+    memcpy(last + R_T_HI, last + R_T_LO, 3 * sizeof(double));
+    memcpy(last + R_Q_HI, last + R_Q_LO, 4 * sizeof(double));
+    last[R_THETA] = 0.0;
+    last[R_INV_SIN] = 0.0;
     den[nb] = 1.0;
-    th[nb] = 0.0;
-    sg[nb] = 1.0;
-    is[nb] = 0.0;
     L->sin_level = SIN_LEVEL_SHORT;
     L->all_ready = (size_t)n <= nstamps;
     if (!L->all_ready) {
@@ -164,22 +156,28 @@ static int leg_prepare(batch_leg_t *restrict L, size_t nstamps) {
         L->ready[nb] = 1;
         return 1;
     }
-    /* slerp_constants, step by step over all brackets */
+    /* slerp_constants, step by step over all brackets; the sign goes into the newer rotation */
     for (uint32_t i = 0; i < nb; i++) {
-        double qa[4] = {q0[i], q1[i], q2[i], q3[i]};
-        double qb[4] = {q0[i + 1], q1[i + 1], q2[i + 1], q3[i + 1]};
-        th[i] = slerp_cos(qa, qb, &sg[i]);
+        double *r = rec + (size_t)i * R_SIZE, sign;
+        r[R_THETA] = slerp_cos(r + R_Q_LO, r + R_Q_HI, &sign);
+        for (int c = 0; c < 4; c++) r[R_Q_HI + c] *= sign;
     }
-    for (uint32_t i = 0; i < nb; i++) th[i] = slerp_theta(th[i]);
+    for (uint32_t i = 0; i < nb; i++) {
+        double *r = rec + (size_t)i * R_SIZE;
+        r[R_THETA] = slerp_theta(r[R_THETA]);
+    }
     double widest = 0.0; /* theta is in [0, pi] */
     for (uint32_t i = 0; i < nb; i++) {
-        double x = th[i];
+        double *r = rec + (size_t)i * R_SIZE, x = r[R_THETA];
         widest = x > widest ? x : widest;
-        is[i] = x == 0.0 ? 0.0 : 1.0 / sin_series(x);
+        r[R_INV_SIN] = x == 0.0 ? 0.0 : 1.0 / sin_series(x);
     }
     L->sin_level = sin_level(widest);
     if (L->sin_level == SIN_LEVEL_LIBM) {
-        for (uint32_t i = 0; i < nb; i++) is[i] = slerp_inv_sin(th[i]);
+        for (uint32_t i = 0; i < nb; i++) {
+            double *r = rec + (size_t)i * R_SIZE;
+            r[R_INV_SIN] = slerp_inv_sin(r[R_THETA]);
+        }
     }
     return 1;
 }
@@ -246,8 +244,14 @@ static int leg_read(walk_ctx_t *ctx, uint32_t id, int64_t tmin, int64_t tmax, si
                         if (i == wrap) slot = seg_slot(s, fr, 0);
                         L->stamp[i] = (int64_t)ld64(slot + S_STAMP);
                         mixed |= ld32(slot + S_PARENT) != parent;
-                        for (int c = 0; c < 3; c++) L->t[c][i] = ldf64(slot + S_T + 8 * c);
-                        for (int c = 0; c < 4; c++) L->q[c][i] = ldf64(slot + S_Q + 8 * c);
+                        /* sample i is the older end of bracket i and the newer of bracket i - 1 */
+                        double *r = L->rec + (size_t)i * R_SIZE;
+                        for (int c = 0; c < 3; c++) r[R_T_LO + c] = ldf64(slot + S_T + 8 * c);
+                        for (int c = 0; c < 4; c++) r[R_Q_LO + c] = ldf64(slot + S_Q + 8 * c);
+                        if (i > 0) {
+                            memcpy(r - R_SIZE + R_T_HI, r + R_T_LO, 3 * sizeof(double));
+                            memcpy(r - R_SIZE + R_Q_HI, r + R_Q_LO, 4 * sizeof(double));
+                        }
                     }
                 }
             }
@@ -349,11 +353,11 @@ static __attribute__((noinline, cold)) uint32_t leg_correct(const batch_leg_t *L
 /* A bracket first used here gets its slerp constants (legs planned without them). */
 ALWAYS_INLINE void leg_make_ready(batch_leg_t *L, uint32_t k) {
     if (L->ready[k]) return;
-    double qa[4] = {L->q[0][k], L->q[1][k], L->q[2][k], L->q[3][k]};
-    double qb[4] = {L->q[0][k + 1], L->q[1][k + 1], L->q[2][k + 1], L->q[3][k + 1]};
+    double *r = L->rec + (size_t)k * R_SIZE, sign;
     int same;
-    slerp_constants(qa, qb, &L->theta[k], &L->sign[k], &L->inv_sin[k], &same);
-    int level = sin_level(L->theta[k]);
+    slerp_constants(r + R_Q_LO, r + R_Q_HI, &r[R_THETA], &sign, &r[R_INV_SIN], &same);
+    for (int c = 0; c < 4; c++) r[R_Q_HI + c] *= sign;
+    int level = sin_level(r[R_THETA]);
     L->sin_level = level > L->sin_level ? level : L->sin_level;
     L->ready[k] = 1;
 }
@@ -377,6 +381,7 @@ ALWAYS_INLINE int leg_brackets(batch_leg_t *restrict L, const int64_t *restrict 
             if (!L->all_ready) leg_make_ready(L, k);
         }
         L->k = k;
+        for (int j = m; j % 4; j++) B->k[j] = k; /* the transpose reads lanes in fours */
         return B->k[0] == k; /* sorted: the first and the last bracket bound the others */
     }
     /* every stamp is in [st[0], st[n - 1]], a span under 2^52 ns (leg_read) */
@@ -394,6 +399,7 @@ ALWAYS_INLINE int leg_brackets(batch_leg_t *restrict L, const int64_t *restrict 
         B->k[j] = g;
         if (!L->all_ready) leg_make_ready(L, g);
     }
+    for (int j = m; j % 4; j++) B->k[j] = B->k[0]; /* the transpose reads lanes in fours */
     return 0;
 }
 
@@ -417,50 +423,96 @@ ALWAYS_INLINE double leg_sin(int level, double x) {
     return sin_slerp(x);
 }
 
+#if defined(__GNUC__) && !defined(__clang__)
+typedef double v4d __attribute__((vector_size(32)));
+typedef int64_t v4i __attribute__((vector_size(32)));
+#define SHUFFLE2(a, b, i, j, k, l) __builtin_shuffle(a, b, (v4i){i, j, k, l})
+#elif defined(__clang__)
+typedef double v4d __attribute__((ext_vector_type(4)));
+#define SHUFFLE2(a, b, i, j, k, l) __builtin_shufflevector(a, b, i, j, k, l)
+#endif
+
+/* Each lane's bracket record, into the block's rec[field][lane]: four lanes at a time, four
+ * vectors of four fields each, transposed (what a gather would do, with a quarter of the
+ * loads and shuffles). */
+ALWAYS_INLINE void leg_gather(block_t *restrict B, const batch_leg_t *L, int m) {
+    const double *rec = L->rec;
+    for (int j = 0; j < m; j += 4) {
+        const double *r0 = rec + B->k[j] * R_SIZE, *r1 = rec + B->k[j + 1] * R_SIZE;
+        const double *r2 = rec + B->k[j + 2] * R_SIZE, *r3 = rec + B->k[j + 3] * R_SIZE;
+        for (int f = 0; f < R_SIZE; f += 4) {
+#ifdef SHUFFLE2
+            v4d a0, a1, a2, a3;
+            memcpy(&a0, r0 + f, sizeof a0);
+            memcpy(&a1, r1 + f, sizeof a1);
+            memcpy(&a2, r2 + f, sizeof a2);
+            memcpy(&a3, r3 + f, sizeof a3);
+            v4d lo01 = SHUFFLE2(a0, a1, 0, 4, 2, 6), hi01 = SHUFFLE2(a0, a1, 1, 5, 3, 7);
+            v4d lo23 = SHUFFLE2(a2, a3, 0, 4, 2, 6), hi23 = SHUFFLE2(a2, a3, 1, 5, 3, 7);
+            v4d c0 = SHUFFLE2(lo01, lo23, 0, 1, 4, 5), c1 = SHUFFLE2(hi01, hi23, 0, 1, 4, 5);
+            v4d c2 = SHUFFLE2(lo01, lo23, 2, 3, 6, 7), c3 = SHUFFLE2(hi01, hi23, 2, 3, 6, 7);
+            memcpy(&B->rec[f][j], &c0, sizeof c0);
+            memcpy(&B->rec[f + 1][j], &c1, sizeof c1);
+            memcpy(&B->rec[f + 2][j], &c2, sizeof c2);
+            memcpy(&B->rec[f + 3][j], &c3, sizeof c3);
+#else
+            for (int c = 0; c < 4; c++) {
+                B->rec[f + c][j] = r0[f + c];
+                B->rec[f + c][j + 1] = r1[f + c];
+                B->rec[f + c][j + 2] = r2[f + c];
+                B->rec[f + c][j + 3] = r3[f + c];
+            }
+#endif
+        }
+    }
+}
+
 /*
  * tf2 TimeCache::interpolate, lane by lane (interpolate() in lookup.c), given each lane's
  * bracket. Every value is computed for every lane and then selected, so that the loop has
- * no branch and vectorises; samples and constants are loaded by the lane's bracket index.
+ * no branch and vectorises. `uniform` (a constant): every lane's bracket is the first lane's,
+ * read from its record directly; otherwise each lane's record was gathered by leg_gather.
  * tf2 TimeCache::getData returns the oldest and the newest sample as they are: as bracket
  * numbers (-1: not in this copy), so that the test has no branch.
  */
 ALWAYS_INLINE void leg_interpolate(block_t *restrict B, const batch_leg_t *L, const int64_t *restrict stamps,
                                    int m, int level, int uniform) {
     const int64_t *restrict st = L->stamp;
-    const double *restrict t0 = L->t[0], *restrict t1 = L->t[1], *restrict t2 = L->t[2];
-    const double *restrict q0 = L->q[0], *restrict q1 = L->q[1], *restrict q2 = L->q[2], *restrict q3 = L->q[3];
-    const double *restrict den = L->den, *restrict th = L->theta, *restrict sg = L->sign, *restrict is = L->inv_sin;
+    const double *restrict den = L->den;
     const int64_t k_oldest = L->oldest_in ? 0 : -1, k_newest = L->newest_in ? (int64_t)L->n - 1 : -1;
     const int64_t t_oldest = st[0];
     const int64_t k0 = B->k[0];
+    const double *restrict r0 = L->rec + k0 * R_SIZE;
+    if (!uniform) leg_gather(B, L, m);
+#define FIELD(f) (uniform ? r0[f] : B->rec[f][j])
     for (int j = 0; j < m; j++) {
-        /* uniform (a constant): every lane's bracket is k0, so the loads become broadcasts */
         int64_t k = uniform ? k0 : B->k[j], t = stamps[j];
         uint64_t exact = ((k == k_oldest) & (t == t_oldest)) | (k == k_newest) ? ~UINT64_C(0) : 0;
         double ratio = u52_to_double((uint64_t)(t - st[k])) / den[k];
         double s = 1.0 - ratio;
-        double lt0 = t0[k], lt1 = t1[k], lt2 = t2[k]; /* loaded once, outside the selects */
-        double v0 = lerp1(s, ratio, lt0, t0[k + 1]);
-        double v1 = lerp1(s, ratio, lt1, t1[k + 1]);
-        double v2 = lerp1(s, ratio, lt2, t2[k + 1]);
+        double lt0 = FIELD(R_T_LO), lt1 = FIELD(R_T_LO + 1), lt2 = FIELD(R_T_LO + 2);
+        double v0 = lerp1(s, ratio, lt0, FIELD(R_T_HI));
+        double v1 = lerp1(s, ratio, lt1, FIELD(R_T_HI + 1));
+        double v2 = lerp1(s, ratio, lt2, FIELD(R_T_HI + 2));
         B->st_t[0][j] = pick(exact, lt0, v0);
         B->st_t[1][j] = pick(exact, lt1, v1);
         B->st_t[2][j] = pick(exact, lt2, v2);
-        double theta = th[k];
+        double theta = FIELD(R_THETA);
         uint64_t keep_q = exact | (theta == 0.0 ? ~UINT64_C(0) : 0);
         double a0 = (1.0 - ratio) * theta, a1 = ratio * theta;
         double s0 = leg_sin(level, a0), s1 = leg_sin(level, a1);
-        double sign = sg[k], inv_sin = is[k];
-        double lq0 = q0[k], lq1 = q1[k], lq2 = q2[k], lq3 = q3[k];
-        double w0 = slerp1(lq0, q0[k + 1], s0, s1, sign, inv_sin);
-        double w1 = slerp1(lq1, q1[k + 1], s0, s1, sign, inv_sin);
-        double w2 = slerp1(lq2, q2[k + 1], s0, s1, sign, inv_sin);
-        double w3 = slerp1(lq3, q3[k + 1], s0, s1, sign, inv_sin);
+        double inv_sin = FIELD(R_INV_SIN);
+        double lq0 = FIELD(R_Q_LO), lq1 = FIELD(R_Q_LO + 1), lq2 = FIELD(R_Q_LO + 2), lq3 = FIELD(R_Q_LO + 3);
+        double w0 = slerp1_signed(lq0, FIELD(R_Q_HI), s0, s1, inv_sin);
+        double w1 = slerp1_signed(lq1, FIELD(R_Q_HI + 1), s0, s1, inv_sin);
+        double w2 = slerp1_signed(lq2, FIELD(R_Q_HI + 2), s0, s1, inv_sin);
+        double w3 = slerp1_signed(lq3, FIELD(R_Q_HI + 3), s0, s1, inv_sin);
         B->st_q[0][j] = pick(keep_q, lq0, w0);
         B->st_q[1][j] = pick(keep_q, lq1, w1);
         B->st_q[2][j] = pick(keep_q, lq2, w2);
         B->st_q[3][j] = pick(keep_q, lq3, w3);
     }
+#undef FIELD
 }
 
 /* tf2 TransformAccum::accum, lane by lane, into one side's accumulator (accum_side: a side's

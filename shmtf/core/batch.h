@@ -22,9 +22,21 @@
 #define BATCH_MAX_LEGS 32  /* longer chains take the per-stamp path */
 #define BATCH_MIN_STAMPS 8 /* fewer stamps take the per-stamp path */
 
-/* One frame on the chain: its sample (static) or its samples over the batch's span, one array
- * per field, so that the kernel's loop over stamps loads sample k and k + 1 of each field by
- * index and vectorises. */
+/* A bracket's record: what interpolating inside it reads, in 16 doubles (two cache lines),
+ * so that a lane loads four vectors and a block of lanes transposes them. */
+enum {
+    R_T_LO = 0,     /* 3: the older sample's translation */
+    R_INV_SIN = 3,  /* 1 / sin(theta), 0 if theta is 0 */
+    R_T_HI = 4,     /* 3: the newer sample's translation */
+    R_THETA = 7,    /* half the slerp angle */
+    R_Q_LO = 8,     /* 4: the older sample's rotation */
+    R_Q_HI = 12,    /* 4: the newer sample's rotation, times the slerp's sign (exact: +-1) */
+    R_SIZE = 16
+};
+
+/* One frame on the chain: its sample (static) or its samples over the batch's span as one
+ * record per bracket (k, k + 1), so that the kernel's loop over stamps loads a lane's
+ * bracket as four short vectors. */
 typedef struct {
     int source_side; /* accumulated into the source side (1) or the target side (0) */
     int is_static;
@@ -35,10 +47,10 @@ typedef struct {
     uint32_t cap;
     void *mem;
     int64_t *stamp;           /* n + 1, the last one INT64_MAX */
-    double *t[3], *q[4];      /* n + 1: sample n repeats n - 1, so that k + 1 is always valid */
     double *den;              /* n: bracket k = (k, k + 1); den[k] = stamp[k + 1] - stamp[k] */
-    double *theta, *sign, *inv_sin; /* n: bracket k's slerp constants, once ready[k] */
-    unsigned char *ready;     /* n */
+    double *rec;              /* n records of R_SIZE, 64-byte aligned; bracket n - 1 is the
+                               * newest sample on both sides */
+    unsigned char *ready;     /* n: the record's slerp constants and sign are in */
     int all_ready;            /* every bracket's constants were worked out by the plan */
     int sin_level;            /* tfmath.h's sin_level of the widest ready bracket */
     uint32_t k;               /* search cursor, kept across stamps */

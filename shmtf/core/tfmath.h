@@ -132,6 +132,10 @@ static inline double lerp1(double s, double ratio, double a, double b) { return 
 static inline double slerp1(double a, double b, double s0, double s1, double sign, double inv_sin) {
     return (a * s0 + sign * b * s1) * inv_sin;
 }
+/* slerp1 given sign * b (exact, the sign being +-1): the same operations, so the same result. */
+static inline double slerp1_signed(double a, double sb, double s0, double s1, double inv_sin) {
+    return (a * s0 + sb * s1) * inv_sin;
+}
 
 /* tf2 Quaternion::slerp constants: theta = angleShortestPath / 2, with tf2Acos clamping. */
 /* Its three steps, which a batch runs as three loops over many brackets (the acos calls then
