@@ -12,8 +12,8 @@ import math
 
 import numpy as np
 import pytest
-from store_support import S, open_store_and_buffer, unique_name
 from numpy.testing import assert_allclose
+from store_support import S, open_store_and_buffer, unique_name
 
 shmtf = pytest.importorskip("shmtf")
 writer = pytest.importorskip("shmtf.writer")
@@ -458,6 +458,28 @@ def test_rotation_slerps_along_the_shortest_arc(shm):
     assert put(store, "world", "base", 3 * S, q=tuple(-v for v in q))
     same_rotation(buf.lookup("world", "base", 2 * S).rotation, yaw(math.radians(50.0)))
     same_rotation(buf.lookup("world", "base", S + S // 2).rotation, yaw(math.radians(25.0)))
+
+
+def test_slerp_is_accurate_to_rounding_at_every_angle_between_samples(shm):
+    """tf2 slerps with libm's acos and sin; shmtf uses its own series for the narrow angles
+    between neighbouring samples (tfmath.h) and libm beyond. Either way the interpolated
+    rotation must be the exact one to within a few ulps: rotating by phi about one axis and
+    interpolating at ratio r is rotating by r * phi."""
+    store, buf = shm
+    axis = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
+
+    def about_axis(angle: float) -> tuple[float, ...]:
+        return (*(axis * math.sin(angle / 2)), math.cos(angle / 2))
+
+    worst = 0.0
+    for i, phi in enumerate(np.geomspace(1e-6, 3.0, 48)):
+        child = f"f{i}"
+        assert put(store, "world", child, 1 * S, q=about_axis(0.0))
+        assert put(store, "world", child, 2 * S, q=about_axis(float(phi)))
+        for r in (0.1, 0.37, 0.5, 0.9):
+            got = np.asarray(buf.lookup("world", child, S + int(r * S)).rotation)
+            worst = max(worst, float(np.max(np.abs(got - about_axis(r * float(phi))))))
+    assert worst <= 4.5e-16, worst  # two ulps of 1
 
 
 def test_returned_rotation_has_tf2s_matrix_round_trip_sign(shm):

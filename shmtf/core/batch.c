@@ -162,9 +162,21 @@ static int leg_prepare(batch_leg_t *restrict L, size_t nstamps) {
         r[R_THETA] = slerp_cos(r + R_Q_LO, r + R_Q_HI, &sign);
         for (int c = 0; c < 4; c++) r[R_Q_HI + c] *= sign;
     }
-    for (uint32_t i = 0; i < nb; i++) {
-        double *r = rec + (size_t)i * R_SIZE;
-        r[R_THETA] = slerp_theta(r[R_THETA]);
+    /* slerp_theta: the series in a vector loop over chunks, libm for the few that need it */
+    enum { CHUNK = 64 };
+    for (uint32_t i0 = 0; i0 < nb; i0 += CHUNK) {
+        uint32_t cn = nb - i0 < CHUNK ? nb - i0 : CHUNK;
+        double x[CHUNK], th[CHUNK];
+        int far = 0;
+        for (uint32_t j = 0; j < cn; j++) x[j] = rec[(size_t)(i0 + j) * R_SIZE + R_THETA];
+        for (uint32_t j = 0; j < cn; j++) {
+            far |= x[j] < ACOS_SERIES_MIN;
+            th[j] = acos_series(x[j]) * 2.0 / 2.0;
+        }
+        if (far)
+            for (uint32_t j = 0; j < cn; j++)
+                if (x[j] < ACOS_SERIES_MIN) th[j] = slerp_theta(x[j]);
+        for (uint32_t j = 0; j < cn; j++) rec[(size_t)(i0 + j) * R_SIZE + R_THETA] = th[j];
     }
     double widest = 0.0; /* theta is in [0, pi] */
     for (uint32_t i = 0; i < nb; i++) {
