@@ -485,10 +485,11 @@ ALWAYS_INLINE void leg_gather(block_t *restrict B, const batch_leg_t *L, int m) 
  * no branch and vectorises. `uniform` (a constant): every lane's bracket is the first lane's,
  * read from its record directly; otherwise each lane's record was gathered by leg_gather.
  * tf2 TimeCache::getData returns the oldest and the newest sample as they are: as bracket
- * numbers (-1: not in this copy), so that the test has no branch.
+ * numbers (-1: not in this copy), so that the test has no branch. The leg's sample at each
+ * stamp goes to out_t, out_q.
  */
 ALWAYS_INLINE void leg_interpolate(block_t *restrict B, const batch_leg_t *L, const int64_t *restrict stamps,
-                                   int m, int level, int uniform) {
+                                   int m, int level, int uniform, double (*out_t)[BLOCK], double (*out_q)[BLOCK]) {
     const int64_t *restrict st = L->stamp;
     const double *restrict den = L->den;
     const int64_t k_oldest = L->oldest_in ? 0 : -1, k_newest = L->newest_in ? (int64_t)L->n - 1 : -1;
@@ -506,9 +507,9 @@ ALWAYS_INLINE void leg_interpolate(block_t *restrict B, const batch_leg_t *L, co
         double v0 = lerp1(s, ratio, lt0, FIELD(R_T_HI));
         double v1 = lerp1(s, ratio, lt1, FIELD(R_T_HI + 1));
         double v2 = lerp1(s, ratio, lt2, FIELD(R_T_HI + 2));
-        B->st_t[0][j] = pick(exact, lt0, v0);
-        B->st_t[1][j] = pick(exact, lt1, v1);
-        B->st_t[2][j] = pick(exact, lt2, v2);
+        out_t[0][j] = pick(exact, lt0, v0);
+        out_t[1][j] = pick(exact, lt1, v1);
+        out_t[2][j] = pick(exact, lt2, v2);
         double theta = FIELD(R_THETA);
         uint64_t keep_q = exact | (theta == 0.0 ? ~UINT64_C(0) : 0);
         double a0 = (1.0 - ratio) * theta, a1 = ratio * theta;
@@ -519,24 +520,17 @@ ALWAYS_INLINE void leg_interpolate(block_t *restrict B, const batch_leg_t *L, co
         double w1 = slerp1_signed(lq1, FIELD(R_Q_HI + 1), s0, s1, inv_sin);
         double w2 = slerp1_signed(lq2, FIELD(R_Q_HI + 2), s0, s1, inv_sin);
         double w3 = slerp1_signed(lq3, FIELD(R_Q_HI + 3), s0, s1, inv_sin);
-        B->st_q[0][j] = pick(keep_q, lq0, w0);
-        B->st_q[1][j] = pick(keep_q, lq1, w1);
-        B->st_q[2][j] = pick(keep_q, lq2, w2);
-        B->st_q[3][j] = pick(keep_q, lq3, w3);
+        out_q[0][j] = pick(keep_q, lq0, w0);
+        out_q[1][j] = pick(keep_q, lq1, w1);
+        out_q[2][j] = pick(keep_q, lq2, w2);
+        out_q[3][j] = pick(keep_q, lq3, w3);
     }
 #undef FIELD
 }
 
-/* tf2 TransformAccum::accum, lane by lane, into one side's accumulator (accum_side: a side's
- * first leg is taken as it is). */
-ALWAYS_INLINE void leg_accumulate(block_t *B, int m, double (*vt)[BLOCK], double (*vq)[BLOCK], int legs_before) {
-    if (legs_before == 0) {
-        for (int c = 0; c < 3; c++)
-            for (int j = 0; j < m; j++) vt[c][j] = B->st_t[c][j];
-        for (int c = 0; c < 4; c++)
-            for (int j = 0; j < m; j++) vq[c][j] = B->st_q[c][j];
-        return;
-    }
+/* tf2 TransformAccum::accum, lane by lane, of the leg's samples (st_t, st_q) into one side's
+ * accumulator. A side's first leg is not accumulated but written into it (accum_side). */
+ALWAYS_INLINE void leg_accumulate(block_t *B, int m, double (*vt)[BLOCK], double (*vq)[BLOCK]) {
     for (int j = 0; j < m; j++) {
         double st_t[3] = {B->st_t[0][j], B->st_t[1][j], B->st_t[2][j]};
         double st_q[4] = {B->st_q[0][j], B->st_q[1][j], B->st_q[2][j], B->st_q[3][j]};
@@ -575,30 +569,37 @@ ALWAYS_INLINE void block_finalize(block_t *B, int m, int end) {
 
 /* One block of m <= BLOCK stamps. */
 ALWAYS_INLINE void run_block(batch_plan_t *p, const int64_t *stamps, int m, int sorted, block_t *restrict B) {
-    /* No accumulator needs clearing: a side's first leg is copied into it (leg_accumulate),
-     * and finalize reads only the sides that received a leg (accum_ending). */
+    /* No accumulator needs clearing: a side's first leg is written into it, and finalize
+     * reads only the sides that received a leg (accum_ending). */
     int src_n = 0, tgt_n = 0;
     for (int l = 0; l < p->nlegs; l++) {
         batch_leg_t *L = &p->legs[l];
+        int first = L->source_side ? src_n == 0 : tgt_n == 0;
+        double (*ot)[BLOCK] = !first ? B->st_t : L->source_side ? B->src_t : B->tgt_t;
+        double (*oq)[BLOCK] = !first ? B->st_q : L->source_side ? B->src_q : B->tgt_q;
         if (L->is_static) {
             for (int c = 0; c < 3; c++)
-                for (int j = 0; j < m; j++) B->st_t[c][j] = L->st_t[c];
+                for (int j = 0; j < m; j++) ot[c][j] = L->st_t[c];
             for (int c = 0; c < 4; c++)
-                for (int j = 0; j < m; j++) B->st_q[c][j] = L->st_q[c];
+                for (int j = 0; j < m; j++) oq[c][j] = L->st_q[c];
         } else {
             int uniform = sorted ? leg_brackets(L, stamps, m, 1, B) : leg_brackets(L, stamps, m, 0, B);
             /* the sine every bracket of the leg can take (sin_level), as a constant */
             switch (L->sin_level) {
             case SIN_LEVEL_SHORT:
-                if (uniform) leg_interpolate(B, L, stamps, m, SIN_LEVEL_SHORT, 1);
-                else leg_interpolate(B, L, stamps, m, SIN_LEVEL_SHORT, 0);
+                if (uniform) leg_interpolate(B, L, stamps, m, SIN_LEVEL_SHORT, 1, ot, oq);
+                else leg_interpolate(B, L, stamps, m, SIN_LEVEL_SHORT, 0, ot, oq);
                 break;
-            case SIN_LEVEL_SERIES: leg_interpolate(B, L, stamps, m, SIN_LEVEL_SERIES, 0); break;
-            default: leg_interpolate(B, L, stamps, m, SIN_LEVEL_LIBM, 0); break;
+            case SIN_LEVEL_SERIES: leg_interpolate(B, L, stamps, m, SIN_LEVEL_SERIES, 0, ot, oq); break;
+            default: leg_interpolate(B, L, stamps, m, SIN_LEVEL_LIBM, 0, ot, oq); break;
             }
         }
-        if (L->source_side) leg_accumulate(B, m, B->src_t, B->src_q, src_n++);
-        else leg_accumulate(B, m, B->tgt_t, B->tgt_q, tgt_n++);
+        if (!first) {
+            if (L->source_side) leg_accumulate(B, m, B->src_t, B->src_q);
+            else leg_accumulate(B, m, B->tgt_t, B->tgt_q);
+        }
+        if (L->source_side) src_n++;
+        else tgt_n++;
     }
     switch (accum_ending(p->end, src_n, tgt_n)) {
     case END_IDENTITY: block_finalize(B, m, END_IDENTITY); break;
