@@ -75,6 +75,15 @@ static inline void quat_from_matrix(const double m[9], double q[4]) {
     for (int i = 0; i < 4; i++) q[i] = temp[i];
 }
 
+/* The sine series' last Horner steps, shared by its two lengths below: p is the sum so far,
+ * down to the 1/9! coefficient, in powers of x2 = x * x. */
+static inline double sin_tail(double x, double x2, double p) {
+    p = p * x2 - 1.0 / 5040.0;                    /* 1/7! */
+    p = p * x2 + 1.0 / 120.0;                     /* 1/5! */
+    p = p * x2 - 1.0 / 6.0;                       /* 1/3! */
+    return x + x * x2 * p;
+}
+
 /*
  * sin(x) for |x| <= 0.5 by its Taylor series to x^17 (truncation error below 1e-21, so the
  * result is within an ulp or two of libm's); slerp between neighbouring samples lives here.
@@ -87,27 +96,17 @@ static inline double sin_taylor(double x) {
     p = p * x2 + 1.0 / 6227020800.0;              /* 1/13! */
     p = p * x2 - 1.0 / 39916800.0;                /* 1/11! */
     p = p * x2 + 1.0 / 362880.0;                  /* 1/9! */
-    p = p * x2 - 1.0 / 5040.0;                    /* 1/7! */
-    p = p * x2 + 1.0 / 120.0;                     /* 1/5! */
-    p = p * x2 - 1.0 / 6.0;                       /* 1/3! */
-    return x + x * x2 * p;
+    return sin_tail(x, x2, p);
 }
 
 #define SIN_TAYLOR_MAX 0.5 /* sin_taylor is exact enough up to here */
 
 /*
  * The same series to x^9, for |x| <= 1/16, where the terms left out are below 3e-20 of the
- * result. Neighbouring samples of a frame are nearly always this close (1/16 rad of slerp
- * angle between two samples is 7 degrees of rotation), and it is half the work.
+ * result. Neighbouring samples of a frame are nearly always this close (a slerp angle of
+ * 1/16 rad between two samples is 7 degrees of rotation), and it is half the work.
  */
-static inline double sin_short(double x) {
-    double x2 = x * x;
-    double p = 1.0 / 362880.0;                    /* 1/9! */
-    p = p * x2 - 1.0 / 5040.0;                    /* 1/7! */
-    p = p * x2 + 1.0 / 120.0;                     /* 1/5! */
-    p = p * x2 - 1.0 / 6.0;                       /* 1/3! */
-    return x + x * x2 * p;
-}
+static inline double sin_short(double x) { return sin_tail(x, x * x, 1.0 / 362880.0 /* 1/9! */); }
 
 #define SIN_SHORT_MAX 0.0625 /* sin_short is exact enough up to here */
 
