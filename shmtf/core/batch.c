@@ -128,8 +128,8 @@ static uint32_t ring_find_le(const seg_t *s, uint8_t *fr, uint32_t start, uint32
  * A dynamic leg's copy of n samples, made ready to run: stamps checked, the sentinels, and
  * every bracket's interpolation denominator. When the stamps are at least as many as the
  * samples, nearly every bracket will be used, so its slerp constants are worked out here,
- * in loops over all brackets: the arithmetic vectorises, and the acos calls overlap each
- * other instead of stalling the stamp loop. Returns 0 if the copy cannot be run.
+ * in loops over all brackets, where they vectorise (the arc cosine too, by tfmath.h's
+ * series; libm only for the rare wide bracket). Returns 0 if the copy cannot be run.
  */
 VECTOR_CLONES
 static int leg_prepare(batch_leg_t *restrict L, size_t nstamps) {
@@ -171,7 +171,7 @@ static int leg_prepare(batch_leg_t *restrict L, size_t nstamps) {
         for (uint32_t j = 0; j < cn; j++) x[j] = rec[(size_t)(i0 + j) * R_SIZE + R_THETA];
         for (uint32_t j = 0; j < cn; j++) {
             far |= x[j] < ACOS_SERIES_MIN;
-            th[j] = acos_series(x[j]) * 2.0 / 2.0;
+            th[j] = acos_series(x[j]) * 2.0 / 2.0; /* slerp_theta, where x >= ACOS_SERIES_MIN */
         }
         if (far)
             for (uint32_t j = 0; j < cn; j++)
