@@ -171,7 +171,7 @@ static int leg_prepare(batch_leg_t *restrict L, size_t nstamps) {
         for (uint32_t j = 0; j < cn; j++) x[j] = rec[(size_t)(i0 + j) * R_SIZE + R_THETA];
         for (uint32_t j = 0; j < cn; j++) {
             far |= x[j] < ACOS_SERIES_MIN;
-            th[j] = acos_series(x[j]) * 2.0 / 2.0; /* slerp_theta, where x >= ACOS_SERIES_MIN */
+            th[j] = slerp_theta_near(x[j]);
         }
         if (far)
             for (uint32_t j = 0; j < cn; j++)

@@ -182,10 +182,12 @@ static inline double acos_series(double x) {
     return x == 1.0 ? 0.0 : r; /* z = 0: lo is 0 / 0 */
 }
 
-/* The acos slerp uses: the series near 1, libm below. */
-static inline double slerp_acos(double x) { return x >= ACOS_SERIES_MIN ? acos_series(x) : acos(x); }
+/* tf2's theta from the clamped cosine x, for x >= ACOS_SERIES_MIN: the series alone, branch-free
+ * (the batch plan runs it in a vector loop). */
+static inline double slerp_theta_near(double x) { return acos_series(x) * 2.0 / 2.0; }
 
-static inline double slerp_theta(double x) { return slerp_acos(x) * 2.0 / 2.0; }
+/* tf2's theta from the clamped cosine x: the series near 1, libm below. */
+static inline double slerp_theta(double x) { return x >= ACOS_SERIES_MIN ? slerp_theta_near(x) : acos(x) * 2.0 / 2.0; }
 static inline double slerp_inv_sin(double theta) { return theta == 0.0 ? 0.0 : 1.0 / sin_slerp(theta); }
 
 static inline void slerp_constants(const double a[4], const double b[4], double *theta, double *sign,
