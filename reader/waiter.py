@@ -9,6 +9,7 @@ sleeps otherwise.
 from __future__ import annotations
 
 import threading
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -62,7 +63,7 @@ class TransformWaiter:
                     done.append(item)
             with self._lock:
                 self._pending = [p for p in self._pending if p not in done]
-            threading.Event().wait(_POLL_S)
+            time.sleep(_POLL_S)
 
     def close(self) -> None:
         """Stop polling; pending futures are cancelled."""
