@@ -1,8 +1,8 @@
 """Shared fixtures: a real shared-memory store and a reader attached to it.
 
 Every store gets a unique name (uuid) and is unlinked afterwards, whatever the test did.
-Tests that need shmtf skip while ``shmtf.writer`` cannot be imported, so the reference model's own
-tests run on their own.
+A test that needs shmtf fails, rather than skips, when shmtf does not import: a broken build must
+not pass as skips.
 """
 
 from __future__ import annotations
@@ -27,9 +27,11 @@ def shm() -> Iterator[tuple[object, object]]:
 
 @pytest.fixture
 def shmtf_api():
-    """The shmtf package, skipping the test when it cannot be imported yet."""
-    pytest.importorskip("shmtf.writer")
-    return pytest.importorskip("shmtf")
+    """The shmtf package (its writer imported too, so that a broken build fails here)."""
+    import shmtf
+    import shmtf.writer  # noqa: F401
+
+    return shmtf
 
 
 # Hypothesis profiles: the default keeps the suite quick; SHMTF_HYPOTHESIS_PROFILE=long digs deeper.

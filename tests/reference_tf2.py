@@ -21,18 +21,14 @@ How it is built, on purpose slow and obvious:
   accumulating quaternions and translations with the same formulas as tf2, in plain Python floats.
 * Every rotation goes through a rotation matrix on its way in (``setTransform`` builds a
   ``tf2::Transform``) and on its way out (``lookupTransform`` fills a ``tf2::Transform`` and reads
-  its quaternion back), so stored and returned quaternions are normalised and carry the sign that
-  tf2's matrix-to-quaternion conversion gives.
-
-Two behaviours where TF2-FACTS.md and the tf2 source disagree can be switched:
-
-* ``duplicate_policy="same_stamp"`` (default, TF2-FACTS.md): a sample whose stamp equals a stored
-  sample's stamp is dropped. ``"exact"`` (tf2 source since ros2/geometry2#636 and #680, both in
-  Jazzy 0.36.4): only an exact copy (same stamp, parent, translation and rotation) is dropped; a
-  different sample with the same stamp is stored in front of the old one.
-* ``quaternion_check="raw"`` (default, TF2-FACTS.md): the NaN and normalisation checks look at the
-  quaternion as given. ``"after_matrix"`` (tf2 source): they look at the quaternion read back from
-  the rotation matrix, so only zero, infinite or NaN quaternions are rejected.
+  its quaternion back). ``setTransformImpl`` runs its NaN and normalisation checks on the
+  quaternion read back from that matrix, and that is the quaternion stored: any finite non-zero
+  quaternion is accepted (normalised), zero reads back as NaN and gets both tags, and one whose
+  squared norm overflows reads back as the identity.
+* ``TimeCache::insertData`` drops a sample only when it is an exact copy (``==`` on stamp,
+  rotation, translation and parent) of one stored at its stamp; any other sample at an existing
+  stamp goes in front of those that share its stamp (the list is newest first), and
+  ``findClosest`` then picks among them exactly as tf2 does.
 
 Times are integer nanoseconds; ``0`` means "latest common time" in lookups.
 """
@@ -239,11 +235,20 @@ def mat_vec(a: Mat, v: Vec) -> Vec:
 # Time formatting, as tf2::displayTimePoint and tf2::durationToSec.
 
 
+def _int32(v: int) -> int:
+    """``static_cast<int32_t>`` of an int64 on the compilers tf2 is built with (modular)."""
+    return (v + 2**31) % 2**32 - 2**31
+
+
 def duration_to_sec(ns: int) -> float:
-    """Seconds as tf2::durationToSec: whole seconds plus 1e-9 * remaining nanoseconds."""
-    # C++ % truncates towards zero.
-    nsec = int(math.fmod(ns, 1_000_000_000))
-    sec = (ns - nsec) // 1_000_000_000
+    """Seconds as tf2::durationToSec: int32 seconds plus 1e-9 * int32 remaining nanoseconds.
+
+    In integers throughout, as tf2 (a float ``fmod`` of an epoch-scale stamp would round the
+    nanoseconds and could print a second early). C++ ``%`` and ``/`` truncate towards zero.
+    """
+    rem = abs(ns) % 1_000_000_000
+    nsec = rem if ns >= 0 else -rem
+    sec = _int32((ns - nsec) // 1_000_000_000)  # exact: ns - nsec is a multiple of 1e9
     return float(sec) + 1e-9 * float(nsec)
 
 
@@ -281,9 +286,8 @@ class DynamicCache:
 
     is_static = False
 
-    def __init__(self, cache_time_ns: int, duplicate_policy: str) -> None:
+    def __init__(self, cache_time_ns: int) -> None:
         self.cache_time_ns = cache_time_ns
-        self.duplicate_policy = duplicate_policy
         self.samples: list[Sample] = []  # newest first
 
     def latest_stamp(self) -> int:
@@ -306,18 +310,20 @@ class DynamicCache:
             self.samples.pop()
 
     def insert(self, new: Sample) -> str:
-        """Insert a sample; return 'stored', 'TF_DUPLICATE' or 'TF_OLD_DATA'."""
-        newest = self.latest_stamp()
+        """TimeCache::insertData: return 'stored', 'TF_DUPLICATE' (an exact copy, dropped; tf2
+        still returns true) or 'TF_OLD_DATA' (tf2 returns false)."""
+        newest = self.latest_stamp()  # taken before the prune, as tf2 does
         self.prune()
         if self.samples and new.stamp < newest - self.cache_time_ns:
             return "TF_OLD_DATA"
-        # First position whose stamp is <= the new stamp (list is newest first).
+        # The first element whose stamp is <= the new stamp (the list is newest first).
         pos = 0
         while pos < len(self.samples) and self.samples[pos].stamp > new.stamp:
             pos += 1
+        # Among the samples at that stamp, an exact copy means nothing to insert.
         same = pos
         while same < len(self.samples) and self.samples[same].stamp == new.stamp:
-            if self.duplicate_policy == "same_stamp" or self.samples[same].same_as(new):
+            if self.samples[same].same_as(new):
                 return "TF_DUPLICATE"
             same += 1
         self.samples.insert(pos, new)
@@ -531,20 +537,8 @@ def _strip_slash(name: str) -> str:
 class ReferenceBufferCore:
     """Pure-Python tf2 BufferCore. See the module docstring for what it models."""
 
-    def __init__(
-        self,
-        cache_time_ns: int = DEFAULT_CACHE_TIME_NS,
-        *,
-        duplicate_policy: str = "same_stamp",
-        quaternion_check: str = "raw",
-    ) -> None:
-        if duplicate_policy not in ("same_stamp", "exact"):
-            raise ValueError(duplicate_policy)
-        if quaternion_check not in ("raw", "after_matrix"):
-            raise ValueError(quaternion_check)
+    def __init__(self, cache_time_ns: int = DEFAULT_CACHE_TIME_NS) -> None:
         self.cache_time_ns = cache_time_ns
-        self.duplicate_policy = duplicate_policy
-        self.quaternion_check = quaternion_check
         self.names: list[str] = ["NO_PARENT"]
         self.ids: dict[str, int] = {"NO_PARENT": 0}
         self.caches: list[DynamicCache | StaticCache | None] = [None]
@@ -589,8 +583,8 @@ class ReferenceBufferCore:
         child = _strip_slash(child)
         translation = tuple(float(v) for v in translation)  # type: ignore[assignment]
         raw_q = tuple(float(v) for v in rotation)
-        stored_q = through_matrix(raw_q)  # type: ignore[arg-type]
-        checked_q = raw_q if self.quaternion_check == "raw" else stored_q
+        # tf2::Transform keeps the rotation as a matrix; the checks and the store see its read-back.
+        checked_q = stored_q = through_matrix(raw_q)  # type: ignore[arg-type]
 
         tags = []
         if child == parent:
@@ -619,7 +613,7 @@ class ReferenceBufferCore:
         cache = self.caches[child_id]
         if cache is None or cache.is_static != static:
             cache = (
-                StaticCache() if static else DynamicCache(self.cache_time_ns, self.duplicate_policy)
+                StaticCache() if static else DynamicCache(self.cache_time_ns)
             )
             self.caches[child_id] = cache
         parent_id = self._lookup_or_insert(parent)

@@ -10,8 +10,6 @@ import contextlib
 import uuid
 from collections.abc import Iterator
 
-import pytest
-
 S = 1_000_000_000
 DEFAULT_STORE = {
     "max_frames": 64,
@@ -28,8 +26,8 @@ def unique_name() -> str:
 @contextlib.contextmanager
 def open_store_and_buffer(**overrides: int) -> Iterator[tuple[object, object]]:
     """Create a store with a unique name, attach a Buffer to it, and clean both up."""
-    writer = pytest.importorskip("shmtf.writer")
-    shmtf = pytest.importorskip("shmtf")
+    import shmtf
+    from shmtf import writer
     params = {**DEFAULT_STORE, **overrides}
     name = unique_name()
     store = writer.TransformStore.create(name=name, **params)

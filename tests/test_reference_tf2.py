@@ -76,22 +76,19 @@ def test_reference_rejects_old_data_strictly_older_than_window():
     assert b.set_transform("world", "base", 10 * S, (0.0, 0.0, 0.0), IDENTITY)
 
 
-def test_reference_duplicate_policies():
-    facts = ref.ReferenceBufferCore()
-    source = ref.ReferenceBufferCore(duplicate_policy="exact")
-    for b in (facts, source):
-        b.set_transform("world", "base", 1 * S, (1.0, 0.0, 0.0), IDENTITY)
-        b.set_transform("world", "base", 2 * S, (2.0, 0.0, 0.0), IDENTITY)
-        assert b.set_transform("world", "base", 1 * S, (7.0, 0.0, 0.0), IDENTITY)
-    assert facts.last_tags == ["TF_DUPLICATE"]
-    assert facts.lookup("world", "base", 1 * S).translation[0] == 1.0
-    assert source.last_tags == ["stored"]
-    # tf2 (source) puts the new sample in front of the old one: at exactly the earliest stamp the
-    # old sample is still returned, but interpolation after it uses the new one.
-    assert source.lookup("world", "base", 1 * S).translation[0] == 1.0
-    assert source.lookup("world", "base", 1 * S + S // 2).translation[0] == 4.5
-    assert source.set_transform("world", "base", 1 * S, (7.0, 0.0, 0.0), IDENTITY)
-    assert source.last_tags == ["TF_DUPLICATE"]
+def test_reference_keeps_same_stamp_samples_and_drops_only_exact_copies():
+    b = ref.ReferenceBufferCore()
+    b.set_transform("world", "base", 1 * S, (1.0, 0.0, 0.0), IDENTITY)
+    b.set_transform("world", "base", 2 * S, (2.0, 0.0, 0.0), IDENTITY)
+    assert b.set_transform("world", "base", 1 * S, (7.0, 0.0, 0.0), IDENTITY)
+    assert b.last_tags == ["stored"]
+    # tf2 puts the new sample in front of the old one: at exactly the earliest stamp the old
+    # sample is still returned, but interpolation after it uses the new one.
+    assert b.lookup("world", "base", 1 * S).translation[0] == 1.0
+    assert b.lookup("world", "base", 1 * S + S // 2).translation[0] == 4.5
+    assert b.set_transform("world", "base", 1 * S, (7.0, 0.0, 0.0), IDENTITY)
+    assert b.last_tags == ["TF_DUPLICATE"]
+    assert [s.translation[0] for s in b.caches[b.ids["base"]].samples] == [2.0, 7.0, 1.0]
 
 
 def test_reference_latest_common_time_stops_at_common_parent_and_ignores_statics():
@@ -187,25 +184,25 @@ def test_reference_returned_rotation_carries_the_matrix_sign():
     assert_allclose(b.lookup("world", "big", 0).rotation, q, atol=1e-12)
 
 
-def test_reference_quaternion_checks():
-    raw = ref.ReferenceBufferCore()
-    after = ref.ReferenceBufferCore(quaternion_check="after_matrix")
-    for b in (raw, after):
-        assert not b.set_transform("world", "z", 0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0))
-        assert "TF_DENORMALIZED_QUATERNION" in b.last_tags
-        assert b.set_transform("world", "ok", 0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.004))
-        assert b.lookup("world", "ok", 0).rotation == (0.0, 0.0, 0.0, 1.0)
-        assert not b.set_transform("world", "n", 0, (0.0, 0.0, 0.0), (math.nan, 0.0, 0.0, 1.0))
-        assert b.last_tags == ["TF_NAN_INPUT", "TF_DENORMALIZED_QUATERNION"]
-    assert not raw.set_transform("world", "two", 0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 2.0))
-    assert raw.last_tags == ["TF_DENORMALIZED_QUATERNION"]
-    assert after.set_transform("world", "two", 0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 2.0))
+def test_reference_checks_the_quaternion_read_back_from_the_matrix():
+    b = ref.ReferenceBufferCore()
+    assert not b.set_transform("world", "z", 0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0))
+    assert b.last_tags == ["TF_NAN_INPUT", "TF_DENORMALIZED_QUATERNION"]
+    assert b.set_transform("world", "ok", 0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.004))
+    assert b.lookup("world", "ok", 0).rotation == (0.0, 0.0, 0.0, 1.0)
+    assert not b.set_transform("world", "n", 0, (0.0, 0.0, 0.0), (math.nan, 0.0, 0.0, 1.0))
+    assert b.last_tags == ["TF_NAN_INPUT", "TF_DENORMALIZED_QUATERNION"]
+    assert b.set_transform("world", "two", 0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 2.0))
+    assert b.set_transform("world", "huge", 0, (0.0, 0.0, 0.0), (1e200, 0.0, 0.0, 1e200))
+    assert b.caches[b.ids["huge"]].samples[0].rotation == (0.0, 0.0, 0.0, 1.0)
 
 
 def test_reference_time_display_and_yaml():
     assert ref.display_time(0) == "0.000000"
     assert ref.display_time(1_500_000_000) == "1.500000"
     assert ref.display_time(12_345_678_901) == "12.345679"
+    # epoch-scale: integer arithmetic, never a second early (a float fmod would say ...622.357348)
+    assert ref.display_time(1_700_000_623_357_348_000) == "1700000623.357348"
     b = ref.ReferenceBufferCore()
     assert b.all_frames_as_yaml() == "[]"
     b.set_transform("world", "s", 3 * S, (0.0, 0.0, 0.0), IDENTITY, static=True, authority="me")

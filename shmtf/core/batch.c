@@ -137,8 +137,11 @@ static int leg_prepare(batch_leg_t *restrict L, size_t nstamps) {
     int64_t *restrict st = L->stamp;
     double *restrict den = L->den, *restrict rec = L->rec;
     int bad = 0;
-    for (uint32_t i = 0; i < nb; i++) bad |= st[i + 1] <= st[i];
-    if (bad || (uint64_t)st[nb] - (uint64_t)st[0] >= (UINT64_C(1) << 52)) return 0;
+    /* format v2: stamps never decrease; several samples may share one. A bracket (k, k + 1) of
+     * equal stamps is never one a stamp falls into (the search takes the last sample at a stamp),
+     * so its zero denominator is never divided by. A copy of one stamp only: the per-stamp path. */
+    for (uint32_t i = 0; i < nb; i++) bad |= st[i + 1] < st[i];
+    if (bad || st[nb] == st[0] || (uint64_t)st[nb] - (uint64_t)st[0] >= (UINT64_C(1) << 52)) return 0;
     for (uint32_t i = 0; i < nb; i++) den[i] = u52_to_double((uint64_t)(st[i + 1] - st[i]));
     L->inv_step = (double)nb / (double)(st[nb] - st[0]);
     st[n] = INT64_MAX;
@@ -240,7 +243,8 @@ static int leg_read(walk_ctx_t *ctx, uint32_t id, int64_t tmin, int64_t tmax, si
                 if (tmin < oldest || tmax > newest) status = LEG_NO;
             }
             if (status == LEG_OK) {
-                a = ring_find_le(s, fr, start, count, tmin);
+                /* at the oldest stamp tf2 takes ring[0]: the copy must begin there */
+                a = tmin == oldest ? 0 : ring_find_le(s, fr, start, count, tmin);
                 b = tmax == newest ? count - 1 : ring_find_le(s, fr, start, count, tmax) + 1;
                 if (b >= count || b <= a) b = count - 1; /* a torn read; the retry below catches it */
                 n = b - a + 1;
@@ -286,6 +290,7 @@ static int leg_read(walk_ctx_t *ctx, uint32_t id, int64_t tmin, int64_t tmax, si
          * not fit the kernel's exact conversion (2^52 ns, 52 days: the per-stamp path serves it) */
         if (L->stamp[0] > tmin || L->stamp[n - 1] < tmax || !leg_prepare(L, nstamps)) return LEG_NO;
         L->oldest_in = a == 0;
+        L->oldest_shared = a == 0 && L->stamp[1] == L->stamp[0];
         L->newest_in = b == count - 1;
         L->k = 0;
     }
@@ -375,6 +380,20 @@ ALWAYS_INLINE void leg_make_ready(batch_leg_t *L, uint32_t k) {
 }
 
 /*
+ * tf2 findClosest answers a lookup at the oldest stamp with the oldest sample, ring[0], before
+ * it searches; when several samples share that stamp the search would take the last of them.
+ * Such lanes get bracket 0, where leg_interpolate takes sample 0 as it is.
+ */
+static __attribute__((noinline, cold)) void leg_oldest_first(batch_leg_t *L, const int64_t *stamps, int m,
+                                                             block_t *B) {
+    for (int j = 0; j < m; j++) {
+        if (stamps[j] != L->stamp[0]) continue;
+        B->k[j] = 0;
+        if (!L->all_ready) leg_make_ready(L, 0);
+    }
+}
+
+/*
  * Each lane's bracket of a dynamic leg: the largest k with stamp[k] <= t. Sorted stamps walk
  * forward from the last answer (over a whole batch, at most n steps). Unsorted ones are first
  * guessed, in a vector loop, where they would fall if the samples were evenly spaced; the
@@ -393,6 +412,7 @@ ALWAYS_INLINE int leg_brackets(batch_leg_t *restrict L, const int64_t *restrict 
             if (!L->all_ready) leg_make_ready(L, k);
         }
         L->k = k;
+        if (__builtin_expect(L->oldest_shared, 0)) leg_oldest_first(L, stamps, m, B);
         for (int j = m; j % 4; j++) B->k[j] = k; /* the transpose reads lanes in fours */
         return B->k[0] == k; /* sorted: the first and the last bracket bound the others */
     }
@@ -411,6 +431,7 @@ ALWAYS_INLINE int leg_brackets(batch_leg_t *restrict L, const int64_t *restrict 
         B->k[j] = g;
         if (!L->all_ready) leg_make_ready(L, g);
     }
+    if (__builtin_expect(L->oldest_shared, 0)) leg_oldest_first(L, stamps, m, B);
     for (int j = m; j % 4; j++) B->k[j] = B->k[0]; /* the transpose reads lanes in fours */
     return 0;
 }

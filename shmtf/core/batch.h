@@ -43,6 +43,8 @@ typedef struct {
     double st_t[3], st_q[4];  /* the static sample */
     uint32_t n;               /* dynamic: samples copied, n >= 2 */
     int oldest_in, newest_in; /* the copy begins at the frame's oldest / ends at its newest */
+    int oldest_shared;        /* oldest_in, and samples 0 and 1 share a stamp: a lookup at that
+                               * stamp takes sample 0 (tf2 findClosest), not the bracket search's */
     double inv_step;          /* (n - 1) / (stamp[n - 1] - stamp[0]): where a stamp should fall */
     uint32_t cap;
     void *mem;

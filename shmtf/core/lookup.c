@@ -209,7 +209,9 @@ static int frame_get(walk_ctx_t *ctx, uint32_t id, int64_t time, sample_t *out, 
                     status = GD_EXTRAP_PAST;
                     *t1 = oldest;
                 } else {
-                    /* largest i with stamp(i) <= time; oldest < time < newest so 0 <= i <= count-2 */
+                    /* tf2 findClosest: `one` is the first sample, newest first, with stamp <= time
+                     * (here the largest such i; among equal stamps the latest insert), `two` the
+                     * next newer; oldest < time < newest so 0 <= i <= count-2 */
                     uint32_t lo = 0, hi = count - 1;
                     while (hi - lo > 1) {
                         uint32_t mid = lo + (hi - lo) / 2;
@@ -218,7 +220,8 @@ static int frame_get(walk_ctx_t *ctx, uint32_t id, int64_t time, sample_t *out, 
                     }
                     sample_at(s, fr, start, lo, &c->lo);
                     sample_at(s, fr, start, lo + 1, &c->hi);
-                    c->lo_is_oldest = (lo == 0);
+                    /* at the oldest stamp tf2 takes ring[0], the first of the samples there */
+                    c->lo_is_oldest = (c->lo.stamp == oldest);
                     bracket = 1;
                 }
             }
@@ -241,7 +244,8 @@ static int frame_get(walk_ctx_t *ctx, uint32_t id, int64_t time, sample_t *out, 
             *out = c->lo;
             out->stamp = time;
         } else if (bracket) {
-            if (c->lo.stamp >= c->hi.stamp) return GD_CORRUPT; /* stamps must increase */
+            /* the bracket tf2's findClosest gives: lo.stamp <= time < hi.stamp (stamps out of order) */
+            if (!(c->lo.stamp <= time && time < c->hi.stamp)) return GD_CORRUPT;
             slerp_prepare(c);
             if (c->lo.parent == c->hi.parent) interpolate(c, time, out);
             else *out = c->lo;
@@ -504,12 +508,17 @@ int frame_read_info(const seg_t *s, uint32_t id, frame_info_t *info) {
         info->inserts = ld64(fr + F_INSERTS);
         info->last_insert_ns = ld64(fr + F_LAST_INSERT_NS);
         info->auth_len = ld32(fr + F_AUTH_LEN);
-        if (info->auth_len >= SHMTF_AUTHORITY_CAPACITY) {
+        info->other_auth_len = ld32(fr + F_OTHER_AUTH_LEN);
+        info->auth_changes = ld64(fr + F_AUTH_CHANGES);
+        if (info->auth_len >= SHMTF_AUTHORITY_CAPACITY || info->other_auth_len >= SHMTF_AUTHORITY_CAPACITY) {
             status = GD_CORRUPT;
         } else {
             for (uint32_t i = 0; i < info->auth_len; i++)
                 info->authority[i] = (char)atomic_load_explicit((_Atomic uint8_t *)(fr + F_AUTHORITY + i),
                                                                 memory_order_relaxed);
+            for (uint32_t i = 0; i < info->other_auth_len; i++)
+                info->other_authority[i] = (char)atomic_load_explicit(
+                    (_Atomic uint8_t *)(fr + F_OTHER_AUTHORITY + i), memory_order_relaxed);
         }
         uint32_t start = ld32(fr + F_START), count = ld32(fr + F_COUNT);
         if (info->kind == KIND_STATIC) {

@@ -96,6 +96,10 @@ typedef struct {
     uint64_t inserts, last_insert_ns;
     sample_t newest, oldest;
     char authority[SHMTF_AUTHORITY_CAPACITY];
+    /* format v2: the authority before the last change, and how many changes there were */
+    uint32_t other_auth_len;
+    uint64_t auth_changes;
+    char other_authority[SHMTF_AUTHORITY_CAPACITY];
 } frame_info_t;
 int frame_read_info(const seg_t *seg, uint32_t id, frame_info_t *info);
 /* Copy a frame's samples (oldest first); returns the count, or -GD_CORRUPT / -GD_CONTENDED. */

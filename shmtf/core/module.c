@@ -802,11 +802,20 @@ static PyObject *info_tuple(ReaderObject *r, uint32_t id, const frame_info_t *fi
         Py_DECREF(auth);
         return NULL;
     }
+    PyObject *other = PyUnicode_DecodeUTF8(fi->other_authority, (Py_ssize_t)fi->other_auth_len, "strict");
+    if (!other) {
+        PyErr_Clear();
+        Py_DECREF(auth);
+        Py_DECREF(parent);
+        PyErr_Format(E_Corrupt, "corrupt segment: frame %u has an other authority that is not UTF-8", id);
+        return NULL;
+    }
     static const char *kinds[] = {"none", "dynamic", "static"};
-    return Py_BuildValue("{sOsNsssIsLsLsNsKsK}", "name", PyList_GET_ITEM(r->ids, id - 1), "parent", parent, "kind",
-                         kinds[fi->kind], "count", fi->count, "newest_ns", (long long)nw->stamp, "oldest_ns",
-                         (long long)fi->oldest.stamp, "authority", auth, "inserts",
-                         (unsigned long long)fi->inserts, "last_insert_mono_ns", (unsigned long long)fi->last_insert_ns);
+    return Py_BuildValue("{sOsNsssIsLsLsNsKsKsNsK}", "name", PyList_GET_ITEM(r->ids, id - 1), "parent", parent,
+                         "kind", kinds[fi->kind], "count", fi->count, "newest_ns", (long long)nw->stamp,
+                         "oldest_ns", (long long)fi->oldest.stamp, "authority", auth, "inserts",
+                         (unsigned long long)fi->inserts, "last_insert_mono_ns", (unsigned long long)fi->last_insert_ns,
+                         "other_authority", other, "authority_changes", (unsigned long long)fi->auth_changes);
 }
 
 static int reader_live(ReaderObject *r) {
@@ -884,7 +893,7 @@ static PyObject *header_dict(const uint8_t *b) {
     }
     if (!rej) return NULL;
     return Py_BuildValue(
-        "{sIsKsIsIsIsIsLsKsIsIsKsKsLsIsIsKsKsKsKsN}", "format_version", ld32(b + H_VERSION), "segment_size",
+        "{sIsKsIsIsIsIsLsKsIsIsKsKsLsIsIsKsKsKsKsIsKsN}", "format_version", ld32(b + H_VERSION), "segment_size",
         (unsigned long long)ld64(b + H_SEGMENT_SIZE), "max_frames", ld32(b + H_MAX_FRAMES), "ring_capacity",
         ld32(b + H_RING_CAPACITY), "name_capacity", ld32(b + H_NAME_CAPACITY), "frame_stride",
         ld32(b + H_FRAME_STRIDE), "cache_time_ns", (long long)ld64(b + H_CACHE_TIME), "incarnation",
@@ -894,7 +903,8 @@ static PyObject *header_dict(const uint8_t *b) {
         (long long)ld64(b + H_WRITER_TIME_NS), "clock_kind", ld32(b + H_CLOCK_KIND), "frame_count",
         ld32_acq(b + H_FRAME_COUNT), "stored", (unsigned long long)ld64(b + H_STORED), "overwritten",
         (unsigned long long)ld64(b + H_OVERWRITTEN), "clears", (unsigned long long)ld64(b + H_CLEARS), "messages",
-        (unsigned long long)ld64(b + H_MESSAGES), "rejected", rej);
+        (unsigned long long)ld64(b + H_MESSAGES), "notify", ld32_acq(b + H_NOTIFY), "authority_changes",
+        (unsigned long long)ld64(b + H_AUTHORITY_CHANGES), "rejected", rej);
 }
 
 static PyObject *reader_header(ReaderObject *r, PyObject *unused) {

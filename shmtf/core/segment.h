@@ -30,7 +30,7 @@ _Static_assert(sizeof(double) == 8, "IEEE-754 binary64 doubles required");
 /* ---- format constants (docs/format.md, "Header") ---- */
 #define SHMTF_MAGIC "SHMTFSEG"
 #define SHMTF_MAGIC_LEN 8
-#define SHMTF_FORMAT_VERSION 1u
+#define SHMTF_FORMAT_VERSION 2u
 #define SHMTF_HEADER_SIZE 4096u
 
 /* header field offsets */
@@ -58,6 +58,9 @@ _Static_assert(sizeof(double) == 8, "IEEE-754 binary64 doubles required");
 #define H_MESSAGES 128
 #define H_REJECTED 136 /* SHMTF_N_REASONS x u64 */
 #define SHMTF_N_REASONS 16
+#define H_NOTIFY 264            /* u32 futex word: +1 (release) after every change of the segment */
+#define H_NOTIFY_RESERVED 268   /* u32, 0 */
+#define H_AUTHORITY_CHANGES 272 /* u64: total of the frames' F_AUTH_CHANGES */
 
 /* writer states */
 #define STATE_INITIALIZING 0u
@@ -91,9 +94,13 @@ enum shmtf_reason {
 #define F_INSERTS 24
 #define F_LAST_INSERT_NS 32
 #define F_AUTH_LEN 40
+#define F_OTHER_AUTH_LEN 44
 #define F_AUTHORITY 48
 #define SHMTF_AUTHORITY_CAPACITY 64
-#define F_NAME 112
+#define F_OTHER_AUTHORITY 112 /* the authority before the last change of authority */
+#define F_AUTH_CHANGES 176    /* u64: times a sample came with another authority than the last */
+#define F_RESERVED 184        /* u64, 0 */
+#define F_NAME 192
 #define KIND_NONE 0u    /* known only as a parent: no cache */
 #define KIND_DYNAMIC 1u /* a time cache of up to ring_capacity samples */
 #define KIND_STATIC 2u  /* one timeless sample */
@@ -148,6 +155,12 @@ static inline void stf64(uint8_t *p, double d) {
     uint64_t bits;
     memcpy(&bits, &d, sizeof bits);
     st64(p, bits);
+}
+/* The writer's notify word (H_NOTIFY): one more change for readers waiting on it. Only the
+ * increment: waking the waiters (FUTEX_WAKE) is the caller's. */
+static inline void seg_notify(uint8_t *base) {
+    _Atomic uint32_t *w = (_Atomic uint32_t *)(void *)(base + H_NOTIFY);
+    atomic_store_explicit(w, atomic_load_explicit(w, memory_order_relaxed) + 1u, memory_order_release);
 }
 static inline void cpu_relax(void) {
 #if defined(__x86_64__) || defined(__i386__)

@@ -6,6 +6,9 @@
 #include <stdlib.h>
 
 #include "store.h"
+#include "tfmath.h"
+
+static void counter_add(uint8_t *p, uint64_t n) { st64(p, ld64(p) + n); }
 
 const char *store_format(uint8_t *base, uint64_t size, uint32_t max_frames, uint32_t ring_capacity,
                          uint32_t name_capacity, int64_t cache_time_ns, uint64_t incarnation,
@@ -89,7 +92,6 @@ void store_release(store_t *st) {
     st->hash = NULL;
 }
 
-static void counter_add(uint8_t *p, uint64_t n) { st64(p, ld64(p) + n); }
 
 void store_count(store_t *st, int reason) {
     if (reason > 0 && reason < SHMTF_N_REASONS) counter_add(st->seg.base + H_REJECTED + 8 * reason, 1);
@@ -153,6 +155,20 @@ static void strip_slash(const char **s, size_t *n) {
     }
 }
 
+/*
+ * tf2 BufferCore::setTransform builds a tf2::Transform from the message: its rotation is the
+ * matrix of Matrix3x3::setRotation (factor 2 / |q|^2), and everything after (the checks and the
+ * stored sample) sees getRotation() of that matrix, never the quaternion as it came. So any
+ * finite non-zero quaternion becomes a unit one; zero gives NaN (both checks fail); a squared
+ * norm that overflows gives the factor 0, the identity matrix, and the identity quaternion.
+ */
+static void rotation_round_trip(const double q_in[4], double q_out[4]) {
+    double m[9];
+    matrix_from_quat(q_in, m);
+    quat_from_matrix(m, q_out);
+}
+
+/* tf2 setTransformImpl's checks, on the read-back rotation; a bit per reason that applies. */
 static uint32_t validate(const tf_in_t *in) {
     uint32_t bad = 0;
     if (in->child_len == in->parent_len && memcmp(in->child, in->parent, in->child_len) == 0)
@@ -162,18 +178,43 @@ static uint32_t validate(const tf_in_t *in) {
     if (isnan(in->t[0]) || isnan(in->t[1]) || isnan(in->t[2]) || isnan(in->q[0]) || isnan(in->q[1]) ||
         isnan(in->q[2]) || isnan(in->q[3]))
         bad |= 1u << R_NAN_INPUT;
+    /* tf2's operand order: w, x, y, z */
     double n2 = in->q[3] * in->q[3] + in->q[0] * in->q[0] + in->q[1] * in->q[1] + in->q[2] * in->q[2];
     if (!(fabs(n2 - 1.0) < 10e-3)) bad |= 1u << R_DENORMALIZED_QUATERNION;
     return bad;
 }
 
-static void write_authority(uint8_t *fr, const char *a, size_t n) {
+/* How many bytes of authority a[0..n) fit in a frame record: at most 63, not inside a UTF-8 sequence. */
+static size_t authority_fit(const char *a, size_t n) {
     if (n >= SHMTF_AUTHORITY_CAPACITY) {
         n = SHMTF_AUTHORITY_CAPACITY - 1;
         while (n > 0 && ((uint8_t)a[n] & 0xC0) == 0x80) n--; /* do not cut a UTF-8 sequence */
     }
+    return n;
+}
+
+static void put_bytes(uint8_t *dst, const uint8_t *src, size_t n) {
     for (size_t i = 0; i < n; i++)
-        atomic_store_explicit((_Atomic uint8_t *)(fr + F_AUTHORITY + i), (uint8_t)a[i], memory_order_relaxed);
+        atomic_store_explicit((_Atomic uint8_t *)(dst + i), src[i], memory_order_relaxed);
+}
+
+/*
+ * tf2 records the authority of every successful setTransform (a dropped exact copy included).
+ * When it differs from the frame's current non-empty one, the current one is kept as the
+ * "other" authority and the change is counted (format v2: a frame with two publishers shows).
+ * Inside the frame's seqlock section.
+ */
+static void write_authority(store_t *st, uint8_t *fr, const char *a, size_t n) {
+    n = authority_fit(a, n);
+    uint32_t cur = ld32(fr + F_AUTH_LEN);
+    if (cur > 0 && cur < SHMTF_AUTHORITY_CAPACITY &&
+        (cur != n || memcmp(fr + F_AUTHORITY, a, n) != 0)) {
+        put_bytes(fr + F_OTHER_AUTHORITY, fr + F_AUTHORITY, cur);
+        st32(fr + F_OTHER_AUTH_LEN, cur);
+        counter_add(fr + F_AUTH_CHANGES, 1);
+        counter_add(st->seg.base + H_AUTHORITY_CHANGES, 1);
+    }
+    put_bytes(fr + F_AUTHORITY, (const uint8_t *)a, n);
     st32(fr + F_AUTH_LEN, (uint32_t)n);
 }
 
@@ -187,11 +228,26 @@ static void ring_copy(const seg_t *s, uint8_t *fr, uint32_t start, uint32_t from
     sample_store(seg_slot(s, fr, ring_pos(s, start, to)), &tmp);
 }
 
-/* tf2 TimeCache::insertData inside one seqlock write section. Returns R_STORED or a reason. */
+/* tf2 TransformStorage::operator==: every field compared with == (so 0.0 equals -0.0). */
+static int sample_equal(const sample_t *a, const sample_t *b) {
+    return a->stamp == b->stamp && a->parent == b->parent && a->t[0] == b->t[0] && a->t[1] == b->t[1] &&
+           a->t[2] == b->t[2] && a->q[0] == b->q[0] && a->q[1] == b->q[1] && a->q[2] == b->q[2] &&
+           a->q[3] == b->q[3];
+}
+
+/*
+ * tf2 TimeCache::insertData inside one seqlock write section. Returns R_STORED or a reason.
+ *
+ * tf2 keeps a list newest first and inserts before the first element whose stamp is <= the new
+ * one; this ring is oldest first, so the new sample goes after every sample with a stamp <= its
+ * own: among equal stamps, a later insert sits at a higher index. Only an exact copy of a sample
+ * at that stamp is dropped (R_DUPLICATE; tf2 still reports success).
+ */
 static int insert_dynamic(store_t *st, uint8_t *fr, const sample_t *smp) {
     const seg_t *s = &st->seg;
     uint32_t start = ld32(fr + F_START), count = ld32(fr + F_COUNT);
     int64_t cache = s->cache_time_ns;
+    /* tf2 takes the newest stamp before it prunes (the prune never removes the newest) */
     int64_t latest = count ? ring_stamp(s, fr, start, count - 1) : 0;
     /* (1) prune: drop samples older than the cache window, measured from the newest */
     while (count && ring_stamp(s, fr, start, 0) + cache < latest) {
@@ -203,21 +259,27 @@ static int insert_dynamic(store_t *st, uint8_t *fr, const sample_t *smp) {
         reason = R_OLD_DATA;
         goto done;
     }
-    /* position: number of samples older than the new one */
+    /* (2) position: the number of samples with a stamp <= the new one */
     uint32_t lo = 0, hi = count;
     while (lo < hi) {
         uint32_t mid = lo + (hi - lo) / 2;
-        if (ring_stamp(s, fr, start, mid) < smp->stamp) lo = mid + 1;
+        if (ring_stamp(s, fr, start, mid) <= smp->stamp) lo = mid + 1;
         else hi = mid;
     }
     uint32_t pos = lo;
-    if (pos < count && ring_stamp(s, fr, start, pos) == smp->stamp) {
-        reason = R_DUPLICATE;
-        goto done;
+    /* (3) an exact copy among the samples at that stamp (tf2 scans them newest first) */
+    for (uint32_t i = pos; i > 0 && ring_stamp(s, fr, start, i - 1) == smp->stamp; i--) {
+        sample_t old;
+        sample_load(seg_slot(s, fr, ring_pos(s, start, i - 1)), &old);
+        if (sample_equal(&old, smp)) {
+            reason = R_DUPLICATE;
+            goto done;
+        }
     }
+    /* (4) insert; a full ring first loses its oldest sample (tf2's list has no bound) */
     if (count == s->ring_capacity) {
         counter_add(s->base + H_OVERWRITTEN, 1);
-        if (pos == 0) { /* the new sample is the oldest of all: it is the one that does not fit */
+        if (pos == 0) { /* the new sample is older than all: it is the one that does not fit */
             reason = R_RING_FULL;
             goto done;
         }
@@ -237,6 +299,7 @@ done:
 int store_set(store_t *st, const tf_in_t *in_raw, int is_static, const char *authority, size_t auth_len,
               uint64_t now_ns, uint32_t *all_reasons) {
     tf_in_t in = *in_raw;
+    rotation_round_trip(in_raw->q, in.q);
     strip_slash(&in.child, &in.child_len);
     strip_slash(&in.parent, &in.parent_len);
     uint32_t bad = validate(&in);
@@ -291,7 +354,7 @@ int store_set(store_t *st, const tf_in_t *in_raw, int is_static, const char *aut
         reason = insert_dynamic(st, fr, &smp);
     }
     if (reason == R_STORED || reason == R_DUPLICATE) /* tf2 counts a duplicate as a success */
-        write_authority(fr, authority, auth_len);
+        write_authority(st, fr, authority, auth_len);
     if (reason == R_STORED) {
         st64(fr + F_INSERTS, ld64(fr + F_INSERTS) + 1);
         st64(fr + F_LAST_INSERT_NS, now_ns);
@@ -299,6 +362,7 @@ int store_set(store_t *st, const tf_in_t *in_raw, int is_static, const char *aut
     seq_write_end(fr, odd);
     if (reason == R_STORED) counter_add(st->seg.base + H_STORED, 1);
     else if (reason != R_RING_FULL) store_count(st, reason);
+    seg_notify(st->seg.base); /* a frame record (and perhaps the frame table) was written */
     return reason;
 }
 
@@ -312,4 +376,5 @@ void store_clear(store_t *st) {
         seq_write_end(fr, odd);
     }
     counter_add(st->seg.base + H_CLEARS, 1);
+    seg_notify(st->seg.base);
 }
