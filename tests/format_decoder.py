@@ -1,4 +1,4 @@
-"""A decoder of shmtf segments written from docs/format.md alone (format version 1).
+"""A decoder of shmtf segments written from docs/format.md alone (format version 2).
 
 It does not import shmtf: it is the "reader in any language" that docs/format.md promises, in
 plain ``struct``, so that the golden segments check the document as much as the C core. Section
@@ -33,10 +33,10 @@ __all__ = [
 ]
 
 MAGIC = b"SHMTFSEG"  # §3
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 HEADER_SIZE = 4096
 SAMPLE_SIZE = 72  # §5
-FRAME_NAME_OFFSET = 112  # §4
+FRAME_NAME_OFFSET = 192  # §4
 AUTHORITY_CAPACITY = 64  # §4: u8[64], authority_length < 64
 MAX_CAPACITY = 2**20  # §3: F and R at most 2^20
 MAX_NAME_CAPACITY = 4096
@@ -59,8 +59,8 @@ REASON_TAGS = {
     12: "TF_INVALID_NAME",
 }
 
-# §3 header, little-endian (§1), offsets 0..264.
-_HEADER = struct.Struct("<8sIIQIIIIQqQIIQQqIIQQQQ16Q")
+# §3 header, little-endian (§1), offsets 0..280.
+_HEADER = struct.Struct("<8sIIQIIIIQqQIIQQqIIQQQQ16QIIQ")
 _HEADER_FIELDS = (
     "magic",
     "format_version",
@@ -85,10 +85,12 @@ _HEADER_FIELDS = (
     "clears",
     "messages",
 )
-assert _HEADER.size == 264
-# §4 frame record, offsets 0..112: seq, kind, start, count, name_length, inserts,
-# last_insert_mono_ns, authority_length, reserved, authority[64].
-_FRAME = struct.Struct("<QIIIIQQII64s")
+_HEADER_TAIL = ("notify", "notify_reserved", "authority_changes")  # after rejected[16]
+assert _HEADER.size == 280
+# §4 frame record, offsets 0..192: seq, kind, start, count, name_length, inserts,
+# last_insert_mono_ns, authority_length, other_authority_length, authority[64],
+# other_authority[64], authority_changes, reserved.
+_FRAME = struct.Struct("<QIIIIQQII64s64sQQ")
 assert _FRAME.size == FRAME_NAME_OFFSET
 # §5 sample: stamp_ns, parent, reserved, translation[3], rotation[4].
 _SAMPLE = struct.Struct("<qII3d4d")
@@ -96,7 +98,7 @@ assert _SAMPLE.size == SAMPLE_SIZE
 
 
 class FormatError(ValueError):
-    """The bytes are not a valid segment of format version 1 (§10)."""
+    """The bytes are not a valid segment of format version 2 (§10)."""
 
 
 class VersionError(FormatError):
@@ -127,8 +129,10 @@ def decode_header(data: bytes) -> dict[str, Any]:
     if len(data) < HEADER_SIZE:
         raise FormatError(f"{len(data)} bytes: smaller than the {HEADER_SIZE}-byte header")
     values = _HEADER.unpack_from(data, 0)
-    head = dict(zip(_HEADER_FIELDS, values[: len(_HEADER_FIELDS)], strict=True))
-    rejected = list(values[len(_HEADER_FIELDS) :])
+    nfields = len(_HEADER_FIELDS)
+    head = dict(zip(_HEADER_FIELDS, values[:nfields], strict=True))
+    rejected = list(values[nfields : nfields + 16])
+    head.update(zip(_HEADER_TAIL, values[nfields + 16 :], strict=True))
     if head["magic"] != MAGIC:
         raise FormatError(f"bad magic {head['magic']!r}")
     if head["format_version"] != FORMAT_VERSION:
@@ -167,9 +171,21 @@ def decode_header(data: bytes) -> dict[str, Any]:
 def _decode_frame(data: bytes, head: dict[str, Any], index: int) -> dict[str, Any]:
     r, n = head["ring_capacity"], head["name_capacity"]
     base = head["frames_offset"] + index * head["frame_stride"]
-    (seq, kind, start, count, name_length, inserts, last_insert, auth_len, reserved, authority) = (
-        _FRAME.unpack_from(data, base)
-    )
+    (
+        seq,
+        kind,
+        start,
+        count,
+        name_length,
+        inserts,
+        last_insert,
+        auth_len,
+        other_len,
+        authority,
+        other_authority,
+        auth_changes,
+        reserved,
+    ) = _FRAME.unpack_from(data, base)
     where = f"frame {index + 1}"
     if seq % 2:
         raise FormatError(f"{where}: seq {seq} is odd (a write was in progress)")
@@ -179,12 +195,13 @@ def _decode_frame(data: bytes, head: dict[str, Any], index: int) -> dict[str, An
         raise FormatError(f"{where}: name_length {name_length} > name_capacity {n}")
     if start >= r or count > r:
         raise FormatError(f"{where}: start {start} / count {count} out of range for R = {r}")
-    if auth_len >= AUTHORITY_CAPACITY:
-        raise FormatError(f"{where}: authority_length {auth_len}")
+    if auth_len >= AUTHORITY_CAPACITY or other_len >= AUTHORITY_CAPACITY:
+        raise FormatError(f"{where}: authority_length {auth_len} / {other_len}")
     name_bytes = data[base + FRAME_NAME_OFFSET : base + FRAME_NAME_OFFSET + n]
     try:
         name = name_bytes[:name_length].decode("utf-8")
         auth = authority[:auth_len].decode("utf-8")
+        other = other_authority[:other_len].decode("utf-8")
     except UnicodeDecodeError as exc:
         raise FormatError(f"{where}: name or authority is not UTF-8") from exc
     ring = base + samples_offset(n)
@@ -212,8 +229,8 @@ def _decode_frame(data: bytes, head: dict[str, Any], index: int) -> dict[str, An
             }
         )
     stamps = [s["stamp_ns"] for s in samples]
-    if any(a >= b for a, b in itertools.pairwise(stamps)):
-        raise FormatError(f"{where}: stamps not strictly increasing: {stamps}")
+    if any(a > b for a, b in itertools.pairwise(stamps)):  # §4: non-decreasing
+        raise FormatError(f"{where}: stamps decrease: {stamps}")
     return {
         "id": index + 1,  # §1: frame id = index + 1
         "name": name,
@@ -225,6 +242,8 @@ def _decode_frame(data: bytes, head: dict[str, Any], index: int) -> dict[str, An
         "inserts": inserts,
         "last_insert_mono_ns": last_insert,
         "authority": auth,
+        "other_authority": other,
+        "authority_changes": auth_changes,
         "reserved": reserved,
         "samples": samples,
     }

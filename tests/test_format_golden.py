@@ -20,8 +20,11 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
+import shmtf
+from shmtf import _core
+
 GOLDEN = Path(__file__).resolve().parent / "golden"
-CASES = ("empty", "tree", "wrapped")
+CASES = ("empty", "tree", "wrapped", "same_stamp")
 ATOL = 1e-12
 
 
@@ -40,11 +43,10 @@ def aligned_copy(data: bytes) -> mmap.mmap:
 
 @pytest.fixture
 def core():
-    return pytest.importorskip("shmtf._core")
+    return _core
 
 
 def test_golden_files_are_regenerated_byte_for_byte(tmp_path):
-    pytest.importorskip("shmtf._core")
     subprocess.run(
         [sys.executable, str(GOLDEN / "make_golden.py"), str(tmp_path)],
         check=True,
@@ -117,6 +119,8 @@ def test_c_reader_frames_and_samples_match_golden_json(core, case):
         assert info["kind"] == f["kind"]
         assert info["count"] == len(samples)
         assert info["authority"] == f["authority"]
+        assert info["other_authority"] == f["other_authority"]
+        assert info["authority_changes"] == f["authority_changes"]
         assert info["inserts"] == f["inserts"]
         assert info["last_insert_mono_ns"] == f["last_insert_mono_ns"]
         assert info["parent"] == (samples[-1]["parent_name"] if samples else None)
@@ -142,7 +146,6 @@ def same_rotation(actual, expected, atol):
 
 @pytest.mark.parametrize("case", CASES)
 def test_c_reader_lookups_match_golden_json(core, case):
-    shmtf = pytest.importorskip("shmtf")
     data, doc = load(case)
     reader = core.Reader(aligned_copy(data))
     assert doc["lookups"], "every golden file asks at least one lookup"
@@ -173,3 +176,30 @@ def test_c_reader_batch_lookup_matches_golden_json(core, case):
         assert_allclose(out_t, [q["translation"]] * 2, atol=1e-9, rtol=0)
         for row in out_q:
             same_rotation(row, q["rotation"], atol=1e-9)
+
+
+@pytest.mark.parametrize("other", [1, 3])
+def test_reader_refuses_a_segment_of_another_format_version_naming_both(core, other):
+    """A v1 reader refuses this (v2) layout by its version word; so does a v2 reader a v1 one."""
+    data = bytearray(load("tree")[0])
+    data[8:12] = other.to_bytes(4, "little")  # §3: format_version
+    with pytest.raises(shmtf.SegmentVersionError, match=f"version {other}.*version 2"):
+        core.Reader(aligned_copy(bytes(data)))
+    with pytest.raises(fd.VersionError):
+        fd.decode(bytes(data))
+
+
+def test_spec_decoder_refuses_stamps_that_decrease():
+    """§4: within a dynamic ring stamps never decrease (equal stamps are allowed)."""
+    data, doc = load("same_stamp")
+    frame = next(f for f in doc["frames"] if f["name"] == "base")
+    h = doc["header"]
+    first = frame["samples"][0]["ring_position"]
+    ring = h["frames_offset"] + (frame["id"] - 1) * h["frame_stride"] + fd.samples_offset(
+        h["name_capacity"]
+    )
+    bad = bytearray(data)
+    stamp_at = ring + first * fd.SAMPLE_SIZE
+    bad[stamp_at : stamp_at + 8] = (frame["samples"][-1]["stamp_ns"] + 1).to_bytes(8, "little")
+    with pytest.raises(fd.FormatError, match="stamps decrease"):
+        fd.decode(bytes(bad))

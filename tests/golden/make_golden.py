@@ -151,8 +151,12 @@ def sample_at(frame: dict[str, Any], time: int):
             raise Extrapolation("only time")
         s = samples[0]
         return s["parent"], (s["translation"], s["rotation"])
-    if time in (stamps[0], stamps[-1]):
-        s = samples[stamps.index(time)]
+    # §9: at the newest stamp the last sample (the latest insert there), at the oldest the first
+    if time == stamps[-1]:
+        s = samples[-1]
+        return s["parent"], (s["translation"], s["rotation"])
+    if time == stamps[0]:
+        s = samples[0]
         return s["parent"], (s["translation"], s["rotation"])
     if time > stamps[-1]:
         raise Extrapolation("future")
@@ -414,8 +418,9 @@ def case_tree() -> tuple[str, bytes, dict[str, Any]]:
         "tree",
         "A small robot: static and dynamic frames, out-of-order inserts, a frame "
         "re-parented between samples, a frame switched from dynamic to static, a truncated "
-        "authority, one free frame record, and one rejection of every reason the writer counts "
-        "(1-10); writer heartbeat with simulated time.",
+        "authority, one free frame record, and a rejection of every reason the writer counts "
+        "(1-10) except 5, which only comes with 4 (a zero quaternion); writer heartbeat with "
+        "simulated time.",
         max_frames=10,
         ring_capacity=8,
         name_capacity=16,
@@ -475,14 +480,16 @@ def case_tree() -> tuple[str, bytes, dict[str, Any]]:
     c.set("world", "gps", 20 * S, (100.0, 50.0, 0.0), yaw(0.0), authority="gnss")
     c.set("world", "gps", 5 * S, (1.0, 1.0, 0.0), yaw(0.0), authority="gnss", expect=6)  # OLD_DATA
     c.set(
-        "world", "gps", 20 * S, (9.0, 9.0, 9.0), yaw(0.0), authority="gnss", expect=9
-    )  # DUPLICATE
+        "world", "gps", 20 * S, (100.0, 50.0, 0.0), yaw(0.0), authority="gnss", expect=9
+    )  # DUPLICATE: an exact copy
     nan = float("nan")
     c.set("a", "a", S, (nan, 0.0, 0.0), yaw(0.0), expect=1)  # self transform first, NaN too
     c.set("map", "", S, (0.0, 0.0, 0.0), yaw(0.0), expect=2)
     c.set("", "x", S, (0.0, 0.0, 0.0), yaw(0.0), expect=3)
     c.set("map", "x", S, (0.0, nan, 0.0), yaw(0.0), expect=4)
-    c.set("map", "x", S, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 2.0), expect=5)
+    # zero reads back from tf2's matrix as NaN: TF_NAN_INPUT and TF_DENORMALIZED_QUATERNION, counted
+    # under the first (a finite non-zero quaternion always reads back as a unit one)
+    c.set("map", "x", S, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0), expect=4)
     c.set("map", "frame_name_too_long", S, (0.0, 0.0, 0.0), yaw(0.0), expect=8)
     c.set("new_parent", "new_child", S, (0.0, 0.0, 0.0), yaw(0.0), expect=7)  # 9 of 10 frames used
     c.writer.count_message()
@@ -526,7 +533,7 @@ def case_tree() -> tuple[str, bytes, dict[str, Any]]:
         "tool",
         "gps",
     ]
-    assert h["rejected"][1:11] == [1, 1, 1, 1, 1, 1, 1, 1, 1, 1] and h["messages"] == 3
+    assert h["rejected"][1:11] == [1, 1, 1, 2, 0, 1, 1, 1, 1, 1] and h["messages"] == 3
     assert h["stored"] == 21 and h["overwritten"] == 0
     tool = next(f for f in doc["frames"] if f["name"] == "tool")
     assert tool["kind"] == "static" and tool["authority"] == "a" * 60 + "\u00e9"
@@ -590,7 +597,59 @@ def case_wrapped() -> tuple[str, bytes, dict[str, Any]]:
     return c.name, data, doc
 
 
-CASES = (case_empty, case_tree, case_wrapped)
+def case_same_stamp() -> tuple[str, bytes, dict[str, Any]]:
+    c = Case(
+        "same_stamp",
+        "Format v2's storage rules at epoch-scale stamps: several samples at one stamp (at the "
+        "oldest, an inner and the newest stamp), kept in insert order; an exact copy dropped "
+        "(TF_DUPLICATE) while a sample differing only in its parent is kept; off-norm "
+        "quaternions stored as tf2 reads them back from its rotation matrix (normalised; one "
+        "whose squared norm overflows as the identity); a frame written by two publishers "
+        "(other_authority, authority_changes).",
+        max_frames=4,
+        ring_capacity=16,
+        name_capacity=8,
+        cache_time_ns=CACHE_10S,
+        incarnation=0x0000_0000_0000_0963,
+    )
+    e = 1_700_000_000 * S  # an epoch-scale base, as robots stamp
+
+    def put(ms: int, x: float, q=(0.0, 0.0, 0.0, 1.0), parent: str = "odom", **kw: Any) -> None:
+        c.set(parent, "base", e + ms * MS, (x, 0.0, 0.0), q, authority=kw.pop("authority", "a"), **kw)
+
+    put(1000, 1.0)
+    put(1000, 2.0)  # same stamp, other values: kept after the first
+    put(2000, 3.0, (0.0, 0.0, 0.0, 1.004))  # inside tf2's tolerance before the round trip
+    put(2000, 4.0, (0.1, 0.2, 0.3, 0.93))  # |q|^2 = 0.9049: accepted, stored normalised
+    put(2000, 3.0, (0.0, 0.0, 0.0, 1.004), expect=9)  # an exact copy after the round trip
+    put(2000, 3.0, (0.0, 0.0, 0.0, 1.004), parent="map", authority="b")  # other parent: kept
+    put(3000, 5.0, (0.0, 0.0, 0.0, 1.2))
+    put(3000, 6.0, (1e200, 0.0, 0.0, 1e200), authority="a")  # |q|^2 overflows: the identity
+    c.set("map", "odom", 0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0), static=True, authority="s")
+
+    c.ask("odom", "base", e + 1000 * MS)  # the oldest stamp: the first sample there
+    c.ask("odom", "base", e + 1500 * MS)  # between: the last at 1 s and the first at 2 s
+    c.ask("odom", "base", e + 2000 * MS)  # an inner stamp: the last there (parent map) alone
+    c.ask("odom", "base", e + 2500 * MS)  # parents differ (map, odom): the older end as it is
+    c.ask("odom", "base", e + 3000 * MS)  # the newest stamp: the last sample there
+    c.ask("odom", "base", 0)  # time 0: the newest sample
+    c.ask("map", "base", e + 2000 * MS)
+    c.ask("odom", "base", e + 999 * MS, "ExtrapolationException")
+    data, doc = c.finish()
+    frame = next(f for f in doc["frames"] if f["name"] == "base")
+    xs = [s["translation"][0] for s in frame["samples"]]
+    assert xs == [1.0, 2.0, 3.0, 4.0, 3.0, 5.0, 6.0], xs
+    rot = [s["rotation"] for s in frame["samples"]]
+    assert rot[2] == rot[4] == rot[5] == [0.0, 0.0, 0.0, 1.0] and rot[6] == [0.0, 0.0, 0.0, 1.0]
+    n = math.sqrt(0.1**2 + 0.2**2 + 0.3**2 + 0.93**2)
+    assert all(abs(a - b / n) < 1e-15 for a, b in zip(rot[3], (0.1, 0.2, 0.3, 0.93), strict=True))
+    assert frame["authority"] == "a" and frame["other_authority"] == "b"
+    assert frame["authority_changes"] == 2 and doc["header"]["authority_changes"] == 2
+    assert doc["header"]["rejected"][9] == 1 and doc["header"]["stored"] == 8
+    return c.name, data, doc
+
+
+CASES = (case_empty, case_tree, case_wrapped, case_same_stamp)
 
 
 def dump_json(obj: Any, indent: int = 0) -> str:
