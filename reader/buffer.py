@@ -16,7 +16,6 @@ Every transform returned maps points given in the *source* frame into the
 
 from __future__ import annotations
 
-import math
 import threading
 import time as _time
 from collections.abc import Callable
@@ -565,7 +564,7 @@ def tf2_seconds(ns: int) -> float:
 
     Not ``ns / 1e9``: the two round differently in the sixth decimal for some stamps.
     """
-    nsec = int(math.fmod(ns, 1_000_000_000))  # truncates towards zero, like std::chrono
+    nsec = abs(ns) % 1_000_000_000 * (1 if ns >= 0 else -1)  # C++ %, in integers (not fmod)
     return float((ns - nsec) // 1_000_000_000) + 1e-9 * float(nsec)
 
 

@@ -28,8 +28,9 @@ def shm() -> Iterator[tuple[object, object]]:
 @pytest.fixture
 def shmtf_api():
     """The shmtf package (its writer imported too, so that a broken build fails here)."""
+    import shmtf.writer
+
     import shmtf
-    import shmtf.writer  # noqa: F401
 
     return shmtf
 

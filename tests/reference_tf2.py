@@ -612,9 +612,7 @@ class ReferenceBufferCore:
         child_id = self._lookup_or_insert(child)
         cache = self.caches[child_id]
         if cache is None or cache.is_static != static:
-            cache = (
-                StaticCache() if static else DynamicCache(self.cache_time_ns)
-            )
+            cache = StaticCache() if static else DynamicCache(self.cache_time_ns)
             self.caches[child_id] = cache
         parent_id = self._lookup_or_insert(parent)
         result = cache.insert(Sample(stamp_ns, stored_q, translation, parent_id, child_id))  # type: ignore[arg-type]

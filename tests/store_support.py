@@ -28,6 +28,7 @@ def open_store_and_buffer(**overrides: int) -> Iterator[tuple[object, object]]:
     """Create a store with a unique name, attach a Buffer to it, and clean both up."""
     import shmtf
     from shmtf import writer
+
     params = {**DEFAULT_STORE, **overrides}
     name = unique_name()
     store = writer.TransformStore.create(name=name, **params)

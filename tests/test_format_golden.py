@@ -195,8 +195,10 @@ def test_spec_decoder_refuses_stamps_that_decrease():
     frame = next(f for f in doc["frames"] if f["name"] == "base")
     h = doc["header"]
     first = frame["samples"][0]["ring_position"]
-    ring = h["frames_offset"] + (frame["id"] - 1) * h["frame_stride"] + fd.samples_offset(
-        h["name_capacity"]
+    ring = (
+        h["frames_offset"]
+        + (frame["id"] - 1) * h["frame_stride"]
+        + fd.samples_offset(h["name_capacity"])
     )
     bad = bytearray(data)
     stamp_at = ring + first * fd.SAMPLE_SIZE

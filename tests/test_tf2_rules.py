@@ -1,8 +1,9 @@
-"""tf2's storage and lookup rules (TF2-FACTS.md), one test per rule, against real shared memory.
+"""tf2's storage and lookup rules (tf2 0.36.4, ROS 2 Jazzy), one test per rule, on real shm.
 
-Each test writes with ``TransformStore.set_transform`` and reads with ``Buffer``; expected values
-are worked out by hand. Where a test pins a behaviour read from tf2's source that TF2-FACTS.md
-does not state, its docstring says so.
+Each test writes with ``TransformStore.set_transform`` and reads with ``Buffer``. Expected values
+are worked out by hand from tf2's source or, where a docstring says "real tf2", were taken from a
+build of tf2 0.36.4 (tf2_py ``BufferCore.set_transform`` / ``lookup_transform_core`` on the same
+inputs; the script that asked it is tools/tf2check's differential, see README).
 """
 
 from __future__ import annotations
@@ -15,8 +16,8 @@ import pytest
 from numpy.testing import assert_allclose
 from store_support import S, open_store_and_buffer, unique_name
 
-shmtf = pytest.importorskip("shmtf")
-writer = pytest.importorskip("shmtf.writer")
+import shmtf
+from shmtf import writer
 
 IDENTITY = (0.0, 0.0, 0.0, 1.0)
 ATOL = 1e-12
@@ -83,28 +84,6 @@ def test_sample_exactly_cache_time_older_than_newest_is_accepted(shm):
     assert put(store, "world", "base", 20 * S, (20.0, 0.0, 0.0))
     assert put(store, "world", "base", 10 * S, (10.0, 0.0, 0.0))
     assert_allclose(buf.lookup("world", "base", 15 * S).translation, (15, 0, 0), atol=ATOL)
-
-
-def test_duplicate_stamp_is_dropped(shm):
-    """TF2-FACTS.md: a second sample with an existing stamp is dropped, even with other values.
-
-    (tf2's source since ros2/geometry2#636/#680 drops only exact copies; see the report.)
-    """
-    store, buf = shm
-    assert put(store, "world", "base", 1 * S, (1.0, 0.0, 0.0))
-    assert put(store, "world", "base", 2 * S, (2.0, 0.0, 0.0))
-    before = store.counters()["TF_DUPLICATE"]
-    put(store, "world", "base", 1 * S, (7.0, 0.0, 0.0))
-    assert store.counters()["TF_DUPLICATE"] == before + 1
-    assert_allclose(buf.lookup("world", "base", 1 * S).translation, (1, 0, 0), atol=ATOL)
-    assert_allclose(buf.lookup("world", "base", S + S // 2).translation, (1.5, 0, 0), atol=ATOL)
-
-
-def test_duplicate_stamp_set_transform_reports_success_like_tf2(shm):
-    """tf2's insertData returns true for a dropped duplicate, so setTransform returns true."""
-    store, _ = shm
-    assert put(store, "world", "base", 1 * S, (1.0, 0.0, 0.0))
-    assert put(store, "world", "base", 1 * S, (1.0, 0.0, 0.0)) is True
 
 
 def test_pruning_at_1hz_from_0_to_20_leaves_9_as_oldest(shm):
@@ -309,31 +288,6 @@ def test_nan_rotation_is_rejected_as_nan_input_and_denormalized(shm, caplog, ind
     assert after["TF_NAN_INPUT"] == before["TF_NAN_INPUT"] + 1
     assert "TF_NAN_INPUT" in caplog.text
     assert "TF_DENORMALIZED_QUATERNION" in caplog.text
-
-
-@pytest.mark.parametrize("q", [(0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 2.0), (0.5, 0.5, 0.5, 0.51)])
-def test_denormalized_quaternion_is_rejected(shm, q):
-    """TF2-FACTS.md: |x²+y²+z²+w² - 1| >= 0.01 is rejected.
-
-    (tf2's source checks the quaternion read back from the rotation matrix, which only a zero,
-    infinite or NaN quaternion fails; see the report.)
-    """
-    store, buf = shm
-    before = store.counters()["TF_DENORMALIZED_QUATERNION"]
-    assert put(store, "world", "base", 1 * S, q=q) is False
-    assert store.counters()["TF_DENORMALIZED_QUATERNION"] == before + 1
-    with pytest.raises(shmtf.LookupException):
-        buf.lookup("world", "base", 1 * S)
-
-
-def test_quaternion_within_tolerance_is_accepted_and_returned_normalized(shm):
-    """tf2 stores the rotation of a tf2::Transform, whose quaternion comes back normalised."""
-    store, buf = shm
-    assert put(store, "world", "base", 1 * S, q=(0.0, 0.0, 0.0, 1.004))
-    assert_allclose(buf.lookup("world", "base", 1 * S).rotation, (0, 0, 0, 1), atol=ATOL)
-    assert put(store, "world", "edge", 1 * S, q=(0.5, 0.5, 0.5, 0.5099))  # |n² - 1| = 0.009998
-    q = np.array((0.5, 0.5, 0.5, 0.5099))
-    assert_allclose(buf.lookup("world", "edge", 1 * S).rotation, q / np.linalg.norm(q), atol=ATOL)
 
 
 def test_rejected_transform_allocates_no_frame(shm):
@@ -550,3 +504,302 @@ def test_chain_of_1000_edges_works_and_1001_edges_is_reported_as_a_loop():
         assert str(info.value).startswith(
             "The tf tree is invalid because it contains a loop.\n" + frames
         )
+
+
+# ---------------------------------------------------------------------------------------------
+# tf2 0.36.4's storage rules (format v2): rotations through tf2's matrix, exact-copy duplicates,
+# several samples at one stamp. Numbers marked "real tf2" were read from a build of tf2 0.36.4.
+
+EPOCH = 1_700_000_000 * S  # stamps as real robots send them
+BASES = pytest.mark.parametrize("base", [0, EPOCH], ids=["small", "epoch"])
+
+
+def xs(transform) -> float:
+    return float(transform.translation[0])
+
+
+def test_rotation_is_stored_as_tf2_reads_it_back_so_an_inverse_is_exact(shm):
+    """real tf2: f0->f1 t=(1,0,0) q=(0,0,0,1.004); f1->f0 is exactly (-1,0,0), not -1.00802."""
+    store, buf = shm
+    assert put(store, "f0", "f1", S, (1.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.004))
+    t = buf.lookup("f1", "f0", S)
+    assert list(t.translation) == [-1.0, 0.0, 0.0]
+    assert list(t.rotation) == [0.0, 0.0, 0.0, 1.0]
+    assert buf._reader.samples("f1")[0][3] == (0.0, 0.0, 0.0, 1.0)
+
+
+def test_off_norm_rotation_is_normalised_before_it_is_composed(shm):
+    """real tf2: q=(0.1,0.2,0.3,0.93) (|q|^2 = 0.9049) is accepted; these are tf2's numbers."""
+    store, buf = shm
+    assert put(store, "f0", "f1", S, (1.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.004))
+    assert put(store, "f0", "f2", S, (1.0, 2.0, 3.0), (0.1, 0.2, 0.3, 0.93))
+    q = [-0.09975589671416263, -0.19951179342832528, -0.299267690142488, 0.927729839441713]
+    t = buf.lookup("f2", "f0", S)
+    assert_allclose(t.translation, [-1.0, -2.0, -3.0], atol=1e-15, rtol=0)
+    assert_allclose(t.rotation, q, atol=1e-16, rtol=0)
+    t = buf.lookup("f2", "f1", S)
+    want = [-0.258732212160414, -2.515474176534979, -2.570106478256543]
+    assert_allclose(t.translation, want, atol=2e-15, rtol=0)
+    assert_allclose(t.rotation, q, atol=1e-16, rtol=0)
+
+
+@pytest.mark.parametrize("q", [(0.0, 0.0, 0.0, 2.0), (0.0, 0.0, 0.0, 1.2), (0.5, 0.5, 0.5, 0.51)])
+def test_finite_non_zero_quaternion_far_from_unit_is_accepted_normalised(shm, q):
+    """real tf2: (0,0,0,1.2) is stored as (0,0,0,1): the norm check sees the read-back one."""
+    store, buf = shm
+    assert put(store, "world", "base", 1 * S, (1.0, 0.0, 0.0), q)
+    n = np.asarray(q) / np.linalg.norm(q)
+    same_rotation(buf.lookup("world", "base", 1 * S).rotation, n, atol=1e-15)
+    assert store.counters()["TF_DENORMALIZED_QUATERNION"] == 0
+
+
+def test_zero_quaternion_gets_both_nan_input_and_denormalized_tags(shm, caplog):
+    """tf2: 2/|q|^2 is infinite, the matrix NaN, so both checks fail (real tf2: frame not made)."""
+    store, buf = shm
+    with caplog.at_level(logging.DEBUG):
+        assert put(store, "world", "base", 1 * S, q=(0.0, 0.0, 0.0, 0.0)) is False
+    assert "TF_NAN_INPUT" in caplog.text and "TF_DENORMALIZED_QUATERNION" in caplog.text
+    assert store.counters()["TF_NAN_INPUT"] == 1  # counted under the first tag
+    assert buf.can_transform("world", "base", 1 * S) is False
+
+
+def test_infinite_quaternion_reads_back_as_nan_and_is_rejected(shm):
+    """real tf2: (inf,0,0,1) is refused (inf * 0 in the matrix is NaN)."""
+    store, _ = shm
+    assert put(store, "world", "base", 1 * S, q=(math.inf, 0.0, 0.0, 1.0)) is False
+    assert store.counters()["TF_NAN_INPUT"] == 1
+
+
+def test_quaternion_whose_squared_norm_overflows_is_the_identity(shm):
+    """real tf2: (1e200,0,0,1e200): |q|^2 overflows, 2/|q|^2 is 0, the matrix the identity."""
+    store, buf = shm
+    assert put(store, "world", "base", 1 * S, (1.0, 0.0, 0.0), (1e200, 0.0, 0.0, 1e200))
+    t = buf.lookup("world", "base", 1 * S)
+    assert list(t.translation) == [1.0, 0.0, 0.0] and list(t.rotation) == [0.0, 0.0, 0.0, 1.0]
+
+
+def test_exact_copy_is_dropped_counted_and_reported_as_success(shm):
+    """tf2 insertData: an exact copy is not inserted, and setTransform still returns true."""
+    store, buf = shm
+    assert put(store, "world", "base", 1 * S, (1.0, 0.0, 0.0))
+    assert put(store, "world", "base", 2 * S, (2.0, 0.0, 0.0))
+    assert put(store, "world", "base", 1 * S, (1.0, 0.0, 0.0)) is True
+    assert store.counters()["TF_DUPLICATE"] == 1 and store.counters()["stored"] == 2
+    assert len(buf._reader.samples("base")) == 2
+
+
+def test_exact_copy_is_judged_after_the_rotation_round_trip(shm):
+    """(0,0,0,1.004) and (0,0,0,1) read back alike, so the second is an exact copy of the first."""
+    store, buf = shm
+    assert put(store, "world", "base", 1 * S, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.004))
+    assert put(store, "world", "base", 1 * S, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))
+    assert store.counters()["TF_DUPLICATE"] == 1
+    assert put(store, "world", "base", 1 * S, (-0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))  # == 0.0
+    assert store.counters()["TF_DUPLICATE"] == 2 and len(buf._reader.samples("base")) == 1
+
+
+def test_sample_differing_only_in_its_parent_is_not_a_copy(shm):
+    store, buf = shm
+    assert put(store, "world", "base", 1 * S, (1.0, 0.0, 0.0))
+    assert put(store, "odom", "base", 1 * S, (1.0, 0.0, 0.0))
+    assert store.counters()["TF_DUPLICATE"] == 0
+    assert [s[1] for s in buf._reader.samples("base")] == ["world", "odom"]
+
+
+@BASES
+def test_samples_at_an_existing_stamp_are_kept_and_looked_up_as_tf2(shm, base):
+    """real tf2: the answers at, around and between shared stamps, and at time 0."""
+    store, buf = shm
+    for stamp, x in ((1, 1.0), (2, 2.0), (1, 7.0), (2, 5.0), (2, 2.0), (3, 3.0), (2, 9.0)):
+        assert put(store, "w", "c", base + stamp * S, (x, 0.0, 0.0))
+    assert store.counters()["TF_DUPLICATE"] == 1  # the second (2 s, 2.0)
+    assert [s[2][0] for s in buf._reader.samples("c")] == [1.0, 7.0, 2.0, 5.0, 9.0, 3.0]
+    expect = {S: 1.0, S + S // 2: 4.5, 2 * S: 9.0, 2 * S + S // 2: 6.0, 3 * S: 3.0}
+    for dt, x in expect.items():
+        t = buf.lookup("w", "c", base + dt)
+        assert (xs(t), t.stamp_ns) == (x, base + dt), dt
+    t = buf.lookup("w", "c", 0)
+    assert (xs(t), t.stamp_ns) == (3.0, base + 3 * S)
+
+
+@BASES
+def test_several_samples_at_the_newest_stamp_answer_with_the_latest_insert(shm, base):
+    """real tf2: at the newest stamp and at time 0, the most recent insert there."""
+    store, buf = shm
+    assert put(store, "w", "c", base + S, (1.0, 0.0, 0.0))
+    assert put(store, "w", "c", base + S, (4.0, 0.0, 0.0))
+    assert xs(buf.lookup("w", "c", base + S)) == 4.0
+    t = buf.lookup("w", "c", 0)
+    assert (xs(t), t.stamp_ns) == (4.0, base + S)
+
+
+def test_lookup_at_a_shared_oldest_stamp_takes_the_first_insert_there(shm):
+    """tf2 findClosest: the oldest stamp returns the list's last element, the first inserted."""
+    store, buf = shm
+    for x in (1.0, 2.0, 3.0):
+        assert put(store, "w", "c", S, (x, 0.0, 0.0))
+    assert put(store, "w", "c", 2 * S, (10.0, 0.0, 0.0))
+    assert xs(buf.lookup("w", "c", S + S // 2)) == 6.5  # (3 + 10) / 2: the last at 1 s
+    assert xs(buf.lookup("w", "c", S)) == 1.0  # again after a cached bracket starting at 1 s
+    assert xs(buf.lookup("w", "c", S + S // 4)) == 4.75
+
+
+def test_rotation_at_an_inner_shared_stamp_comes_from_the_latest_insert(shm):
+    """real tf2: yaw 1 then yaw 0.5 at 2 s; at 2 s and around it the 0.5 one is used."""
+    store, buf = shm
+    assert put(store, "w", "r", 1 * S)
+    assert put(store, "w", "r", 2 * S, q=(0.0, 0.0, math.sin(0.5), math.cos(0.5)))
+    assert put(store, "w", "r", 2 * S, q=(0.0, 0.0, math.sin(0.25), math.cos(0.25)))
+    assert put(store, "w", "r", 3 * S, q=(0.0, 0.0, math.sin(0.75), math.cos(0.75)))
+    real = {
+        S + S // 2: [0.0, 0.0, 0.24740395925452285, 0.9689124217106448],
+        2 * S: [0.0, 0.0, 0.2474039592545229, 0.9689124217106448],
+        2 * S + S // 2: [0.0, 0.0, 0.47942553860420295, 0.8775825618903728],
+    }
+    for stamp, q in real.items():
+        assert_allclose(buf.lookup("w", "r", stamp).rotation, q, atol=2e-16, rtol=0)
+
+
+def test_same_stamp_sample_with_another_parent_decides_the_bracket(shm):
+    """real tf2: the latest insert at 1 s has parent v, so 1.5 s is not interpolated and walks v."""
+    store, buf = shm
+    assert put(store, "w", "c", 1 * S, (1.0, 0.0, 0.0))
+    assert put(store, "v", "c", 1 * S, (1.0, 0.0, 0.0))
+    assert put(store, "w", "v", 0, (10.0, 0.0, 0.0))
+    assert put(store, "w", "c", 2 * S, (2.0, 0.0, 0.0))
+    assert xs(buf.lookup("w", "c", 1 * S)) == 1.0
+    with pytest.raises(shmtf.ExtrapolationException) as info:
+        buf.lookup("w", "c", S + S // 2)
+    assert str(info.value) == (
+        "Lookup would require extrapolation at time 1.500000, but only time 0.000000 is in the "
+        "buffer, when looking up transform from frame [c] to frame [w]"
+    )
+    assert xs(buf.lookup("w", "c", 0)) == 2.0
+
+
+def test_pruning_and_old_data_at_epoch_scale_stamps(shm):
+    """real tf2: 1 Hz for 20 s keeps 9 s; a too-old sample still prunes first (9 s goes)."""
+    store, buf = shm
+    for i in range(21):
+        assert put(store, "w", "p", EPOCH + i * S, (float(i), 0.0, 0.0))
+    assert xs(buf.lookup("w", "p", EPOCH + 9 * S)) == 9.0
+    with pytest.raises(
+        shmtf.ExtrapolationException, match=r"earliest data is at time 1700000009\.0"
+    ):
+        buf.lookup("w", "p", EPOCH + 9 * S - 1)
+    assert put(store, "w", "p", EPOCH + 10 * S - 1, (99.0, 0.0, 0.0)) is False
+    assert store.counters()["TF_OLD_DATA"] == 1
+    assert put(store, "w", "p", EPOCH + 10 * S, (98.0, 0.0, 0.0))  # kept beside the 10 s sample
+    assert xs(buf.lookup("w", "p", EPOCH + 10 * S)) == 10.0  # the oldest stamp: the first there
+    with pytest.raises(
+        shmtf.ExtrapolationException, match=r"earliest data is at time 1700000010\.0"
+    ):
+        buf.lookup("w", "p", EPOCH + 10 * S - 1)
+
+
+def test_full_ring_drops_its_oldest_sample_and_counts_it(shm_small_ring):
+    store, buf = shm_small_ring
+    for i in range(5):
+        assert put(store, "w", "c", i * S, (float(i), 0.0, 0.0))
+    assert store.counters()["overwritten"] == 1
+    assert [s[0] for s in buf._reader.samples("c")] == [S, 2 * S, 3 * S, 4 * S]
+    assert put(store, "w", "c", S // 2, (9.0, 0.0, 0.0)) is False  # older than a full ring
+    assert store.counters()["overwritten"] == 2
+
+
+@pytest.fixture
+def shm_small_ring():
+    with open_store_and_buffer(ring_capacity=4) as pair:
+        yield pair
+
+
+def lookup_many_both_ways(buf, target, source, stamps):
+    """(batch rows, per-stamp rows, whether the batch kernel answered)."""
+    stamps = np.asarray(stamps, dtype=np.int64)
+    out_t, out_q = np.empty((len(stamps), 3)), np.empty((len(stamps), 4))
+    batched = buf._reader.lookup_many(target, source, stamps, out_t, out_q)
+    one_t = np.array([buf.lookup(target, source, int(s)).translation for s in stamps])
+    one_q = np.array([buf.lookup(target, source, int(s)).rotation for s in stamps])
+    return (out_t, out_q), (one_t, one_q), batched
+
+
+@BASES
+@pytest.mark.parametrize("sorted_stamps", [True, False], ids=["sweep", "shuffled"])
+def test_batch_over_shared_stamps_is_the_single_lookup_bit_for_bit(base, sorted_stamps):
+    """The kernel takes spans with shared stamps itself (no per-stamp fallback), exactly."""
+    with open_store_and_buffer(cache_time_ns=60 * S) as (store, buf):
+        _check_batch_over_shared_stamps(store, buf, base, sorted_stamps)
+
+
+def _check_batch_over_shared_stamps(store, buf, base, sorted_stamps):
+    base += S  # a stamp 0 in a batch would mean "latest" (and take the per-stamp path)
+    rng = np.random.default_rng(7)
+    for k in range(12):
+        for j in range(1 + k % 3):  # 1, 2 or 3 samples per stamp, the oldest stamp shared too
+            yaw_ = 0.05 * k + 0.01 * j
+            x = (float(k), float(j), 0.5 * k)
+            q = (0.0, 0.0, math.sin(yaw_ / 2), math.cos(yaw_ / 2) * (1.0 + 0.003 * j))
+            assert put(store, "w", "c", base + k * S, x, q)
+        assert put(store, "c", "d", base + k * S, (0.0, 1.0, 0.0), q=yaw(0.1 * k))
+    assert put(store, "w", "c", base, (-5.0, 0.0, 0.0))  # the oldest stamp now holds three
+    stamps = base + np.array(
+        [
+            0,
+            0,
+            S // 2,
+            S,
+            S,
+            2 * S,
+            2 * S + 1,
+            5 * S + S // 3,
+            11 * S,
+            11 * S,
+            10 * S + 7,
+            *rng.integers(0, 11 * S, 40),
+        ],
+        dtype=np.int64,
+    )
+    stamps = np.sort(stamps) if sorted_stamps else rng.permutation(stamps)
+    (bt, bq), (ot, oq), batched = lookup_many_both_ways(buf, "w", "d", stamps)
+    assert batched, "the batch kernel must answer spans with shared stamps itself"
+    assert np.array_equal(bt, ot) and np.array_equal(bq, oq)
+    assert ot[list(stamps).index(base)][0] != bt[list(stamps).index(base + S // 2)][0]
+
+
+def test_authority_change_keeps_the_other_authority_and_counts_changes(shm):
+    """Format v2: a frame written by two publishers shows both, and how often it changed hands."""
+    store, buf = shm
+    assert store.set_transform("w", "c", 21 * S, (0, 0, 0), IDENTITY, authority="alice")
+    assert store.set_transform("w", "c", 22 * S, (0, 0, 0), IDENTITY, authority="alice")
+    info = next(f for f in buf._reader.frames() if f["name"] == "c")
+    assert (info["authority"], info["other_authority"], info["authority_changes"]) == (
+        "alice",
+        "",
+        0,
+    )
+    assert store.set_transform("w", "c", 23 * S, (0, 0, 0), IDENTITY, authority="bob")
+    assert store.set_transform("w", "c", 23 * S, (0, 0, 0), IDENTITY, authority="alice")  # a copy
+    info = next(f for f in buf._reader.frames() if f["name"] == "c")
+    assert (info["authority"], info["other_authority"], info["authority_changes"]) == (
+        "alice",
+        "bob",
+        2,
+    )
+    assert buf._reader.header()["authority_changes"] == 2
+    assert (
+        store.set_transform("w", "c", 5 * S, (0, 0, 0), IDENTITY, authority="bob") is False
+    )  # old
+    assert buf._reader.header()["authority_changes"] == 2
+
+
+def test_notify_word_grows_after_every_change_and_clear_only(shm):
+    """Format v2: H_NOTIFY is raised after each store call that wrote a frame, and on clear."""
+    store, buf = shm
+    n0 = buf._reader.header()["notify"]
+    assert put(store, "w", "c", 1 * S)
+    n1 = buf._reader.header()["notify"]
+    assert n1 == n0 + 1
+    assert put(store, "w", "w", 1 * S) is False  # refused before any frame is written
+    assert buf._reader.header()["notify"] == n1
+    store.clear()
+    assert buf._reader.header()["notify"] == n1 + 1

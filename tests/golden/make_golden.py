@@ -615,7 +615,9 @@ def case_same_stamp() -> tuple[str, bytes, dict[str, Any]]:
     e = 1_700_000_000 * S  # an epoch-scale base, as robots stamp
 
     def put(ms: int, x: float, q=(0.0, 0.0, 0.0, 1.0), parent: str = "odom", **kw: Any) -> None:
-        c.set(parent, "base", e + ms * MS, (x, 0.0, 0.0), q, authority=kw.pop("authority", "a"), **kw)
+        c.set(
+            parent, "base", e + ms * MS, (x, 0.0, 0.0), q, authority=kw.pop("authority", "a"), **kw
+        )
 
     put(1000, 1.0)
     put(1000, 2.0)  # same stamp, other values: kept after the first
