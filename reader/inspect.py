@@ -67,6 +67,8 @@ class FrameInfo:
     authority: str
     inserts: int
     last_insert_mono_ns: int
+    other_authority: str = ""  # format v2: the authority before the last change of authority
+    authority_changes: int = 0  # format v2: how often the authority changed (two publishers)
 
     @property
     def is_static(self) -> bool:

@@ -75,7 +75,7 @@ HEADER_FIELDS = [
     (112, "Q"),
     (120, "Q"),
     (128, "Q"),
-] + [(136 + 8 * i, "Q") for i in range(16)]
+] + [(136 + 8 * i, "Q") for i in range(16)] + [(264, "I"), (272, "Q")]
 FRAME_FIELDS = [
     (8, "I"),
     (12, "I"),
@@ -85,6 +85,7 @@ FRAME_FIELDS = [
     (32, "Q"),
     (40, "I"),
     (44, "I"),
+    (176, "Q"),
 ]
 SAMPLE_FIELDS = [(0, "q"), (8, "I"), (12, "I")] + [(16 + 8 * i, "d") for i in range(7)]
 BITS = {"I": 32, "Q": 64, "q": 64}
@@ -232,9 +233,9 @@ def damage_frames(mem: mmap.mmap, rng: random.Random, lay: Layout, touched: set[
             off, code = rng.choice(SAMPLE_FIELDS)
             put(mem, base + lay.samples + 72 * rng.randrange(lay.r) + off, code, rng, lay)
         elif what < 0.82:
-            raw(mem, base + 48, base + 112, rng)  # authority
+            raw(mem, base + 48, base + 176, rng)  # authority, other authority
         elif what < 0.9:
-            raw(mem, base + 112, base + 112 + lay.n, rng)  # name
+            raw(mem, base + 192, base + 192 + lay.n, rng)  # name
         elif what < 0.99:
             raw(mem, base, base + lay.stride, rng)
         else:  # an odd seq: the frame looks mid-write forever (contended)
@@ -319,7 +320,7 @@ def spec_accepts(data: bytes) -> bool:
             n = struct.unpack_from("<I", data, base + 20)[0]
             if n > h["name_capacity"]:
                 return False
-            data[base + 112 : base + 112 + n].decode("utf-8")
+            data[base + 192 : base + 192 + n].decode("utf-8")
     except (fd.FormatError, UnicodeDecodeError):
         return False
     return True
@@ -412,7 +413,7 @@ def one_case(run: Run, seed: int, i: int, stats: dict[str, Any]) -> None:
         elif choice == 2:
             blob = rng.choice((b"SHMTFSEH", b"shmtfseg", b"\x7fELF\x02\x01\x01\x00")) + data[8:]
         elif choice == 3:
-            blob = data[:8] + struct.pack("<I", rng.choice((0, 2, 3, 2**32 - 1))) + data[12:]
+            blob = data[:8] + struct.pack("<I", rng.choice((0, 1, 3, 2**32 - 1))) + data[12:]
         elif choice == 4:
             blob = b"SHMTFSEG" + rng.randbytes(lay.size - 8)
         else:

@@ -40,6 +40,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from reference_tf2 import through_matrix
 
 HERE = Path(__file__).resolve()
 FRAMES = ("f1", "f2", "f3")
@@ -216,7 +217,9 @@ def one_round(buf: Any, raw: Any, rng: random.Random, tally: Tally, loops: int) 
     stamps = [s[0] for s in ring]
     # every copied ring must be sorted and self-consistent, sample by sample
     for stamp, parent, t, q in ring:
-        if parent != "f2" or tuple(t) != derive(2, stamp)[0] or tuple(q) != derive(2, stamp)[1]:
+        want_t, want_q = derive(2, stamp)
+        # format v2 stores tf2's read-back of the rotation (its matrix round trip)
+        if parent != "f2" or tuple(t) != want_t or tuple(q) != through_matrix(want_q):
             tally.fail(f"samples(f3) holds a mixed sample at {stamp}: {t} {q}")
             break
     else:

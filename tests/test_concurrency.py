@@ -216,7 +216,7 @@ def record_of(view, name: str) -> int:
     for i in range(count):
         record = 4096 + i * stride
         length = struct.unpack_from("<I", view, record + 20)[0]
-        if bytes(view[record + 112 : record + 112 + length]) == name.encode():
+        if bytes(view[record + 192 : record + 192 + length]) == name.encode():
             return record
     raise KeyError(name)
 
@@ -245,7 +245,7 @@ def test_stress_checks_catch_a_sample_mixed_from_two_stamps(field):
     def tamper(view):
         record = record_of(view, "f3")
         start, count = struct.unpack_from("<II", view, record + 12)
-        ring = record + 128
+        ring = record + 256  # samples_offset for N = 16 (docs/format.md §6)
         for k in range(count):
             slot = ring + 72 * ((start + k) % stress.RING)
             stamp = struct.unpack_from("<q", view, slot)[0]

@@ -120,11 +120,11 @@ def test_exit_4_for_a_segment_left_half_created():
 def test_exit_7_for_another_format_version_names_both_versions():
     with store() as st:
         fill_robot(st)
-        poke(st.name, OFF_VERSION, struct.pack("<I", 2))
+        poke(st.name, OFF_VERSION, struct.pack("<I", 3))
         procs = run_many({"text": ["--segment", st.name], "json": ["--segment", st.name, "--json"]})
         for proc in procs.values():
             assert proc.returncode == ExitCode.VERSION == 7
-            assert "format version 2" in proc.stderr and "reads version 1" in proc.stderr
+            assert "format version 3" in proc.stderr and "reads version 2" in proc.stderr
         assert json.loads(procs["json"].stdout)["error"]["kind"] == "version"
 
 

@@ -62,7 +62,7 @@ def test_default_view_shows_summary_then_one_row_per_frame(robot):
     text = robot["table"]
     check_golden("table.txt", text)
     assert "exit: 0" in text
-    for needle in ("format version 1", "pid <PID>", "alive, heartbeat 0.250 s ago", "<INCARNATION>",
+    for needle in ("format version 2", "pid <PID>", "alive, heartbeat 0.250 s ago", "<INCARNATION>",
                    "6 of 16", "8 of 8 samples", "4 overwritten", "TF_SELF_TRANSFORM 1",
                    "TF_NAN_INPUT 1", "TF_OLD_DATA 1"):
         assert needle in text, needle

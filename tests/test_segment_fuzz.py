@@ -124,7 +124,7 @@ def test_reader_survives_frame_count_raised_past_capacity_under_it():
         struct.pack_into('<I', mem, 100, 2**20)          # frame_count
         base = {frame_offset(3)}                            # base_link's record
         for pos in range({TREE["ring_capacity"]}):
-            struct.pack_into('<I', mem, base + 128 + 72 * pos + 8, 2**20)   # sample parents
+            struct.pack_into('<I', mem, base + {fd.samples_offset(TREE["name_capacity"])} + 72 * pos + 8, 2**20)  # parents
         seq = struct.unpack_from('<Q', mem, base)[0]
         struct.pack_into('<Q', mem, base, seq + 2)
         try:
