@@ -1,7 +1,7 @@
 """TransformStore: the segment as a tf2 buffer you write into.
 
 Inserts follow tf2's ``BufferCore::setTransform`` exactly (leading '/'
-stripped, sorted insert, duplicate stamps dropped, old data refused, pruning,
+stripped, sorted insert, exact copies dropped, old data refused, pruning,
 per-sample parents, static/dynamic switches dropping history, tf2's
 validation tags). Every refusal is counted in the segment header by reason and
 logged, rate-limited; the store keeps going.
