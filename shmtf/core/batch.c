@@ -138,7 +138,13 @@ static int leg_prepare(batch_leg_t *restrict L, size_t nstamps) {
     double *restrict den = L->den, *restrict rec = L->rec;
     int bad = 0;
     for (uint32_t i = 0; i < nb; i++) bad |= st[i + 1] <= st[i];
-    if (bad || (uint64_t)st[nb] - (uint64_t)st[0] >= (UINT64_C(1) << 52)) return 0;
+    /* Strictly increasing, with st[nb] - st[0] (exact as unsigned) under 2^52: every difference
+     * of two stamps of the copy, and of a stamp in [st[0], st[nb]] and one of the copy, fits
+     * (the kernel's signed subtractions below and in leg_brackets/leg_interpolate). The sentinel
+     * st[n] = INT64_MAX must be above every stamp, or a bracket search runs past the copy: a
+     * stored INT64_MAX (a damaged segment) takes the per-stamp path. */
+    if (bad || st[nb] == INT64_MAX || (uint64_t)st[nb] - (uint64_t)st[0] >= (UINT64_C(1) << 52))
+        return 0;
     for (uint32_t i = 0; i < nb; i++) den[i] = u52_to_double((uint64_t)(st[i + 1] - st[i]));
     L->inv_step = (double)nb / (double)(st[nb] - st[0]);
     st[n] = INT64_MAX;

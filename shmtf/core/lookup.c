@@ -12,6 +12,7 @@
 
 #include "lookup.h"
 #include "tfmath.h"
+#include "timerange.h"
 
 /*
  * Waiting for a frame the writer is changing. The writer holds a frame's seq odd for one
@@ -77,7 +78,9 @@ static void slerp_prepare(cursor_t *c) {
     slerp_constants(c->lo.q, c->hi.q, &c->theta, &c->sign, &c->inv_sin, &c->slerp_same);
 }
 
-/* tf2 TimeCache::interpolate between the cursor's bracket (lo older, hi newer). */
+/* tf2 TimeCache::interpolate between the cursor's bracket (lo older, hi newer).
+ * No overflow: frame_get takes a bracket only with both stamps in timerange.h's range and
+ * lo <= time < hi, so both differences lie in [0, 2^62). */
 static inline void interpolate(const cursor_t *c, int64_t time, sample_t *out) {
     const sample_t *one = &c->lo, *two = &c->hi;
     double ratio = (double)(time - one->stamp) / (double)(two->stamp - one->stamp);
@@ -92,6 +95,11 @@ static inline void interpolate(const cursor_t *c, int64_t time, sample_t *out) {
     }
     out->stamp = one->stamp;
     out->parent = one->parent;
+}
+
+/* A bracket whose stamps no writer stores (a damaged segment): interpolating in it could overflow. */
+static int bracket_in_range(const cursor_t *c) {
+    return stamp_in_range(c->lo.stamp) && stamp_in_range(c->hi.stamp);
 }
 
 /* ---------------------------------------------------------------- frame reads */
@@ -242,6 +250,10 @@ static int frame_get(walk_ctx_t *ctx, uint32_t id, int64_t time, sample_t *out, 
             out->stamp = time;
         } else if (bracket) {
             if (c->lo.stamp >= c->hi.stamp) return GD_CORRUPT; /* stamps must increase */
+            if (!bracket_in_range(c)) { /* and not kept: the cached path would interpolate it */
+                c->valid = 0;
+                return GD_CORRUPT;
+            }
             slerp_prepare(c);
             if (c->lo.parent == c->hi.parent) interpolate(c, time, out);
             else *out = c->lo;

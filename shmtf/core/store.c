@@ -6,6 +6,7 @@
 #include <stdlib.h>
 
 #include "store.h"
+#include "timerange.h"
 
 const char *store_format(uint8_t *base, uint64_t size, uint32_t max_frames, uint32_t ring_capacity,
                          uint32_t name_capacity, int64_t cache_time_ns, uint64_t incarnation,
@@ -15,6 +16,8 @@ const char *store_format(uint8_t *base, uint64_t size, uint32_t max_frames, uint
     if (name_capacity == 0 || name_capacity > SHMTF_MAX_NAME_LIMIT || name_capacity % 8)
         return "name_capacity must be a multiple of 8 from 8 to 4096";
     if (cache_time_ns <= 0) return "cache time must be positive";
+    if (cache_time_ns > SHMTF_CACHE_TIME_MAX)
+        return "cache time must fit a builtin_interfaces/Duration (at most 2^31 s - 1 ns)";
     uint64_t need = shmtf_segment_size(max_frames, name_capacity, ring_capacity);
     if (size < need) return "segment smaller than its capacities need";
     st32(base + H_VERSION, SHMTF_FORMAT_VERSION);
@@ -187,19 +190,29 @@ static void ring_copy(const seg_t *s, uint8_t *fr, uint32_t start, uint32_t from
     sample_store(seg_slot(s, fr, ring_pos(s, start, to)), &tmp);
 }
 
+/* Ring indices read back from a damaged segment: out of range, the ring cannot be trusted and is
+ * taken as empty (its history is lost; every write stays inside the frame's own slots). */
+static void ring_indices_repair(const seg_t *s, uint32_t *start, uint32_t *count) {
+    if (*start >= s->ring_capacity || *count > s->ring_capacity) *start = *count = 0;
+}
+
 /* tf2 TimeCache::insertData inside one seqlock write section. Returns R_STORED or a reason. */
 static int insert_dynamic(store_t *st, uint8_t *fr, const sample_t *smp) {
     const seg_t *s = &st->seg;
     uint32_t start = ld32(fr + F_START), count = ld32(fr + F_COUNT);
+    ring_indices_repair(s, &start, &count);
     int64_t cache = s->cache_time_ns;
     int64_t latest = count ? ring_stamp(s, fr, start, count - 1) : 0;
-    /* (1) prune: drop samples older than the cache window, measured from the newest */
-    while (count && ring_stamp(s, fr, start, 0) + cache < latest) {
+    /* (1) prune: drop samples older than the cache window, measured from the newest.
+     * `oldest + cache < latest` and `stamp < latest - cache` are tested exactly, without
+     * computing either sum: stored stamps, read back from shared memory, may be out of range
+     * (timerange.h) and the header's cache time may be any positive int64. */
+    while (count && older_than_window(ring_stamp(s, fr, start, 0), cache, latest)) {
         start = (start + 1) % s->ring_capacity;
         count--;
     }
     int reason = R_STORED;
-    if (count && smp->stamp < latest - cache) {
+    if (count && older_than_window(smp->stamp, cache, latest)) {
         reason = R_OLD_DATA;
         goto done;
     }
@@ -250,6 +263,10 @@ int store_set(store_t *st, const tf_in_t *in_raw, int is_static, const char *aut
             }
         store_count(st, reason);
         return reason;
+    }
+    if (!stamp_in_range(in.stamp)) { /* from CDR: a nanosec field past 10^9 at 2^31 - 1 s */
+        store_count(st, R_MALFORMED_MESSAGE);
+        return R_MALFORMED_MESSAGE;
     }
     if (in.child_len > st->seg.name_capacity || in.parent_len > st->seg.name_capacity) {
         store_count(st, R_NAME_TOO_LONG);
