@@ -10,6 +10,12 @@ FORMAT_VERSION: int
 HEADER_SIZE: int
 SAMPLE_SIZE: int
 AUTHORITY_CAPACITY: int
+MAX_FRAMES_LIMIT: int
+RING_CAPACITY_LIMIT: int
+NAME_CAPACITY_LIMIT: int
+STAMP_MIN: int  # the stamps a builtin_interfaces/Time carries, in ns
+STAMP_MAX: int
+CACHE_TIME_MAX: int  # the longest builtin_interfaces/Duration, in ns
 STATE_INITIALIZING: int
 STATE_OPEN: int
 STATE_CLOSED: int

@@ -60,6 +60,22 @@ class Capacities:
     name_capacity: int = 128
     cache_time_ns: int = 10_000_000_000
 
+    def __post_init__(self) -> None:
+        """Refuse what the format cannot hold, and a cache time a ROS Duration cannot carry."""
+        checks = (
+            ("max_frames", self.max_frames, 1, _core.MAX_FRAMES_LIMIT),
+            ("ring_capacity", self.ring_capacity, 2, _core.RING_CAPACITY_LIMIT),
+            ("name_capacity", self.name_capacity, 8, _core.NAME_CAPACITY_LIMIT),
+            ("cache_time_ns", self.cache_time_ns, 1, _core.CACHE_TIME_MAX),
+        )
+        for what, value, lo, hi in checks:
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise TypeError(f"{what} must be an int, not {type(value).__name__}")
+            if not lo <= value <= hi:
+                raise ValueError(f"{what} must be from {lo} to {hi}, not {value}")
+        if self.name_capacity % 8:
+            raise ValueError(f"name_capacity must be a multiple of 8, not {self.name_capacity}")
+
     def segment_size(self) -> int:
         """Bytes the segment needs for these capacities."""
         return int(_core.segment_size(self.max_frames, self.name_capacity, self.ring_capacity))

@@ -18,6 +18,7 @@
 #include "batch.h"
 #include "lookup.h"
 #include "store.h"
+#include "timerange.h"
 
 static PyObject *E_Lookup, *E_Connectivity, *E_Extrapolation, *E_InvalidArgument, *E_Corrupt,
     *E_Contended, *E_Superseded, *E_Version, *E_Malformed;
@@ -55,6 +56,72 @@ static int parse_stamp(PyObject *o, int64_t *out, const char *what) {
     if (v == -1 && PyErr_Occurred()) return -1;
     *out = (int64_t)v;
     return 0;
+}
+
+/*
+ * Stamps at the boundary (issue 12). The store and the lookups take only what a
+ * builtin_interfaces/Time can carry (timerange.h), so that no stamp arithmetic in the core can
+ * overflow and every answer converts to a message.
+ */
+static const char STAMP_RANGE_TEXT[] =
+    "a builtin_interfaces/Time cannot carry it (its seconds must fit in int32: "
+    "-2147483648000000000 to 2147483647999999999 ns)";
+
+/* A stamp the store is given: ValueError when out of range (int64 overflow included). */
+static int parse_store_stamp(PyObject *o, int64_t *out, const char *what) {
+    if (parse_stamp(o, out, what) < 0) {
+        if (!PyErr_ExceptionMatches(PyExc_OverflowError)) return -1;
+        PyErr_Clear();
+    } else if (stamp_in_range(*out)) {
+        return 0;
+    }
+    PyErr_Format(PyExc_ValueError, "%s %R is out of range: %s", what, o, STAMP_RANGE_TEXT);
+    return -1;
+}
+
+/* The message tf2's kind of error carries for a lookup time out of range, as a new str. */
+static PyObject *time_range_message(const char *what, PyObject *shown) {
+    return PyUnicode_FromFormat("Invalid argument %s %S passed to lookupTransform - %s", what, shown,
+                                STAMP_RANGE_TEXT);
+}
+
+/* A lookup time: E_InvalidArgument (a TransformException, as tf2 would raise) when out of range. */
+static int raise_time_range(const char *what, int64_t t) {
+    PyObject *v = PyLong_FromLongLong(t);
+    PyObject *m = v ? time_range_message(what, v) : NULL;
+    Py_XDECREF(v);
+    if (m) {
+        PyErr_SetObject(E_InvalidArgument, m);
+        Py_DECREF(m);
+    }
+    return -1;
+}
+
+/*
+ * A lookup time from Python. Returns 0 with *out set; 1 when the time is an int a ROS stamp
+ * cannot carry, with *msg the tf2-style message (a new str) if msg is given, or else
+ * E_InvalidArgument raised; -1 on any other error (TypeError for a float, ...).
+ */
+static int parse_lookup_time(PyObject *o, int64_t *out, const char *what, PyObject **msg) {
+    if (parse_stamp(o, out, what) < 0) {
+        if (!PyErr_ExceptionMatches(PyExc_OverflowError)) return -1;
+        PyErr_Clear();
+    } else if (stamp_in_range(*out)) {
+        return 0;
+    }
+    PyObject *shown = PyNumber_Long(o); /* an int (subclass): no Python code for exact int */
+    if (!shown) return -1;
+    PyObject *m = time_range_message(what, shown);
+    Py_DECREF(shown);
+    if (!m) return -1;
+    if (msg) {
+        *msg = m;
+    } else {
+        PyErr_SetObject(E_InvalidArgument, m);
+        Py_DECREF(m);
+        return -1;
+    }
+    return 1;
 }
 
 /* ================================================================ Transform */
@@ -239,18 +306,19 @@ typedef struct {
     uint32_t nc_id[NAME_CACHE];
 } ReaderObject;
 
-static int reader_refresh(ReaderObject *r) {
-    uint32_t fc = ld32_acq(r->seg.base + H_FRAME_COUNT);
-    if (fc > r->seg.max_frames) {
-        PyErr_Format(E_Corrupt, "corrupt segment: frame count %u exceeds the capacity %u", fc, r->seg.max_frames);
+/* Add the names of frames published since the last call to `names` and `ids`. */
+static int names_refresh(const seg_t *seg, PyObject *names, PyObject *ids) {
+    uint32_t fc = ld32_acq(seg->base + H_FRAME_COUNT);
+    if (fc > seg->max_frames) {
+        PyErr_Format(E_Corrupt, "corrupt segment: frame count %u exceeds the capacity %u", fc, seg->max_frames);
         return -1;
     }
-    for (uint32_t id = (uint32_t)PyList_GET_SIZE(r->ids) + 1; id <= fc; id++) {
-        const uint8_t *fr = seg_frame(&r->seg, id - 1);
+    for (uint32_t id = (uint32_t)PyList_GET_SIZE(ids) + 1; id <= fc; id++) {
+        const uint8_t *fr = seg_frame(seg, id - 1);
         uint32_t n = ld32(fr + F_NAME_LEN);
-        if (n > r->seg.name_capacity) {
+        if (n > seg->name_capacity) {
             PyErr_Format(E_Corrupt, "corrupt segment: frame %u has a name length of %u bytes (capacity %u)", id, n,
-                         r->seg.name_capacity);
+                         seg->name_capacity);
             return -1;
         }
         PyObject *name = PyUnicode_DecodeUTF8((const char *)fr + F_NAME, n, "strict");
@@ -261,8 +329,8 @@ static int reader_refresh(ReaderObject *r) {
         }
         PyUnicode_InternInPlace(&name); /* the dict then matches a caller's literal by identity */
         PyObject *idv = PyLong_FromUnsignedLong(id);
-        int rc = idv ? PyDict_SetItem(r->names, name, idv) : -1;
-        if (rc == 0) rc = PyList_Append(r->ids, name);
+        int rc = idv ? PyDict_SetItem(names, name, idv) : -1;
+        if (rc == 0) rc = PyList_Append(ids, name);
         Py_XDECREF(idv);
         Py_DECREF(name);
         if (rc < 0) return -1;
@@ -270,8 +338,29 @@ static int reader_refresh(ReaderObject *r) {
     return 0;
 }
 
+static int reader_refresh(ReaderObject *r) {
+    if (!r->has_view) { /* released by Python code that ran inside a call (a finalizer) */
+        PyErr_SetString(PyExc_ValueError, "reader is released");
+        return -1;
+    }
+    return names_refresh(&r->seg, r->names, r->ids);
+}
+
 /* frame id of a name, 0 if unknown, -1 on error */
 static long reader_find(ReaderObject *r, PyObject *name) {
+    if (!PyUnicode_CheckExact(name)) {
+        /* A str subclass's __hash__ or __eq__ is Python code, which could release this reader
+         * and unmap the segment under the caller: the dict is searched with an exact copy. */
+        if (!PyUnicode_Check(name)) {
+            PyErr_Format(PyExc_TypeError, "frame names must be str, not %.100s", Py_TYPE(name)->tp_name);
+            return -1;
+        }
+        PyObject *copy = PyUnicode_FromObject(name); /* copies a subclass; runs no Python code */
+        if (!copy) return -1;
+        long id = reader_find(r, copy);
+        Py_DECREF(copy);
+        return id;
+    }
     PyObject *v = PyDict_GetItemWithError(r->names, name);
     if (!v) {
         if (PyErr_Occurred()) return -1;
@@ -330,9 +419,11 @@ static uint32_t validate_frame(ReaderObject *r, PyObject *name, const char *arg)
         PyErr_Format(E_Lookup, "\"%U\" passed to %s does not exist. ", name, arg);
         return 0;
     }
-    Py_INCREF(name);
-    Py_XSETREF(r->nc_name[slot], name);
-    r->nc_id[slot] = (uint32_t)id;
+    if (PyUnicode_CheckExact(name)) { /* a subclass's last reference could run a __del__ later */
+        Py_INCREF(name);
+        Py_XSETREF(r->nc_name[slot], name);
+        r->nc_id[slot] = (uint32_t)id;
+    }
     return (uint32_t)id;
 }
 
@@ -406,27 +497,64 @@ static void raise_walk(ReaderObject *r, const walk_err_t *e, uint32_t target, ui
     }
 }
 
+static void reader_install(ReaderObject *r, Py_buffer *view, const seg_t *seg, PyObject *names, PyObject *ids);
+
+/*
+ * Reader(buffer). Everything is built aside first and put in place only once it is whole, so a
+ * failed __init__ leaves the reader as it was (unusable if it never opened, else unchanged), and
+ * a second one lets go of the first buffer, names and name cache. Nothing here runs Python code
+ * between putting the new state in place and releasing the old.
+ */
 static int reader_init(ReaderObject *r, PyObject *args, PyObject *kw) {
     static char *kwlist[] = {"buffer", NULL};
     PyObject *buf;
     if (!PyArg_ParseTupleAndKeywords(args, kw, "O", kwlist, &buf)) return -1;
-    if (PyObject_GetBuffer(buf, &r->view, PyBUF_SIMPLE) < 0) return -1;
-    r->has_view = 1;
+    Py_buffer view;
+    if (PyObject_GetBuffer(buf, &view, PyBUF_SIMPLE) < 0) return -1;
+    seg_t seg;
     uint32_t version = 0;
-    const char *why = seg_validate(&r->seg, r->view.buf, (uint64_t)r->view.len, &version);
+    const char *why = seg_validate(&seg, view.buf, (uint64_t)view.len, &version);
+    PyObject *names = NULL, *ids = NULL;
     if (why) {
         if (why == SEG_ERR_VERSION)
             PyErr_Format(E_Version, "segment has format version %u; this shmtf reads version %u", version,
                          SHMTF_FORMAT_VERSION);
         else
             PyErr_Format(E_Corrupt, "not a usable shmtf segment: %s", why);
-        return -1;
+        goto fail;
     }
-    walk_ctx_init(&r->ctx, &r->seg);
-    r->names = PyDict_New();
-    r->ids = PyList_New(0);
-    if (!r->names || !r->ids) return -1;
-    return reader_refresh(r);
+    names = PyDict_New();
+    ids = PyList_New(0);
+    if (!names || !ids || names_refresh(&seg, names, ids) < 0) goto fail;
+    reader_install(r, &view, &seg, names, ids);
+    return 0;
+fail:
+    Py_XDECREF(names);
+    Py_XDECREF(ids);
+    PyBuffer_Release(&view);
+    return -1;
+}
+
+/* Put a whole new state in place (taking over the references), then drop the old one. */
+static void reader_install(ReaderObject *r, Py_buffer *view, const seg_t *seg, PyObject *names, PyObject *ids) {
+    Py_buffer old_view = r->view;
+    int had_view = r->has_view;
+    PyObject *old_names = r->names, *old_ids = r->ids, *old_nc[NAME_CACHE];
+    r->view = *view;
+    r->has_view = 1;
+    r->seg = *seg;
+    r->names = names;
+    r->ids = ids;
+    walk_ctx_init(&r->ctx, &r->seg); /* the cursors described the old segment */
+    for (int i = 0; i < NAME_CACHE; i++) {  /* and so did the cached ids */
+        old_nc[i] = r->nc_name[i];
+        r->nc_name[i] = NULL;
+        r->nc_id[i] = 0;
+    }
+    if (had_view) PyBuffer_Release(&old_view);
+    Py_XDECREF(old_names);
+    Py_XDECREF(old_ids);
+    for (int i = 0; i < NAME_CACHE; i++) Py_XDECREF(old_nc[i]);
 }
 
 static void reader_dealloc(ReaderObject *r) {
@@ -450,6 +578,13 @@ static PyObject *reader_release(ReaderObject *r, PyObject *unused) {
     Py_RETURN_NONE;
 }
 
+/* A stamp read from the segment that no writer stores (damage): its frame is corrupt. */
+static int raise_stamp_corrupt(ReaderObject *r, uint32_t id, int64_t stamp) {
+    PyErr_Format(E_Corrupt, "corrupt segment: frame '%s' (id %u) holds the stamp %lld, which a ROS time cannot carry",
+                 reader_name(r, id), id, (long long)stamp);
+    return -1;
+}
+
 /* The stamp tf2 gives an identity lookup (target == source): at time 0, the frame's latest. */
 static int identity_time(ReaderObject *r, PyObject *frame, int64_t time, int64_t *out) {
     *out = time;
@@ -462,6 +597,7 @@ static int identity_time(ReaderObject *r, PyObject *frame, int64_t time, int64_t
         uint32_t parent;
         int64_t latest;
         if (frame_latest(&ctx, (uint32_t)id, &latest, &parent) == GD_OK) *out = latest;
+        if (!stamp_in_range(*out)) return raise_stamp_corrupt(r, (uint32_t)id, *out);
     }
     return 0;
 }
@@ -493,11 +629,20 @@ static int lookup_one(ReaderObject *r, walk_ctx_t *ctx, PyObject *target, PyObje
         raise_walk(r, &err, tid, sid);
         return -1;
     }
+    if (time == 0 && !stamp_in_range(*time_out)) { /* a stamp no writer stores: damage */
+        PyErr_Format(E_Corrupt, "corrupt segment: the latest common time of '%s' and '%s' is %lld ns, which a "
+                     "ROS time cannot carry", reader_name(r, tid), reader_name(r, sid), (long long)*time_out);
+        return -1;
+    }
     return 0;
 }
 
 /* lookup(target, source, time) once the time is known; the reader's state is checked by the caller. */
 static PyObject *lookup_at(ReaderObject *r, PyObject *target, PyObject *source, int64_t time) {
+    if (!stamp_in_range(time)) { /* BufferBase's fast path comes straight here */
+        raise_time_range("time", time);
+        return NULL;
+    }
     if (same_name(target, source)) return identity_result(r, target, time);
     walk_ctx_refresh(&r->ctx);
     xform_t x;
@@ -512,7 +657,7 @@ static PyObject *reader_lookup(ReaderObject *r, PyObject *const *args, Py_ssize_
         return NULL;
     }
     int64_t time;
-    if (reader_check_state(r) < 0 || parse_stamp(args[2], &time, "time") < 0) return NULL;
+    if (reader_check_state(r) < 0 || parse_lookup_time(args[2], &time, "time", NULL) != 0) return NULL;
     return lookup_at(r, args[0], args[1], time);
 }
 
@@ -521,8 +666,8 @@ static PyObject *reader_lookup_full(ReaderObject *r, PyObject *args) {
     PyObject *target, *tt_o, *source, *st_o, *fixed;
     if (!PyArg_ParseTuple(args, "OOOOO", &target, &tt_o, &source, &st_o, &fixed)) return NULL;
     int64_t tt, st;
-    if (reader_check_state(r) < 0 || parse_stamp(tt_o, &tt, "target_time") < 0 ||
-        parse_stamp(st_o, &st, "source_time") < 0)
+    if (reader_check_state(r) < 0 || parse_lookup_time(tt_o, &tt, "target_time", NULL) != 0 ||
+        parse_lookup_time(st_o, &st, "source_time", NULL) != 0)
         return NULL;
     if (!validate_frame(r, target, "lookupTransform argument target_frame") ||
         !validate_frame(r, source, "lookupTransform argument source_frame") ||
@@ -589,9 +734,11 @@ static PyObject *reader_can_transform(ReaderObject *r, PyObject *args) {
     PyObject *target, *source, *time_o;
     if (!PyArg_ParseTuple(args, "UUO", &target, &source, &time_o)) return NULL;
     int64_t time;
-    if (reader_check_state(r) < 0 || parse_stamp(time_o, &time, "time") < 0) return NULL;
-    if (PyUnicode_Compare(target, source) == 0) return Py_BuildValue("(Os)", Py_True, "");
     PyObject *msg = NULL;
+    if (reader_check_state(r) < 0) return NULL;
+    int bad = parse_lookup_time(time_o, &time, "time", &msg); /* tf2's canTransform: false + why */
+    if (bad) return bad < 0 ? NULL : Py_BuildValue("(ON)", Py_False, msg);
+    if (PyUnicode_Compare(target, source) == 0) return Py_BuildValue("(Os)", Py_True, "");
     uint32_t tid = validate_quiet(r, target, "canTransform argument target_frame", &msg);
     uint32_t sid = 0;
     if (tid) sid = validate_quiet(r, source, "canTransform argument source_frame", &msg);
@@ -608,9 +755,11 @@ static PyObject *reader_can_transform_full(ReaderObject *r, PyObject *args) {
     PyObject *target, *tt_o, *source, *st_o, *fixed;
     if (!PyArg_ParseTuple(args, "UOUOU", &target, &tt_o, &source, &st_o, &fixed)) return NULL;
     int64_t tt, st;
-    if (reader_check_state(r) < 0 || parse_stamp(tt_o, &tt, "target_time") < 0 ||
-        parse_stamp(st_o, &st, "source_time") < 0)
-        return NULL;
+    PyObject *why = NULL;
+    if (reader_check_state(r) < 0) return NULL;
+    int bad = parse_lookup_time(tt_o, &tt, "target_time", &why);
+    if (!bad) bad = parse_lookup_time(st_o, &st, "source_time", &why);
+    if (bad) return bad < 0 ? NULL : Py_BuildValue("(ON)", Py_False, why);
     PyObject *names[3] = {target, source, fixed};
     const char *argn[3] = {"canTransform argument target_frame", "canTransform argument source_frame",
                            "canTransform argument fixed_frame"};
@@ -686,7 +835,7 @@ static PyObject *batch(ReaderObject *r, PyObject *args, int mode) {
     walk_ctx_t ctx;
     walk_ctx_init(&ctx, &seg);
     walk_err_t err = {.code = WALK_OK};
-    Py_ssize_t failed = -1;
+    Py_ssize_t failed = -1, out_of_range = -1;
     double *oa = av.buf, *ob = bv.buf;
     Py_ssize_t done = 0; /* stamps the batch kernel answered */
     Py_BEGIN_ALLOW_THREADS;
@@ -699,6 +848,7 @@ static PyObject *batch(ReaderObject *r, PyObject *args, int mode) {
         int64_t tmin, tmax;
         int sorted;
         int zero = batch_scan(stamps, (size_t)ns, &tmin, &tmax, &sorted);
+        zero |= !stamp_in_range(tmin) || !stamp_in_range(tmax); /* the per-stamp loop says which */
         int mine = !atomic_exchange_explicit(&r->plan_busy, 1, memory_order_acquire);
         batch_plan_t *plan = mine ? r->plan : NULL;
         if (!plan && (plan = malloc(sizeof *plan)) != NULL) {
@@ -721,6 +871,10 @@ static PyObject *batch(ReaderObject *r, PyObject *args, int mode) {
     for (Py_ssize_t i = done; i < steps; i++) {
         int64_t stamp = stamps[ns == 1 ? 0 : i];
         if (!have_prev || stamp != prev) {
+            if (!stamp_in_range(stamp)) {
+                out_of_range = ns == 1 ? 0 : i;
+                break;
+            }
             if (identity) {
                 xform_identity(&x);
             } else if (shmtf_lookup(&ctx, tid, sid, stamp, &x, &t_out, &err) != WALK_OK) {
@@ -739,6 +893,12 @@ static PyObject *batch(ReaderObject *r, PyObject *args, int mode) {
     }
     Py_END_ALLOW_THREADS;
     PyBuffer_Release(&hold);
+    if (out_of_range >= 0) {
+        char what[48];
+        snprintf(what, sizeof what, "stamps_ns[%zd]", out_of_range);
+        raise_time_range(what, stamps[out_of_range]);
+        goto out;
+    }
     if (failed >= 0) {
         raise_walk(r, &err, tid, sid);
         goto out;
@@ -1063,6 +1223,10 @@ static int set_steal(PyObject *o, PyObject *name, PyObject *v) {
 }
 
 static PyObject *message_from(TransformObject *t) {
+    if (!stamp_in_range(t->stamp)) { /* a Transform made by hand: builtin_interfaces/Time's sec is int32 */
+        PyErr_Format(PyExc_ValueError, "stamp_ns %lld is out of range: %s", (long long)t->stamp, STAMP_RANGE_TEXT);
+        return NULL;
+    }
     PyObject *ts = msg_new(M_TS), *hd = msg_new(M_HEADER), *tm = msg_new(M_TIME), *tf = msg_new(M_TF),
              *vec = msg_new(M_VEC), *q = msg_new(M_QUAT);
     PyObject *res = NULL;
@@ -1194,17 +1358,29 @@ typedef struct {
     store_t st;
 } WriterObject;
 
+/* Writer(buffer): built aside and put in place whole, as Reader's (a failed __init__ changes
+ * nothing; a second one lets go of the first buffer and name index). */
 static int writer_init(WriterObject *w, PyObject *args, PyObject *kw) {
     static char *kwlist[] = {"buffer", NULL};
     PyObject *buf;
     if (!PyArg_ParseTupleAndKeywords(args, kw, "O", kwlist, &buf)) return -1;
-    if (PyObject_GetBuffer(buf, &w->view, PyBUF_WRITABLE) < 0) return -1;
-    w->has_view = 1;
-    const char *why = store_open(&w->st, w->view.buf, (uint64_t)w->view.len);
+    Py_buffer view;
+    if (PyObject_GetBuffer(buf, &view, PyBUF_WRITABLE) < 0) return -1;
+    store_t st = {.hash = NULL};
+    const char *why = store_open(&st, view.buf, (uint64_t)view.len);
     if (why) {
         PyErr_Format(E_Corrupt, "cannot write this segment: %s", why);
+        store_release(&st);
+        PyBuffer_Release(&view);
         return -1;
     }
+    Py_buffer old_view = w->view;
+    int had_view = w->has_view;
+    store_release(&w->st);
+    w->st = st;
+    w->view = view;
+    w->has_view = 1;
+    if (had_view) PyBuffer_Release(&old_view);
     return 0;
 }
 
@@ -1212,6 +1388,29 @@ static void writer_dealloc(WriterObject *w) {
     store_release(&w->st);
     if (w->has_view) PyBuffer_Release(&w->view);
     Py_TYPE(w)->tp_free((PyObject *)w);
+}
+
+/* An authority (the publisher's name): str only, stored as UTF-8, so every reader can decode it. */
+static const char *writer_authority(PyObject *o, Py_ssize_t *len) {
+    if (!PyUnicode_Check(o)) {
+        PyErr_Format(PyExc_TypeError, "authority must be str, not %.100s", Py_TYPE(o)->tp_name);
+        return NULL;
+    }
+    const char *s = PyUnicode_AsUTF8AndSize(o, len); /* fails on a lone surrogate: not UTF-8 */
+    if (!s) {
+        PyErr_Clear();
+        PyErr_SetString(PyExc_ValueError, "authority must be text that UTF-8 can encode");
+    }
+    return s;
+}
+
+/* A frame name for the store: str only (non-UTF-8 bytes could make every reader refuse it). */
+static const char *writer_name_arg(PyObject *o, Py_ssize_t *len, const char *what) {
+    if (!PyUnicode_Check(o)) {
+        PyErr_Format(PyExc_TypeError, "%s must be str, not %.100s", what, Py_TYPE(o)->tp_name);
+        return NULL;
+    }
+    return PyUnicode_AsUTF8AndSize(o, len);
 }
 
 static int writer_ok(WriterObject *w) {
@@ -1231,13 +1430,13 @@ static PyObject *writer_set_transform(WriterObject *w, PyObject *const *args, Py
     if (writer_ok(w) < 0) return NULL;
     tf_in_t in;
     Py_ssize_t pl, cl, al;
-    in.parent = PyUnicode_AsUTF8AndSize(args[0], &pl);
+    in.parent = writer_name_arg(args[0], &pl, "parent frame id");
     if (!in.parent) return NULL;
-    in.child = PyUnicode_AsUTF8AndSize(args[1], &cl);
+    in.child = writer_name_arg(args[1], &cl, "child frame id");
     if (!in.child) return NULL;
     in.parent_len = (size_t)pl;
     in.child_len = (size_t)cl;
-    if (parse_stamp(args[2], &in.stamp, "stamp_ns") < 0) return NULL;
+    if (parse_store_stamp(args[2], &in.stamp, "stamp_ns") < 0) return NULL;
     for (int i = 0; i < 3; i++) {
         in.t[i] = PyFloat_AsDouble(args[3 + i]);
         if (in.t[i] == -1.0 && PyErr_Occurred()) return NULL;
@@ -1247,8 +1446,9 @@ static PyObject *writer_set_transform(WriterObject *w, PyObject *const *args, Py
         if (in.q[i] == -1.0 && PyErr_Occurred()) return NULL;
     }
     int is_static = PyObject_IsTrue(args[10]);
-    const char *auth = PyUnicode_AsUTF8AndSize(args[11], &al);
-    if (is_static < 0 || !auth) return NULL;
+    if (is_static < 0) return NULL;
+    const char *auth = writer_authority(args[11], &al);
+    if (!auth) return NULL;
     uint32_t all;
     int reason = store_set(&w->st, &in, is_static, auth, (size_t)al, mono_ns(), &all);
     return Py_BuildValue("(iI)", reason, all);
@@ -1260,9 +1460,9 @@ static PyObject *writer_ingest_cdr(WriterObject *w, PyObject *args) {
     int is_static;
     const char *auth;
     Py_ssize_t al;
-    PyObject *rejects;
-    if (!PyArg_ParseTuple(args, "y*ps#O!", &data, &is_static, &auth, &al, &PyList_Type, &rejects)) return NULL;
-    if (writer_ok(w) < 0) {
+    PyObject *rejects, *auth_o;
+    if (!PyArg_ParseTuple(args, "y*pOO!", &data, &is_static, &auth_o, &PyList_Type, &rejects)) return NULL;
+    if (writer_ok(w) < 0 || !(auth = writer_authority(auth_o, &al))) {
         PyBuffer_Release(&data);
         return NULL;
     }
@@ -1280,6 +1480,7 @@ static PyObject *writer_ingest_cdr(WriterObject *w, PyObject *args) {
     long stored = 0;
     uint64_t now = mono_ns();
     for (long i = 0; i < n; i++) {
+        if (writer_ok(w) < 0) goto out; /* released by Python code a reject's allocation ran (gc) */
         uint32_t all;
         int reason = store_set(&w->st, &v[i], is_static, auth, (size_t)al, now, &all);
         if (reason == R_STORED) {
@@ -1381,15 +1582,53 @@ static PyTypeObject WriterType = {
 
 /* ================================================================ module */
 
+/*
+ * A capacity argument: an int in [lo, hi], or ValueError. ("I" would wrap 2^32 + 8 to 8 and
+ * make a segment other than the one asked for.)
+ */
+static int capacity_arg(PyObject *o, void *out) {
+    uint32_t *v = out;
+    if (!PyLong_Check(o)) {
+        PyErr_Format(PyExc_TypeError, "capacities must be int, not %.100s", Py_TYPE(o)->tp_name);
+        return 0;
+    }
+    int overflow;
+    long long x = PyLong_AsLongLongAndOverflow(o, &overflow);
+    if (x == -1 && PyErr_Occurred()) return 0;
+    if (overflow || x < 0 || x > (long long)UINT32_MAX) {
+        PyErr_Format(PyExc_ValueError, "capacity %R is out of range", o);
+        return 0;
+    }
+    *v = (uint32_t)x;
+    return 1;
+}
+
+/* A cache time: int nanoseconds in (0, SHMTF_CACHE_TIME_MAX], or ValueError. */
+static int cache_time_arg(PyObject *o, void *out) {
+    int64_t *v = out;
+    if (parse_stamp(o, v, "cache_time_ns") < 0) {
+        if (!PyErr_ExceptionMatches(PyExc_OverflowError)) return 0;
+        PyErr_Clear();
+    } else if (*v > 0 && *v <= SHMTF_CACHE_TIME_MAX) {
+        return 1;
+    }
+    PyErr_Format(PyExc_ValueError,
+                 "cache_time_ns %R is out of range: it must be positive and fit a builtin_interfaces/Duration "
+                 "(int32 seconds: at most %lld ns)", o, (long long)SHMTF_CACHE_TIME_MAX);
+    return 0;
+}
+
 static PyObject *mod_format(PyObject *self, PyObject *args, PyObject *kw) {
     (void)self;
     static char *kwlist[] = {"buffer", "max_frames", "ring_capacity", "name_capacity", "cache_time_ns",
                              "incarnation", "pid", "created_ns", NULL};
     Py_buffer v;
-    unsigned int mf, rc, nc, pid;
-    long long cache;
+    uint32_t mf, rc, nc;
+    unsigned int pid;
+    int64_t cache;
     unsigned long long inc, created;
-    if (!PyArg_ParseTupleAndKeywords(args, kw, "w*IIILKIK", kwlist, &v, &mf, &rc, &nc, &cache, &inc, &pid, &created))
+    if (!PyArg_ParseTupleAndKeywords(args, kw, "w*O&O&O&O&KIK", kwlist, &v, capacity_arg, &mf, capacity_arg, &rc,
+                                     capacity_arg, &nc, cache_time_arg, &cache, &inc, &pid, &created))
         return NULL;
     const char *why = store_format(v.buf, (uint64_t)v.len, mf, rc, nc, cache, inc, pid, created);
     PyBuffer_Release(&v);
@@ -1402,8 +1641,8 @@ static PyObject *mod_format(PyObject *self, PyObject *args, PyObject *kw) {
 
 static PyObject *mod_segment_size(PyObject *self, PyObject *args) {
     (void)self;
-    unsigned int mf, nc, rc;
-    if (!PyArg_ParseTuple(args, "III", &mf, &nc, &rc)) return NULL;
+    uint32_t mf, nc, rc;
+    if (!PyArg_ParseTuple(args, "O&O&O&", capacity_arg, &mf, capacity_arg, &nc, capacity_arg, &rc)) return NULL;
     return PyLong_FromUnsignedLongLong(shmtf_segment_size(mf, nc, rc));
 }
 
@@ -1473,6 +1712,12 @@ PyMODINIT_FUNC PyInit__core(void) {
     PyModule_AddIntConstant(m, "HEADER_SIZE", SHMTF_HEADER_SIZE);
     PyModule_AddIntConstant(m, "SAMPLE_SIZE", SHMTF_SAMPLE_SIZE);
     PyModule_AddIntConstant(m, "AUTHORITY_CAPACITY", SHMTF_AUTHORITY_CAPACITY);
+    PyModule_AddIntConstant(m, "MAX_FRAMES_LIMIT", SHMTF_MAX_FRAMES_LIMIT);
+    PyModule_AddIntConstant(m, "RING_CAPACITY_LIMIT", SHMTF_MAX_RING_LIMIT);
+    PyModule_AddIntConstant(m, "NAME_CAPACITY_LIMIT", SHMTF_MAX_NAME_LIMIT);
+    PyModule_AddObject(m, "STAMP_MIN", PyLong_FromLongLong(SHMTF_STAMP_MIN));
+    PyModule_AddObject(m, "STAMP_MAX", PyLong_FromLongLong(SHMTF_STAMP_MAX));
+    PyModule_AddObject(m, "CACHE_TIME_MAX", PyLong_FromLongLong(SHMTF_CACHE_TIME_MAX));
     PyModule_AddIntConstant(m, "STATE_INITIALIZING", STATE_INITIALIZING);
     PyModule_AddIntConstant(m, "STATE_OPEN", STATE_OPEN);
     PyModule_AddIntConstant(m, "STATE_CLOSED", STATE_CLOSED);
