@@ -48,6 +48,9 @@ from shmtf import _core  # noqa: E402
 from shmtf.errors import SegmentError, TransformException  # noqa: E402
 
 ALLOWED = (SegmentError, TransformException)
+# what a builtin_interfaces/Time carries (the fallbacks let this replay against older builds)
+STAMP_MIN = getattr(_core, "STAMP_MIN", -(2**31) * 10**9)
+STAMP_MAX = getattr(_core, "STAMP_MAX", 2**31 * 10**9 - 1)
 BASES = {name: (HERE / "golden" / f"{name}.bin").read_bytes() for name in ("tree", "wrapped")}
 _LAYOUTS: dict[str, Any] = {}
 KINDS = ("header", "frames", "live", "truncated", "foreign")
@@ -146,6 +149,8 @@ def interesting_int(rng: random.Random, code: str, lay: Layout) -> int:
     ]
     if bits == 64:
         pool += [2**63 - 1, 2**63, 2**64 - 1, *lay.stamps[:3]]
+        pool += [STAMP_MAX, STAMP_MAX + 1, STAMP_MIN % 2**64,
+                 (STAMP_MIN - 1) % 2**64, 2**62 + 1, (-(2**62) - 1) % 2**64]
     choice = rng.random()
     if choice < 0.6:
         v = rng.choice(pool)
@@ -286,7 +291,10 @@ def exercise(run: Run, reader: Any, rng: random.Random, lay: Layout) -> None:
     for name in names[:12]:
         run.call(f"samples({name!r})", reader.samples, name)
     pool = [*names, "", "/map", "nope"]
-    times = [0, 1, -1, 2**63 - 1, -(2**63), *rng.sample(lay.stamps, min(4, len(lay.stamps)))]
+    # the whole int64 range, extremes and the ends of a ROS stamp's range included
+    times = [0, 1, -1, 2**63 - 1, -(2**63), rng.getrandbits(64) - 2**63, STAMP_MAX,
+             STAMP_MAX + 1, STAMP_MIN, STAMP_MIN - 1,
+             *rng.sample(lay.stamps, min(4, len(lay.stamps)))]
     if len(lay.stamps) >= 2:
         times.append(rng.randrange(lay.stamps[0], lay.stamps[-1]))
     for _ in range(8):

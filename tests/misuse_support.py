@@ -1,4 +1,4 @@
-"""Running a misuse case in a child interpreter, so that a crash is a failed test, not a dead pytest.
+"""Running a misuse case in a child interpreter, so that a crash fails a test, not all of pytest.
 
 Each case is a snippet of Python. Its prelude puts tests/ on the path and defines ``golden()``:
 the golden segment ``tests/golden/tree.bin`` copied into a fresh page-aligned anonymous mapping

@@ -409,8 +409,12 @@ def test_writer_initialised_twice_lets_go_of_the_first_buffer():
         second.close()
         print("closed second")
     """)
-    assert out == ["closed first", "[20000000000, 21000000000]", "second still held",
-                   "closed second"]
+    assert out == [
+        "closed first",
+        "[20000000000, 21000000000]",
+        "second still held",
+        "closed second",
+    ]
 
 
 # ------------------------------------------------------------------------------ re-entrant names
@@ -458,7 +462,9 @@ REENTRANT = """
 def test_str_subclass_names_run_no_python_code_inside_a_lookup(kind, call):
     """A name's __eq__/__hash__ that releases the reader and closes its mmap, reached from the
     name lookup, made the core read unmapped memory; names are now copied to exact str first."""
-    out = child_output(REENTRANT + f"""
+    out = child_output(
+        REENTRANT
+        + f"""
     N = {kind}
     try:
         result = {call}
@@ -466,12 +472,15 @@ def test_str_subclass_names_run_no_python_code_inside_a_lookup(kind, call):
     except Exception as exc:
         print(type(exc).__name__, exc)
     print("ran", ran)
-    """)
+    """
+    )
     assert out == ["answered", "ran []"], out
 
 
 def test_a_name_released_by_another_call_between_lookups_is_refused_cleanly():
-    out = child_output(REENTRANT + """
+    out = child_output(
+        REENTRANT
+        + """
     print(r.lookup(Eq('world'), 'base_link', 0).stamp_ns)
     r.release()
     mem.close()
@@ -479,7 +488,8 @@ def test_a_name_released_by_another_call_between_lookups_is_refused_cleanly():
         r.lookup(Eq('world'), 'base_link', 0)
     except ValueError:
         print("ValueError")
-    """)
+    """
+    )
     assert out == ["2000000000", "ValueError"]
 
 
@@ -534,8 +544,14 @@ def test_store_ingest_refuses_a_bytes_authority():
 
 @pytest.mark.parametrize(
     ("field", "value"),
-    [("start", 2**20), ("start", 8), ("count", 2**20), ("count", 9), ("count", 2**32 - 1),
-     ("kind", 7)],
+    [
+        ("start", 2**20),
+        ("start", 8),
+        ("count", 2**20),
+        ("count", 9),
+        ("count", 2**32 - 1),
+        ("kind", 7),
+    ],
 )
 def test_writer_on_a_damaged_frame_record_stays_in_bounds(field, value):
     """base_link's record (frame 3) damaged before the writer attaches, then written to."""
@@ -554,3 +570,43 @@ def test_writer_on_a_damaged_frame_record_stays_in_bounds(field, value):
         print(r.lookup("odom", "base_link", 0).stamp_ns)
     """)
     assert out == ["True 3200000000", "3200000000"]
+
+
+@pytest.mark.parametrize("nth", [2, 3, 5])
+@pytest.mark.parametrize(
+    "call",
+    ["r.frames()", "r.all_frames_as_string()"],
+)
+def test_a_finalizer_that_releases_the_reader_inside_a_call_is_refused_cleanly(call, nth):
+    """Python code can also run inside a call through the garbage collector: a collected cycle's
+    __del__ that releases the reader and closes its mmap, at the nth collection, which a call's
+    allocations trigger (threshold 1)."""
+    out = child_output(f"""
+        import gc
+        mem = golden()
+        r = _core.Reader(mem)
+        collections = [0]
+        class Bomb:
+            def __del__(self):
+                collections[0] += 1
+                if collections[0] == {nth}:
+                    r.release()
+                    mem.close()
+                else:
+                    arm()
+        def arm():
+            b = Bomb()
+            b.cycle = b  # only the collector frees it
+        r.frame_names()
+        arm()
+        gc.collect()
+        arm()
+        gc.set_threshold(1)
+        try:
+            {call}
+            print("answered")
+        except ValueError:
+            print("ValueError")
+        gc.set_threshold(700)
+    """)
+    assert out[-1] in ("answered", "ValueError")

@@ -30,7 +30,9 @@ CHILD = HERE / "fuzz_segment_child.py"
 GOLDEN_TREE = (HERE / "golden" / "tree.bin").read_bytes()
 TREE = fd.decode_header(GOLDEN_TREE)
 FUZZ_SECONDS = float(os.environ.get("SHMTF_FUZZ_SECONDS", "12"))
-MIN_CASES = 100  # proves the loop ran; a loaded 2-core CI machine manages ~250 in 12 s
+# proves the loop ran; a loaded 2-core CI machine manages ~250 in 12 s (the sanitizer build of
+# tools/sanitize.sh ~10x fewer: it sets SHMTF_FUZZ_MIN_CASES)
+MIN_CASES = int(os.environ.get("SHMTF_FUZZ_MIN_CASES", "100"))
 
 shmtf = pytest.importorskip("shmtf")
 _core = pytest.importorskip("shmtf._core")

@@ -776,6 +776,7 @@ static PyObject *reader_can_transform_full(ReaderObject *r, PyObject *args) {
     PyObject *first = can_walk(r, ids[0], ids[2], tt);
     if (!first || PyTuple_GET_ITEM(first, 0) == Py_False) return first;
     Py_DECREF(first);
+    if (reader_check_state(r) < 0) return NULL; /* the tuple's allocation may have run a finalizer */
     return can_walk(r, ids[2], ids[1], st);
 }
 
@@ -830,7 +831,7 @@ static PyObject *batch(ReaderObject *r, PyObject *args, int mode) {
     }
     /* Another thread may release this reader while the GIL is dropped: hold the mapping. */
     Py_buffer hold;
-    if (PyObject_GetBuffer(r->view.obj, &hold, PyBUF_SIMPLE) < 0) goto out;
+    if (reader_check_state(r) < 0 || PyObject_GetBuffer(r->view.obj, &hold, PyBUF_SIMPLE) < 0) goto out;
     seg_t seg = r->seg;
     walk_ctx_t ctx;
     walk_ctx_init(&ctx, &seg);
@@ -915,9 +916,14 @@ static PyObject *reader_lookup_many(ReaderObject *r, PyObject *args) { return ba
 static PyObject *reader_transform_points(ReaderObject *r, PyObject *args) { return batch(r, args, 1); }
 
 static PyObject *all_frames_as_string(ReaderObject *r) {
-    if (reader_refresh(r) < 0) return NULL;
+    /* The list first: allocating it may run the garbage collector, and so finalizers (Python
+     * code that could release this reader); the loop below allocates only str objects. */
     PyObject *parts = PyList_New(0);
     if (!parts) return NULL;
+    if (reader_refresh(r) < 0) {
+        Py_DECREF(parts);
+        return NULL;
+    }
     walk_ctx_t ctx;
     walk_ctx_init(&ctx, &r->seg);
     uint32_t fc = (uint32_t)PyList_GET_SIZE(r->ids);
@@ -981,6 +987,13 @@ static PyObject *reader_frames(ReaderObject *r, PyObject *unused) {
     uint32_t fc = (uint32_t)PyList_GET_SIZE(r->ids);
     PyObject *list = PyList_New(0);
     for (uint32_t id = 1; list && id <= fc; id++) {
+        /* each row is a dict, whose allocation may run the garbage collector and so finalizers
+         * (Python code that could release or re-initialise this reader) */
+        if (reader_live(r) < 0 || id > (uint32_t)PyList_GET_SIZE(r->ids)) {
+            if (!PyErr_Occurred()) PyErr_SetString(PyExc_RuntimeError, "reader re-initialised during frames()");
+            Py_DECREF(list);
+            return NULL;
+        }
         frame_info_t fi;
         int gd = frame_read_info(&r->seg, id, &fi);
         if (gd != GD_OK) {
@@ -1522,9 +1535,11 @@ static PyObject *writer_clear(WriterObject *w, PyObject *unused) {
 }
 
 static PyObject *writer_heartbeat(WriterObject *w, PyObject *args) {
-    long long ros_now;
+    PyObject *now_o;
+    int64_t ros_now;
     unsigned int clock_kind;
-    if (!PyArg_ParseTuple(args, "LI", &ros_now, &clock_kind)) return NULL;
+    if (!PyArg_ParseTuple(args, "OI", &now_o, &clock_kind)) return NULL;
+    if (parse_store_stamp(now_o, &ros_now, "writer_time_ns") < 0) return NULL; /* readers quote it as a time */
     if (writer_ok(w) < 0) return NULL;
     uint8_t *b = w->st.seg.base;
     st64(b + H_WRITER_TIME_NS, (uint64_t)ros_now);

@@ -1,0 +1,103 @@
+#!/usr/bin/env bash
+# Build shmtf's C core with AddressSanitizer and UndefinedBehaviorSanitizer, apart from the
+# normal build, and run the misuse tests, the segment and writer fuzzers and the torn-read
+# stress on it. tests/test_sanitize.py runs this with short durations in the normal test command.
+#
+#   bash tools/sanitize.sh                 # 30 s per fuzzer, 7.5 s of stress, and more tests
+#   bash tools/sanitize.sh --seconds 240   # longer fuzzing (the stress gets a quarter of it)
+#   bash tools/sanitize.sh --quick         # only the misuse tests, the fuzzers and the stress
+#   bash tools/sanitize.sh --build-only    # just build; prints the directory to put on PYTHONPATH
+#   bash tools/sanitize.sh -- -k reinit    # extra arguments after -- go to pytest
+#
+# The build goes to build/sanitize/ (SHMTF_SANITIZE_DIR overrides): the extension is compiled
+# there with gcc (CC overrides) and the same flags as setup.py plus -fsanitize=address,undefined,
+# next to a copy of the Python package, so the editable install in .venv is left alone. Python
+# itself is not instrumented, so libasan is preloaded (LD_PRELOAD) and the tree put first on
+# PYTHONPATH; child processes the tests start inherit both. Any sanitizer report ends that
+# process with an error (halt_on_error), which fails its test. Leak checking is off: CPython
+# keeps its allocations at exit by design.
+#
+# Exit status: 0 all passed, 77 the compiler cannot build with sanitizers, else a failure.
+set -euo pipefail
+REPO="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+PY="${PYTHON:-$REPO/.venv/bin/python}"
+OUT="${SHMTF_SANITIZE_DIR:-$REPO/build/sanitize}"
+CC="${CC:-gcc}"
+SECONDS_FUZZ=30
+BUILD_ONLY=0
+QUICK=0
+PYTEST_ARGS=()
+while [[ $# -gt 0 ]]; do
+    case "$1" in
+        --seconds) SECONDS_FUZZ="$2"; shift 2 ;;
+        --build-only) BUILD_ONLY=1; shift ;;
+        --quick) QUICK=1; shift ;;
+        --) shift; PYTEST_ARGS=("$@"); break ;;
+        *) echo "usage: $0 [--seconds N] [--quick] [--build-only] [-- pytest args]" >&2; exit 2 ;;
+    esac
+done
+say() { echo "[sanitize] $*" >&2; }
+
+SAN=(-fsanitize=address,undefined -fno-sanitize-recover=undefined -fno-omit-frame-pointer -g)
+mkdir -p "$OUT"
+if ! echo 'int main(void) { return 0; }' \
+        | "$CC" "${SAN[@]}" -x c - -o "$OUT/probe" >/dev/null 2>&1; then
+    say "$CC cannot build with -fsanitize=address,undefined; nothing checked"
+    exit 77
+fi
+LIBASAN="$("$CC" -print-file-name=libasan.so)"
+[[ -f "$LIBASAN" ]] || { say "no libasan.so next to $CC"; exit 77; }
+
+# ---- the package tree: Python sources as setuptools maps them (pyproject.toml), the core built
+TREE="$OUT/tree"
+rm -rf "$TREE"
+mkdir -p "$TREE/shmtf"
+cp "$REPO"/shmtf/*.py "$REPO"/shmtf/*.pyi "$REPO/shmtf/py.typed" "$TREE/shmtf/"
+for pair in writer:writer reader:reader tools:tools; do
+    src="${pair%%:*}" dst="${pair##*:}"
+    mkdir -p "$TREE/shmtf/$dst"
+    (cd "$REPO/$src" && find . -name '*.py' -exec cp --parents {} "$TREE/shmtf/$dst" \;)
+done
+read -r INC NPINC SUFFIX < <("$PY" -c 'import sysconfig, numpy
+print(sysconfig.get_paths()["include"], numpy.get_include(), sysconfig.get_config_var("EXT_SUFFIX"))')
+OBJS=()
+for src in module segment lookup batch store cdr; do
+    "$CC" -std=c11 -O2 -fPIC -Wall -Wextra -Wno-missing-field-initializers \
+        -fno-math-errno -fno-trapping-math -ffp-contract=off "${SAN[@]}" \
+        -DNPY_NO_DEPRECATED_API=NPY_1_7_API_VERSION -I"$REPO/shmtf/core" -I"$INC" -I"$NPINC" \
+        -c "$REPO/shmtf/core/$src.c" -o "$OUT/$src.o"
+    OBJS+=("$OUT/$src.o")
+done
+"$CC" -shared "${SAN[@]}" "${OBJS[@]}" -lm -o "$TREE/shmtf/_core$SUFFIX"
+say "built $TREE/shmtf/_core$SUFFIX"
+
+export LD_PRELOAD="$LIBASAN${LD_PRELOAD:+:$LD_PRELOAD}"
+export ASAN_OPTIONS="detect_leaks=0:halt_on_error=1:abort_on_error=0:detect_stack_use_after_return=0${ASAN_OPTIONS:+:$ASAN_OPTIONS}"
+export UBSAN_OPTIONS="halt_on_error=1:print_stacktrace=1${UBSAN_OPTIONS:+:$UBSAN_OPTIONS}"
+export PYTHONPATH="$TREE${PYTHONPATH:+:$PYTHONPATH}"
+# Run from $OUT: a `python -c` or `-m` puts the working directory first on sys.path, and from the
+# repository that would import its shmtf/ (the normal build) ahead of the tree.
+cd "$OUT"
+where="$("$PY" -c 'import shmtf._core as c; print(c.__file__)')"
+[[ "$where" == "$TREE"/* ]] || { say "imported $where, not the sanitized build"; exit 1; }
+if [[ $BUILD_ONLY == 1 ]]; then
+    echo "$TREE"
+    exit 0
+fi
+
+export SHMTF_FUZZ_SECONDS="$SECONDS_FUZZ"
+export SHMTF_FUZZ_MIN_CASES=2  # the sanitized build runs far fewer cases in the same time
+export SHMTF_STRESS_SECONDS="$("$PY" -c "print(max(2.0, $SECONDS_FUZZ / 4))")"
+say "fuzzers ${SHMTF_FUZZ_SECONDS} s each, stress ${SHMTF_STRESS_SECONDS} s"
+T="$REPO/tests"
+if [[ $QUICK == 1 ]]; then
+    TESTS=("$T/test_misuse.py" "$T/test_writer_fuzz.py"
+           "$T/test_segment_fuzz.py::test_readers_never_crash_on_randomly_damaged_segments"
+           "$T/test_concurrency.py::test_readers_never_see_a_torn_or_mixed_transform_while_the_writer_rewrites")
+else
+    TESTS=("$T/test_misuse.py" "$T/test_writer_fuzz.py" "$T/test_segment_fuzz.py"
+           "$T/test_concurrency.py" "$T/test_batch_lookup.py" "$T/test_tf2_rules.py"
+           "$T/test_tf2_errors.py")
+fi
+"$PY" -m pytest -q -p no:cacheprovider --rootdir "$REPO" "${TESTS[@]}" \
+    ${PYTEST_ARGS[@]+"${PYTEST_ARGS[@]}"}
