@@ -610,3 +610,29 @@ def test_a_finalizer_that_releases_the_reader_inside_a_call_is_refused_cleanly(c
         gc.set_threshold(700)
     """)
     assert out[-1] in ("answered", "ValueError")
+
+
+def test_a_message_whose_stamp_is_past_the_range_is_counted_not_raised():
+    """The message form (the writer node's generated-message path) counts and logs it, as the CDR
+    path does: a ValueError there would drop the rest of the message and stop the listener."""
+    geometry_msgs = pytest.importorskip("geometry_msgs.msg")
+    out = child_output("""
+        from geometry_msgs.msg import TransformStamped
+        from store_support import unique_name
+        from shmtf.writer import TransformStore
+        store = TransformStore.create(unique_name(), max_frames=8, ring_capacity=8,
+                                      name_capacity=16, heartbeat_hz=0)
+        try:
+            msgs = []
+            for sec, nanosec in ((2**31 - 1, 2**32 - 1), (2**31 - 1, 999_999_999)):
+                m = TransformStamped()
+                m.header.frame_id, m.child_frame_id = "a", "b"
+                m.header.stamp.sec, m.header.stamp.nanosec = sec, nanosec
+                m.transform.rotation.w = 1.0
+                msgs.append(m)
+            print(store.set_transforms(msgs, "node"), store.counters()["TF_MALFORMED_MESSAGE"])
+        finally:
+            store.close(); store.unlink()
+    """)
+    assert geometry_msgs is not None
+    assert out == ["1 1"]

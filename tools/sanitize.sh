@@ -5,7 +5,7 @@
 #
 #   bash tools/sanitize.sh                 # 30 s per fuzzer, 7.5 s of stress, and more tests
 #   bash tools/sanitize.sh --seconds 240   # longer fuzzing (the stress gets a quarter of it)
-#   bash tools/sanitize.sh --quick         # only the misuse tests, the fuzzers and the stress
+#   bash tools/sanitize.sh --quick         # the memory-touching misuse cases, fuzzers, stress
 #   bash tools/sanitize.sh --build-only    # just build; prints the directory to put on PYTHONPATH
 #   bash tools/sanitize.sh -- -k reinit    # extra arguments after -- go to pytest
 #
@@ -60,14 +60,16 @@ for pair in writer:writer reader:reader tools:tools; do
 done
 read -r INC NPINC SUFFIX < <("$PY" -c 'import sysconfig, numpy
 print(sysconfig.get_paths()["include"], numpy.get_include(), sysconfig.get_config_var("EXT_SUFFIX"))')
-OBJS=()
-for src in module segment lookup batch store cdr; do
-    "$CC" -std=c11 -O2 -fPIC -Wall -Wextra -Wno-missing-field-initializers \
+OBJS=() PIDS=()
+for src in module segment lookup batch store cdr; do  # -O1: quicker to build, still optimised
+    "$CC" -std=c11 -O1 -fPIC -Wall -Wextra -Wno-missing-field-initializers \
         -fno-math-errno -fno-trapping-math -ffp-contract=off "${SAN[@]}" \
         -DNPY_NO_DEPRECATED_API=NPY_1_7_API_VERSION -I"$REPO/shmtf/core" -I"$INC" -I"$NPINC" \
-        -c "$REPO/shmtf/core/$src.c" -o "$OUT/$src.o"
+        -c "$REPO/shmtf/core/$src.c" -o "$OUT/$src.o" &
+    PIDS+=($!)
     OBJS+=("$OUT/$src.o")
 done
+for pid in "${PIDS[@]}"; do wait "$pid"; done
 "$CC" -shared "${SAN[@]}" "${OBJS[@]}" -lm -o "$TREE/shmtf/_core$SUFFIX"
 say "built $TREE/shmtf/_core$SUFFIX"
 
@@ -91,6 +93,11 @@ export SHMTF_STRESS_SECONDS="$("$PY" -c "print(max(2.0, $SECONDS_FUZZ / 4))")"
 say "fuzzers ${SHMTF_FUZZ_SECONDS} s each, stress ${SHMTF_STRESS_SECONDS} s"
 T="$REPO/tests"
 if [[ $QUICK == 1 ]]; then
+    # the misuse cases that touch memory or stamp arithmetic; the argument checks (capacities,
+    # authorities, out-of-range stamps refused up front) run in the normal build only
+    PYTEST_ARGS=(-k "not capacities and not authority and not refuses_a_stamp and not \
+refuses_out_of_range and not lookup_at_a_time and not to_message and not Hash and not \
+counted_not_raised" ${PYTEST_ARGS[@]+"${PYTEST_ARGS[@]}"})
     TESTS=("$T/test_misuse.py" "$T/test_writer_fuzz.py"
            "$T/test_segment_fuzz.py::test_readers_never_crash_on_randomly_damaged_segments"
            "$T/test_concurrency.py::test_readers_never_see_a_torn_or_mixed_transform_while_the_writer_rewrites")

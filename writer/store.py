@@ -33,6 +33,7 @@ log = logging.getLogger("shmtf.writer")
 REJECTION_REASONS: tuple[str, ...] = tuple(str(r) for r in _core.REASONS)
 _STORED = 0
 _DUPLICATE = REJECTION_REASONS.index("TF_DUPLICATE")
+_MALFORMED = REJECTION_REASONS.index("TF_MALFORMED_MESSAGE")
 _QUIET = {"TF_DUPLICATE", "TF_RING_FULL"}  # counted, but normal enough to log only at debug level
 
 CLOCK_SYSTEM = 0
@@ -154,6 +155,12 @@ class TransformStore:
           ``geometry_msgs/TransformStamped``.
 
         A refused transform is counted by reason and logged; nothing else changes.
+
+        Raises:
+            ValueError: ``stamp_ns`` is one a ``builtin_interfaces/Time`` cannot carry (int32
+                seconds: ``_core.STAMP_MIN`` to ``_core.STAMP_MAX`` ns). In the message form such
+                a stamp (a ``nanosec`` past 10^9 at the largest ``sec``) is counted as
+                ``TF_MALFORMED_MESSAGE`` and logged instead, as the CDR path does.
         """
         if translation is None and rotation is None and stamp_ns is None:
             return self._set_msg(parent_or_msg, child_or_authority or authority, static)
@@ -186,6 +193,13 @@ class TransformStore:
     def _set_msg(self, msg: Any, authority: str, static: bool) -> bool:
         tr, rot = msg.transform.translation, msg.transform.rotation
         stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        if not _core.STAMP_MIN <= stamp <= _core.STAMP_MAX:  # a message is counted, not raised
+            with self._lock:
+                self._check_open()
+                self._writer.reject(_MALFORMED)
+            child, parent = str(msg.child_frame_id), str(msg.header.frame_id)
+            self._report(_MALFORMED, 0, child, parent, stamp, authority)
+            return False
         return self._store(
             msg.header.frame_id,
             msg.child_frame_id,

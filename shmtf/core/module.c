@@ -1527,6 +1527,19 @@ static PyObject *writer_count_message(WriterObject *w, PyObject *unused) {
     Py_RETURN_NONE;
 }
 
+/* Count a transform refused before it reached the core (by reason code), as store_set would. */
+static PyObject *writer_reject(WriterObject *w, PyObject *arg) {
+    long reason = PyLong_AsLong(arg);
+    if (reason == -1 && PyErr_Occurred()) return NULL;
+    if (reason <= R_STORED || reason >= SHMTF_N_REASONS) {
+        PyErr_Format(PyExc_ValueError, "no rejection reason %ld", reason);
+        return NULL;
+    }
+    if (writer_ok(w) < 0) return NULL;
+    store_count(&w->st, (int)reason);
+    Py_RETURN_NONE;
+}
+
 static PyObject *writer_clear(WriterObject *w, PyObject *unused) {
     (void)unused;
     if (writer_ok(w) < 0) return NULL;
@@ -1577,6 +1590,7 @@ static PyMethodDef writer_methods[] = {
     {"ingest_cdr", (PyCFunction)writer_ingest_cdr, METH_VARARGS,
      "ingest_cdr(data, static, authority, rejects) -> stored"},
     {"count_message", (PyCFunction)writer_count_message, METH_NOARGS, NULL},
+    {"reject", (PyCFunction)writer_reject, METH_O, "reject(reason): count a transform refused before the core"},
     {"clear", (PyCFunction)writer_clear, METH_NOARGS, NULL},
     {"heartbeat", (PyCFunction)writer_heartbeat, METH_VARARGS, "heartbeat(writer_time_ns, clock_kind)"},
     {"set_state", (PyCFunction)writer_set_state, METH_O, NULL},
