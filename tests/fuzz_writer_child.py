@@ -5,7 +5,8 @@
 
 Every case copies a golden segment (tests/golden/*.bin) into a writable page-aligned mapping,
 damages it as tests/fuzz_segment_child.py does (header fields, frame records, ring slots, names,
-authorities, parents; before the writer attaches, or under a writer already attached), then
+authorities, parents; before the writer attaches, or under a writer already attached), often
+with the ring indices (start, count) of a frame put out of range, then
 drives ``_core.Writer`` through its whole surface: ``set_transform`` with stamps drawn from the
 whole int64 range (extremes included), odd names, floats and authorities; ``ingest_cdr`` with
 serialized TFMessages whose ``sec``/``nanosec`` span int32/uint32, cut short or with flipped
@@ -150,6 +151,15 @@ def tfmessage(rng: random.Random, lay: fz.Layout) -> bytes:
     return bytes(data)
 
 
+def damage_ring_indices(mem: Any, rng: random.Random, lay: fz.Layout, touched: set[int]) -> None:
+    """start/count of a frame the writer inserts into: the words it indexes its ring with."""
+    i = rng.randrange(max(lay.fc, 1))
+    touched.add(i)
+    off = rng.choice((12, 16))  # F_START, F_COUNT
+    value = rng.choice((lay.r, lay.r + 1, 2 * lay.r, 2**20, 2**31, 2**32 - 1, rng.getrandbits(32)))
+    struct.pack_into("<I", mem, lay.frame(i) + off, value)
+
+
 def writer_ops(run: fz.Run, w: Any, rng: random.Random, lay: fz.Layout, other: Any) -> None:
     for _ in range(rng.randrange(5, 40)):
         op = rng.random()
@@ -220,6 +230,8 @@ def one_case(run: fz.Run, seed: int, i: int, stats: dict[str, Any]) -> None:
         if rng.random() < 0.4:
             fz.damage_parents(mem, rng, lay, touched)
         fz.damage_frames(mem, rng, lay, touched)
+        if rng.random() < 0.5:
+            damage_ring_indices(mem, rng, lay, touched)
     if rng.random() < 0.3:  # the second buffer a re-__init__ may move to is damaged too
         fz.damage_frames(other, rng, lay, set())
     run.calls += 1
@@ -232,6 +244,8 @@ def one_case(run: fz.Run, seed: int, i: int, stats: dict[str, Any]) -> None:
     writer_ops(run, w, rng, lay, other)
     if kind == "under":
         fz.damage_frames(mem, rng, lay, touched)
+        if rng.random() < 0.5:
+            damage_ring_indices(mem, rng, lay, touched)
         fz.bump_seqs(mem, lay, touched)
         writer_ops(run, w, rng, lay, other)
     w.release()
