@@ -10,6 +10,12 @@ FORMAT_VERSION: int
 HEADER_SIZE: int
 SAMPLE_SIZE: int
 AUTHORITY_CAPACITY: int
+MAX_FRAMES_LIMIT: int
+RING_CAPACITY_LIMIT: int
+NAME_CAPACITY_LIMIT: int
+STAMP_MIN: int  # the stamps a builtin_interfaces/Time carries, in ns
+STAMP_MAX: int
+CACHE_TIME_MAX: int  # the longest builtin_interfaces/Duration, in ns
 STATE_INITIALIZING: int
 STATE_OPEN: int
 STATE_CLOSED: int
@@ -95,6 +101,8 @@ class Writer:
         self, data: _Buf, static: bool, authority: str, rejects: list[Any], /
     ) -> int: ...
     def count_message(self) -> None: ...
+    def reject(self, reason: int, /) -> None:
+        """Count a transform refused before it reached the core, by reason code."""
     def clear(self) -> None: ...
     def heartbeat(self, writer_time_ns: int, clock_kind: int, /) -> None: ...
     def set_state(self, state: int, /) -> None: ...

@@ -30,7 +30,9 @@ CHILD = HERE / "fuzz_segment_child.py"
 GOLDEN_TREE = (HERE / "golden" / "tree.bin").read_bytes()
 TREE = fd.decode_header(GOLDEN_TREE)
 FUZZ_SECONDS = float(os.environ.get("SHMTF_FUZZ_SECONDS", "12"))
-MIN_CASES = 100  # proves the loop ran; a loaded 2-core CI machine manages ~250 in 12 s
+# proves the loop ran; a loaded 2-core CI machine manages ~250 in 12 s (the sanitizer build of
+# tools/sanitize.sh ~10x fewer: it sets SHMTF_FUZZ_MIN_CASES)
+MIN_CASES = int(os.environ.get("SHMTF_FUZZ_MIN_CASES", "100"))
 
 shmtf = pytest.importorskip("shmtf")
 _core = pytest.importorskip("shmtf._core")
@@ -248,13 +250,14 @@ def test_foreign_data_is_refused_as_not_an_shmtf_segment(blob):
         _core.Reader(aligned(blob))
 
 
-@pytest.mark.parametrize("version", [0, 2, 255, 2**32 - 1])
+@pytest.mark.parametrize("version", [0, _core.FORMAT_VERSION - 1, 255, 2**32 - 1])
 def test_other_format_version_is_reported_naming_both_versions(version):
     """docs/format.md §10: a different version is reported as such, naming both."""
     blob = GOLDEN_TREE[:8] + struct.pack("<I", version) + GOLDEN_TREE[12:]
     with pytest.raises(shmtf.SegmentVersionError) as info:
         _core.Reader(aligned(blob))
-    assert str(version) in str(info.value) and "1" in str(info.value)
+    message = str(info.value)
+    assert f"version {version};" in message and f"reads version {_core.FORMAT_VERSION}" in message
 
 
 def test_misaligned_buffer_is_refused_cleanly():
