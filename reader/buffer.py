@@ -24,12 +24,15 @@ from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
 from shmtf.reader.attach import Attachment, attach, detach
+from shmtf.reader.core import BufferCoreMixin
 from shmtf.reader.fallback import Fallback, WriterProbe, probe_writer
 from shmtf.reader.inspect import STALE_AFTER_S, WriterStatus, writer_status
-from shmtf.reader.waiter import TransformWaiter
+from shmtf.reader.local import LocalStore, empty_reader
+from shmtf.reader.waiter import Check, TransformWaiter
 
 from shmtf import _core
 from shmtf.errors import (
+    LookupException,
     SegmentError,
     SegmentNotFoundError,
     SegmentSupersededError,
@@ -48,24 +51,39 @@ __all__ = ["Buffer"]
 
 T = TypeVar("T")
 
-#: How long a Buffer waits for the segment to appear by default (MTB's tf_server_timeout_ms is 5 s).
-DEFAULT_ATTACH_TIMEOUT = 5.0
+#: How long a Buffer waits at construction for the segment by default: not at all. A Buffer
+#: made before the writer starts answers from its local transforms and attaches by itself.
+DEFAULT_ATTACH_TIMEOUT = 0.0
 _POLL_S = 0.001
 _CLOCK_SIM = 1  # header clock_kind: the writer follows /clock
 _STALE_NS = int(STALE_AFTER_S * 1e9)
 _DEFAULT_CACHE_NS = 10_000_000_000
 
 
-class Buffer(_core.BufferBase):
+class Buffer(BufferCoreMixin, _core.BufferBase):
     """A tf2_ros-compatible transform buffer backed by the shmtf segment.
 
+    Transforms set on the Buffer itself (``set_transform``, ``set_transform_static``)
+    belong to it, as in tf2_ros, and are answered together with the shared segment: one
+    chain may mix local and shared frames (see ``reader/local.py``).
+
+    Start-up order does not matter: ``Buffer()`` does not fail when the writer is not up.
+    Until the writer creates the segment the Buffer answers from its local transforms; a
+    lookup of a frame it has not seen raises tf2's ``LookupException``, whose message adds
+    that the shmtf writer is not running and how to start it; the Buffer attaches by itself
+    once the segment exists, and ``timeout=`` on a lookup covers a writer that starts late.
+
     Args:
-        cache_time: accepted for tf2_ros compatibility; the history kept is the
-            writer's cache time (the segment's), which this cannot change.
+        cache_time: the history kept for local transforms (tf2_ros's cache_time,
+            default 10 s); the shared segment's history is the writer's cache time.
         node: an rclpy node; optional, but needed for ``fallback=True``.
         name: segment name; default from ``$SHMTF_SEGMENT`` or ``ROS_DOMAIN_ID``.
-        timeout: seconds to wait for the segment to exist (the writer to start);
-            with ``fallback=True``, for a segment whose writer is alive.
+        timeout: seconds to wait at construction for the segment to exist (the
+            writer to start), default 0; with ``fallback=True``, for a segment whose
+            writer is alive.
+        require_writer: fail fast: raise ``SegmentNotFoundError`` if the segment
+            does not exist within ``timeout`` (the behaviour before start-up
+            independence, for those who want it).
         fallback: if no live writer turns up within ``timeout``, subscribe to
             ``/tf`` and ``/tf_static`` on ``node`` (as a tf2_ros TransformListener
             would) and answer from that, behind the same API, until a writer
@@ -78,8 +96,9 @@ class Buffer(_core.BufferBase):
     is fresh; a dead writer's clock does not move, so wall time is used then).
 
     Raises:
-        SegmentNotFoundError: no writer created the segment within ``timeout``
-            (and no fallback was asked for); the message says how to start it.
+        SegmentNotFoundError: with ``require_writer=True`` only: no writer created the
+            segment within ``timeout``; the message says how to start it.
+        SegmentCorruptError, SegmentVersionError: the segment exists but cannot be read.
     """
 
     def __init__(
@@ -90,21 +109,31 @@ class Buffer(_core.BufferBase):
         name: str | None = None,
         timeout: float = DEFAULT_ATTACH_TIMEOUT,
         fallback: bool = False,
+        require_writer: bool = False,
     ) -> None:
         if isinstance(cache_time, str):
             raise TypeError(
                 "Buffer's first argument is cache_time (tf2_ros order); pass name= as a keyword"
             )
         self.node = node
+        self._closed = False
+        self._local: LocalStore | None = None
+        cache_s = duration_to_seconds(cache_time, "cache_time") if cache_time is not None else 0.0
+        self._cache_ns = int(cache_s * 1e9) if cache_s > 0 else _DEFAULT_CACHE_NS
         self._att: Attachment | None = None
         self._fallback: Fallback | None = None
         self._retired: Attachment | None = None  # the fallback's mapping, kept until close()
         self._swap = threading.Lock()
         self._waiter: TransformWaiter | None = None
         self._name = normalize_segment_name(name)
+        self._fallback_mode = fallback
         seconds = duration_to_seconds(timeout)
         if not fallback:
-            self._att = attach(self._name, seconds)
+            try:
+                self._att = attach(self._name, seconds)
+            except SegmentNotFoundError:  # absent, or still being created
+                if require_writer:
+                    raise
         else:
             if node is None:
                 raise ValueError(
@@ -113,8 +142,9 @@ class Buffer(_core.BufferBase):
             self._att = _attach_alive(self._name, seconds)
             if self._att is None:
                 self._start_fallback(cache_time, seconds)
-        assert self._att is not None
-        self._reader = self._att.reader
+        self._reader = None
+        if self._att is not None:
+            self._current()  # publishes the reader to the C fast path
 
     # ------------------------------------------------------------------ fallback
 
@@ -157,7 +187,7 @@ class Buffer(_core.BufferBase):
                 detach(att)
                 return False
             self._retired, self._att = self._att, att
-            self._reader = att.reader
+            self._reader = None  # the next call links the new reader (and the local store)
             self._fallback = None
         self.node.get_logger().info(
             f"shmtf writer (pid {probe.pid}) is up on {self._name}: lookups read the shared "
@@ -196,25 +226,78 @@ class Buffer(_core.BufferBase):
     # ------------------------------------------------------------------ plumbing
 
     def _current(self) -> _core.Reader:
-        """The attachment's reader, re-attaching first if the writer was replaced."""
-        att = self._att
-        if att is None or att.reader is None:
+        """The reader lookups go to, attaching or re-attaching first as needed.
+
+        That is the shared segment's reader, or, once transforms were set on this Buffer,
+        the local store's reader linked to it; before the writer is up, the local one alone.
+        """
+        if self._closed:
             raise ValueError("Buffer is closed")
-        reader = att.reader
-        if reader.state() == _core.STATE_SUPERSEDED:
-            reader = att.reconnect()
+        att = self._att
+        if att is None and not self._fallback_mode:
+            att = self._try_attach()
+        base: _core.Reader | None = None
+        if att is not None:
+            base = att.reader
+            if base is None:
+                raise ValueError("Buffer is closed")
+            if base.state() == _core.STATE_SUPERSEDED:
+                base = att.reconnect()
+        local = self._local
+        if local is not None:
+            local.link(base)
+            reader = local.reader
+        elif base is not None:
+            reader = base
+        else:
+            reader = empty_reader()  # nothing shared, nothing set: tf2's errors
         with self._swap:
             if att is self._att:  # not switched to or from the fallback meanwhile
-                self._reader = reader
+                self._reader = reader if base is not None else None
         return reader
+
+    def _try_attach(self) -> Attachment | None:
+        """Map the shared segment if the writer has created it by now (no waiting)."""
+        try:
+            att = attach(self._name, 0.0)
+        except SegmentNotFoundError:
+            return None
+        with self._swap:
+            if self._closed or self._att is not None:
+                detach(att)
+                return self._att
+            self._att = att
+        return att
+
+    def _local_store(self) -> LocalStore:
+        """This Buffer's own transforms (created on first use: until then lookups stay as fast)."""
+        with self._swap:
+            if self._local is None:
+                self._local = LocalStore(self._cache_ns)
+                self._reader = None  # the next call links it
+            return self._local
+
+    @property
+    def attached(self) -> bool:
+        """Whether the Buffer reads a segment (the writer's, or the fallback's)."""
+        return self._att is not None
+
+    def _not_running_note(self) -> str:
+        return (
+            f" (no shmtf writer is running: segment {self._name!r} does not exist yet; start it "
+            "with `shmtf-writer`, or `systemctl start shmtf-writer`)"
+        )
 
     def _call(self, fn: Callable[[_core.Reader], T]) -> T:
         try:
-            return fn(self._current())
-        except SegmentSupersededError:
-            assert self._att is not None
-            self._reader = self._att.reconnect()
-            return fn(self._reader)
+            try:
+                return fn(self._current())
+            except SegmentSupersededError:  # replaced under us: _current links the new one
+                return fn(self._current())
+        except LookupException as exc:
+            if self._att is not None or self._fallback_mode:
+                raise
+            raise LookupException(f"{exc}{self._not_running_note()}") from None
 
     def _wait(self, fn: Callable[[_core.Reader], T], timeout: Any) -> T:
         """Call ``fn`` until it stops raising a TransformException or ``timeout`` seconds pass."""
@@ -396,30 +479,61 @@ class Buffer(_core.BufferBase):
         while True:
             ok, msg = self._call(check)
             if ok or seconds <= 0 or deadline.expired(self._clock()):
+                if not ok and self._att is None and not self._fallback_mode:
+                    msg = f"{msg}{self._not_running_note()}"
                 return (bool(ok), str(msg)) if return_debug_tuple else bool(ok)
             _time.sleep(_POLL_S)
 
     def wait_for_transform_async(self, target_frame: str, source_frame: str, time: Any) -> Any:
-        """tf2_ros ``wait_for_transform_async``: an ``rclpy.task.Future`` set to True when the
-        transform from ``source_frame`` into ``target_frame`` at ``time`` becomes available."""
+        """tf2_ros ``wait_for_transform_async``: an ``rclpy.task.Future`` that resolves, once the
+        transform from ``source_frame`` into ``target_frame`` at ``time`` is available, with
+        that ``TransformStamped`` (as tf2_ros's does)."""
+        stamp = stamp_to_ns(time)
+
+        def check() -> tuple[bool, Any]:
+            if not self.can_transform(target_frame, source_frame, stamp):
+                return False, None
+            return True, self.lookup_transform(target_frame, source_frame, stamp)
+
+        return self._future_when(check)
+
+    def wait_for_transform_full_async(
+        self,
+        target_frame: str,
+        target_time: Any,
+        source_frame: str,
+        source_time: Any,
+        fixed_frame: str,
+    ) -> Any:
+        """tf2_ros ``wait_for_transform_full_async``: a future that resolves with the full
+        lookup's ``TransformStamped`` once ``can_transform_full`` holds."""
+        tt, st = stamp_to_ns(target_time, "target_time"), stamp_to_ns(source_time, "source_time")
+
+        def check() -> tuple[bool, Any]:
+            if not self.can_transform_full(target_frame, tt, source_frame, st, fixed_frame):
+                return False, None
+            return True, self.lookup_transform_full(target_frame, tt, source_frame, st, fixed_frame)
+
+        return self._future_when(check)
+
+    def _future_when(self, check: Check) -> Any:
         from rclpy import task  # rclpy only when asked for: readers do not need ROS
 
-        stamp = stamp_to_ns(time)
         future_type: Any = task.Future  # rclpy has no type hints here
         future = future_type()
-        if self.can_transform(target_frame, source_frame, stamp):
-            future.set_result(True)
+        ok, result = check()
+        if ok:
+            future.set_result(result)
             return future
         if self._waiter is None:
-            self._waiter = TransformWaiter(lambda t, s, ns: bool(self.can_transform(t, s, ns)))
-        self._waiter.add(future, target_frame, source_frame, stamp)
+            self._waiter = TransformWaiter()
+        self._waiter.add(future, check)
         return future
 
     async def lookup_transform_async(self, target_frame: str, source_frame: str, time: Any) -> Any:
         """tf2_ros ``lookup_transform_async``: await the transform, then return the
         ``geometry_msgs/TransformStamped``."""
-        await self.wait_for_transform_async(target_frame, source_frame, time)
-        return self.lookup_transform(target_frame, source_frame, time)
+        return await self.wait_for_transform_async(target_frame, source_frame, time)
 
     async def lookup_transform_full_async(
         self,
@@ -430,9 +544,7 @@ class Buffer(_core.BufferBase):
         fixed_frame: str,
     ) -> Any:
         """tf2_ros ``lookup_transform_full_async``: wait for both legs, then look up."""
-        await self.wait_for_transform_async(fixed_frame, source_frame, source_time)
-        await self.wait_for_transform_async(target_frame, fixed_frame, target_time)
-        return self.lookup_transform_full(
+        return await self.wait_for_transform_full_async(
             target_frame, target_time, source_frame, source_time, fixed_frame
         )
 
@@ -442,16 +554,31 @@ class Buffer(_core.BufferBase):
 
     def all_frames_as_yaml(self) -> str:
         """tf2's allFramesAsYAML, byte for byte (the input of view_frames)."""
-        return frames_yaml(self._call(lambda r: r.frames()))
+        return frames_yaml(self._frame_info())
 
     # ------------------------------------------------------------------ the segment itself
 
     def frames(self) -> list[str]:
-        """Names of every frame the segment knows, in tf2 id order."""
-        return list(self._call(lambda r: r.frame_names()))
+        """Names of every frame this Buffer knows: the segment's in tf2 id order, then its own."""
+        reader = self._current()
+        names = list(reader.frame_names())
+        shared = reader.shared
+        if shared is None:
+            return names
+        seen = list(shared.frame_names())
+        known = set(seen)
+        return seen + [n for n in names if n not in known]
 
     def _frame_info(self) -> list[dict[str, Any]]:
-        return list(self._call(lambda r: r.frames()))
+        """Per-frame bookkeeping; a frame the Buffer holds data for itself shows its own."""
+        reader = self._current()
+        own = list(reader.frames())
+        shared = reader.shared
+        if shared is None:
+            return own
+        live = {f["name"]: f for f in own if f["kind"] != "none" and f["count"] > 0}
+        merged = [live.pop(f["name"], f) for f in shared.frames()]
+        return merged + list(live.values())
 
     def close(self) -> None:
         """Stop using the segment (the mapping is shared; it goes with its last Buffer).
@@ -464,12 +591,16 @@ class Buffer(_core.BufferBase):
             waiter.close()
             self._waiter = None
         with self._swap:
+            self._closed = True
             fb, self._fallback = self._fallback, None
             att, self._att = self._att, None
             retired, self._retired = self._retired, None
+            local, self._local = self._local, None
             self._reader = None
         if fb is not None:
             fb.close()
+        if local is not None:
+            local.close()
         for a in (att, retired):
             if a is not None:
                 detach(a)
@@ -487,7 +618,7 @@ class Buffer(_core.BufferBase):
 
     def __del__(self) -> None:
         try:
-            if getattr(self, "_att", None) is not None:
+            if not getattr(self, "_closed", True):
                 self.close()
         except Exception:
             pass

@@ -1,6 +1,7 @@
 """Futures that resolve when a transform becomes available (tf2_ros's ``*_async`` calls).
 
-tf2_ros resolves them from its listener's callback. A shmtf Buffer has no
+tf2_ros resolves them from its listener's callback (and from ``set_transform``), with the
+transform looked up. A shmtf Buffer has no
 callback to hook (the writer is another process), so one daemon thread per
 Buffer polls the pending requests every millisecond while there are any, and
 sleeps otherwise.
@@ -18,21 +19,28 @@ __all__ = ["TransformWaiter"]
 _POLL_S = 0.001
 
 
-class TransformWaiter:
-    """Resolve futures once ``ready(target, source, time_ns)`` says the lookup would succeed."""
+#: A request's check: ``(True, result)`` once the transform is there, ``(False, None)`` before.
+Check = Callable[[], tuple[bool, Any]]
 
-    def __init__(self, ready: Callable[[str, str, int], bool]) -> None:
-        self._ready = ready
-        self._pending: list[tuple[Any, str, str, int]] = []
+
+class TransformWaiter:
+    """Resolve futures with their check's result once the check says the lookup succeeds."""
+
+    def __init__(self) -> None:
+        self._pending: list[tuple[Any, Check]] = []
         self._lock = threading.Lock()
         self._wake = threading.Event()
         self._closed = False
         self._thread: threading.Thread | None = None
 
-    def add(self, future: Any, target: str, source: str, time_ns: int) -> None:
-        """Resolve ``future`` (an ``rclpy.task.Future``) with True when the transform is there."""
+    def add(self, future: Any, check: Check) -> None:
+        """Resolve ``future`` (an ``rclpy.task.Future``) with ``check``'s result once it is ready.
+
+        An exception from ``check`` (the transform is there but the lookup fails, the Buffer
+        is closed) is set on the future, as tf2_ros's new-data callback does.
+        """
         with self._lock:
-            self._pending.append((future, target, source, time_ns))
+            self._pending.append((future, check))
             if self._thread is None:
                 self._thread = threading.Thread(target=self._run, name="shmtf-waiter", daemon=True)
                 self._thread.start()
@@ -48,18 +56,18 @@ class TransformWaiter:
                 continue
             done = []
             for item in pending:
-                future, target, source, stamp = item
+                future, check = item
                 if future.cancelled() or future.done():
                     done.append(item)
                     continue
                 try:
-                    ok = self._ready(target, source, stamp)
+                    ok, result = check()
                 except Exception as exc:  # the Buffer is gone or the segment is unusable
                     future.set_exception(exc)
                     done.append(item)
                     continue
                 if ok:
-                    future.set_result(True)
+                    future.set_result(result)
                     done.append(item)
             with self._lock:
                 self._pending = [p for p in self._pending if p not in done]

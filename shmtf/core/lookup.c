@@ -105,6 +105,9 @@ static uint32_t frame_count_clamped(const seg_t *seg) {
 void walk_ctx_init(walk_ctx_t *ctx, const seg_t *seg) {
     ctx->seg = seg;
     ctx->frame_count = frame_count_clamped(seg);
+    ctx->ov = NULL;
+    ctx->s2c = ctx->l2c = NULL;
+    ctx->s2c_n = ctx->l2c_n = 0;
     for (int i = 0; i < SHMTF_NCURSORS; i++) {
         ctx->cur[i].id = 0; /* no frame has id 0 */
         ctx->cur[i].valid = 0;
@@ -112,7 +115,10 @@ void walk_ctx_init(walk_ctx_t *ctx, const seg_t *seg) {
     }
 }
 
-void walk_ctx_refresh(walk_ctx_t *ctx) { ctx->frame_count = frame_count_clamped(ctx->seg); }
+void walk_ctx_refresh(walk_ctx_t *ctx) {
+    ctx->frame_count = frame_count_clamped(ctx->seg);
+    if (ctx->ov) ctx->ov->frame_count = frame_count_clamped(ctx->ov->seg);
+}
 
 /* Direct-mapped by id: a chain's frames usually have distinct low bits; a clash only costs a re-read. */
 static inline cursor_t *cursor_for(walk_ctx_t *ctx, uint32_t id) {
@@ -310,6 +316,26 @@ int frame_latest(walk_ctx_t *ctx, uint32_t id, int64_t *stamp, uint32_t *parent)
     return GD_CONTENDED;
 }
 
+/* ---------------------------------------------------------------- frame resolution */
+
+/* frame_get for a canonical id: a local frame is read from the overlay's segment, and the
+ * parent it names is mapped to its canonical id. Without an overlay this is frame_get. */
+static inline int walk_get(walk_ctx_t *ctx, uint32_t id, int64_t time, sample_t *out, int64_t *t1) {
+    if (!ctx->ov) return frame_get(ctx, id, time, out, t1);
+    int local = id > SHMTF_LOCAL_BASE;
+    int gd = local ? frame_get(ctx->ov, id - SHMTF_LOCAL_BASE, time, out, t1) : frame_get(ctx, id, time, out, t1);
+    if (gd == GD_OK) out->parent = walk_canon(ctx, local, out->parent);
+    return gd;
+}
+
+int walk_latest(walk_ctx_t *ctx, uint32_t id, int64_t *stamp, uint32_t *parent) {
+    if (!ctx->ov) return frame_latest(ctx, id, stamp, parent);
+    int local = id > SHMTF_LOCAL_BASE;
+    int gd = local ? frame_latest(ctx->ov, id - SHMTF_LOCAL_BASE, stamp, parent) : frame_latest(ctx, id, stamp, parent);
+    if (gd == GD_OK) *parent = walk_canon(ctx, local, *parent);
+    return gd;
+}
+
 /* ---------------------------------------------------------------- the walk */
 
 typedef struct {
@@ -353,7 +379,7 @@ static int latest_common_time(walk_ctx_t *ctx, uint32_t target, uint32_t source,
     int64_t common = INT64_MAX;
     uint32_t frame = source, depth = 0;
     while (frame != 0) {
-        int gd = frame_latest(ctx, frame, &stamp, &parent);
+        int gd = walk_latest(ctx, frame, &stamp, &parent);
         if (gd == GD_NO_CACHE) break;
         if (gd != GD_OK) return fail_frame(err, gd, frame);
         if (parent == 0) break;
@@ -374,7 +400,7 @@ static int latest_common_time(walk_ctx_t *ctx, uint32_t target, uint32_t source,
     common = INT64_MAX;
     uint32_t common_parent = 0;
     for (;;) {
-        int gd = frame_latest(ctx, frame, &stamp, &parent);
+        int gd = walk_latest(ctx, frame, &stamp, &parent);
         if (gd == GD_NO_CACHE) break;
         if (gd != GD_OK) return fail_frame(err, gd, frame);
         if (parent == 0) break;
@@ -405,6 +431,21 @@ static int latest_common_time(walk_ctx_t *ctx, uint32_t target, uint32_t source,
     }
     *time = common == INT64_MAX ? 0 : common;
     return WALK_OK;
+}
+
+/* tf2 BufferCore::getLatestCommonTime for two valid ids, the equal-ids case included. */
+int shmtf_latest_common_time(walk_ctx_t *ctx, uint32_t target, uint32_t source, int64_t *time, walk_err_t *err) {
+    err->code = WALK_OK;
+    err->gd = GD_EMPTY;
+    if (target == source) {
+        int64_t stamp = 0;
+        uint32_t parent;
+        int gd = walk_latest(ctx, source, &stamp, &parent);
+        if (gd == GD_CORRUPT || gd == GD_CONTENDED) return fail_frame(err, gd, source);
+        *time = gd == GD_OK ? stamp : 0;
+        return WALK_OK;
+    }
+    return latest_common_time(ctx, target, source, time, err);
 }
 
 static int extrapolation(walk_err_t *err, int gd, int64_t t0, int64_t t1) {
@@ -438,7 +479,7 @@ int shmtf_lookup(walk_ctx_t *ctx, uint32_t target, uint32_t source, int64_t time
     int64_t src_t1 = 0;
     while (frame != 0) {
         int64_t t1 = 0;
-        int gd = frame_get(ctx, frame, time, &acc.st, &t1);
+        int gd = walk_get(ctx, frame, time, &acc.st, &t1);
         if (gd == GD_NO_CACHE) {
             top_parent = frame;
             break;
@@ -466,7 +507,7 @@ int shmtf_lookup(walk_ctx_t *ctx, uint32_t target, uint32_t source, int64_t time
     depth = 0;
     while (frame != top_parent) {
         int64_t t1 = 0;
-        int gd = frame_get(ctx, frame, time, &acc.st, &t1);
+        int gd = walk_get(ctx, frame, time, &acc.st, &t1);
         if (gd == GD_NO_CACHE) break;
         if (gd == GD_CORRUPT || gd == GD_CONTENDED) return fail_frame(err, gd, frame);
         uint32_t parent = gd == GD_OK ? acc.st.parent : 0;

@@ -62,11 +62,32 @@ typedef struct {
 
 #define SHMTF_NCURSORS 16 /* a power of two */
 
-typedef struct {
+/*
+ * Local transforms (a Buffer's own, from set_transform) live in a second, private segment.
+ * A walk over both ("overlay") uses one id space: a shared frame keeps its id, local frame L
+ * is SHMTF_LOCAL_BASE + L. A name means the local frame while the local store holds data for
+ * it, else the shared one; parent ids read from either segment are mapped to that canonical
+ * id through the tables s2c (shared id -> canonical) and l2c (local id -> canonical), which
+ * the module rebuilds when either frame count or the local data set changes.
+ */
+#define SHMTF_LOCAL_BASE (1u << 21) /* above SHMTF_MAX_FRAMES_LIMIT */
+
+typedef struct walk_ctx {
     const seg_t *seg;
     uint32_t frame_count; /* snapshot; re-read when a parent id is newer */
     cursor_t cur[SHMTF_NCURSORS];
+    /* overlay: NULL for a walk over one segment (then ids are that segment's) */
+    struct walk_ctx *ov;           /* the local segment's context */
+    const uint32_t *s2c, *l2c;     /* canonical ids, indexed by raw id (0 unused) */
+    uint32_t s2c_n, l2c_n;         /* table lengths; a raw id past them maps to itself */
 } walk_ctx_t;
+
+/* The canonical id of a raw parent id read from the shared (local = 0) or local segment. */
+static inline uint32_t walk_canon(const walk_ctx_t *ctx, int local, uint32_t raw) {
+    if (raw == 0) return 0;
+    if (local) return raw < ctx->l2c_n ? ctx->l2c[raw] : SHMTF_LOCAL_BASE + raw;
+    return raw < ctx->s2c_n ? ctx->s2c[raw] : raw;
+}
 
 /* Waiting out a frame the writer holds (lookup.c): spin, then sleep-poll up to SHMTF_CONTENDED_NS. */
 typedef struct {
@@ -87,8 +108,13 @@ void walk_ctx_refresh(walk_ctx_t *ctx);
 int shmtf_lookup(walk_ctx_t *ctx, uint32_t target, uint32_t source, int64_t time, xform_t *out,
                  int64_t *time_out, walk_err_t *err);
 
+/* tf2 BufferCore::getLatestCommonTime (target == source: that frame's latest stamp, 0 if none). */
+int shmtf_latest_common_time(walk_ctx_t *ctx, uint32_t target, uint32_t source, int64_t *time, walk_err_t *err);
+
 /* tf2 TimeCache::getLatestTimeAndParent; returns GD_OK, GD_NO_CACHE, GD_CORRUPT or GD_CONTENDED. */
 int frame_latest(walk_ctx_t *ctx, uint32_t id, int64_t *stamp, uint32_t *parent);
+/* frame_latest for a canonical id of an overlay walk (or a plain one): the parent is canonical. */
+int walk_latest(walk_ctx_t *ctx, uint32_t id, int64_t *stamp, uint32_t *parent);
 
 /* A consistent copy of a frame record's bookkeeping, for inspection. */
 typedef struct {

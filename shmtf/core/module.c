@@ -12,12 +12,15 @@
 #include <Python.h>
 #include <numpy/arrayobject.h>
 #include <structmember.h>
+#include <float.h>
+#include <math.h>
 #include <stdlib.h>
 #include <time.h>
 
 #include "batch.h"
 #include "lookup.h"
 #include "store.h"
+#include "tfmath.h"
 
 static PyObject *E_Lookup, *E_Connectivity, *E_Extrapolation, *E_InvalidArgument, *E_Corrupt,
     *E_Contended, *E_Superseded, *E_Version, *E_Malformed;
@@ -237,7 +240,19 @@ typedef struct {
      * the same strings again and again. Ids of a reader never change (names only get added). */
     PyObject *nc_name[NAME_CACHE];
     uint32_t nc_id[NAME_CACHE];
+    /* Local transforms: set on a reader of a Buffer's private store, the shared segment it is
+     * answered together with (see "Overlay" below); NULL for a plain reader. */
+    struct overlay *ov;
 } ReaderObject;
+
+/* Overlay (defined below): name and id resolution across the local and the shared segment. */
+static PyTypeObject ReaderType;
+static long overlay_find(ReaderObject *r, PyObject *name);
+static const char *overlay_name(ReaderObject *r, uint32_t id);
+static int overlay_sync(ReaderObject *r);
+static PyObject *overlay_all_frames(ReaderObject *r);
+static void overlay_free(ReaderObject *r);
+static void reader_walk_init(ReaderObject *r, walk_ctx_t *ctx, walk_ctx_t *lctx);
 
 static int reader_refresh(ReaderObject *r) {
     uint32_t fc = ld32_acq(r->seg.base + H_FRAME_COUNT);
@@ -272,6 +287,7 @@ static int reader_refresh(ReaderObject *r) {
 
 /* frame id of a name, 0 if unknown, -1 on error */
 static long reader_find(ReaderObject *r, PyObject *name) {
+    if (r->ov) return overlay_find(r, name);
     PyObject *v = PyDict_GetItemWithError(r->names, name);
     if (!v) {
         if (PyErr_Occurred()) return -1;
@@ -284,6 +300,7 @@ static long reader_find(ReaderObject *r, PyObject *name) {
 
 static const char *reader_name(ReaderObject *r, uint32_t id) {
     if (id == 0) return "NO_PARENT";
+    if (r->ov) return overlay_name(r, id);
     if (id > (uint32_t)PyList_GET_SIZE(r->ids) && reader_refresh(r) < 0) {
         PyErr_Clear();
         return "?";
@@ -302,6 +319,7 @@ static int reader_check_state(ReaderObject *r) {
         PyErr_SetString(E_Superseded, "the segment was replaced by a newer writer");
         return -1;
     }
+    if (r->ov) return overlay_sync(r);
     return 0;
 }
 
@@ -430,6 +448,7 @@ static int reader_init(ReaderObject *r, PyObject *args, PyObject *kw) {
 }
 
 static void reader_dealloc(ReaderObject *r) {
+    overlay_free(r);
     for (int i = 0; i < NAME_CACHE; i++) Py_XDECREF(r->nc_name[i]);
     if (r->plan) {
         batch_plan_free(r->plan);
@@ -457,11 +476,11 @@ static int identity_time(ReaderObject *r, PyObject *frame, int64_t time, int64_t
     long id = reader_find(r, frame);
     if (id < 0) return -1;
     if (id > 0) {
-        walk_ctx_t ctx;
-        walk_ctx_init(&ctx, &r->seg);
+        walk_ctx_t ctx, lctx;
+        reader_walk_init(r, &ctx, &lctx);
         uint32_t parent;
         int64_t latest;
-        if (frame_latest(&ctx, (uint32_t)id, &latest, &parent) == GD_OK) *out = latest;
+        if (walk_latest(&ctx, (uint32_t)id, &latest, &parent) == GD_OK) *out = latest;
     }
     return 0;
 }
@@ -528,8 +547,8 @@ static PyObject *reader_lookup_full(ReaderObject *r, PyObject *args) {
         !validate_frame(r, source, "lookupTransform argument source_frame") ||
         !validate_frame(r, fixed, "lookupTransform argument fixed_frame"))
         return NULL;
-    walk_ctx_t ctx;
-    walk_ctx_init(&ctx, &r->seg);
+    walk_ctx_t ctx, lctx;
+    reader_walk_init(r, &ctx, &lctx);
     xform_t a, b, out;
     int64_t ta, tb;
     if (PyUnicode_Compare(fixed, source) == 0) {
@@ -569,8 +588,8 @@ static uint32_t validate_quiet(ReaderObject *r, PyObject *name, const char *arg,
 /* tf2 canTransformInternal for two valid ids: (ok, message) as a new tuple, NULL on error. */
 static PyObject *can_walk(ReaderObject *r, uint32_t tid, uint32_t sid, int64_t time) {
     if (tid == sid) return Py_BuildValue("(Os)", Py_True, "");
-    walk_ctx_t ctx;
-    walk_ctx_init(&ctx, &r->seg);
+    walk_ctx_t ctx, lctx;
+    reader_walk_init(r, &ctx, &lctx);
     xform_t x;
     int64_t t_out;
     walk_err_t err;
@@ -683,13 +702,14 @@ static PyObject *batch(ReaderObject *r, PyObject *args, int mode) {
     Py_buffer hold;
     if (PyObject_GetBuffer(r->view.obj, &hold, PyBUF_SIMPLE) < 0) goto out;
     seg_t seg = r->seg;
-    walk_ctx_t ctx;
-    walk_ctx_init(&ctx, &seg);
+    walk_ctx_t ctx, lctx;
+    if (r->ov) reader_walk_init(r, &ctx, &lctx); /* keeps the GIL: the overlay tables are the reader's */
+    else walk_ctx_init(&ctx, &seg);
     walk_err_t err = {.code = WALK_OK};
     Py_ssize_t failed = -1;
     double *oa = av.buf, *ob = bv.buf;
     Py_ssize_t done = 0; /* stamps the batch kernel answered */
-    Py_BEGIN_ALLOW_THREADS;
+    PyThreadState *unlocked = r->ov ? NULL : PyEval_SaveThread();
     xform_t x;
     int64_t t_out, prev = 0;
     int have_prev = 0;
@@ -737,7 +757,7 @@ static PyObject *batch(ReaderObject *r, PyObject *args, int mode) {
             xform_apply(&x, oa + 3 * i, ob + 3 * i);
         }
     }
-    Py_END_ALLOW_THREADS;
+    if (unlocked) PyEval_RestoreThread(unlocked);
     PyBuffer_Release(&hold);
     if (failed >= 0) {
         raise_walk(r, &err, tid, sid);
@@ -755,6 +775,7 @@ static PyObject *reader_lookup_many(ReaderObject *r, PyObject *args) { return ba
 static PyObject *reader_transform_points(ReaderObject *r, PyObject *args) { return batch(r, args, 1); }
 
 static PyObject *all_frames_as_string(ReaderObject *r) {
+    if (r->ov) return overlay_all_frames(r);
     if (reader_refresh(r) < 0) return NULL;
     PyObject *parts = PyList_New(0);
     if (!parts) return NULL;
@@ -934,6 +955,416 @@ static PyObject *reader_incarnation(ReaderObject *r, void *c) {
     return PyLong_FromUnsignedLongLong(r->seg.incarnation);
 }
 
+/* ================================================================ Overlay
+ *
+ * A Buffer's local transforms (set_transform on the Buffer) live in a private segment that
+ * only this process writes. The reader of that private segment is linked to the reader of
+ * the shared segment with set_shared(); its lookups then walk both, in one id space
+ * (lookup.h, SHMTF_LOCAL_BASE): a frame name means the local frame while the local store
+ * holds data for it, else the shared frame of that name. The shared segment is only read.
+ *
+ * The translation tables are rebuilt (under the GIL, as every overlay lookup runs) when
+ * either segment's frame count or the local data set changes (touch()), or the shared
+ * reader is replaced (a writer restart: the Buffer links the new one).
+ */
+typedef struct overlay {
+    ReaderObject *base;       /* the shared segment's reader (strong reference) */
+    seg_t base_seg;
+    walk_ctx_t lctx;          /* the persistent context's overlay half: this reader's segment */
+    uint32_t *s2c, *l2c;      /* max_frames + 1 entries each */
+    uint32_t seen_base_fc, seen_own_fc;
+    uint64_t gen, seen_gen;   /* local data-set changes (touch), and the one the tables are for */
+} overlay_t;
+
+static void overlay_bind(overlay_t *ov, walk_ctx_t *ctx, walk_ctx_t *lctx) {
+    ctx->ov = lctx;
+    ctx->s2c = ov->s2c;
+    ctx->l2c = ov->l2c;
+    ctx->s2c_n = ov->seen_base_fc + 1;
+    ctx->l2c_n = ov->seen_own_fc + 1;
+}
+
+/* A walk context for one lookup on `r`: over its segment, or over both when linked. */
+static void reader_walk_init(ReaderObject *r, walk_ctx_t *ctx, walk_ctx_t *lctx) {
+    if (!r->ov) {
+        walk_ctx_init(ctx, &r->seg);
+        return;
+    }
+    walk_ctx_init(ctx, &r->ov->base_seg);
+    walk_ctx_init(lctx, &r->seg);
+    overlay_bind(r->ov, ctx, lctx);
+}
+
+static void overlay_free(ReaderObject *r) {
+    overlay_t *ov = r->ov;
+    if (!ov) return;
+    r->ov = NULL;
+    Py_XDECREF(ov->base);
+    free(ov->s2c);
+    free(ov->l2c);
+    free(ov);
+    walk_ctx_init(&r->ctx, &r->seg);
+}
+
+static void name_cache_clear(ReaderObject *r) {
+    for (int i = 0; i < NAME_CACHE; i++) Py_CLEAR(r->nc_name[i]);
+}
+
+/* Whether local frame L holds data (a static sample, or dynamic samples): then its name is local. */
+static int local_live(ReaderObject *r, uint32_t L, int *live) {
+    frame_info_t fi;
+    int gd = frame_read_info(&r->seg, L, &fi);
+    if (gd != GD_OK) {
+        walk_err_t e = {.code = gd == GD_CORRUPT ? WALK_CORRUPT : WALK_CONTENDED, .frame = SHMTF_LOCAL_BASE + L};
+        raise_walk(r, &e, 0, 0);
+        return -1;
+    }
+    *live = fi.kind != KIND_NONE && fi.count > 0;
+    return 0;
+}
+
+static long dict_id(PyObject *names, PyObject *name) {
+    PyObject *v = PyDict_GetItemWithError(names, name);
+    if (!v) return PyErr_Occurred() ? -1 : 0;
+    return PyLong_AsLong(v);
+}
+
+static int overlay_rebuild(ReaderObject *r) {
+    overlay_t *ov = r->ov;
+    ReaderObject *base = ov->base;
+    if (reader_refresh(base) < 0 || reader_refresh(r) < 0) return -1;
+    uint32_t nb = (uint32_t)PyList_GET_SIZE(base->ids), nl = (uint32_t)PyList_GET_SIZE(r->ids);
+    ov->seen_gen = ov->gen;
+    for (uint32_t L = 1; L <= nl; L++) {
+        int live;
+        if (local_live(r, L, &live) < 0) return -1;
+        long S = live ? 0 : dict_id(base->names, PyList_GET_ITEM(r->ids, L - 1));
+        if (S < 0) return -1;
+        ov->l2c[L] = S > 0 ? (uint32_t)S : SHMTF_LOCAL_BASE + L;
+    }
+    for (uint32_t S = 1; S <= nb; S++) {
+        long L = dict_id(r->names, PyList_GET_ITEM(base->ids, S - 1));
+        if (L < 0) return -1;
+        ov->s2c[S] = L > 0 && ov->l2c[L] == SHMTF_LOCAL_BASE + (uint32_t)L ? ov->l2c[L] : S;
+    }
+    ov->seen_base_fc = nb;
+    ov->seen_own_fc = nl;
+    overlay_bind(ov, &r->ctx, &ov->lctx);
+    walk_ctx_refresh(&r->ctx);
+    name_cache_clear(r); /* a name may mean another frame now */
+    return 0;
+}
+
+/* 1: the linked shared reader is usable; 0: it was released or superseded (re-link). */
+static int overlay_base_ok(ReaderObject *r) {
+    ReaderObject *base = r->ov->base;
+    return base->has_view && ld32(base->seg.base + H_STATE) != STATE_SUPERSEDED;
+}
+
+/* Make the tables current; -1 with an exception (SegmentSupersededError: link the new reader). */
+static int overlay_sync(ReaderObject *r) {
+    overlay_t *ov = r->ov;
+    if (!overlay_base_ok(r)) {
+        PyErr_SetString(E_Superseded, "the shared segment these local transforms were linked to was replaced "
+                                      "by a newer writer");
+        return -1;
+    }
+    uint32_t fb = ld32_acq(ov->base_seg.base + H_FRAME_COUNT), fl = ld32_acq(r->seg.base + H_FRAME_COUNT);
+    if (fb != ov->seen_base_fc || fl != ov->seen_own_fc || ov->gen != ov->seen_gen) return overlay_rebuild(r);
+    return 0;
+}
+
+/* For BufferBase's fast path: 1 ready, 0 leave the call to Python (re-link), -1 error. */
+static int overlay_ready(ReaderObject *r) {
+    if (!overlay_base_ok(r)) return 0;
+    return overlay_sync(r) < 0 ? -1 : 1;
+}
+
+static long overlay_find(ReaderObject *r, PyObject *name) {
+    if (overlay_sync(r) < 0) return -1;
+    overlay_t *ov = r->ov;
+    long L = dict_id(r->names, name);
+    if (L < 0) return -1;
+    if (L > 0) return (uint32_t)L <= ov->seen_own_fc ? ov->l2c[L] : SHMTF_LOCAL_BASE + (uint32_t)L;
+    long S = dict_id(ov->base->names, name);
+    if (S <= 0) return S;
+    return (uint32_t)S <= ov->seen_base_fc ? ov->s2c[S] : (uint32_t)S;
+}
+
+static const char *overlay_name(ReaderObject *r, uint32_t id) {
+    if (id <= SHMTF_LOCAL_BASE) return reader_name(r->ov->base, id);
+    uint32_t L = id - SHMTF_LOCAL_BASE;
+    if (L > (uint32_t)PyList_GET_SIZE(r->ids) && reader_refresh(r) < 0) {
+        PyErr_Clear();
+        return "?";
+    }
+    if (L > (uint32_t)PyList_GET_SIZE(r->ids)) return "?";
+    const char *s = PyUnicode_AsUTF8(PyList_GET_ITEM(r->ids, L - 1));
+    return s ? s : "?";
+}
+
+static int frames_line(PyObject *parts, ReaderObject *r, walk_ctx_t *ctx, uint32_t id) {
+    int64_t stamp;
+    uint32_t parent;
+    int gd = walk_latest(ctx, id, &stamp, &parent);
+    if (gd == GD_NO_CACHE) return 0;
+    if (gd != GD_OK) parent = 0;
+    PyObject *line = PyUnicode_FromFormat("Frame %s exists with parent %s.\n", reader_name(r, id), reader_name(r, parent));
+    int rc = line ? PyList_Append(parts, line) : -1;
+    Py_XDECREF(line);
+    return rc;
+}
+
+/* tf2 allFramesAsString over both segments: the shared frames, then the local ones. */
+static PyObject *overlay_all_frames(ReaderObject *r) {
+    if (overlay_sync(r) < 0) return NULL;
+    overlay_t *ov = r->ov;
+    PyObject *parts = PyList_New(0);
+    if (!parts) return NULL;
+    walk_ctx_t ctx, lctx;
+    reader_walk_init(r, &ctx, &lctx);
+    for (uint32_t S = 1; S <= ov->seen_base_fc; S++)
+        if (ov->s2c[S] == S && frames_line(parts, r, &ctx, S) < 0) goto fail;
+    for (uint32_t L = 1; L <= ov->seen_own_fc; L++)
+        if (ov->l2c[L] == SHMTF_LOCAL_BASE + L && frames_line(parts, r, &ctx, SHMTF_LOCAL_BASE + L) < 0) goto fail;
+    PyObject *empty = PyUnicode_FromString("");
+    PyObject *res = empty ? PyUnicode_Join(empty, parts) : NULL;
+    Py_XDECREF(empty);
+    Py_DECREF(parts);
+    return res;
+fail:
+    Py_DECREF(parts);
+    return NULL;
+}
+
+/* set_shared(reader or None): answer this reader's lookups together with that segment. */
+static PyObject *reader_set_shared(ReaderObject *r, PyObject *arg) {
+    if (reader_live(r) < 0) return NULL;
+    if (arg == Py_None) {
+        overlay_free(r);
+        name_cache_clear(r);
+        Py_RETURN_NONE;
+    }
+    if (!Py_IS_TYPE(arg, &ReaderType)) {
+        PyErr_Format(PyExc_TypeError, "set_shared takes a Reader or None, not %.100s", Py_TYPE(arg)->tp_name);
+        return NULL;
+    }
+    ReaderObject *base = (ReaderObject *)arg;
+    if (base == r || base->ov) {
+        PyErr_SetString(PyExc_ValueError, "set_shared: the shared reader must be another reader without local "
+                                          "transforms of its own");
+        return NULL;
+    }
+    if (reader_live(base) < 0) return NULL;
+    if (r->ov && r->ov->base == base) Py_RETURN_NONE;
+    overlay_t *ov = calloc(1, sizeof *ov);
+    if (ov) {
+        ov->s2c = calloc((size_t)base->seg.max_frames + 1, sizeof(uint32_t));
+        ov->l2c = calloc((size_t)r->seg.max_frames + 1, sizeof(uint32_t));
+    }
+    if (!ov || !ov->s2c || !ov->l2c) {
+        if (ov) {
+            free(ov->s2c);
+            free(ov->l2c);
+            free(ov);
+        }
+        return PyErr_NoMemory();
+    }
+    overlay_free(r);
+    Py_INCREF(base);
+    ov->base = base;
+    ov->base_seg = base->seg;
+    ov->gen = 1; /* != seen_gen: the first sync builds the tables */
+    r->ov = ov;
+    walk_ctx_init(&r->ctx, &ov->base_seg);
+    walk_ctx_init(&ov->lctx, &r->seg);
+    overlay_bind(ov, &r->ctx, &ov->lctx);
+    if (overlay_sync(r) < 0) {
+        overlay_free(r);
+        return NULL;
+    }
+    Py_RETURN_NONE;
+}
+
+/* touch(): the local data set changed (a frame got its first sample, or clear()). */
+static PyObject *reader_touch(ReaderObject *r, PyObject *unused) {
+    (void)unused;
+    if (r->ov) r->ov->gen++;
+    name_cache_clear(r);
+    Py_RETURN_NONE;
+}
+
+static PyObject *reader_shared(ReaderObject *r, void *c) {
+    (void)c;
+    return Py_NewRef(r->ov ? (PyObject *)r->ov->base : Py_None);
+}
+
+/* ---- tf2_py BufferCore entry points that need the walk itself ---- */
+
+static PyObject *E_Transform; /* tf2.TransformException, fetched on first use */
+
+/* get_latest_common_time(target, source) -> int ns, as tf2_py (which wraps it in rclpy Time) */
+static PyObject *reader_latest_common_time(ReaderObject *r, PyObject *args) {
+    PyObject *target, *source;
+    if (!PyArg_ParseTuple(args, "OO", &target, &source)) return NULL;
+    if (reader_check_state(r) < 0) return NULL;
+    uint32_t tid = validate_frame(r, target, "get_latest_common_time");
+    if (!tid) return NULL;
+    uint32_t sid = validate_frame(r, source, "get_latest_common_time");
+    if (!sid) return NULL;
+    walk_ctx_t ctx, lctx;
+    reader_walk_init(r, &ctx, &lctx);
+    walk_err_t err;
+    int64_t time = 0;
+    if (shmtf_latest_common_time(&ctx, tid, sid, &time, &err) == WALK_OK) return PyLong_FromLongLong(time);
+    if (err.code == WALK_CORRUPT || err.code == WALK_CONTENDED) {
+        raise_walk(r, &err, tid, sid);
+        return NULL;
+    }
+    if (!E_Transform) {
+        PyObject *errors = PyImport_ImportModule("shmtf.errors");
+        if (!errors) return NULL;
+        E_Transform = PyObject_GetAttrString(errors, "TransformException");
+        Py_DECREF(errors);
+        if (!E_Transform) return NULL;
+    }
+    PyObject *cls;
+    PyObject *m = walk_message(r, &err, tid, sid, &cls);
+    if (m) {
+        PyErr_SetObject(E_Transform, m); /* tf2_py raises the base class here, with tf2's text */
+        Py_DECREF(m);
+    }
+    return NULL;
+}
+
+/* tf2 durationToSec / timeToSec: whole seconds (int32, as tf2) + 1e-9 * the nanoseconds left. */
+static double tf2_to_sec(int64_t ns) {
+    int32_t nsec = (int32_t)(ns % 1000000000LL);
+    int32_t sec = (int32_t)((ns - nsec) / 1000000000LL);
+    return (double)sec + 1e-9 * (double)nsec;
+}
+
+/* tf2 timeFromSec (durationFromSec). */
+static int64_t tf2_from_sec(double t) {
+    int32_t sec = (int32_t)floor(t);
+    int32_t nsec = (int32_t)round((t - sec) * 1e9);
+    sec += nsec / 1000000000;
+    nsec %= 1000000000;
+    return (int64_t)sec * 1000000000LL + nsec;
+}
+
+/* tf2 lookupTransformImpl(target, source, time) by name: identity for equal names, else the walk. */
+static int velocity_leg(ReaderObject *r, walk_ctx_t *ctx, PyObject *target, PyObject *source, int64_t time,
+                        xform_t *out) {
+    int64_t t_out;
+    if (same_name(target, source)) {
+        xform_identity(out);
+        return 0;
+    }
+    return lookup_one(r, ctx, target, source, time, out, &t_out);
+}
+
+static void mat_vec(const double m[9], const double v[3], double out[3]) {
+    for (int i = 0; i < 3; i++) out[i] = m[i * 3 + 0] * v[0] + m[i * 3 + 1] * v[1] + m[i * 3 + 2] * v[2];
+}
+
+/* tf2 Matrix3x3::inverse */
+static void mat_inverse(const double m[9], double out[9]) {
+#define M(r, c) m[(r) * 3 + (c)]
+#define COFAC(r1, c1, r2, c2) (M(r1, c1) * M(r2, c2) - M(r1, c2) * M(r2, c1))
+    double co[3] = {COFAC(1, 1, 2, 2), COFAC(1, 2, 2, 0), COFAC(1, 0, 2, 1)};
+    double det = M(0, 0) * co[0] + M(0, 1) * co[1] + M(0, 2) * co[2];
+    double s = 1.0 / det;
+    double v[9] = {co[0] * s, COFAC(0, 2, 2, 1) * s, COFAC(0, 1, 1, 2) * s,
+                   co[1] * s, COFAC(0, 0, 2, 2) * s, COFAC(0, 2, 1, 0) * s,
+                   co[2] * s, COFAC(0, 1, 2, 0) * s, COFAC(0, 0, 1, 1) * s};
+    memcpy(out, v, sizeof v);
+#undef COFAC
+#undef M
+}
+
+/*
+ * tf2 BufferCore::lookupVelocity(tracking, observation, reference, reference_point,
+ * reference_point_frame, time, averaging_interval), operation for operation.
+ * velocity(tracking, observation, reference, (px, py, pz), reference_point_frame, time_ns,
+ * interval_ns) -> ((vx, vy, vz), (wx, wy, wz), stamp_ns)
+ */
+static PyObject *reader_velocity(ReaderObject *r, PyObject *args) {
+    PyObject *tracking, *observation, *reference, *ref_point_frame, *time_o, *interval_o;
+    double p[3];
+    if (!PyArg_ParseTuple(args, "UUU(ddd)UOO", &tracking, &observation, &reference, &p[0], &p[1], &p[2],
+                          &ref_point_frame, &time_o, &interval_o))
+        return NULL;
+    int64_t time_ns, interval_ns;
+    if (reader_check_state(r) < 0 || parse_stamp(time_o, &time_ns, "time") < 0 ||
+        parse_stamp(interval_o, &interval_ns, "averaging_interval") < 0)
+        return NULL;
+    walk_ctx_t ctx, lctx;
+    reader_walk_init(r, &ctx, &lctx);
+    /* the latest common time of observation and tracking; 0 when either is unknown or it fails */
+    int64_t latest = 0;
+    long oid = reader_find(r, observation), tid = oid < 0 ? -1 : reader_find(r, tracking);
+    if (oid < 0 || tid < 0) return NULL;
+    if (oid > 0 && tid > 0) {
+        walk_err_t err;
+        int64_t t = 0;
+        if (shmtf_latest_common_time(&ctx, (uint32_t)oid, (uint32_t)tid, &t, &err) == WALK_OK) latest = t;
+    }
+    double time_s = tf2_to_sec(time_ns);
+    double interval_s = (double)interval_ns / 1e9;
+    double a = time_s + interval_s * 0.5, b = tf2_to_sec(latest);
+    double end_time = b < a ? b : a;
+    double lo = 0.00001 + interval_s;
+    double start_time = (lo < end_time ? end_time : lo) - interval_s;
+    double corrected = end_time - start_time;
+    xform_t start, end, inv, orig, desired;
+    if (velocity_leg(r, &ctx, observation, tracking, tf2_from_sec(start_time), &start) < 0 ||
+        velocity_leg(r, &ctx, observation, tracking, tf2_from_sec(end_time), &end) < 0)
+        return NULL;
+    double sinv[9], temp[9], q[4];
+    mat_inverse(start.m, sinv);
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 3; j++)
+            temp[i * 3 + j] = sinv[i * 3 + 0] * end.m[0 * 3 + j] + sinv[i * 3 + 1] * end.m[1 * 3 + j] +
+                              sinv[i * 3 + 2] * end.m[2 * 3 + j];
+    quat_from_matrix(temp, q);
+    double axis[3] = {1.0, 0.0, 0.0};
+    double s_squared = 1.0 - pow(q[3], 2.0);
+    if (!(s_squared < 10.0 * DBL_EPSILON)) {
+        double s = sqrt(s_squared);
+        axis[0] = q[0] / s;
+        axis[1] = q[1] / s;
+        axis[2] = q[2] / s;
+    }
+    double w = q[3] < -1.0 ? -1.0 : q[3] > 1.0 ? 1.0 : q[3];
+    double ang = 2.0 * acos(w);
+    double o[3];
+    mat_vec(start.m, axis, o);
+    double twist_vel[3], twist_rot[3];
+    for (int i = 0; i < 3; i++) twist_vel[i] = (end.t[i] - start.t[i]) / corrected;
+    double k = ang / corrected;
+    for (int i = 0; i < 3; i++) twist_rot[i] = o[i] * k;
+    int64_t at = tf2_from_sec(time_s);
+    if (velocity_leg(r, &ctx, reference, tracking, at, &inv) < 0) return NULL;
+    double out_rot[3], out_vel[3], bv[3];
+    mat_vec(inv.m, twist_rot, out_rot);
+    mat_vec(inv.m, twist_vel, bv);
+    double cr[3] = {inv.t[1] * out_rot[2] - inv.t[2] * out_rot[1], inv.t[2] * out_rot[0] - inv.t[0] * out_rot[2],
+                    inv.t[0] * out_rot[1] - inv.t[1] * out_rot[0]};
+    for (int i = 0; i < 3; i++) out_vel[i] = bv[i] + cr[i];
+    static const double zero[3] = {0.0, 0.0, 0.0};
+    double rp_orig[3], rp_desired[3];
+    if (velocity_leg(r, &ctx, reference, tracking, at, &orig) < 0 ||
+        velocity_leg(r, &ctx, reference, ref_point_frame, at, &desired) < 0)
+        return NULL;
+    xform_apply(&orig, zero, rp_orig);
+    xform_apply(&desired, p, rp_desired);
+    for (int i = 0; i < 3; i++) out_vel[i] = out_vel[i] + out_rot[i] * (rp_desired[i] - rp_orig[i]);
+    int64_t stamp = tf2_from_sec(start_time + interval_s * 0.5);
+    return Py_BuildValue("((ddd)(ddd)L)", out_vel[0], out_vel[1], out_vel[2], out_rot[0], out_rot[1], out_rot[2],
+                         (long long)stamp);
+}
+
 static PyMethodDef reader_methods[] = {
     {"lookup", (PyCFunction)(void (*)(void))reader_lookup, METH_FASTCALL,
      "lookup(target, source, time_ns) -> Transform"},
@@ -955,9 +1386,20 @@ static PyMethodDef reader_methods[] = {
     {"state", (PyCFunction)reader_state, METH_NOARGS, "writer state word"},
     {"clock", (PyCFunction)reader_clock, METH_NOARGS, "(heartbeat_mono_ns, writer_time_ns, clock_kind)"},
     {"release", (PyCFunction)reader_release, METH_NOARGS, "drop the buffer; the reader is unusable after"},
+    {"set_shared", (PyCFunction)reader_set_shared, METH_O,
+     "set_shared(reader or None): answer lookups on this (local) reader together with that shared segment"},
+    {"touch", (PyCFunction)reader_touch, METH_NOARGS,
+     "touch(): the local data set changed (a frame got its first sample, or a clear)"},
+    {"latest_common_time", (PyCFunction)reader_latest_common_time, METH_VARARGS,
+     "latest_common_time(target, source) -> int ns (tf2 getLatestCommonTime)"},
+    {"velocity", (PyCFunction)reader_velocity, METH_VARARGS,
+     "velocity(tracking, observation, reference, (px, py, pz), reference_point_frame, time_ns, interval_ns)"
+     " -> ((vx, vy, vz), (wx, wy, wz), stamp_ns)"},
     {NULL}};
 
-static PyGetSetDef reader_getset[] = {{"incarnation", (getter)reader_incarnation, NULL, NULL, NULL}, {NULL}};
+static PyGetSetDef reader_getset[] = {{"incarnation", (getter)reader_incarnation, NULL, NULL, NULL},
+                                      {"shared", (getter)reader_shared, NULL, "the linked shared reader, or None", NULL},
+                                      {NULL}};
 
 static PyTypeObject ReaderType = {
     PyVarObject_HEAD_INIT(NULL, 0).tp_name = "shmtf._core.Reader",
@@ -1135,6 +1577,10 @@ static PyObject *bufferbase_fast(BufferBaseObject *b, PyObject *const *args, Py_
     if (nargs == 4 && !is_zero_timeout(args[3])) return NOT_HANDLED;
     ReaderObject *r = (ReaderObject *)rd;
     if (!r->has_view || ld32(r->seg.base + H_STATE) == STATE_SUPERSEDED) return NOT_HANDLED;
+    if (r->ov) {
+        int ready = overlay_ready(r);
+        if (ready <= 0) return ready < 0 ? NULL : NOT_HANDLED;
+    }
     return lookup_at(r, args[0], args[1], time);
 }
 

@@ -1,0 +1,173 @@
+"""A Buffer's own transforms: what ``set_transform`` on a Buffer stores, as in tf2_ros.
+
+tf2_ros's Buffer is a BufferCore: transforms set on it belong to it. A shmtf
+Buffer keeps them in a private, in-process store, laid out exactly as the
+shared segment and written by the same C insert code (so tf2's storage rules
+hold for them too). Its reader is linked to the shared segment's reader
+(``Reader.set_shared``), and lookups on it walk both segments in one chain:
+
+* a frame name means the local frame while the local store holds data for it
+  (a static sample, or dynamic samples), and the shared frame otherwise; so a
+  chain may run from local frames into shared ones and back;
+* the shared segment is only read; other Buffers and processes never see
+  these transforms;
+* ``clear()`` drops the local dynamic history (tf2's ``BufferCore::clear``:
+  static transforms stay) and never touches the shared segment;
+* a writer restart changes the shared reader, not this store: the Buffer links
+  the new reader and the local transforms stay.
+
+Refused transforms are logged (rate-limited) with tf2's reason tags, as tf2
+logs them; ``set_transform`` returns None either way, as tf2_py's does.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import mmap
+import os
+import threading
+import time
+from typing import Any
+
+from shmtf import _core
+from shmtf.stamps import stamp_to_ns
+
+__all__ = ["LocalStore", "empty_reader"]
+
+log = logging.getLogger("shmtf.buffer")
+
+#: Capacities of a Buffer's local store: frames, samples per dynamic frame, name bytes.
+#: The mapping is anonymous and only pages that are written cost memory.
+LOCAL_MAX_FRAMES = 1024
+LOCAL_RING_CAPACITY = 1024
+LOCAL_NAME_CAPACITY = 256
+_LOG_PERIOD_S = 5.0
+_REASONS: tuple[str, ...] = tuple(str(r) for r in _core.REASONS)
+_STORED, _DUPLICATE = 0, _REASONS.index("TF_DUPLICATE")
+_RING_FULL = _REASONS.index("TF_RING_FULL")
+
+
+class LocalStore:
+    """A private segment holding one Buffer's ``set_transform`` data, and its reader."""
+
+    def __init__(
+        self,
+        cache_time_ns: int,
+        *,
+        max_frames: int = LOCAL_MAX_FRAMES,
+        ring_capacity: int = LOCAL_RING_CAPACITY,
+        name_capacity: int = LOCAL_NAME_CAPACITY,
+    ) -> None:
+        size = int(_core.segment_size(max_frames, name_capacity, ring_capacity))
+        self._map = mmap.mmap(-1, size)
+        _core.format(
+            self._map,
+            max_frames=max_frames,
+            ring_capacity=ring_capacity,
+            name_capacity=name_capacity,
+            cache_time_ns=int(cache_time_ns),
+            incarnation=1,
+            pid=os.getpid(),
+            created_ns=time.time_ns(),
+        )
+        self._writer = _core.Writer(self._map)
+        self.reader = _core.Reader(self._map)
+        self._lock = threading.Lock()
+        self._live: set[str] = set()  # child frames known to hold data (tables then need no rebuild)
+        self._static: set[str] = set()
+        self._last_log: dict[int, float] = {}
+
+    # ------------------------------------------------------------------ writing
+
+    def set(self, transform: Any, authority: str, static: bool) -> bool:
+        """tf2 ``BufferCore::setTransform`` of a ``TransformStamped``; whether it was stored."""
+        header = transform.header
+        stamp = stamp_to_ns(header.stamp, "transform.header.stamp")
+        parent, child = str(header.frame_id), str(transform.child_frame_id)
+        tr, rot = transform.transform.translation, transform.transform.rotation
+        values = (tr.x, tr.y, tr.z, rot.x, rot.y, rot.z, rot.w)
+        floats = [float(v) for v in values]
+        with self._lock:
+            reason, every = self._writer.set_transform(
+                parent, child, stamp, *floats, bool(static), str(authority)
+            )
+            stripped = child[1:] if child.startswith("/") else child
+            if reason == _STORED and stripped not in self._live:
+                self._live.add(stripped)
+                self.reader.touch()  # a name may now mean the local frame
+            if reason == _STORED and static:
+                self._static.add(stripped)
+            elif reason == _STORED:
+                self._static.discard(stripped)
+        if reason in (_STORED, _DUPLICATE):
+            return True
+        self._report(int(reason), int(every), parent, child, stamp, str(authority))
+        return False
+
+    def clear(self) -> None:
+        """Drop the dynamic history (statics stay), as tf2's ``BufferCore::clear``."""
+        with self._lock:
+            self._writer.clear()
+            self._live = set(self._static)
+            self.reader.touch()
+
+    def link(self, shared: _core.Reader | None) -> None:
+        """Answer lookups on :attr:`reader` together with ``shared`` (None: alone)."""
+        if self.reader.shared is not shared:
+            self.reader.set_shared(shared)
+
+    def _report(
+        self, reason: int, every: int, parent: str, child: str, stamp: int, authority: str
+    ) -> None:
+        if reason == _RING_FULL:
+            return  # the oldest sample of a full ring: history is bounded, as documented
+        now = time.monotonic()
+        if now - self._last_log.get(reason, -math.inf) < _LOG_PERIOD_S:
+            return
+        self._last_log[reason] = now
+        tags = [_REASONS[r] for r in range(1, len(_REASONS)) if every & (1 << r)] or [
+            _REASONS[reason]
+        ]
+        log.error(
+            "%s: ignoring transform from %r to %r at time %.6f (authority %r)",
+            ", ".join(tags),
+            parent,
+            child,
+            stamp / 1e9,
+            authority,
+        )
+
+    # ------------------------------------------------------------------ reading
+
+    def frames(self) -> list[dict[str, Any]]:
+        """The local frames' bookkeeping (as ``Reader.frames``)."""
+        return list(self.reader.frames())
+
+    def live_frames(self) -> set[str]:
+        """Names the local store holds data for (they shadow shared frames of the same name)."""
+        return {f["name"] for f in self.frames() if f["kind"] != "none" and f["count"] > 0}
+
+    def close(self) -> None:
+        """Unlink from the shared reader and drop the mapping."""
+        self.reader.set_shared(None)
+        self.reader.release()
+        self._writer.release()
+        try:
+            self._map.close()
+        except BufferError:  # a Transform or view still refers to it: the GC frees it later
+            pass
+
+
+_empty: LocalStore | None = None
+_empty_lock = threading.Lock()
+
+
+def empty_reader() -> _core.Reader:
+    """A reader of a store that holds nothing: what a Buffer with no segment and no local
+    transforms answers from, so that its errors are tf2's (one per process, never written)."""
+    global _empty
+    with _empty_lock:
+        if _empty is None:
+            _empty = LocalStore(1, max_frames=1, ring_capacity=2, name_capacity=8)
+        return _empty.reader
