@@ -58,6 +58,7 @@ _POLL_S = 0.001
 _CLOCK_SIM = 1  # header clock_kind: the writer follows /clock
 _STALE_NS = int(STALE_AFTER_S * 1e9)
 _DEFAULT_CACHE_NS = 10_000_000_000
+_UNKNOWN = "does not exist"  # in tf2's messages about a frame it has not seen
 
 
 class Buffer(BufferCoreMixin, _core.BufferBase):
@@ -283,9 +284,10 @@ class Buffer(BufferCoreMixin, _core.BufferBase):
         return self._att is not None
 
     def _not_running_note(self) -> str:
+        """Added to tf2's message about an unknown frame while no segment is attached."""
         return (
-            f" (no shmtf writer is running: segment {self._name!r} does not exist yet; start it "
-            "with `shmtf-writer`, or `systemctl start shmtf-writer`)"
+            f"(the shmtf writer is not running: no segment {self._name!r} yet; start it with "
+            "`shmtf-writer`, or `systemctl start shmtf-writer`)"
         )
 
     def _call(self, fn: Callable[[_core.Reader], T]) -> T:
@@ -295,9 +297,11 @@ class Buffer(BufferCoreMixin, _core.BufferBase):
             except SegmentSupersededError:  # replaced under us: _current links the new one
                 return fn(self._current())
         except LookupException as exc:
-            if self._att is not None or self._fallback_mode:
+            text = str(exc)
+            if self._att is not None or self._fallback_mode or _UNKNOWN not in text:
                 raise
-            raise LookupException(f"{exc}{self._not_running_note()}") from None
+            sep = "" if text.endswith(" ") else " "
+            raise LookupException(f"{text}{sep}{self._not_running_note()}") from None
 
     def _wait(self, fn: Callable[[_core.Reader], T], timeout: Any) -> T:
         """Call ``fn`` until it stops raising a TransformException or ``timeout`` seconds pass."""
@@ -479,8 +483,8 @@ class Buffer(BufferCoreMixin, _core.BufferBase):
         while True:
             ok, msg = self._call(check)
             if ok or seconds <= 0 or deadline.expired(self._clock()):
-                if not ok and self._att is None and not self._fallback_mode:
-                    msg = f"{msg}{self._not_running_note()}"
+                if not ok and self._att is None and not self._fallback_mode and _UNKNOWN in msg:
+                    msg = f"{msg} {self._not_running_note()}"
                 return (bool(ok), str(msg)) if return_debug_tuple else bool(ok)
             _time.sleep(_POLL_S)
 

@@ -19,7 +19,7 @@ def wait_done(future, seconds=5.0):
     return future.done()
 
 
-def test_wait_for_transform_async_resolves_once_the_transform_is_stored():
+def test_wait_for_transform_async_resolves_with_the_transform_once_it_is_stored():
     with open_store_and_buffer() as (store, buf):
         store.set_transform("map", "odom", 1 * S, (1.0, 0.0, 0.0), (0, 0, 0, 1))
         future = buf.wait_for_transform_async("map", "base", 1 * S)
@@ -27,7 +27,9 @@ def test_wait_for_transform_async_resolves_once_the_transform_is_stored():
         assert not future.done()  # base does not exist yet
         store.set_transform("odom", "base", 1 * S, (0.0, 2.0, 0.0), (0, 0, 0, 1))
         assert wait_done(future)
-        assert future.result() is True
+        msg = future.result()  # tf2_ros sets the looked-up TransformStamped
+        assert (msg.header.frame_id, msg.child_frame_id) == ("map", "base")
+        assert (msg.transform.translation.x, msg.transform.translation.y) == (1.0, 2.0)
 
 
 def test_wait_for_transform_async_is_done_at_once_when_the_transform_is_there():

@@ -266,10 +266,10 @@ def test_buffers_in_threads_share_the_mapping_and_answer(name, writers):
 # ------------------------------------------------------------------------------ names
 
 
-def test_missing_segment_raises_not_found_saying_how_to_start_the_writer(name):
+def test_require_writer_raises_not_found_saying_how_to_start_the_writer(name):
     t0 = time.monotonic()
     with pytest.raises(shmtf.SegmentNotFoundError) as info:
-        shmtf.Buffer(name=name, timeout=0.2)
+        shmtf.Buffer(name=name, timeout=0.2, require_writer=True)
     waited = time.monotonic() - t0
     assert 0.2 <= waited < 2.0
     message = str(info.value)
@@ -314,7 +314,7 @@ def _env(**extra: str) -> dict[str, str]:
 READ_DEFAULT = """
 import json, shmtf
 try:
-    with shmtf.Buffer(timeout=0.3) as buf:
+    with shmtf.Buffer(timeout=0.3, require_writer=True) as buf:
         print(json.dumps({"x": float(buf.lookup("map", "base", 10**9).translation[0])}))
 except shmtf.SegmentNotFoundError as exc:
     print(json.dumps({"error": str(exc)}))
