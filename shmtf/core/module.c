@@ -249,6 +249,8 @@ typedef struct {
 static PyTypeObject ReaderType;
 static long overlay_find(ReaderObject *r, PyObject *name);
 static const char *overlay_name(ReaderObject *r, uint32_t id);
+/* The name of a raw id read from this reader's own segment (inspection: frames, samples). */
+static const char *own_name(ReaderObject *r, uint32_t id);
 static int overlay_sync(ReaderObject *r);
 static PyObject *overlay_all_frames(ReaderObject *r);
 static void overlay_free(ReaderObject *r);
@@ -818,7 +820,7 @@ static PyObject *info_tuple(ReaderObject *r, uint32_t id, const frame_info_t *fi
         PyErr_Format(E_Corrupt, "corrupt segment: frame %u has an authority that is not UTF-8", id);
         return NULL;
     }
-    PyObject *parent = fi->count ? PyUnicode_FromString(reader_name(r, nw->parent)) : Py_NewRef(Py_None);
+    PyObject *parent = fi->count ? PyUnicode_FromString(own_name(r, nw->parent)) : Py_NewRef(Py_None);
     if (!parent) {
         Py_DECREF(auth);
         return NULL;
@@ -883,7 +885,7 @@ static PyObject *reader_samples(ReaderObject *r, PyObject *name) {
     PyObject *list = PyList_New(n);
     for (int i = 0; list && i < n; i++) {
         sample_t *s = &buf[i];
-        PyObject *t = Py_BuildValue("(Ls(ddd)(dddd))", (long long)s->stamp, reader_name(r, s->parent), s->t[0],
+        PyObject *t = Py_BuildValue("(Ls(ddd)(dddd))", (long long)s->stamp, own_name(r, s->parent), s->t[0],
                                     s->t[1], s->t[2], s->q[0], s->q[1], s->q[2], s->q[3]);
         if (!t) {
             Py_CLEAR(list);
@@ -1101,6 +1103,10 @@ static const char *overlay_name(ReaderObject *r, uint32_t id) {
     if (L > (uint32_t)PyList_GET_SIZE(r->ids)) return "?";
     const char *s = PyUnicode_AsUTF8(PyList_GET_ITEM(r->ids, L - 1));
     return s ? s : "?";
+}
+
+static const char *own_name(ReaderObject *r, uint32_t id) {
+    return r->ov && id ? overlay_name(r, SHMTF_LOCAL_BASE + id) : reader_name(r, id);
 }
 
 static int frames_line(PyObject *parts, ReaderObject *r, walk_ctx_t *ctx, uint32_t id) {
