@@ -120,8 +120,14 @@ def test_a_local_frame_shadows_the_shared_frame_of_its_name_while_it_holds_data(
     buf.set_transform(msg("map", "odom", 3 * S, (30.0, 0.0, 0.0)), "node")
     assert buf.lookup("map", "odom", 2 * S).translation[0] == pytest.approx(20.0)
     assert buf.lookup("map", "base", 2 * S).translation[0] == pytest.approx(20.2)
+    # the batch kernel too: base's shared parent id now means the local odom
+    t, _q = buf.lookup_many("map", "base", np.linspace(S, 3 * S, 16).astype(np.int64))
+    assert t[8, 0] == buf.lookup("map", "base", int(np.linspace(S, 3 * S, 16)[8])).translation[0]
+    assert t[0, 0] == pytest.approx(10.2)
     buf.clear()  # the local history is gone: the name means the shared frame again
     assert buf.lookup("map", "odom", 2 * S).translation[0] == pytest.approx(2.0)
+    buf.set_transform(msg("map", "odom", 2 * S, (40.0, 0.0, 0.0)), "node")  # and local again
+    assert buf.lookup("map", "odom", 2 * S).translation[0] == 40.0
 
 
 def test_clear_drops_local_dynamic_history_keeps_local_statics_and_leaves_the_segment(seg):
