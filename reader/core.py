@@ -84,11 +84,11 @@ class BufferCoreMixin:
         A transform tf2 refuses is logged with tf2's reason, and dropped; as tf2_py this
         returns None either way.
         """
-        self._local_store().set(transform, authority, False)
+        self._local_store().store(transform, authority, False)
 
     def set_transform_static(self, transform: Any, authority: str) -> None:
         """tf2 ``setTransform(..., is_static=true)``: a static transform of this Buffer's."""
-        self._local_store().set(transform, authority, True)
+        self._local_store().store(transform, authority, True)
 
     def clear(self) -> None:
         """tf2 ``clear``: drop this Buffer's dynamic history (its static transforms stay).

@@ -22,6 +22,7 @@ logs them; ``set_transform`` returns None either way, as tf2_py's does.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import mmap
@@ -74,23 +75,23 @@ class LocalStore:
         self._writer = _core.Writer(self._map)
         self.reader = _core.Reader(self._map)
         self._lock = threading.Lock()
-        self._live: set[str] = set()  # child frames known to hold data (tables then need no rebuild)
+        self._live: set[str] = set()  # child frames known to hold data (no rebuild needed)
         self._static: set[str] = set()
         self._last_log: dict[int, float] = {}
 
     # ------------------------------------------------------------------ writing
 
-    def set(self, transform: Any, authority: str, static: bool) -> bool:
+    def store(self, transform: Any, authority: str, static: bool) -> bool:
         """tf2 ``BufferCore::setTransform`` of a ``TransformStamped``; whether it was stored."""
         header = transform.header
         stamp = stamp_to_ns(header.stamp, "transform.header.stamp")
         parent, child = str(header.frame_id), str(transform.child_frame_id)
         tr, rot = transform.transform.translation, transform.transform.rotation
-        values = (tr.x, tr.y, tr.z, rot.x, rot.y, rot.z, rot.w)
-        floats = [float(v) for v in values]
+        tx, ty, tz = float(tr.x), float(tr.y), float(tr.z)
+        qx, qy, qz, qw = float(rot.x), float(rot.y), float(rot.z), float(rot.w)
         with self._lock:
             reason, every = self._writer.set_transform(
-                parent, child, stamp, *floats, bool(static), str(authority)
+                parent, child, stamp, tx, ty, tz, qx, qy, qz, qw, bool(static), str(authority)
             )
             stripped = child[1:] if child.startswith("/") else child
             if reason == _STORED and stripped not in self._live:
@@ -153,21 +154,18 @@ class LocalStore:
         self.reader.set_shared(None)
         self.reader.release()
         self._writer.release()
-        try:
+        with contextlib.suppress(BufferError):  # still viewed: the GC frees it later
             self._map.close()
-        except BufferError:  # a Transform or view still refers to it: the GC frees it later
-            pass
 
 
-_empty: LocalStore | None = None
+_empty: list[LocalStore] = []
 _empty_lock = threading.Lock()
 
 
 def empty_reader() -> _core.Reader:
     """A reader of a store that holds nothing: what a Buffer with no segment and no local
     transforms answers from, so that its errors are tf2's (one per process, never written)."""
-    global _empty
     with _empty_lock:
-        if _empty is None:
-            _empty = LocalStore(1, max_frames=1, ring_capacity=2, name_capacity=8)
-        return _empty.reader
+        if not _empty:
+            _empty.append(LocalStore(1, max_frames=1, ring_capacity=2, name_capacity=8))
+        return _empty[0].reader

@@ -37,7 +37,9 @@ def yaws() -> list[float]:
     return sorted({yaw_of(k) for k in range(31)} | {0.0, 0.7, -0.4})
 
 
-def message(parent: str, child: str, ns: int, t: tuple[float, float, float], zw: list[float]) -> Any:
+def message(
+    parent: str, child: str, ns: int, t: tuple[float, float, float], zw: list[float]
+) -> Any:
     from geometry_msgs.msg import TransformStamped
 
     m = TransformStamped()
@@ -81,11 +83,87 @@ def _record(out: dict[str, Any], name: str, fn: Callable[[], Any]) -> None:
     elif hasattr(r, "transform"):
         tr, rot, st = r.transform.translation, r.transform.rotation, r.header.stamp
         vals = (tr.x, tr.y, tr.z, rot.x, rot.y, rot.z, rot.w)
-        out[name] = [[repr(v) for v in vals], [st.sec, st.nanosec], r.header.frame_id, r.child_frame_id]
+        out[name] = [
+            [repr(v) for v in vals],
+            [st.sec, st.nanosec],
+            r.header.frame_id,
+            r.child_frame_id,
+        ]
     elif isinstance(r, tuple) and len(r) == 2 and isinstance(r[1], str):
         out[name] = [bool(r[0]), r[1]]
     else:
         out[name] = [[repr(v) for v in r[0]], [repr(v) for v in r[1]]]
+
+
+def _per_base(b: Any, out: dict[str, Any], b0: int, sfx: str) -> None:
+    """The calls at one stamp base (small or epoch-scale), frames suffixed with ``sfx``."""
+    from rclpy.duration import Duration
+    from rclpy.time import Time
+
+    def f(name: str) -> str:
+        return name if name == "map" else name + sfx
+
+    def velocity(tracking: str, observation: str, t: int, iv: int) -> Callable[[], Any]:
+        return lambda: b.lookupVelocityCore(
+            tracking, observation, Time(nanoseconds=t), Duration(nanoseconds=iv)
+        )
+
+    for tracking, observation, t_ns, iv_ns in [
+        ("base", "map", 2_250_000_000, 500_000_000),
+        ("camera", "odom", 2_500_000_000, 200_000_000),
+        ("camera", "map", 3_900_000_000, 500_000_000),  # clamped to the latest data
+        ("map", "camera", 1_333_333_333, 300_000_000),
+        ("camera", "map", 777_000_000, 500_000_000),  # before the data
+        ("camera", "map", 5_000_000_000, 500_000_000),  # after the data
+    ]:
+        _record(
+            out,
+            f"velocity {tracking} {observation} {t_ns} {iv_ns}{sfx}",
+            velocity(f(tracking), f(observation), b0 + t_ns, iv_ns),
+        )
+    _record(
+        out,
+        f"velocity full 1{sfx}",
+        lambda: b.lookupVelocityFullCore(
+            f("camera"),
+            "map",
+            f("base"),
+            (0.1, 0.2, 0.3),
+            f("camera"),
+            Time(nanoseconds=b0 + 2_500_000_000),
+            Duration(nanoseconds=400_000_000),
+        ),
+    )
+    _record(
+        out,
+        f"velocity full 2{sfx}",
+        lambda: b.lookupVelocityFullCore(
+            f("base"),
+            "map",
+            f("camera"),
+            (-0.3, 0.0, 1.0),
+            f("odom"),
+            Time(nanoseconds=b0 + 1_900_000_000),
+            Duration(nanoseconds=100_000_000),
+        ),
+    )
+    _record(out, f"latest common time{sfx}", lambda: b.get_latest_common_time("map", f("camera")))
+    _record(
+        out,
+        f"lookup_transform_core{sfx}",
+        lambda: b.lookup_transform_core("map", f("camera"), Time(nanoseconds=b0 + 2_345_678_901)),
+    )
+    _record(
+        out,
+        f"lookup_transform_full_core{sfx}",
+        lambda: b.lookup_transform_full_core(
+            f("camera"),
+            Time(nanoseconds=b0 + 1_500_000_000),
+            f("camera"),
+            Time(nanoseconds=b0 + 3_000_000_000),
+            "map",
+        ),
+    )
 
 
 def queries(b: Any) -> dict[str, Any]:
@@ -95,56 +173,7 @@ def queries(b: Any) -> dict[str, Any]:
 
     out: dict[str, Any] = {}
     for base_s, sfx in SUFFIXES.items():
-        b0 = base_s * 10**9
-
-        def f(name: str) -> str:
-            return name if name == "map" else name + sfx
-
-        for tracking, observation, t_ns, iv_ns in [
-            ("base", "map", 2_250_000_000, 500_000_000),
-            ("camera", "odom", 2_500_000_000, 200_000_000),
-            ("camera", "map", 3_900_000_000, 500_000_000),  # clamped to the latest data
-            ("map", "camera", 1_333_333_333, 300_000_000),
-            ("camera", "map", 777_000_000, 500_000_000),  # before the data
-            ("camera", "map", 5_000_000_000, 500_000_000),  # after the data
-        ]:
-            _record(
-                out,
-                f"velocity {tracking} {observation} {t_ns} {iv_ns}{sfx}",
-                lambda tr=f(tracking), ob=f(observation), t=t_ns, iv=iv_ns: b.lookupVelocityCore(
-                    tr, ob, Time(nanoseconds=b0 + t), Duration(nanoseconds=iv)
-                ),
-            )
-        _record(
-            out,
-            f"velocity full 1{sfx}",
-            lambda: b.lookupVelocityFullCore(
-                f("camera"), "map", f("base"), (0.1, 0.2, 0.3), f("camera"),
-                Time(nanoseconds=b0 + 2_500_000_000), Duration(nanoseconds=400_000_000),
-            ),
-        )
-        _record(
-            out,
-            f"velocity full 2{sfx}",
-            lambda: b.lookupVelocityFullCore(
-                f("base"), "map", f("camera"), (-0.3, 0.0, 1.0), f("odom"),
-                Time(nanoseconds=b0 + 1_900_000_000), Duration(nanoseconds=100_000_000),
-            ),
-        )
-        _record(out, f"latest common time{sfx}", lambda: b.get_latest_common_time("map", f("camera")))
-        _record(
-            out,
-            f"lookup_transform_core{sfx}",
-            lambda: b.lookup_transform_core("map", f("camera"), Time(nanoseconds=b0 + 2_345_678_901)),
-        )
-        _record(
-            out,
-            f"lookup_transform_full_core{sfx}",
-            lambda: b.lookup_transform_full_core(
-                f("camera"), Time(nanoseconds=b0 + 1_500_000_000), f("camera"),
-                Time(nanoseconds=b0 + 3_000_000_000), "map",
-            ),
-        )
+        _per_base(b, out, base_s * 10**9, sfx)
     two = Time(nanoseconds=2 * 10**9)
     for name, fn in [
         ("latest common time unknown", lambda: b.get_latest_common_time("map", "nowhere")),
@@ -152,13 +181,28 @@ def queries(b: Any) -> dict[str, Any]:
         ("latest common time slash", lambda: b.get_latest_common_time("map", "/odom@0")),
         ("latest common time disconnected", lambda: b.get_latest_common_time("rock", "camera@0")),
         ("latest common time same dynamic", lambda: b.get_latest_common_time("odom@0", "odom@0")),
-        ("latest common time same static", lambda: b.get_latest_common_time("camera@0", "camera@0")),
-        ("velocity unknown", lambda: b.lookupVelocityCore("nowhere", "map", two, Duration(nanoseconds=10**8))),
-        ("velocity disconnected", lambda: b.lookupVelocityCore("rock", "map", two, Duration(nanoseconds=10**8))),
-        ("can_transform_core future", lambda: b.can_transform_core("map", "camera@0", Time(nanoseconds=10 * 10**9))),
+        (
+            "latest common time same static",
+            lambda: b.get_latest_common_time("camera@0", "camera@0"),
+        ),
+        (
+            "velocity unknown",
+            lambda: b.lookupVelocityCore("nowhere", "map", two, Duration(nanoseconds=10**8)),
+        ),
+        (
+            "velocity disconnected",
+            lambda: b.lookupVelocityCore("rock", "map", two, Duration(nanoseconds=10**8)),
+        ),
+        (
+            "can_transform_core future",
+            lambda: b.can_transform_core("map", "camera@0", Time(nanoseconds=10 * 10**9)),
+        ),
         ("can_transform_core unknown", lambda: b.can_transform_core("map", "nowhere", Time())),
         ("can_transform_core ok", lambda: b.can_transform_core("map", "camera@0", two)),
-        ("can_transform_full_core disconnected", lambda: b.can_transform_full_core("camera@0", two, "rock", two, "map")),
+        (
+            "can_transform_full_core disconnected",
+            lambda: b.can_transform_full_core("camera@0", two, "rock", two, "map"),
+        ),
     ]:
         _record(out, name, fn)
     b.clear()
@@ -205,4 +249,10 @@ if __name__ == "__main__":
     else:
         import tf2_py
 
-        print(json.dumps(run(tf2_py.BufferCore(), json.loads(FIXPOINTS.read_text())), indent=1, sort_keys=True))
+        print(
+            json.dumps(
+                run(tf2_py.BufferCore(), json.loads(FIXPOINTS.read_text())),
+                indent=1,
+                sort_keys=True,
+            )
+        )

@@ -14,7 +14,6 @@ from typing import Any
 
 import numpy as np
 import pytest
-import shmtf
 from buffer_core_scenario import (
     EXPECTED,
     FIXPOINTS,
@@ -27,6 +26,8 @@ from rclpy.duration import Duration
 from rclpy.time import Time
 from shmtf.writer import TransformStore
 from store_support import DEFAULT_STORE, unique_name
+
+import shmtf
 
 FIX = json.loads(FIXPOINTS.read_text())
 TF2 = json.loads(EXPECTED.read_text())
@@ -44,7 +45,9 @@ def assert_like_tf2(got: dict[str, Any], keys: list[str] | None = None, note: bo
             else:
                 assert have[1] == want[1], key
         elif isinstance(want[0], list) and len(want) == 4:  # a TransformStamped
-            assert np.allclose([float(v) for v in have[0]], [float(v) for v in want[0]], 0, TOL), key
+            assert np.allclose([float(v) for v in have[0]], [float(v) for v in want[0]], 0, TOL), (
+                key
+            )
             assert have[1:] == want[1:], key
         elif isinstance(want[0], list):
             for w, h in zip(want, have, strict=True):
@@ -146,7 +149,8 @@ def test_numpy_lookup_velocity_gives_lookup_velocity_cores_numbers(shared):
         reference_point=(0.1, 0.2, 0.3),
         reference_point_frame="camera@0",
     )
-    assert np.allclose(np.concatenate(full), [float(v) for v in sum(TF2["velocity full 1@0"], [])])
+    lin_w, ang_w = TF2["velocity full 1@0"]
+    assert np.allclose(np.concatenate(full), [float(v) for v in [*lin_w, *ang_w]], 0, TOL)
 
 
 def test_velocity_of_a_sliding_and_of_a_spinning_frame_is_their_rate(shared):
@@ -155,7 +159,9 @@ def test_velocity_of_a_sliding_and_of_a_spinning_frame_is_their_rate(shared):
     for k in range(21):
         stamp, yaw = 10**9 + k * 10**8, 0.5 * k / 10  # 2 m/s along x; 0.5 rad/s about z
         store.set_transform("map", "slider", stamp, (2.0 * k / 10, 0, 0), (0, 0, 0, 1))
-        store.set_transform("map", "spinner", stamp, (0, 0, 0), (0, 0, math.sin(yaw / 2), math.cos(yaw / 2)))
+        store.set_transform(
+            "map", "spinner", stamp, (0, 0, 0), (0, 0, math.sin(yaw / 2), math.cos(yaw / 2))
+        )
     at, interval = Time(seconds=2), Duration(seconds=0.4)
     lin, ang = buf.lookupVelocityCore("slider", "map", at, interval)
     assert np.allclose(lin, (2.0, 0.0, 0.0), atol=1e-9) and np.allclose(ang, 0.0, atol=1e-9)

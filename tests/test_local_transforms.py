@@ -11,14 +11,17 @@ import math
 
 import numpy as np
 import pytest
-import shmtf
 from geometry_msgs.msg import TransformStamped
 from rclpy.duration import Duration
 from shmtf.writer import TransformStore
 from store_support import DEFAULT_STORE, S, unique_name
 
+import shmtf
 
-def msg(parent: str, child: str, stamp: int, t=(0.0, 0.0, 0.0), yaw: float = 0.0) -> TransformStamped:
+
+def msg(
+    parent: str, child: str, stamp: int, t=(0.0, 0.0, 0.0), yaw: float = 0.0
+) -> TransformStamped:
     m = TransformStamped()
     m.header.frame_id, m.child_frame_id = parent, child
     m.header.stamp.sec, m.header.stamp.nanosec = divmod(stamp, S)
@@ -78,8 +81,15 @@ def alone():
     b.close()
 
 
-PAIRS = [("map", "lens"), ("lens", "map"), ("site", "base"), ("site", "lens"), ("camera", "odom"),
-         ("odom", "lens"), ("lens", "site")]
+PAIRS = [
+    ("map", "lens"),
+    ("lens", "map"),
+    ("site", "base"),
+    ("site", "lens"),
+    ("camera", "odom"),
+    ("odom", "lens"),
+    ("lens", "site"),
+]
 
 
 @pytest.mark.parametrize(("target", "source"), PAIRS)
@@ -196,8 +206,12 @@ def test_errors_of_a_mixed_chain_name_frames_of_both_segments(seg):
         buf.lookup("map", "lens", 5 * S)
     assert str(info.value).endswith("when looking up transform from frame [lens] to frame [map]")
     text = buf.all_frames_as_string()
-    for line in ("Frame odom exists with parent map.", "Frame base exists with parent odom.",
-                 "Frame lens exists with parent camera.", "Frame map exists with parent site."):
+    for line in (
+        "Frame odom exists with parent map.",
+        "Frame base exists with parent odom.",
+        "Frame lens exists with parent camera.",
+        "Frame map exists with parent site.",
+    ):
         assert line in text
     yaml = buf.all_frames_as_yaml()
     assert "lens: \n  parent: 'camera'\n  broadcaster: 'node'" in yaml
@@ -214,7 +228,10 @@ def test_a_loop_through_local_and_shared_frames_is_tf2s_loop_error(seg):
         buf.lookup("rock", "base", 2 * S)
     text = str(info.value)
     assert text.startswith("The tf tree is invalid because it contains a loop.\n")
-    assert "Frame map exists with parent base." in text and "Frame odom exists with parent map." in text
+    assert (
+        "Frame map exists with parent base." in text
+        and "Frame odom exists with parent map." in text
+    )
 
 
 def test_frames_added_to_the_segment_later_join_local_chains(seg):

@@ -18,9 +18,10 @@ from pathlib import Path
 import numpy as np
 import posix_ipc
 import pytest
-import shmtf
 from geometry_msgs.msg import TransformStamped
 from store_support import S, unique_name
+
+import shmtf
 
 PROCS = Path(__file__).resolve().parent / "lifecycle_procs.py"
 
@@ -93,7 +94,9 @@ def test_buffer_without_a_writer_neither_raises_nor_waits(name):
         with pytest.raises(shmtf.LookupException) as info:
             buf.lookup("map", "base", S)
         text = str(info.value)
-        assert text.startswith('"map" passed to lookupTransform argument target_frame does not exist. ')
+        assert text.startswith(
+            '"map" passed to lookupTransform argument target_frame does not exist. '
+        )
         assert "shmtf writer is not running" in text and "shmtf-writer" in text and name in text
         assert buf.can_transform("map", "base", S) is False
     finally:
