@@ -100,9 +100,9 @@ def test_main_help_and_bad_arguments_need_no_ros(capsys):
 # --------------------------------------------------------------------------- no writer
 
 
-def test_buffer_without_writer_says_it_is_not_running_and_how_to_start_it():
+def test_buffer_requiring_a_writer_says_it_is_not_running_and_how_to_start_it():
     with pytest.raises(SegmentNotFoundError) as info:
-        shmtf.Buffer(name=unique(), timeout=0.05)
+        shmtf.Buffer(name=unique(), timeout=0.05, require_writer=True)
     text = str(info.value)
     assert "writer is not running" in text and "shmtf-writer" in text and "0.05 s" in text
     with pytest.raises(ValueError, match="needs node="):
