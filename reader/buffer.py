@@ -205,7 +205,7 @@ class Buffer(BufferCoreMixin, _core.BufferBase):
 
     def _clock(self) -> tuple[int, int, int]:
         """``(heartbeat_mono_ns, writer_time_ns, clock_kind)`` from the header."""
-        hb, wt, kind = self._call(lambda r: r.clock())
+        hb, wt, kind = self._call(lambda r: (r.shared or r).clock())  # the writer's, not ours
         return int(hb), int(wt), int(kind)
 
     def now_ns(self) -> int:
@@ -219,8 +219,15 @@ class Buffer(BufferCoreMixin, _core.BufferBase):
         return wt if kind == _CLOCK_SIM else _time.time_ns()
 
     def writer_status(self) -> WriterStatus:
-        """The health of the writer of the segment this Buffer reads (the fallback's: ALIVE)."""
-        reader = self._current()
+        """The health of the writer of the segment this Buffer reads (the fallback's: ALIVE).
+
+        Raises:
+            SegmentNotFoundError: no writer has created the segment yet.
+        """
+        current = self._current()
+        if self._att is None:
+            raise SegmentNotFoundError(self._not_running_note().strip("()"))
+        reader = current.shared or current  # the segment's reader, not the local store's
         heartbeat_age_s = (_time.monotonic_ns() - int(reader.clock()[0])) / 1e9
         return writer_status(int(reader.state() or 0), heartbeat_age_s)
 

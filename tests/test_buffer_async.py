@@ -52,3 +52,29 @@ def test_close_cancels_futures_still_waiting():
         future = buf.wait_for_transform_async("map", "nowhere", 1 * S)
         buf.close()
         assert future.cancelled()
+
+
+def test_wait_for_transform_full_async_resolves_with_the_full_lookup():
+    with open_store_and_buffer() as (store, buf):
+        store.set_transform("map", "odom", 1 * S, (1.0, 0.0, 0.0), (0, 0, 0, 1))
+        store.set_transform("map", "odom", 3 * S, (3.0, 0.0, 0.0), (0, 0, 0, 1))
+        future = buf.wait_for_transform_full_async("odom", 1 * S, "base", 3 * S, "map")
+        time.sleep(0.05)
+        assert not future.done()  # base does not exist yet
+        store.set_transform("odom", "base", 3 * S, (0.0, 2.0, 0.0), (0, 0, 0, 1))
+        assert wait_done(future)
+        msg = future.result()
+        want = buf.lookup_transform_full("odom", 1 * S, "base", 3 * S, "map")
+        assert (msg.header.frame_id, msg.child_frame_id) == ("odom", "base")
+        assert msg.transform.translation.x == want.transform.translation.x == 2.0
+        assert msg.transform.translation.y == 2.0
+        done = buf.wait_for_transform_full_async("odom", 1 * S, "base", 3 * S, "map")
+        assert done.done() and done.result().transform.translation.x == 2.0
+
+
+def test_lookup_transform_full_async_returns_the_transform_stamped():
+    with open_store_and_buffer() as (store, buf):
+        store.set_transform("map", "odom", 1 * S, (1.0, 0.0, 0.0), (0, 0, 0, 1))
+        store.set_transform("map", "odom", 3 * S, (3.0, 0.0, 0.0), (0, 0, 0, 1))
+        msg = asyncio.run(buf.lookup_transform_full_async("odom", 3 * S, "odom", 1 * S, "map"))
+        assert msg.transform.translation.x == pytest.approx(-2.0, abs=1e-12)

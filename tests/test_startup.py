@@ -160,6 +160,7 @@ def test_a_writer_restart_keeps_the_local_transforms(name, writers, end):
     try:
         buf.set_transform_static(camera_on_base(), "node")
         assert buf.lookup("map", "camera", S).translation.tolist() == [1.0, 0.0, 0.5]
+        assert buf.writer_status() == shmtf.reader.WriterStatus.ALIVE  # the writer's, not ours
         first.close() if end == "close" else first.kill()
         writers.append(second := WriterProc(name))
         assert second.incarnation != first.incarnation
@@ -171,3 +172,21 @@ def test_a_writer_restart_keeps_the_local_transforms(name, writers, end):
     finally:
         buf.close()
         plain.close()
+
+
+def test_a_future_awaited_before_the_writer_starts_resolves_once_it_is_up(name, writers):
+    buf = shmtf.Buffer(name=name)
+    try:
+        with pytest.raises(shmtf.SegmentNotFoundError, match="shmtf-writer"):
+            buf.writer_status()
+        future = buf.wait_for_transform_async("map", "base", S)
+        assert not future.done()
+        writers.append(w := WriterProc(name))
+        w.write(S, 6.0)
+        deadline = time.monotonic() + 10
+        while not future.done() and time.monotonic() < deadline:
+            time.sleep(0.005)
+        assert future.result().transform.translation.x == 6.0
+        assert buf.writer_status() == shmtf.reader.WriterStatus.ALIVE
+    finally:
+        buf.close()
