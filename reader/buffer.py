@@ -527,6 +527,12 @@ class Buffer(BufferCoreMixin, _core.BufferBase):
 
         return self._future_when(check)
 
+    def _new_data(self) -> None:
+        """Transforms were set on this Buffer: resolve the futures they complete, now."""
+        waiter = self._waiter
+        if waiter is not None:
+            waiter.poll()
+
     def _future_when(self, check: Check) -> Any:
         from rclpy import task  # rclpy only when asked for: readers do not need ROS
 

@@ -56,6 +56,7 @@ class BufferCoreMixin:
 
         def _call(self, fn: Callable[[_core.Reader], T]) -> T: ...
         def _local_store(self) -> LocalStore: ...
+        def _new_data(self) -> None: ...
         def frames(self) -> list[str]: ...
         def can_transform(
             self,
@@ -85,10 +86,12 @@ class BufferCoreMixin:
         returns None either way.
         """
         self._local_store().store(transform, authority, False)
+        self._new_data()
 
     def set_transform_static(self, transform: Any, authority: str) -> None:
         """tf2 ``setTransform(..., is_static=true)``: a static transform of this Buffer's."""
         self._local_store().store(transform, authority, True)
+        self._new_data()
 
     def clear(self) -> None:
         """tf2 ``clear``: drop this Buffer's dynamic history (its static transforms stay).

@@ -29,6 +29,7 @@ class TransformWaiter:
     def __init__(self) -> None:
         self._pending: list[tuple[Any, Check]] = []
         self._lock = threading.Lock()
+        self._round = threading.Lock()  # one checking round at a time: a future resolves once
         self._wake = threading.Event()
         self._closed = False
         self._thread: threading.Thread | None = None
@@ -48,12 +49,22 @@ class TransformWaiter:
 
     def _run(self) -> None:
         while not self._closed:
-            with self._lock:
-                pending = list(self._pending)
-            if not pending:
+            if not self.poll():
                 self._wake.wait()
                 self._wake.clear()
                 continue
+            time.sleep(_POLL_S)
+
+    def poll(self) -> bool:
+        """Check every pending request once, resolving those that are ready; whether any is left.
+
+        The polling thread calls this; so does the Buffer right after ``set_transform``, so that
+        a future waiting for a transform set on the Buffer resolves before that call returns,
+        as tf2_ros's new-data callbacks do.
+        """
+        with self._round:
+            with self._lock:
+                pending = list(self._pending)
             done = []
             for item in pending:
                 future, check = item
@@ -71,7 +82,7 @@ class TransformWaiter:
                     done.append(item)
             with self._lock:
                 self._pending = [p for p in self._pending if p not in done]
-            time.sleep(_POLL_S)
+                return bool(self._pending)
 
     def close(self) -> None:
         """Stop polling; pending futures are cancelled."""

@@ -78,3 +78,17 @@ def test_lookup_transform_full_async_returns_the_transform_stamped():
         store.set_transform("map", "odom", 3 * S, (3.0, 0.0, 0.0), (0, 0, 0, 1))
         msg = asyncio.run(buf.lookup_transform_full_async("odom", 3 * S, "odom", 1 * S, "map"))
         assert msg.transform.translation.x == pytest.approx(-2.0, abs=1e-12)
+
+
+def test_a_future_waiting_for_a_transform_set_on_the_buffer_is_done_when_set_transform_returns():
+    from geometry_msgs.msg import TransformStamped
+
+    with open_store_and_buffer() as (_store, buf):
+        future = buf.wait_for_transform_async("map", "tool", 1 * S)
+        m = TransformStamped()
+        m.header.frame_id, m.child_frame_id = "map", "tool"
+        m.header.stamp.sec = 1
+        m.transform.translation.x, m.transform.rotation.w = 0.5, 1.0
+        buf.set_transform(m, "node")
+        assert future.done()  # no wait: resolved in set_transform, as tf2_ros's callbacks do
+        assert future.result().transform.translation.x == 0.5
