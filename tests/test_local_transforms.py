@@ -160,6 +160,9 @@ def test_lookup_many_over_a_mixed_chain_equals_the_scalar_lookups_bit_for_bit(se
     put_local(buf)
     stamps = np.linspace(1 * S, 3 * S, 64).astype(np.int64)
     t, q = buf.lookup_many("site", "lens", stamps)
+    ot, oq = np.empty((64, 3)), np.empty((64, 4))
+    assert buf._current().lookup_many("site", "lens", stamps, ot, oq) is True  # the kernel
+    assert np.array_equal(ot, t) and np.array_equal(oq, q)
     for i, s in enumerate(stamps):
         one = buf.lookup("site", "lens", int(s))
         assert np.array_equal(t[i], one.translation) and np.array_equal(q[i], one.rotation)
@@ -170,7 +173,7 @@ def test_lookup_many_over_a_mixed_chain_equals_the_scalar_lookups_bit_for_bit(se
         assert np.allclose(out[i], m[:3, :3] @ pts[i] + m[:3, 3], rtol=0, atol=1e-9)
 
 
-def test_a_shared_chain_keeps_the_batch_kernel_when_local_transforms_are_set(seg):
+def test_the_batch_kernel_answers_shared_and_mixed_chains_when_local_transforms_are_set(seg):
     store, buffer = seg
     for k in range(30):
         store.set_transform("map", "odom", (k + 1) * S // 10, (0.1 * k, 0, 0), (0, 0, 0, 1))
@@ -181,7 +184,10 @@ def test_a_shared_chain_keeps_the_batch_kernel_when_local_transforms_are_set(seg
     stamps = np.linspace(S // 10, 3 * S, 100).astype(np.int64)
     ot, oq = np.empty((100, 3)), np.empty((100, 4))
     assert reader.lookup_many("map", "odom", stamps, ot, oq) is True  # batched
-    assert reader.lookup_many("map", "camera", stamps, ot, oq) is False  # per stamp: local frame
+    assert reader.lookup_many("map", "camera", stamps, ot, oq) is True  # local frame on the chain
+    for i in (0, 37, 99):
+        one = reader.lookup("map", "camera", int(stamps[i]))
+        assert np.array_equal(ot[i], one.translation) and np.array_equal(oq[i], one.rotation)
 
 
 def test_without_local_transforms_the_buffer_reads_the_shared_reader_directly(seg):

@@ -203,7 +203,15 @@ enum { LEG_OK, LEG_ROOT, LEG_NO };
  */
 static int leg_read(walk_ctx_t *ctx, uint32_t id, int64_t tmin, int64_t tmax, size_t nstamps,
                     batch_leg_t *L, uint32_t *parent_out) {
-    if (id > SHMTF_LOCAL_BASE) return LEG_NO; /* a Buffer's local frame: the per-stamp walk reads it */
+    /* an overlay walk (lookup.h): a Buffer's local frame is read from the local segment */
+    walk_ctx_t *top = ctx;
+    int local = ctx->ov && id > SHMTF_LOCAL_BASE;
+    if (local) {
+        ctx = ctx->ov;
+        id -= SHMTF_LOCAL_BASE;
+    } else if (id > SHMTF_LOCAL_BASE) {
+        return LEG_NO;
+    }
     const seg_t *s = ctx->seg;
     uint8_t *fr = seg_frame(s, id - 1);
     uint32_t parent = 0, n = 0, a = 0, b = 0, count = 0;
@@ -281,7 +289,7 @@ static int leg_read(walk_ctx_t *ctx, uint32_t id, int64_t tmin, int64_t tmax, si
     }
     /* consistent from here on */
     if (parent == 0 || mixed || !walk_parent_ok(ctx, parent)) return LEG_NO;
-    if (ctx->ov && walk_canon(ctx, 0, parent) != parent) return LEG_NO; /* parent shadowed locally */
+    if (top->ov) parent = walk_canon(top, local, parent); /* the same for every sample: not mixed */
     if (!L->is_static) {
         L->n = n;
         /* not the span, corrupt (the scalar path says so), or a span whose stamp differences do
