@@ -18,6 +18,10 @@ hold for them too). Its reader is linked to the shared segment's reader
 
 Refused transforms are logged (rate-limited) with tf2's reason tags, as tf2
 logs them; ``set_transform`` returns None either way, as tf2_py's does.
+
+Unlike tf2's list, a frame's history is a ring of ``LOCAL_RING_CAPACITY``
+samples (1024: 10 s at 100 Hz, tf2's default cache time): at a higher rate the
+oldest samples go first, counted as overwritten, as in the shared segment.
 """
 
 from __future__ import annotations
