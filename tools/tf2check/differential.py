@@ -23,7 +23,7 @@ import sys
 import tempfile
 import time
 from collections import Counter
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TextIO
@@ -71,8 +71,10 @@ class Tally:
     diffs: Counter[tuple[str, str]] = None  # type: ignore[assignment]
     by_profile: Counter[tuple[str, str]] = None  # type: ignore[assignment]
     by_query_kind: Counter[tuple[str, str, str]] = None  # type: ignore[assignment]
+    tf2_outcomes: Counter[str] = None  # type: ignore[assignment]
 
     def __post_init__(self) -> None:
+        self.tf2_outcomes = Counter()
         self.by_query = Counter()
         self.diffs = Counter()
         self.by_profile = Counter()
@@ -109,6 +111,7 @@ def _run_scenario(
             tally.by_query[op[0]] += 1
             if op[0] == "many":
                 tally.batch_stamps += len(op[3])
+            tally.tf2_outcomes[_outcome_name(expected)] += 1
         elif op[0] == "set":
             tally.sets += 1
         if trace is not None:
@@ -126,6 +129,15 @@ def _run_scenario(
             out.append(Difference(side.name, kind, scenario, step, op, expected, got))
 
 
+def _outcome_name(outcome: Any) -> str:
+    """What tf2 answered, for the coverage line: ok, an exception class, a loop, ..."""
+    if outcome[0] == "err":
+        return "loop" if "contains a loop" in outcome[2] else outcome[1]
+    if outcome[0] == "can":
+        return "can true" if outcome[1] else "can false"
+    return str(outcome[0])
+
+
 def run(
     seed: int,
     queries: int,
@@ -134,6 +146,8 @@ def run(
     only: int | None = None,
     trace: TextIO | None = None,
     ring_capacity: int = 1024,
+    without: frozenset[str] = frozenset(),
+    rotation_filter: Callable[[Any], Any] | None = None,
 ) -> tuple[Tally, list[Difference]]:
     """Run scenarios of ``seed`` until ``queries`` queries were compared (or just ``only``)."""
     tally = Tally()
@@ -141,8 +155,10 @@ def run(
     index = only if only is not None else 0
     while True:
         scenario = make_scenario(seed, index, profile)
+        if without:
+            scenario.ops = [op for op in scenario.ops if op[0] not in without]
         tf2 = Tf2Side(scenario.cache_time_ns)
-        sides: list[Side] = [ShmtfSide(scenario.cache_time_ns, ring_capacity)]
+        sides: list[Side] = [ShmtfSide(scenario.cache_time_ns, ring_capacity, rotation_filter)]
         if reference is not None:
             sides.append(ReferenceSide(reference, scenario.cache_time_ns))
         try:
@@ -208,6 +224,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--ring-capacity", type=int, default=1024, help="shmtf samples per frame")
     p.add_argument("--reference", type=Path, default=_DEFAULT_REFERENCE,
                    help="the reference model (tests/reference_tf2.py)")
+    p.add_argument("--without", action="append", default=[], choices=QUERY_KINDS,
+                   help="leave this kind of query out (repeatable)")
+    p.add_argument("--feed-readback", action="store_true",
+                   help="diagnosis: give shmtf the quaternion tf2 stores (the model's matrix round "
+                        "trip) instead of the one sent, to tell rotation-storage differences apart")
     p.add_argument("--no-reference", action="store_true", help="compare shmtf only")
     p.add_argument("--tf2-log", type=Path, help="keep what tf2 logged on stderr in this file")
     args = p.parse_args(argv)
@@ -220,7 +241,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"tf2check: the tf2 build in {build.root} does not import: {e}", file=sys.stderr)
         return 2
     reference = None
-    if not args.no_reference:
+    if not args.no_reference or args.feed_readback:
         if not args.reference.exists():
             print(f"tf2check: no reference model at {args.reference} (--no-reference to skip)",
                   file=sys.stderr)
@@ -235,8 +256,10 @@ def main(argv: list[str] | None = None) -> int:
     with _stderr_to(log) as err:
         trace = sys.stdout if args.trace else None
         try:
-            tally, diffs = run(args.seed, args.queries, reference, args.profile, args.scenario,
-                               trace, args.ring_capacity)
+            compared = None if args.no_reference else reference
+            readback = reference.through_matrix if args.feed_readback else None
+            tally, diffs = run(args.seed, args.queries, compared, args.profile, args.scenario,
+                               trace, args.ring_capacity, frozenset(args.without), readback)
         except BaseException:
             import traceback
 
@@ -245,6 +268,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.tf2_log is None:
         log.unlink()
     print(_summary(args.seed, tally, time.monotonic() - start))
+    print("tf2's answers: " + ", ".join(f"{k} {n}" for k, n in tally.tf2_outcomes.most_common()))
     if diffs:
         print(f"differences (tolerance {TOL:g}) by side and profile: " + ", ".join(
             f"{s}/{p}: {n}" for (s, p), n in sorted(tally.by_profile.items())))

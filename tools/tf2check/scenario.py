@@ -3,7 +3,8 @@
 A scenario is a list of operations (plain tuples, so they print and replay as they are) with a
 cache time and a *profile*: the profile names what the scenario stresses, so that differences
 can be told apart by cause. ``plain`` has none of the special cases (unit quaternions, one
-sample per stamp, a fixed tree); each other profile adds one of them and ``mixed`` adds all.
+sample per stamp, a fixed tree); each other profile adds one of them, ``mixed`` adds all and
+``mixed_unique`` all but several samples at one stamp.
 
 Operations::
 
@@ -43,6 +44,7 @@ PROFILES: dict[str, frozenset[str]] = {
     "static_switch": frozenset({"static_switch"}),
     "prune": frozenset({"prune"}),
     "mixed": frozenset({"epoch", "same_stamp", "offnorm", "reparent", "static_switch", "prune"}),
+    "mixed_unique": frozenset({"epoch", "offnorm", "reparent", "static_switch", "prune"}),
 }
 
 QUERY_KINDS = ("lookup", "full", "can", "canfull", "many", "text", "common")
@@ -192,6 +194,10 @@ class _Gen:
             stamp = max(0, self.cursor[child] - cache_time_ns - rng.randrange(1, S))
         if rng.random() < 0.01:
             stamp = 0
+        if "same_stamp" not in f:  # one sample per stamp, stamp 0 included
+            used = {t for t, _ in sent}
+            while stamp in used:
+                stamp += 1
         self.cursor[child] = max(self.cursor[child], stamp)
         p, c = parent, child
         r = rng.random()

@@ -23,6 +23,7 @@ import importlib.util
 import inspect
 import sys
 import uuid
+from collections.abc import Callable
 from pathlib import Path
 from types import ModuleType
 from typing import Any
@@ -204,11 +205,17 @@ class ShmtfSide(Side):
 
     name = "shmtf"
 
-    def __init__(self, cache_time_ns: int, ring_capacity: int = 1024) -> None:
+    def __init__(
+        self,
+        cache_time_ns: int,
+        ring_capacity: int = 1024,
+        rotation_filter: Callable[[Any], Any] | None = None,
+    ) -> None:
         import shmtf
         from shmtf.writer.store import TransformStore
 
         self.tf2_errors = (shmtf.TransformException,)
+        self._filter = rotation_filter
         self._name = f"shmtf_tf2check_{uuid.uuid4().hex[:12]}"
         self.store = TransformStore.create(
             name=self._name,
@@ -226,6 +233,8 @@ class ShmtfSide(Side):
 
     def set(self, parent: str, child: str, stamp: int, xyz: Any, q: Any, static: bool,
             authority: str) -> None:
+        if self._filter is not None:
+            q = self._filter(q)
         self.store.set_transform(parent, child, stamp, xyz, q, static=static, authority=authority)
 
     def clear(self) -> None:
