@@ -101,7 +101,11 @@ def _stderr_to(path: Path) -> Iterator[TextIO]:
 
 
 def _run_scenario(
-    scenario: Scenario, sides: list[Side], tf2: Tf2Side, tally: Tally, out: list[Difference],
+    scenario: Scenario,
+    sides: list[Side],
+    tf2: Tf2Side,
+    tally: Tally,
+    out: list[Difference],
     trace: TextIO | None,
 ) -> None:
     for step, op in enumerate(scenario.ops):
@@ -176,9 +180,7 @@ def _summary(seed: int, tally: Tally, seconds: float) -> str:
     per_side: dict[str, int] = Counter()
     for (side, _), n in tally.diffs.items():
         per_side[side] += n
-    kinds = ", ".join(
-        f"{side} {kind}: {n}" for (side, kind), n in sorted(tally.diffs.items())
-    )
+    kinds = ", ".join(f"{side} {kind}: {n}" for (side, kind), n in sorted(tally.diffs.items()))
     total = sum(tally.diffs.values())
     sides = ", ".join(f"{s} {n}" for s, n in sorted(per_side.items())) or "none"
     return (
@@ -191,10 +193,13 @@ def _summary(seed: int, tally: Tally, seconds: float) -> str:
 
 def _detail(d: Difference, seed: int) -> str:
     involved = {x for x in d.op[1:] if isinstance(x, str)}
-    sets = [
-        (i, op) for i, op in enumerate(d.scenario.ops[: d.step])
-        if op[0] == "clear" or (op[0] == "set" and (involved & {op[1].lstrip("/"), op[2].lstrip("/")}))
-    ][-8:]
+
+    def touches(op: Op) -> bool:
+        return op[0] == "clear" or (
+            op[0] == "set" and bool(involved & {op[1].lstrip("/"), op[2].lstrip("/")})
+        )
+
+    sets = [(i, op) for i, op in enumerate(d.scenario.ops[: d.step]) if touches(op)][-8:]
     lines = [
         f"--- {d.side}: {d.kind} (profile {d.scenario.profile}, scenario {d.scenario.index}, "
         f"step {d.step}, cache {d.scenario.cache_time_ns / 1e9:g} s)",
@@ -222,13 +227,25 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--scenario", type=int, help="run only scenario number N of the seed")
     p.add_argument("--trace", action="store_true", help="print every operation and outcome")
     p.add_argument("--ring-capacity", type=int, default=1024, help="shmtf samples per frame")
-    p.add_argument("--reference", type=Path, default=_DEFAULT_REFERENCE,
-                   help="the reference model (tests/reference_tf2.py)")
-    p.add_argument("--without", action="append", default=[], choices=QUERY_KINDS,
-                   help="leave this kind of query out (repeatable)")
-    p.add_argument("--feed-readback", action="store_true",
-                   help="diagnosis: give shmtf the quaternion tf2 stores (the model's matrix round "
-                        "trip) instead of the one sent, to tell rotation-storage differences apart")
+    p.add_argument(
+        "--reference",
+        type=Path,
+        default=_DEFAULT_REFERENCE,
+        help="the reference model (tests/reference_tf2.py)",
+    )
+    p.add_argument(
+        "--without",
+        action="append",
+        default=[],
+        choices=QUERY_KINDS,
+        help="leave this kind of query out (repeatable)",
+    )
+    p.add_argument(
+        "--feed-readback",
+        action="store_true",
+        help="diagnosis: give shmtf the quaternion tf2 stores (the model's matrix round "
+        "trip) instead of the one sent, to tell rotation-storage differences apart",
+    )
     p.add_argument("--no-reference", action="store_true", help="compare shmtf only")
     p.add_argument("--tf2-log", type=Path, help="keep what tf2 logged on stderr in this file")
     args = p.parse_args(argv)
@@ -243,8 +260,10 @@ def main(argv: list[str] | None = None) -> int:
     reference = None
     if not args.no_reference or args.feed_readback:
         if not args.reference.exists():
-            print(f"tf2check: no reference model at {args.reference} (--no-reference to skip)",
-                  file=sys.stderr)
+            print(
+                f"tf2check: no reference model at {args.reference} (--no-reference to skip)",
+                file=sys.stderr,
+            )
             return 2
         reference = load_reference(args.reference)
 
@@ -257,9 +276,18 @@ def main(argv: list[str] | None = None) -> int:
         trace = sys.stdout if args.trace else None
         try:
             compared = None if args.no_reference else reference
-            readback = reference.through_matrix if args.feed_readback else None
-            tally, diffs = run(args.seed, args.queries, compared, args.profile, args.scenario,
-                               trace, args.ring_capacity, frozenset(args.without), readback)
+            readback = reference.through_matrix if reference and args.feed_readback else None
+            tally, diffs = run(
+                args.seed,
+                args.queries,
+                compared,
+                args.profile,
+                args.scenario,
+                trace,
+                args.ring_capacity,
+                frozenset(args.without),
+                readback,
+            )
         except BaseException:
             import traceback
 
@@ -270,8 +298,10 @@ def main(argv: list[str] | None = None) -> int:
     print(_summary(args.seed, tally, time.monotonic() - start))
     print("tf2's answers: " + ", ".join(f"{k} {n}" for k, n in tally.tf2_outcomes.most_common()))
     if diffs:
-        print(f"differences (tolerance {TOL:g}) by side and profile: " + ", ".join(
-            f"{s}/{p}: {n}" for (s, p), n in sorted(tally.by_profile.items())))
+        print(
+            f"differences (tolerance {TOL:g}) by side and profile: "
+            + ", ".join(f"{s}/{p}: {n}" for (s, p), n in sorted(tally.by_profile.items()))
+        )
         print("by side, query and kind:")
         for (s, q, k), n in sorted(tally.by_query_kind.items(), key=lambda kv: -kv[1]):
             print(f"  {n:7d}  {s:9s} {q:8s} {k}")

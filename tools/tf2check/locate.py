@@ -26,7 +26,7 @@ PREFIX_ENV = "SHMTF_TF2_PREFIX"
 
 _HOW = (
     "build real tf2 0.36.4 (ros2/geometry2, branch jazzy) outside the repository as "
-    "/work/shared/ROS-WHEELS.md describes (\"Building real tf2 ... as a test oracle\"), then pass "
+    '/work/shared/ROS-WHEELS.md describes ("Building real tf2 ... as a test oracle"), then pass '
     f"its directory with --tf2-prefix or ${PREFIX_ENV} (it holds install/ and src/)"
 )
 

@@ -48,8 +48,17 @@ GEOMETRY2_ENV = "SHMTF_GEOMETRY2_SRC"
 SENSOR_MSGS_PY_ENV = "SHMTF_SENSOR_MSGS_PY"
 
 #: What the tests import besides tf2 (checked first, so a missing one is named once).
-NEEDED = ("pytest", "rclpy", "geometry_msgs.msg", "sensor_msgs.msg", "std_msgs.msg", "numpy",
-          "rpyutils", "sensor_msgs_py.point_cloud2", "shmtf")
+NEEDED = (
+    "pytest",
+    "rclpy",
+    "geometry_msgs.msg",
+    "sensor_msgs.msg",
+    "std_msgs.msg",
+    "numpy",
+    "rpyutils",
+    "sensor_msgs_py.point_cloud2",
+    "shmtf",
+)
 
 
 @dataclass
@@ -63,8 +72,8 @@ class TestResult:
 
 
 def _first_line(text: str | None) -> str:
-    for line in (text or "").splitlines():
-        line = line.strip()
+    for raw in (text or "").splitlines():
+        line = raw.strip()
         if line:
             return line[:300]
     return ""
@@ -97,7 +106,11 @@ def parse_junit(path: Path, file: str) -> list[TestResult]:
 
 
 def run_file(
-    geometry2: Path, rel: str, standins: Path, extra_path: list[Path], env: dict[str, str],
+    geometry2: Path,
+    rel: str,
+    standins: Path,
+    extra_path: list[Path],
+    env: dict[str, str],
     timeout: float,
 ) -> tuple[list[TestResult], dict[str, str | None]]:
     """Run one test file in its own pytest process; its results and the import report."""
@@ -109,13 +122,32 @@ def run_file(
         run_env[REPORT_ENV] = str(report)
         # -P: not the working directory first on sys.path (it holds the real package's
         # sources); importlib mode: pytest does not put the package directory there either.
-        cmd = [sys.executable, "-P", "-m", "pytest", "-q", "-p", "no:cacheprovider",
-               "--import-mode=importlib",
-               "-p", "shmtf_standin_report", f"--junitxml={junit}",
-               "-o", "junit_family=xunit1", str(geometry2 / rel)]
+        cmd = [
+            sys.executable,
+            "-P",
+            "-m",
+            "pytest",
+            "-q",
+            "-p",
+            "no:cacheprovider",
+            "--import-mode=importlib",
+            "-p",
+            "shmtf_standin_report",
+            f"--junitxml={junit}",
+            "-o",
+            "junit_family=xunit1",
+            str(geometry2 / rel),
+        ]
         try:
-            done = subprocess.run(cmd, cwd=package_dir, env=run_env, capture_output=True,
-                                  text=True, timeout=timeout)
+            done = subprocess.run(
+                cmd,
+                cwd=package_dir,
+                env=run_env,
+                capture_output=True,
+                text=True,
+                timeout=timeout,
+                check=False,
+            )
         except subprocess.TimeoutExpired:
             return [TestResult(rel, "*", "ERROR", f"timed out after {timeout:g} s")], {}
         results = parse_junit(junit, rel) if junit.exists() else []
@@ -135,8 +167,14 @@ def _missing(env: dict[str, str], path: list[Path]) -> list[str]:
         "    except Exception as e:\n        print(f'{n}: {type(e).__name__}: {e}')\n"
     )
     run_env = dict(env, PYTHONPATH=os.pathsep.join(map(str, path)))
-    done = subprocess.run([sys.executable, "-c", code], env=run_env, capture_output=True,
-                          text=True, timeout=120)
+    done = subprocess.run(
+        [sys.executable, "-c", code],
+        env=run_env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
     return [ln for ln in done.stdout.splitlines() if ln.strip()]
 
 
@@ -160,24 +198,35 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(
         prog="python -m shmtf.tools.tf2check.runtests", description=__doc__.split("\n\n")[0]
     )
-    p.add_argument("--geometry2", help=f"geometry2 checkout (default ${GEOMETRY2_ENV}, "
-                                       f"else ${PREFIX_ENV}/src)")
-    p.add_argument("--sensor-msgs-py", help="common_interfaces' sensor_msgs_py package directory "
-                                            f"(default ${SENSOR_MSGS_PY_ENV}, else beside the "
-                                            "geometry2 packages)")
+    p.add_argument(
+        "--geometry2", help=f"geometry2 checkout (default ${GEOMETRY2_ENV}, else ${PREFIX_ENV}/src)"
+    )
+    p.add_argument(
+        "--sensor-msgs-py",
+        help="common_interfaces' sensor_msgs_py package directory "
+        f"(default ${SENSOR_MSGS_PY_ENV}, else beside the "
+        "geometry2 packages)",
+    )
     p.add_argument("--timeout", type=float, default=600.0, help="seconds per test file (600)")
-    p.add_argument("--real", action="store_true",
-                   help="check the runner itself: run the tests on the real tf2 build "
-                        f"(--tf2-prefix or ${PREFIX_ENV}) instead of shmtf; all 25 pass there")
-    p.add_argument("--tf2-prefix", help=f"the tf2 build directory, for --real (default ${PREFIX_ENV})")
+    p.add_argument(
+        "--real",
+        action="store_true",
+        help="check the runner itself: run the tests on the real tf2 build "
+        f"(--tf2-prefix or ${PREFIX_ENV}) instead of shmtf; all 25 pass there",
+    )
+    p.add_argument(
+        "--tf2-prefix", help=f"the tf2 build directory, for --real (default ${PREFIX_ENV})"
+    )
     p.add_argument("--keep-standins", type=Path, help="write the stand-ins here and keep them")
     args = p.parse_args(argv)
 
     given = args.geometry2 or _default_geometry2()
     if not given:
-        print(f"tf2check: no geometry2 checkout given: pass --geometry2 or set ${GEOMETRY2_ENV} "
-              f"(a clone of ros2/geometry2, branch jazzy, or the src/ of a tf2 build)",
-              file=sys.stderr)
+        print(
+            f"tf2check: no geometry2 checkout given: pass --geometry2 or set ${GEOMETRY2_ENV} "
+            f"(a clone of ros2/geometry2, branch jazzy, or the src/ of a tf2 build)",
+            file=sys.stderr,
+        )
         return 2
     geometry2 = Path(given).resolve()
     absent = [rel for rel in TEST_FILES if not (geometry2 / rel).is_file()]
@@ -192,9 +241,11 @@ def main(argv: list[str] | None = None) -> int:
         extra = [*build.python_paths(), *extra]
         lib = str(build.install / "lib")
         env_extra["LD_LIBRARY_PATH"] = os.pathsep.join(
-            p for p in (lib, os.environ.get("LD_LIBRARY_PATH", "")) if p)
+            p for p in (lib, os.environ.get("LD_LIBRARY_PATH", "")) if p
+        )
         env_extra["AMENT_PREFIX_PATH"] = os.pathsep.join(
-            p for p in (str(build.install), os.environ.get("AMENT_PREFIX_PATH", sys.prefix)) if p)
+            p for p in (str(build.install), os.environ.get("AMENT_PREFIX_PATH", sys.prefix)) if p
+        )
 
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     env.update(env_extra)
@@ -204,8 +255,10 @@ def main(argv: list[str] | None = None) -> int:
         standins = write_standins(args.keep_standins or Path(tmp), real=args.real)
         missing = _missing(env, [standins, *extra])
         if missing:
-            print("tf2check: these do not import with this interpreter "
-                  f"({sys.executable}):", file=sys.stderr)
+            print(
+                f"tf2check: these do not import with this interpreter ({sys.executable}):",
+                file=sys.stderr,
+            )
             for line in missing:
                 print(f"  {line}", file=sys.stderr)
             if not any(line.startswith("shmtf") for line in missing) and not smp:
@@ -216,7 +269,8 @@ def main(argv: list[str] | None = None) -> int:
             got, imports = run_file(geometry2, rel, standins, extra, env, args.timeout)
             results += got
             for name, file in imports.items():
-                if not args.real and file is not None and not Path(file).resolve().is_relative_to(standins.resolve()):
+                inside = file is None or Path(file).resolve().is_relative_to(standins.resolve())
+                if not args.real and not inside:
                     leaks.append(f"{rel}: {name} came from {file}, not from a stand-in")
     shm = Path("/dev/shm") / env["SHMTF_SEGMENT"]
     if shm.exists():  # a Buffer must not create the writer's segment

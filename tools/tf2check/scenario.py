@@ -25,8 +25,9 @@ from __future__ import annotations
 
 import math
 import random
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TypeVar
 
 __all__ = ["EPOCH_NS", "PROFILES", "QUERY_KINDS", "Scenario", "make_scenario"]
 
@@ -50,6 +51,7 @@ PROFILES: dict[str, frozenset[str]] = {
 QUERY_KINDS = ("lookup", "full", "can", "canfull", "many", "text", "common")
 
 Op = tuple[Any, ...]
+T = TypeVar("T")
 
 _NAMES = ["map", "odom", "base_link", "arm", "hand", "lidar", "cam", "wheel", "imu", "tool"]
 
@@ -132,25 +134,21 @@ class _Gen:
         return self.rng.choice(self.frames)
 
     def time(self) -> int:
+        """A query time: 0, a stamp sent, between two, next to one, outside them all, ..."""
         rng = self.rng
-        r = rng.random()
-        if r < 0.14 or not self.stamps:
+        if not self.stamps or rng.random() < 0.14:
             return 0
         t = rng.choice(self.stamps)
-        if r < 0.38:
-            return t
-        if r < 0.60:
-            u = rng.choice(self.stamps)
-            return (t + u) // 2
-        if r < 0.70:
-            return max(0, t + rng.choice([-1, 1]))
-        if r < 0.82:
-            lo, hi = min(self.stamps), max(self.stamps)
-            return max(0, rng.choice([lo - rng.randrange(1, S), hi + rng.randrange(1, S)]))
-        if r < 0.92:
-            lo, hi = min(self.stamps), max(self.stamps)
-            return rng.randint(max(0, lo - S // 10), hi + S // 10)
-        return max(0, t + rng.randrange(-S // 20, S // 20))
+        lo, hi = min(self.stamps), max(self.stamps)
+        choices = (
+            (0.24, lambda: t),
+            (0.22, lambda: (t + rng.choice(self.stamps)) // 2),
+            (0.10, lambda: t + rng.choice([-1, 1])),
+            (0.12, lambda: rng.choice([lo - rng.randrange(1, S), hi + rng.randrange(1, S)])),
+            (0.10, lambda: rng.randint(lo - S // 10, hi + S // 10)),
+            (0.08, lambda: t + rng.randrange(-S // 20, S // 20)),
+        )
+        return max(0, _pick(rng, choices)())
 
     # -- inserts ----------------------------------------------------------------------------
 
@@ -209,8 +207,16 @@ class _Gen:
             p = ""
         elif r < 0.06:
             p, c = "/" + p, "/" + c
-        op = ("set", p, c, stamp, self.translation(), self.quaternion(), static,
-              rng.choice(["w1", "w1", "w2"]))
+        op = (
+            "set",
+            p,
+            c,
+            stamp,
+            self.translation(),
+            self.quaternion(),
+            static,
+            rng.choice(["w1", "w1", "w2"]),
+        )
         sent.append((stamp, op))
         self.stamps.append(stamp)
         return op
@@ -224,28 +230,40 @@ class _Gen:
     # -- queries ----------------------------------------------------------------------------
 
     def query_op(self) -> Op:
+        """One random query."""
+        name, time = self.name, self.time
+        choices: tuple[tuple[float, Callable[[], Op]], ...] = (
+            (0.40, lambda: ("lookup", name(), name(), time())),
+            (0.18, lambda: ("full", name(), time(), name(), time(), name())),
+            (0.16, lambda: ("can", name(), name(), time())),
+            (0.08, lambda: ("canfull", name(), time(), name(), time(), name())),
+            (0.08, lambda: ("many", name(), name(), self.batch_times())),
+            (0.05, lambda: ("common", name(), name())),
+            (0.05, lambda: ("text",)),
+        )
+        return _pick(self.rng, choices)()
+
+    def batch_times(self) -> tuple[int, ...]:
+        """Times for one lookup_many: a sweep over a short span, or any query times."""
         rng = self.rng
-        r = rng.random()
-        if r < 0.40:
-            return ("lookup", self.name(), self.name(), self.time())
-        if r < 0.58:
-            return ("full", self.name(), self.time(), self.name(), self.time(), self.name())
-        if r < 0.74:
-            return ("can", self.name(), self.name(), self.time())
-        if r < 0.82:
-            return ("canfull", self.name(), self.time(), self.name(), self.time(), self.name())
-        if r < 0.90:
-            k = rng.randint(2, 24)
-            if rng.random() < 0.5 and self.stamps:  # a sweep over a short span
-                lo = rng.choice(self.stamps)
-                span = rng.choice([S // 100, S // 10, S])
-                times = tuple(sorted(lo + rng.randrange(0, span) for _ in range(k)))
-            else:
-                times = tuple(self.time() for _ in range(k))
-            return ("many", self.name(), self.name(), times)
-        if r < 0.95:
-            return ("common", self.name(), self.name())
-        return ("text",)
+        k = rng.randint(2, 24)
+        if rng.random() < 0.5 and self.stamps:
+            lo = rng.choice(self.stamps)
+            span = rng.choice([S // 100, S // 10, S])
+            return tuple(sorted(lo + rng.randrange(0, span) for _ in range(k)))
+        return tuple(self.time() for _ in range(k))
+
+
+def _pick(
+    rng: random.Random, choices: tuple[tuple[float, Callable[[], T]], ...]
+) -> Callable[[], T]:
+    """One of ``choices`` (weight, function), drawn by weight."""
+    r = rng.random() * sum(w for w, _ in choices)
+    for w, fn in choices:
+        r -= w
+        if r < 0:
+            return fn
+    return choices[-1][1]
 
 
 def make_scenario(seed: int, index: int, profile: str | None = None) -> Scenario:

@@ -69,22 +69,17 @@ class Side:
             return ("crash", type(e).__name__, str(e))
 
     def query(self, op: Op) -> Outcome:
-        kind = op[0]
-        if kind == "lookup":
-            return self.lookup(op[1], op[2], op[3])
-        if kind == "full":
-            return self.lookup_full(*op[1:])
-        if kind == "can":
-            return self.can(op[1], op[2], op[3])
-        if kind == "canfull":
-            return self.can_full(*op[1:])
-        if kind == "many":
-            return self.many(op[1], op[2], op[3])
-        if kind == "text":
-            return ("text", self.text())
-        if kind == "common":
-            return self.common(op[1], op[2])
-        raise ValueError(f"unknown operation {kind!r}")
+        """The outcome of one query operation (see scenario.py for their shapes)."""
+        calls: dict[str, Callable[..., Outcome]] = {
+            "lookup": self.lookup,
+            "full": self.lookup_full,
+            "can": self.can,
+            "canfull": self.can_full,
+            "many": self.many,
+            "text": lambda: ("text", self.text()),
+            "common": self.common,
+        }
+        return calls[op[0]](*op[1:])
 
     def many(self, target: str, source: str, times: tuple[int, ...]) -> Outcome:
         """Default: one lookup per time; the first failure is the answer (as shmtf's batch)."""
@@ -98,8 +93,9 @@ class Side:
         return ("many", tuple(rows))
 
     # Subclasses define these.
-    def set(self, parent: str, child: str, stamp: int, xyz: Any, q: Any, static: bool,
-            authority: str) -> None:
+    def set(
+        self, parent: str, child: str, stamp: int, xyz: Any, q: Any, static: bool, authority: str
+    ) -> None:
         raise NotImplementedError
 
     def clear(self) -> None:
@@ -160,8 +156,9 @@ class Tf2Side(Side):
         self.tf2_errors = (self._tf2.TransformException,)
         self.core = self._tf2.BufferCore(_Ns(cache_time_ns))
 
-    def set(self, parent: str, child: str, stamp: int, xyz: Any, q: Any, static: bool,
-            authority: str) -> None:
+    def set(
+        self, parent: str, child: str, stamp: int, xyz: Any, q: Any, static: bool, authority: str
+    ) -> None:
         m = self._ts()
         m.header.frame_id = parent
         m.child_frame_id = child
@@ -211,8 +208,9 @@ class ShmtfSide(Side):
         ring_capacity: int = 1024,
         rotation_filter: Callable[[Any], Any] | None = None,
     ) -> None:
-        import shmtf
         from shmtf.writer.store import TransformStore
+
+        import shmtf
 
         self.tf2_errors = (shmtf.TransformException,)
         self._filter = rotation_filter
@@ -231,8 +229,9 @@ class ShmtfSide(Side):
             self.store.unlink()
             raise
 
-    def set(self, parent: str, child: str, stamp: int, xyz: Any, q: Any, static: bool,
-            authority: str) -> None:
+    def set(
+        self, parent: str, child: str, stamp: int, xyz: Any, q: Any, static: bool, authority: str
+    ) -> None:
         if self._filter is not None:
             q = self._filter(q)
         self.store.set_transform(parent, child, stamp, xyz, q, static=static, authority=authority)
@@ -247,21 +246,22 @@ class ShmtfSide(Side):
         return _from_transform(self.buf.lookup_full(target, tt, source, st, fixed))
 
     def can(self, target: str, source: str, time: int) -> Outcome:
-        ok, msg = self.buf.can_transform(target, source, time, return_debug_tuple=True)
-        return ("can", bool(ok), str(msg))
+        answer: Any = self.buf.can_transform(target, source, time, return_debug_tuple=True)
+        return ("can", bool(answer[0]), str(answer[1]))
 
     def can_full(self, target: str, tt: int, source: str, st: int, fixed: str) -> Outcome:
-        ok, msg = self.buf.can_transform_full(
+        answer: Any = self.buf.can_transform_full(
             target, tt, source, st, fixed, return_debug_tuple=True
         )
-        return ("can", bool(ok), str(msg))
+        return ("can", bool(answer[0]), str(answer[1]))
 
     def many(self, target: str, source: str, times: tuple[int, ...]) -> Outcome:
         try:
             tr, rot = self.buf.lookup_many(target, source, np.asarray(times, dtype=np.int64))
         except self.tf2_errors as e:
             return ("err", type(e).__name__, str(e))
-        return ("many", tuple(tuple(float(v) for v in (*a, *b)) for a, b in zip(tr, rot)))
+        rows = zip(tr, rot, strict=True)
+        return ("many", tuple(tuple(float(v) for v in (*a, *b)) for a, b in rows))
 
     def text(self) -> str:
         return f"{self.buf.all_frames_as_string()}\n--- yaml ---\n{self.buf.all_frames_as_yaml()}"
@@ -310,8 +310,9 @@ class ReferenceSide(Side):
         self.model = cls(cache_time_ns, **kwargs)
         self.tf2_errors = (module.TransformException,)
 
-    def set(self, parent: str, child: str, stamp: int, xyz: Any, q: Any, static: bool,
-            authority: str) -> None:
+    def set(
+        self, parent: str, child: str, stamp: int, xyz: Any, q: Any, static: bool, authority: str
+    ) -> None:
         self.model.set_transform(parent, child, stamp, xyz, q, static, authority)
 
     def clear(self) -> None:
@@ -333,6 +334,5 @@ class ReferenceSide(Side):
 
     def text(self) -> str:
         return (
-            f"{self.model.all_frames_as_string()}\n--- yaml ---\n"
-            f"{self.model.all_frames_as_yaml()}"
+            f"{self.model.all_frames_as_string()}\n--- yaml ---\n{self.model.all_frames_as_yaml()}"
         )

@@ -61,8 +61,8 @@ _TF2_ROS = (
     + _EXCEPTIONS
     + """
 # tf2_ros's other public names, where shmtf has them at its top level.
-for _name in ("BufferInterface", "TransformRegistration", "TypeException", "NotImplementedException",
-              "convert"):
+for _name in ("BufferInterface", "TransformRegistration", "TypeException",
+              "NotImplementedException", "convert"):
     if hasattr(_shmtf, _name):
         globals()[_name] = getattr(_shmtf, _name)
 """
@@ -70,7 +70,10 @@ for _name in ("BufferInterface", "TransformRegistration", "TypeException", "NotI
 
 _SOURCES: dict[str, tuple[str, str]] = {
     "tf2_ros/__init__.py": ("tf2_ros is shmtf", _TF2_ROS),
-    "tf2_ros/buffer.py": ("tf2_ros.buffer.Buffer is shmtf.Buffer", "from shmtf import Buffer  # noqa: F401\n"),
+    "tf2_ros/buffer.py": (
+        "tf2_ros.buffer.Buffer is shmtf.Buffer",
+        "from shmtf import Buffer  # noqa: F401\n",
+    ),
     "tf2_py/__init__.py": ("tf2_py's BufferCore is shmtf.Buffer", _CORE),
     "tf2_py/_tf2_py.py": ("tf2_py's BufferCore is shmtf.Buffer", _CORE),
     "test_tf2_py/__init__.py": ("tf2_py's build-tree test package", ""),
@@ -85,16 +88,16 @@ _SOURCES: dict[str, tuple[str, str]] = {
     ),
     "shmtf_standin_report.py": (
         "a pytest plugin recording where the tf2 names were imported from",
-        '''import importlib.util
+        f"""import importlib.util
 import json
 import os
 import sys
 
-NAMES = {names!r}
+NAMES = {STANDIN_MODULES!r}
 
 
 def pytest_sessionfinish(session, exitstatus):
-    path = os.environ.get({env!r})
+    path = os.environ.get({REPORT_ENV!r})
     if not path:
         return
     seen = {{n: getattr(sys.modules[n], "__file__", None) for n in NAMES if n in sys.modules}}
@@ -107,7 +110,7 @@ def pytest_sessionfinish(session, exitstatus):
             seen[n] = spec.origin if spec is not None else None
     with open(path, "w") as f:
         json.dump(seen, f)
-'''.format(names=STANDIN_MODULES, env=REPORT_ENV),
+""",
     ),
 }
 
