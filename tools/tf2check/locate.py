@@ -18,6 +18,7 @@ import os
 import sys
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NoReturn
 
 __all__ = ["PREFIX_ENV", "Tf2Build", "locate_build"]
 
@@ -25,9 +26,9 @@ __all__ = ["PREFIX_ENV", "Tf2Build", "locate_build"]
 PREFIX_ENV = "SHMTF_TF2_PREFIX"
 
 _HOW = (
-    "build real tf2 0.36.4 (ros2/geometry2, branch jazzy) outside the repository as "
-    '/work/shared/ROS-WHEELS.md describes ("Building real tf2 ... as a test oracle"), then pass '
-    f"its directory with --tf2-prefix or ${PREFIX_ENV} (it holds install/ and src/)"
+    "build real tf2 0.36.4 (ros2/geometry2, branch jazzy) outside the repository as the README "
+    'says ("Checking against real tf2", which points at shared/ROS-WHEELS.md), then pass its '
+    f"directory with --tf2-prefix or ${PREFIX_ENV} (it holds install/ and src/)"
 )
 
 
@@ -74,16 +75,18 @@ def locate_build(prefix: str | None = None) -> Tf2Build:
     """The tf2 build named by ``prefix`` or ``$SHMTF_TF2_PREFIX``.
 
     Raises:
-        SystemExit: with a message that says what is missing and how to build it.
+        SystemExit: status 2, after saying what is missing and how to build it.
     """
     given = prefix or os.environ.get(PREFIX_ENV)
     if not given:
-        raise SystemExit(f"tf2check: no tf2 build given: {_HOW}")
-    build = Tf2Build(Path(given).resolve())
+        _fail(f"no tf2 build given: {_HOW}")
+    build = Tf2Build(Path(str(given)).resolve())
     missing = [p for p in (build.site_packages / "tf2_py", build.src) if not p.exists()]
     if missing:
-        raise SystemExit(
-            f"tf2check: {build.root} is not a tf2 build (missing {', '.join(map(str, missing))}): "
-            f"{_HOW}"
-        )
+        _fail(f"{build.root} is not a tf2 build (missing {', '.join(map(str, missing))}): {_HOW}")
     return build
+
+
+def _fail(message: str) -> NoReturn:
+    print(f"tf2check: {message}", file=sys.stderr)
+    raise SystemExit(2)
