@@ -217,6 +217,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--tf2-prefix", help=f"the tf2 build directory, for --real (default ${PREFIX_ENV})"
     )
+    p.add_argument(
+        "--bare-standins",
+        action="store_true",
+        help="stand-ins that do not import the rclpy modules tf2_py and tf2_ros import as they "
+        "load (rclpy.time, .clock, .duration, .node, .task), to see what shmtf alone gives",
+    )
     p.add_argument("--keep-standins", type=Path, help="write the stand-ins here and keep them")
     args = p.parse_args(argv)
 
@@ -252,7 +258,9 @@ def main(argv: list[str] | None = None) -> int:
     env["SHMTF_SEGMENT"] = f"shmtf_tf2tests_{uuid.uuid4().hex[:12]}"  # no writer has it
     env.pop("_ROS_WHEELS_BOOTSTRAP_COMPLETE", None)  # let the venv's python set its own paths
     with tempfile.TemporaryDirectory(prefix="tf2check-standin-") as tmp:
-        standins = write_standins(args.keep_standins or Path(tmp), real=args.real)
+        standins = write_standins(
+            args.keep_standins or Path(tmp), real=args.real, bare=args.bare_standins
+        )
         missing = _missing(env, [standins, *extra])
         if missing:
             print(

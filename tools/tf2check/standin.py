@@ -49,6 +49,27 @@ _EXCEPTIONS = """from shmtf.errors import (  # noqa: F401  tf2's exception famil
 )
 """
 
+#: The rclpy modules the real modules import when they load (tf2_py's extension: rclpy.time;
+#: tf2_ros.buffer: rclpy.clock, .duration, .node, .task and .time). Code may lean on that side
+#: effect, and tf2's tests do (``import rclpy`` and then ``rclpy.time.Time()``), so the
+#: stand-ins import them too, unless ``bare``.
+_RCLPY_OF = {
+    "tf2_py": ("rclpy.time",),
+    "tf2_ros": ("rclpy.clock", "rclpy.duration", "rclpy.node", "rclpy.task", "rclpy.time"),
+}
+
+
+def _rclpy_imports(module: str) -> str:
+    names = ", ".join(repr(n) for n in _RCLPY_OF[module])
+    return (
+        "import contextlib as _contextlib\n"
+        "import importlib as _importlib\n\n"
+        f"for _mod in ({names},):  # what the real {module} imports as it loads\n"
+        "    with _contextlib.suppress(ImportError):\n"
+        "        _importlib.import_module(_mod)\n"
+    )
+
+
 _CORE = (
     "from shmtf import Buffer as BufferCore  # noqa: F401  tf2_py's BufferCore is shmtf.Buffer\n"
     + _EXCEPTIONS
@@ -68,7 +89,7 @@ for _name in ("BufferInterface", "TransformRegistration", "TypeException",
 """
 )
 
-_SOURCES: dict[str, tuple[str, str]] = {
+_SOURCES: dict[str, tuple[str, str]] = {  # path: (what it is, body)
     "tf2_ros/__init__.py": ("tf2_ros is shmtf", _TF2_ROS),
     "tf2_ros/buffer.py": (
         "tf2_ros.buffer.Buffer is shmtf.Buffer",
@@ -126,14 +147,27 @@ _REAL: dict[str, tuple[str, str]] = {
 }
 
 
-def write_standins(directory: Path, *, real: bool = False) -> Path:
+#: Which stand-ins load what their real module's loading would (see _RCLPY_OF).
+_LOADS_LIKE = {
+    "tf2_ros/__init__.py": "tf2_ros",
+    "tf2_py/__init__.py": "tf2_py",
+    "tf2_py/_tf2_py.py": "tf2_py",
+    "test_tf2_py/_tf2_py.py": "tf2_py",
+}
+
+
+def write_standins(directory: Path, *, real: bool = False, bare: bool = False) -> Path:
     """Write the stand-in modules under ``directory``; return it (to put first on sys.path).
 
     With ``real``, write only what running the tests on the real tf2 build needs: its
     ``test_tf2_py._tf2_py`` (tf2_py's build tree has it; an install does not) and the plugin.
+    With ``bare``, the stand-ins do not import the rclpy modules their real counterparts do.
     """
     for rel, (what, body) in (_REAL if real else _SOURCES).items():
+        loads = (
+            _rclpy_imports(_LOADS_LIKE[rel]) if not (real or bare) and rel in _LOADS_LIKE else ""
+        )
         path = directory / rel
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(_HEAD.format(what=what) + body)
+        path.write_text(_HEAD.format(what=what) + loads + body)
     return directory
