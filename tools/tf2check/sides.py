@@ -208,7 +208,7 @@ class ShmtfSide(Side):
         ring_capacity: int = 1024,
         rotation_filter: Callable[[Any], Any] | None = None,
     ) -> None:
-        from shmtf.writer.store import TransformStore
+        from shmtf.writer import TransformStore
 
         import shmtf
 
