@@ -32,6 +32,7 @@ from shmtf.tools.tf2check.compare import TOL, difference
 from shmtf.tools.tf2check.locate import PREFIX_ENV, locate_build
 from shmtf.tools.tf2check.scenario import PROFILES, QUERY_KINDS, Scenario, make_scenario
 from shmtf.tools.tf2check.sides import (
+    LocalSide,
     ReferenceSide,
     ShmtfSide,
     Side,
@@ -152,6 +153,7 @@ def run(
     ring_capacity: int = 1024,
     without: frozenset[str] = frozenset(),
     rotation_filter: Callable[[Any], Any] | None = None,
+    local: bool = False,
 ) -> tuple[Tally, list[Difference]]:
     """Run scenarios of ``seed`` until ``queries`` queries were compared (or just ``only``)."""
     tally = Tally()
@@ -163,6 +165,8 @@ def run(
             scenario.ops = [op for op in scenario.ops if op[0] not in without]
         tf2 = Tf2Side(scenario.cache_time_ns)
         sides: list[Side] = [ShmtfSide(scenario.cache_time_ns, ring_capacity, rotation_filter)]
+        if local:
+            sides.append(LocalSide(scenario.cache_time_ns))
         if reference is not None:
             sides.append(ReferenceSide(reference, scenario.cache_time_ns))
         try:
@@ -246,7 +250,14 @@ def main(argv: list[str] | None = None) -> int:
         help="diagnosis: give shmtf the quaternion tf2 stores (the model's matrix round "
         "trip) instead of the one sent, to tell rotation-storage differences apart",
     )
-    p.add_argument("--no-reference", action="store_true", help="compare shmtf only")
+    p.add_argument("--no-reference", action="store_true", help="leave the reference model out")
+    p.add_argument(
+        "--local",
+        choices=("auto", "yes", "no"),
+        default="auto",
+        help="also compare shmtf.Buffer used as tf2_py's BufferCore (set_transform, *_core), "
+        "with no segment: auto = when shmtf.Buffer has those methods (default)",
+    )
     p.add_argument("--tf2-log", type=Path, help="keep what tf2 logged on stderr in this file")
     args = p.parse_args(argv)
 
@@ -270,6 +281,13 @@ def main(argv: list[str] | None = None) -> int:
     # The store logs every refusal, as tf2 does; both are expected here, and not the output.
     logging.getLogger("shmtf").addHandler(logging.NullHandler())
     logging.getLogger("shmtf").propagate = False
+    missing = LocalSide.available()
+    local = args.local == "yes" or (args.local == "auto" and missing is None)
+    if args.local == "yes" and missing is not None:
+        print(f"tf2check: --local yes, but {missing}", file=sys.stderr)
+        return 2
+    if args.local == "auto" and missing is not None:
+        print(f"note: no local side ({missing})")
     log = args.tf2_log or Path(tempfile.mkstemp(prefix="tf2check-", suffix=".log")[1])
     start = time.monotonic()
     with _stderr_to(log) as err:
@@ -287,6 +305,7 @@ def main(argv: list[str] | None = None) -> int:
                 args.ring_capacity,
                 frozenset(args.without),
                 readback,
+                local,
             )
         except BaseException:
             import traceback

@@ -4,6 +4,8 @@
   ``lookup_transform_core``, ``lookup_transform_full_core``, ``can_transform_core``, ...).
 * :class:`ShmtfSide`: a :class:`shmtf.writer.TransformStore` on a fresh segment and a
   :class:`shmtf.Buffer` reading it (no writer process, no ROS graph).
+* :class:`LocalSide`: a :class:`shmtf.Buffer` with no segment, used as tf2_py's BufferCore
+  (its own ``set_transform`` and ``clear``, local transforms, and the ``*_core`` methods);
 * :class:`ReferenceSide`: ``tests/reference_tf2.py``'s ``ReferenceBufferCore``.
 
 Every query returns an *outcome*:
@@ -30,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["ReferenceSide", "ShmtfSide", "Side", "Tf2Side", "load_reference"]
+__all__ = ["LocalSide", "ReferenceSide", "ShmtfSide", "Side", "Tf2Side", "load_reference"]
 
 Outcome = tuple[Any, ...]
 Op = tuple[Any, ...]
@@ -123,6 +125,18 @@ class Side:
         """Release what the side holds."""
 
 
+def _transform_stamped(cls: Any, parent: str, child: str, stamp: int, xyz: Any, q: Any) -> Any:
+    """A geometry_msgs TransformStamped with these fields."""
+    m = cls()
+    m.header.frame_id = parent
+    m.child_frame_id = child
+    m.header.stamp.sec, m.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
+    tr, rot = m.transform.translation, m.transform.rotation
+    tr.x, tr.y, tr.z = (float(v) for v in xyz)
+    rot.x, rot.y, rot.z, rot.w = (float(v) for v in q)
+    return m
+
+
 def _from_msg(msg: Any) -> Outcome:
     """An ``ok`` outcome from a geometry_msgs TransformStamped."""
     tr, rot = msg.transform.translation, msg.transform.rotation
@@ -159,13 +173,7 @@ class Tf2Side(Side):
     def set(
         self, parent: str, child: str, stamp: int, xyz: Any, q: Any, static: bool, authority: str
     ) -> None:
-        m = self._ts()
-        m.header.frame_id = parent
-        m.child_frame_id = child
-        m.header.stamp.sec, m.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
-        tr, rot = m.transform.translation, m.transform.rotation
-        tr.x, tr.y, tr.z = (float(v) for v in xyz)
-        rot.x, rot.y, rot.z, rot.w = (float(v) for v in q)
+        m = _transform_stamped(self._ts, parent, child, stamp, xyz, q)
         if static:
             self.core.set_transform_static(m, authority)
         else:
@@ -280,6 +288,85 @@ class ShmtfSide(Side):
         finally:
             self.store.close()
             self.store.unlink()
+
+
+class LocalSide(Side):
+    """shmtf.Buffer as tf2_py's BufferCore: its own transforms, no segment, tf2_py's names."""
+
+    name = "local"
+
+    def __init__(self, cache_time_ns: int) -> None:
+        import shmtf
+
+        msgs = importlib.import_module("geometry_msgs.msg")
+        self._ts = msgs.TransformStamped
+        self.tf2_errors = (shmtf.TransformException,)
+        # A segment name no writer has: the Buffer answers from what is set on it.
+        name = f"shmtf_tf2check_none_{uuid.uuid4().hex[:12]}"
+        self.buf: Any = shmtf.Buffer(_Ns(cache_time_ns), name=name)  # methods land later
+
+    @staticmethod
+    def available() -> str | None:
+        """None when shmtf.Buffer has tf2_py's BufferCore methods, else what is missing."""
+        import shmtf
+
+        needed = (
+            "set_transform",
+            "set_transform_static",
+            "clear",
+            "lookup_transform_core",
+            "lookup_transform_full_core",
+            "can_transform_core",
+            "can_transform_full_core",
+            "get_latest_common_time",
+        )
+        missing = [n for n in needed if not hasattr(shmtf.Buffer, n)]
+        return f"shmtf.Buffer has no {', '.join(missing)}" if missing else None
+
+    def set(
+        self, parent: str, child: str, stamp: int, xyz: Any, q: Any, static: bool, authority: str
+    ) -> None:
+        m = _transform_stamped(self._ts, parent, child, stamp, xyz, q)
+        if static:
+            self.buf.set_transform_static(m, authority)
+        else:
+            self.buf.set_transform(m, authority)
+
+    def clear(self) -> None:
+        self.buf.clear()
+
+    def lookup(self, target: str, source: str, time: int) -> Outcome:
+        return _from_msg(self.buf.lookup_transform_core(target, source, _Ns(time)))
+
+    def lookup_full(self, target: str, tt: int, source: str, st: int, fixed: str) -> Outcome:
+        return _from_msg(
+            self.buf.lookup_transform_full_core(target, _Ns(tt), source, _Ns(st), fixed)
+        )
+
+    def can(self, target: str, source: str, time: int) -> Outcome:
+        ok, msg = self.buf.can_transform_core(target, source, _Ns(time))
+        return ("can", bool(ok), str(msg))
+
+    def can_full(self, target: str, tt: int, source: str, st: int, fixed: str) -> Outcome:
+        ok, msg = self.buf.can_transform_full_core(target, _Ns(tt), source, _Ns(st), fixed)
+        return ("can", bool(ok), str(msg))
+
+    def many(self, target: str, source: str, times: tuple[int, ...]) -> Outcome:
+        try:
+            tr, rot = self.buf.lookup_many(target, source, np.asarray(times, dtype=np.int64))
+        except self.tf2_errors as e:
+            return ("err", type(e).__name__, str(e))
+        rows = zip(tr, rot, strict=True)
+        return ("many", tuple(tuple(float(v) for v in (*a, *b)) for a, b in rows))
+
+    def text(self) -> str:
+        return f"{self.buf.all_frames_as_string()}\n--- yaml ---\n{self.buf.all_frames_as_yaml()}"
+
+    def common(self, target: str, source: str) -> Outcome:
+        return ("time", int(self.buf.get_latest_common_time(target, source).nanoseconds))
+
+    def close(self) -> None:
+        self.buf.close()
 
 
 def load_reference(path: Path) -> ModuleType:
