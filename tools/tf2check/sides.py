@@ -290,10 +290,27 @@ class ShmtfSide(Side):
             self.store.unlink()
 
 
+#: What a Buffer with no writer adds to tf2's message about a frame it has not seen (on
+#: purpose: issue 9, "the message says that the writer is not running"); the local side drops it.
+WRITER_NOTE = " (the shmtf writer is not running"
+
+
 class LocalSide(Side):
-    """shmtf.Buffer as tf2_py's BufferCore: its own transforms, no segment, tf2_py's names."""
+    """shmtf.Buffer as tf2_py's BufferCore: its own transforms, no segment, tf2_py's names.
+
+    tf2's messages about unknown frames come with shmtf's note that the writer is not running
+    (``WRITER_NOTE`` onwards); that note is taken off before comparing.
+    """
 
     name = "local"
+
+    def apply(self, op: Op) -> Outcome | None:
+        out = super().apply(op)
+        if out is not None and out[0] in ("err", "can") and isinstance(out[2], str):
+            cut = out[2].find(WRITER_NOTE)
+            if cut >= 0:
+                out = (*out[:2], out[2][:cut])
+        return out
 
     def __init__(self, cache_time_ns: int) -> None:
         import shmtf
