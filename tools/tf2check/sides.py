@@ -292,7 +292,7 @@ class ShmtfSide(Side):
 
 #: What a Buffer with no writer adds to tf2's message about a frame it has not seen (on
 #: purpose: issue 9, "the message says that the writer is not running"); the local side drops it.
-WRITER_NOTE = " (the shmtf writer is not running"
+WRITER_NOTE = "(the shmtf writer is not running"
 
 
 class LocalSide(Side):
