@@ -122,7 +122,7 @@ def _run_scenario(
         if trace is not None:
             trace.write(f"{step:4d} {op!r}\n       tf2: {expected!r}\n")
         for side in sides:
-            got = side.apply(op)
+            got = side.normalize(expected, side.apply(op))
             kind = difference(expected, got)
             if trace is not None and got != expected:
                 trace.write(f"       {side.name}: {got!r}{'  <-- ' + kind if kind else ''}\n")

@@ -70,6 +70,10 @@ class Side:
         except Exception as e:  # a crash is an outcome too: it differs from tf2's answer
             return ("crash", type(e).__name__, str(e))
 
+    def normalize(self, expected: Outcome | None, got: Outcome | None) -> Outcome | None:
+        """``got`` as compared with tf2's ``expected`` (a side may leave out a deliberate note)."""
+        return got
+
     def query(self, op: Op) -> Outcome:
         """The outcome of one query operation (see scenario.py for their shapes)."""
         calls: dict[str, Callable[..., Outcome]] = {
@@ -299,18 +303,20 @@ class LocalSide(Side):
     """shmtf.Buffer as tf2_py's BufferCore: its own transforms, no segment, tf2_py's names.
 
     tf2's messages about unknown frames come with shmtf's note that the writer is not running
-    (``WRITER_NOTE`` onwards); that note is taken off before comparing.
+    (``WRITER_NOTE`` onwards): a message that is tf2's once the note is taken off agrees.
     """
 
     name = "local"
 
-    def apply(self, op: Op) -> Outcome | None:
-        out = super().apply(op)
-        if out is not None and out[0] in ("err", "can") and isinstance(out[2], str):
-            cut = out[2].find(WRITER_NOTE)
-            if cut >= 0:
-                out = (*out[:2], out[2][:cut])
-        return out
+    def normalize(self, expected: Outcome | None, got: Outcome | None) -> Outcome | None:
+        if got is None or expected is None or got[0] not in ("err", "can"):
+            return got
+        if got[0] != expected[0] or got[1] != expected[1] or not isinstance(got[2], str):
+            return got
+        cut = got[2].find(WRITER_NOTE)
+        if cut >= 0 and got[2][:cut].rstrip() == str(expected[2]).rstrip():
+            return expected
+        return got
 
     def __init__(self, cache_time_ns: int) -> None:
         import shmtf
