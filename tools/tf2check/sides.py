@@ -32,7 +32,15 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["LocalSide", "ReferenceSide", "ShmtfSide", "Side", "Tf2Side", "load_reference"]
+__all__ = [
+    "LocalSide",
+    "OverlaySide",
+    "ReferenceSide",
+    "ShmtfSide",
+    "Side",
+    "Tf2Side",
+    "load_reference",
+]
 
 Outcome = tuple[Any, ...]
 Op = tuple[Any, ...]
@@ -390,6 +398,46 @@ class LocalSide(Side):
 
     def close(self) -> None:
         self.buf.close()
+
+
+class OverlaySide(ShmtfSide):
+    """One Buffer over a segment and its own transforms: each child frame lives in one of them.
+
+    A child frame's samples go to the segment (the TransformStore) or to the Buffer's own
+    ``set_transform``, by a fixed choice per name, so chains mix local and shared frames.
+    ``clear`` clears both, as tf2's one buffer would be cleared.
+    """
+
+    name = "overlay"
+
+    def __init__(self, cache_time_ns: int, ring_capacity: int = 1024) -> None:
+        super().__init__(cache_time_ns, ring_capacity)
+        self.buf.close()
+        import shmtf  # a Buffer of the same cache time as the segment, for its local half
+
+        self.buf = shmtf.Buffer(_Ns(cache_time_ns), name=self._name)
+        self._ts = importlib.import_module("geometry_msgs.msg").TransformStamped
+        self._local: dict[str, bool] = {}
+
+    def set(
+        self, parent: str, child: str, stamp: int, xyz: Any, q: Any, static: bool, authority: str
+    ) -> None:
+        key = child.lstrip("/")
+        local = self._local.setdefault(key, len(self._local) % 2 == 1)
+        if not local:
+            super().set(parent, child, stamp, xyz, q, static, authority)
+            return
+        m = _transform_stamped(self._ts, parent, child, stamp, xyz, q)
+        buf: Any = self.buf
+        if static:
+            buf.set_transform_static(m, authority)
+        else:
+            buf.set_transform(m, authority)
+
+    def clear(self) -> None:
+        super().clear()
+        buf: Any = self.buf
+        buf.clear()
 
 
 def load_reference(path: Path) -> ModuleType:
