@@ -33,6 +33,7 @@ from shmtf.tools.tf2check.locate import PREFIX_ENV, locate_build
 from shmtf.tools.tf2check.scenario import PROFILES, QUERY_KINDS, Scenario, make_scenario
 from shmtf.tools.tf2check.sides import (
     LocalSide,
+    OverlaySide,
     ReferenceSide,
     ShmtfSide,
     Side,
@@ -154,6 +155,7 @@ def run(
     without: frozenset[str] = frozenset(),
     rotation_filter: Callable[[Any], Any] | None = None,
     local: bool = False,
+    overlay: bool = False,
 ) -> tuple[Tally, list[Difference]]:
     """Run scenarios of ``seed`` until ``queries`` queries were compared (or just ``only``)."""
     tally = Tally()
@@ -167,6 +169,8 @@ def run(
         sides: list[Side] = [ShmtfSide(scenario.cache_time_ns, ring_capacity, rotation_filter)]
         if local:
             sides.append(LocalSide(scenario.cache_time_ns))
+        if overlay:
+            sides.append(OverlaySide(scenario.cache_time_ns, ring_capacity))
         if reference is not None:
             sides.append(ReferenceSide(reference, scenario.cache_time_ns))
         try:
@@ -245,6 +249,12 @@ def main(argv: list[str] | None = None) -> int:
         help="leave this kind of query out (repeatable)",
     )
     p.add_argument(
+        "--overlay",
+        action="store_true",
+        help="also compare one Buffer whose child frames alternate between the segment and its "
+        "own set_transform (chains mixing local and shared frames)",
+    )
+    p.add_argument(
         "--feed-readback",
         action="store_true",
         help="diagnosis: give shmtf the quaternion tf2 stores (the model's matrix round "
@@ -288,6 +298,10 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if args.local == "auto" and missing is not None:
         print(f"note: no local side ({missing})")
+    overlay = args.overlay
+    if overlay and missing is not None:
+        print(f"tf2check: --overlay, but {missing}", file=sys.stderr)
+        return 2
     log = args.tf2_log or Path(tempfile.mkstemp(prefix="tf2check-", suffix=".log")[1])
     start = time.monotonic()
     with _stderr_to(log) as err:
@@ -306,6 +320,7 @@ def main(argv: list[str] | None = None) -> int:
                 frozenset(args.without),
                 readback,
                 local,
+                overlay,
             )
         except BaseException:
             import traceback
