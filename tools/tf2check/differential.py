@@ -245,8 +245,8 @@ def main(argv: list[str] | None = None) -> int:
         "--without",
         action="append",
         default=[],
-        choices=QUERY_KINDS,
-        help="leave this kind of query out (repeatable)",
+        choices=(*QUERY_KINDS, "clear"),
+        help="leave this kind of query (or clear) out (repeatable)",
     )
     p.add_argument(
         "--overlay",
