@@ -174,3 +174,16 @@ def test_differential_without_a_tf2_build_exits_2_saying_how_to_build_it():
     )
     assert done.returncode == 2
     assert "no tf2 build given" in done.stderr and "SHMTF_TF2_PREFIX" in done.stderr
+
+
+def test_local_side_agrees_only_when_the_writer_note_is_all_that_differs():
+    local = object.__new__(sides.LocalSide)  # normalize needs no Buffer
+    tf2_msg = '"x" passed to lookupTransform argument target_frame does not exist. '
+    noted = ("err", "LookupException", tf2_msg + sides.WRITER_NOTE + ": no segment ...)")
+    expected = ("err", "LookupException", tf2_msg)
+    assert local.normalize(expected, noted) == expected
+    other = ("err", "LookupException", "something else " + sides.WRITER_NOTE + ")")
+    assert local.normalize(expected, other) == other
+    can = ("can", False, "Invalid frame ID ... - frame does not exist")
+    assert local.normalize(can, ("can", False, can[2] + " " + sides.WRITER_NOTE + ")")) == can
+    assert local.normalize(can, ("can", True, "")) == ("can", True, "")
