@@ -294,6 +294,11 @@ def main(argv: list[str] | None = None) -> int:
     skipped = sum(r.status == "SKIP" for r in results)
     who = "on the real tf2 build" if args.real else "with shmtf standing in"
     print(f"tf2's own tests {who} ({geometry2}):")
+    uncollected = sorted(
+        {r.file for r in results if r.status == "ERROR" and r.name.endswith(Path(r.file).stem)}
+    )
+    if uncollected:  # one ERROR stands for all of a file's tests
+        print(f"(did not collect, counted as one failure each: {', '.join(uncollected)})")
     print(f"{passed} passed, {failed} failed" + (f", {skipped} skipped" if skipped else ""))
     return 0 if failed == 0 and skipped == 0 and not leaks and passed else 1
 
