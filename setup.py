@@ -8,8 +8,9 @@ setup(
         Extension(
             "shmtf._core",
             sources=["shmtf/core/module.c", "shmtf/core/segment.c", "shmtf/core/lookup.c", "shmtf/core/batch.c",
+                     "shmtf/core/names.c", "shmtf/core/text.c", "shmtf/core/query.c",
                      "shmtf/core/store.c", "shmtf/core/cdr.c"],
-            include_dirs=["shmtf/core", numpy.get_include()],
+            include_dirs=["shmtf/core", "shmtf/include", numpy.get_include()],
             define_macros=[("NPY_NO_DEPRECATED_API", "NPY_1_7_API_VERSION")],
             extra_compile_args=[
                 "-std=c11", "-O3", "-Wall", "-Wextra", "-Wno-missing-field-initializers",

@@ -1,5 +1,6 @@
 """Type stubs for shmtf's C11 core (shmtf/core/*.c)."""
 
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -59,6 +60,7 @@ class Reader:
     ) -> bool:
         """Map points (N,3) into out; True when the batch kernel answered (not per stamp)."""
     def all_frames_as_string(self) -> str: ...
+    def all_frames_as_yaml(self) -> str: ...
     def frames(self) -> list[dict[str, Any]]: ...
     def samples(
         self, name: str, /
@@ -123,3 +125,8 @@ def set_message_classes(
     quaternion: type, /,
 ) -> None: ...
 def to_message(t: Transform, /) -> Any: ...
+def time_text(ns: int, /) -> str:
+    """tf2's time text (displayTimePoint): seconds with six decimals, split as durationToSec."""
+
+def frames_yaml(frames: Sequence[Mapping[str, Any]], /) -> str:
+    """tf2's allFramesAsYAML of frame mappings with Reader.frames()' fields."""

@@ -17,7 +17,10 @@
 
 #include "batch.h"
 #include "lookup.h"
+#include "names.h"
+#include "query.h"
 #include "store.h"
+#include "text.h"
 
 static PyObject *E_Lookup, *E_Connectivity, *E_Extrapolation, *E_InvalidArgument, *E_Corrupt,
     *E_Contended, *E_Superseded, *E_Version, *E_Malformed;
@@ -228,6 +231,7 @@ typedef struct {
     seg_t seg;
     PyObject *names; /* dict: name -> id */
     PyObject *ids;   /* list: id - 1 -> name */
+    shmtf_names_t cnames; /* the core's copy of the names (names.h): texts are built from it */
     walk_ctx_t ctx;  /* cursors kept across scalar lookups (used under the GIL only) */
     /* The batch kernel's buffers, kept across calls (a fresh 100 kB+ allocation is a fresh
      * mmap, paid again in page faults); one thread at a time owns them, others allocate. */
@@ -239,33 +243,57 @@ typedef struct {
     uint32_t nc_id[NAME_CACHE];
 } ReaderObject;
 
-static int reader_refresh(ReaderObject *r) {
-    uint32_t fc = ld32_acq(r->seg.base + H_FRAME_COUNT);
-    if (fc > r->seg.max_frames) {
-        PyErr_Format(E_Corrupt, "corrupt segment: frame count %u exceeds the capacity %u", fc, r->seg.max_frames);
-        return -1;
+/* The exception class of a core status (shmtf.h). */
+static PyObject *status_class(int status) {
+    switch (status) {
+    case SHMTF_E_LOOKUP: return E_Lookup;
+    case SHMTF_E_CONNECTIVITY: return E_Connectivity;
+    case SHMTF_E_EXTRAPOLATION: return E_Extrapolation;
+    case SHMTF_E_INVALID_ARGUMENT: return E_InvalidArgument;
+    case SHMTF_E_CONTENDED: return E_Contended;
+    case SHMTF_E_SUPERSEDED: return E_Superseded;
+    case SHMTF_E_VERSION: return E_Version;
+    case SHMTF_E_NO_MEMORY: return PyExc_MemoryError;
+    default: return E_Corrupt;
     }
-    for (uint32_t id = (uint32_t)PyList_GET_SIZE(r->ids) + 1; id <= fc; id++) {
-        const uint8_t *fr = seg_frame(&r->seg, id - 1);
-        uint32_t n = ld32(fr + F_NAME_LEN);
-        if (n > r->seg.name_capacity) {
-            PyErr_Format(E_Corrupt, "corrupt segment: frame %u has a name length of %u bytes (capacity %u)", id, n,
-                         r->seg.name_capacity);
-            return -1;
-        }
-        PyObject *name = PyUnicode_DecodeUTF8((const char *)fr + F_NAME, n, "strict");
-        if (!name) {
-            PyErr_Clear();
-            PyErr_Format(E_Corrupt, "corrupt segment: frame %u has a name that is not UTF-8", id);
-            return -1;
-        }
+}
+
+/* A core text as a new str (NULL with MemoryError if it ran out of memory). */
+static PyObject *sb_unicode(strbuf_t *b) {
+    if (b->oom) return PyErr_NoMemory();
+    return PyUnicode_DecodeUTF8(b->p ? b->p : "", (Py_ssize_t)b->len, "surrogatepass");
+}
+
+/* Raise a core status with the message in b; frees b. */
+static void raise_text(int status, strbuf_t *b) {
+    PyObject *m = sb_unicode(b);
+    sb_free(b);
+    if (m) {
+        PyErr_SetObject(status_class(status), m);
+        Py_DECREF(m);
+    }
+}
+
+static int reader_refresh(ReaderObject *r) {
+    char why[160];
+    int rc = names_refresh(&r->cnames, &r->seg, why, sizeof why);
+    /* the names the core took (even if it stopped at a bad one) become interned strs */
+    for (uint32_t id = (uint32_t)PyList_GET_SIZE(r->ids) + 1; id <= r->cnames.count; id++) {
+        size_t n;
+        const char *s = names_get(&r->cnames, id, &n);
+        PyObject *name = PyUnicode_DecodeUTF8(s, (Py_ssize_t)n, "strict");
+        if (!name) return -1;
         PyUnicode_InternInPlace(&name); /* the dict then matches a caller's literal by identity */
         PyObject *idv = PyLong_FromUnsignedLong(id);
-        int rc = idv ? PyDict_SetItem(r->names, name, idv) : -1;
-        if (rc == 0) rc = PyList_Append(r->ids, name);
+        int err = idv ? PyDict_SetItem(r->names, name, idv) : -1;
+        if (err == 0) err = PyList_Append(r->ids, name);
         Py_XDECREF(idv);
         Py_DECREF(name);
-        if (rc < 0) return -1;
+        if (err < 0) return -1;
+    }
+    if (rc != SHMTF_OK) {
+        PyErr_SetString(rc == SHMTF_E_NO_MEMORY ? PyExc_MemoryError : E_Corrupt, why);
+        return -1;
     }
     return 0;
 }
@@ -283,14 +311,8 @@ static long reader_find(ReaderObject *r, PyObject *name) {
 }
 
 static const char *reader_name(ReaderObject *r, uint32_t id) {
-    if (id == 0) return "NO_PARENT";
-    if (id > (uint32_t)PyList_GET_SIZE(r->ids) && reader_refresh(r) < 0) {
-        PyErr_Clear();
-        return "?";
-    }
-    if (id > (uint32_t)PyList_GET_SIZE(r->ids)) return "?";
-    const char *s = PyUnicode_AsUTF8(PyList_GET_ITEM(r->ids, id - 1));
-    return s ? s : "?";
+    if (id > r->cnames.count && reader_refresh(r) < 0) PyErr_Clear();
+    return names_get(&r->cnames, id, NULL);
 }
 
 static int reader_check_state(ReaderObject *r) {
@@ -315,19 +337,26 @@ static uint32_t validate_frame(ReaderObject *r, PyObject *name, const char *arg)
     }
     Py_ssize_t n = PyUnicode_GET_LENGTH(name);
     if (n == 0) {
-        PyErr_Format(E_InvalidArgument,
-                     "Invalid argument \"\" passed to %s - in tf2 frame_ids cannot be empty", arg);
+        strbuf_t b;
+        sb_init(&b);
+        text_invalid_empty(&b, arg);
+        raise_text(SHMTF_E_INVALID_ARGUMENT, &b);
         return 0;
     }
-    if (PyUnicode_READ_CHAR(name, 0) == '/') {
-        PyErr_Format(E_InvalidArgument,
-                     "Invalid argument \"%U\" passed to %s - in tf2 frame_ids cannot start with a '/'", name, arg);
-        return 0;
-    }
-    long id = reader_find(r, name);
+    long id = PyUnicode_READ_CHAR(name, 0) == '/' ? 0 : reader_find(r, name);
     if (id < 0) return 0;
     if (id == 0) {
-        PyErr_Format(E_Lookup, "\"%U\" passed to %s does not exist. ", name, arg);
+        PyObject *u = PyUnicode_AsEncodedString(name, "utf-8", "surrogatepass");
+        if (!u) return 0;
+        strbuf_t b;
+        sb_init(&b);
+        int slash = PyUnicode_READ_CHAR(name, 0) == '/';
+        if (slash)
+            text_invalid_slash(&b, PyBytes_AS_STRING(u), (size_t)PyBytes_GET_SIZE(u), arg);
+        else
+            text_unknown_frame(&b, PyBytes_AS_STRING(u), (size_t)PyBytes_GET_SIZE(u), arg);
+        Py_DECREF(u);
+        raise_text(slash ? SHMTF_E_INVALID_ARGUMENT : SHMTF_E_LOOKUP, &b);
         return 0;
     }
     Py_INCREF(name);
@@ -336,65 +365,15 @@ static uint32_t validate_frame(ReaderObject *r, PyObject *name, const char *arg)
     return (uint32_t)id;
 }
 
-static PyObject *all_frames_as_string(ReaderObject *r);
-
-/* tf2 displayTimePoint: "%.6f" of durationToSec, i.e. whole seconds + 1e-9 * the nanoseconds left
- * (C's % truncates towards zero, as std::chrono's does). Not ns / 1e9: the two round differently. */
-static double tf2_seconds(int64_t ns) {
-    int64_t nsec = ns % 1000000000LL;
-    return (double)((ns - nsec) / 1000000000LL) + 1e-9 * (double)nsec;
-}
-static void format_seconds(char *buf, size_t n, int64_t ns) { snprintf(buf, n, "%.6f", tf2_seconds(ns)); }
-
-/* The tf2 message for a failed walk, as a new str; exception class in *cls. */
+/* The tf2 message for a failed walk (text.h), as a new str; exception class in *cls. */
 static PyObject *walk_message(ReaderObject *r, const walk_err_t *e, uint32_t target, uint32_t source,
                               PyObject **cls) {
-    char a[64], b[64];
-    switch (e->code) {
-    case WALK_LOOP: {
-        *cls = E_Lookup;
-        PyObject *all = all_frames_as_string(r);
-        if (!all) return NULL;
-        PyObject *m = PyUnicode_FromFormat("The tf tree is invalid because it contains a loop.\n%U\n", all);
-        Py_DECREF(all);
-        return m;
-    }
-    case WALK_CONNECTIVITY:
-        *cls = E_Connectivity;
-        return PyUnicode_FromFormat("Could not find a connection between '%s' and '%s' because they are not part "
-                                    "of the same tree.Tf has two or more unconnected trees.",
-                                    reader_name(r, target), reader_name(r, source));
-    case WALK_EXTRAPOLATION: {
-        *cls = E_Extrapolation;
-        format_seconds(a, sizeof a, e->t0);
-        format_seconds(b, sizeof b, e->t1);
-        const char *chain = ", when looking up transform from frame [%s] to frame [%s]";
-        char head[256];
-        if (e->gd == GD_EXTRAP_ONLY)
-            snprintf(head, sizeof head, "Lookup would require extrapolation at time %s, but only time %s is in the buffer", a, b);
-        else if (e->gd == GD_EXTRAP_FUTURE)
-            snprintf(head, sizeof head, "Lookup would require extrapolation into the future.  Requested time %s but the latest data is at time %s", a, b);
-        else if (e->gd == GD_EXTRAP_PAST)
-            snprintf(head, sizeof head, "Lookup would require extrapolation into the past.  Requested time %s but the earliest data is at time %s", a, b);
-        else
-            head[0] = '\0';
-        PyObject *h = PyUnicode_FromString(head);
-        PyObject *t = h ? PyUnicode_FromFormat(chain, reader_name(r, source), reader_name(r, target)) : NULL;
-        PyObject *m = t ? PyUnicode_Concat(h, t) : NULL;
-        Py_XDECREF(h);
-        Py_XDECREF(t);
-        return m;
-    }
-    case WALK_CORRUPT:
-        *cls = E_Corrupt;
-        return PyUnicode_FromFormat("corrupt segment: frame '%s' (id %u) has an index or length out of range",
-                                    reader_name(r, e->frame), e->frame);
-    default:
-        *cls = E_Contended;
-        return PyUnicode_FromFormat("frame '%s' stayed locked by the writer for %d ms; the writer died in the "
-                                    "middle of a write (a restarted writer replaces the segment)",
-                                    reader_name(r, e->frame), (int)(SHMTF_CONTENDED_NS / 1000000));
-    }
+    strbuf_t b;
+    sb_init(&b);
+    *cls = status_class(text_walk_error(&b, &r->seg, &r->cnames, e, target, source));
+    PyObject *m = sb_unicode(&b);
+    sb_free(&b);
+    return m;
 }
 
 static void raise_walk(ReaderObject *r, const walk_err_t *e, uint32_t target, uint32_t source) {
@@ -431,10 +410,8 @@ static int reader_init(ReaderObject *r, PyObject *args, PyObject *kw) {
 
 static void reader_dealloc(ReaderObject *r) {
     for (int i = 0; i < NAME_CACHE; i++) Py_XDECREF(r->nc_name[i]);
-    if (r->plan) {
-        batch_plan_free(r->plan);
-        free(r->plan);
-    }
+    q_plan_free(&r->plan);
+    names_free(&r->cnames);
     if (r->has_view) PyBuffer_Release(&r->view);
     Py_XDECREF(r->names);
     Py_XDECREF(r->ids);
@@ -456,13 +433,7 @@ static int identity_time(ReaderObject *r, PyObject *frame, int64_t time, int64_t
     if (time != 0) return 0;
     long id = reader_find(r, frame);
     if (id < 0) return -1;
-    if (id > 0) {
-        walk_ctx_t ctx;
-        walk_ctx_init(&ctx, &r->seg);
-        uint32_t parent;
-        int64_t latest;
-        if (frame_latest(&ctx, (uint32_t)id, &latest, &parent) == GD_OK) *out = latest;
-    }
+    *out = q_identity_time(&r->seg, (uint32_t)id, time);
     return 0;
 }
 
@@ -524,29 +495,22 @@ static PyObject *reader_lookup_full(ReaderObject *r, PyObject *args) {
     if (reader_check_state(r) < 0 || parse_stamp(tt_o, &tt, "target_time") < 0 ||
         parse_stamp(st_o, &st, "source_time") < 0)
         return NULL;
-    if (!validate_frame(r, target, "lookupTransform argument target_frame") ||
-        !validate_frame(r, source, "lookupTransform argument source_frame") ||
-        !validate_frame(r, fixed, "lookupTransform argument fixed_frame"))
+    uint32_t tid, sid, fid;
+    if (!(tid = validate_frame(r, target, "lookupTransform argument target_frame")) ||
+        !(sid = validate_frame(r, source, "lookupTransform argument source_frame")) ||
+        !(fid = validate_frame(r, fixed, "lookupTransform argument fixed_frame")))
         return NULL;
     walk_ctx_t ctx;
     walk_ctx_init(&ctx, &r->seg);
-    xform_t a, b, out;
-    int64_t ta, tb;
-    if (PyUnicode_Compare(fixed, source) == 0) {
-        xform_identity(&a);
-        if (identity_time(r, source, st, &ta) < 0) return NULL;
-    } else if (lookup_one(r, &ctx, fixed, source, st, &a, &ta) < 0) {
+    xform_t out;
+    int64_t stamp;
+    q_err_t e;
+    if (q_lookup_full(&ctx, tid, tt, sid, st, fid, PyUnicode_Compare(fixed, source) == 0,
+                      PyUnicode_Compare(target, fixed) == 0, &out, &stamp, &e) != WALK_OK) {
+        raise_walk(r, &e.err, e.target, e.source);
         return NULL;
     }
-    if (PyUnicode_Compare(target, fixed) == 0) {
-        xform_identity(&b);
-        if (identity_time(r, target, tt, &tb) < 0) return NULL;
-    } else if (lookup_one(r, &ctx, target, fixed, tt, &b, &tb) < 0) {
-        return NULL;
-    }
-    (void)ta;
-    xform_compose(&b, &a, &out);
-    return transform_new_from(&out, tb, target, source);
+    return transform_new_from(&out, stamp, target, source);
 }
 
 /* tf2's frame checks for canTransform: the id, or 0 and the message tf2 puts in error_msg. */
@@ -554,15 +518,24 @@ static uint32_t validate_quiet(ReaderObject *r, PyObject *name, const char *arg,
     const char *why = NULL;
     long id = 0;
     if (PyUnicode_GET_LENGTH(name) == 0) {
-        why = "in tf2 frame_ids cannot be empty";
+        why = TEXT_WHY_EMPTY;
     } else if (PyUnicode_READ_CHAR(name, 0) == '/') {
-        why = "in tf2 frame_ids cannot start with a '/'";
+        why = TEXT_WHY_SLASH;
     } else {
         id = reader_find(r, name);
         if (id < 0) return 0;
-        if (id == 0) why = "frame does not exist";
+        if (id == 0) why = TEXT_WHY_UNKNOWN;
     }
-    if (why) *msg = PyUnicode_FromFormat("Invalid frame ID \"%U\" passed to %s - %s", name, arg, why);
+    if (why) {
+        PyObject *u = PyUnicode_AsEncodedString(name, "utf-8", "surrogatepass");
+        if (!u) return 0;
+        strbuf_t b;
+        sb_init(&b);
+        text_can_invalid(&b, PyBytes_AS_STRING(u), (size_t)PyBytes_GET_SIZE(u), arg, why);
+        Py_DECREF(u);
+        *msg = sb_unicode(&b);
+        sb_free(&b);
+    }
     return (uint32_t)id;
 }
 
@@ -683,67 +656,19 @@ static PyObject *batch(ReaderObject *r, PyObject *args, int mode) {
     Py_buffer hold;
     if (PyObject_GetBuffer(r->view.obj, &hold, PyBUF_SIMPLE) < 0) goto out;
     seg_t seg = r->seg;
-    walk_ctx_t ctx;
-    walk_ctx_init(&ctx, &seg);
     walk_err_t err = {.code = WALK_OK};
-    Py_ssize_t failed = -1;
-    double *oa = av.buf, *ob = bv.buf;
-    Py_ssize_t done = 0; /* stamps the batch kernel answered */
+    ptrdiff_t failed;
+    int batched;
     Py_BEGIN_ALLOW_THREADS;
-    xform_t x;
-    int64_t t_out, prev = 0;
-    int have_prev = 0;
-    Py_ssize_t steps = mode ? n : ns;
-    /* Many stamps: walk the chain once for the whole batch when its shape cannot change. */
-    if (!identity && ns >= BATCH_MIN_STAMPS) {
-        int64_t tmin, tmax;
-        int sorted;
-        int zero = batch_scan(stamps, (size_t)ns, &tmin, &tmax, &sorted);
-        int mine = !atomic_exchange_explicit(&r->plan_busy, 1, memory_order_acquire);
-        batch_plan_t *plan = mine ? r->plan : NULL;
-        if (!plan && (plan = malloc(sizeof *plan)) != NULL) {
-            batch_plan_init(plan);
-            if (mine) r->plan = plan;
-        }
-        if (plan && !zero && batch_plan(&ctx, tid, sid, tmin, tmax, (size_t)ns, plan)) {
-            batch_run(plan, stamps, (size_t)ns, sorted, mode, mode ? NULL : oa, mode ? NULL : ob,
-                      mode ? oa : NULL, mode ? ob : NULL);
-            done = steps;
-        }
-        if (mine) {
-            batch_plan_trim(plan, BATCH_KEEP_BYTES);
-            atomic_store_explicit(&r->plan_busy, 0, memory_order_release);
-        } else if (plan) {
-            batch_plan_free(plan);
-            free(plan);
-        }
-    }
-    for (Py_ssize_t i = done; i < steps; i++) {
-        int64_t stamp = stamps[ns == 1 ? 0 : i];
-        if (!have_prev || stamp != prev) {
-            if (identity) {
-                xform_identity(&x);
-            } else if (shmtf_lookup(&ctx, tid, sid, stamp, &x, &t_out, &err) != WALK_OK) {
-                failed = i;
-                break;
-            }
-            prev = stamp;
-            have_prev = 1;
-        }
-        if (mode == 0) {
-            memcpy(oa + 3 * i, x.t, sizeof x.t);
-            memcpy(ob + 4 * i, x.q, sizeof x.q);
-        } else {
-            xform_apply(&x, oa + 3 * i, ob + 3 * i);
-        }
-    }
+    failed = q_many(&seg, &r->plan, &r->plan_busy, identity, tid, sid, stamps, (size_t)ns, (size_t)n, mode,
+                    av.buf, bv.buf, &err, &batched);
     Py_END_ALLOW_THREADS;
     PyBuffer_Release(&hold);
     if (failed >= 0) {
         raise_walk(r, &err, tid, sid);
         goto out;
     }
-    result = PyBool_FromLong(done > 0); /* whether the batch kernel answered (tests, benches) */
+    result = PyBool_FromLong(batched); /* whether the batch kernel answered (tests, benches) */
 out:
     PyBuffer_Release(&sv);
     PyBuffer_Release(&av);
@@ -754,33 +679,28 @@ out:
 static PyObject *reader_lookup_many(ReaderObject *r, PyObject *args) { return batch(r, args, 0); }
 static PyObject *reader_transform_points(ReaderObject *r, PyObject *args) { return batch(r, args, 1); }
 
-static PyObject *all_frames_as_string(ReaderObject *r) {
+/* tf2 allFramesAsString / allFramesAsYAML (text.h) as a new str. */
+static PyObject *frames_text(ReaderObject *r, int yaml) {
     if (reader_refresh(r) < 0) return NULL;
-    PyObject *parts = PyList_New(0);
-    if (!parts) return NULL;
-    walk_ctx_t ctx;
-    walk_ctx_init(&ctx, &r->seg);
-    uint32_t fc = (uint32_t)PyList_GET_SIZE(r->ids);
-    for (uint32_t id = 1; id <= fc; id++) {
-        int64_t stamp;
-        uint32_t parent;
-        int gd = frame_latest(&ctx, id, &stamp, &parent);
-        if (gd == GD_NO_CACHE) continue;
-        if (gd != GD_OK) parent = 0;
-        PyObject *line = PyUnicode_FromFormat("Frame %U exists with parent %s.\n", PyList_GET_ITEM(r->ids, id - 1),
-                                              reader_name(r, parent));
-        if (!line || PyList_Append(parts, line) < 0) {
-            Py_XDECREF(line);
-            Py_DECREF(parts);
-            return NULL;
-        }
-        Py_DECREF(line);
+    strbuf_t b;
+    sb_init(&b);
+    int rc = yaml ? text_all_frames_as_yaml(&b, &r->seg, &r->cnames)
+                  : text_all_frames_as_string(&b, &r->seg, &r->cnames);
+    if (rc != SHMTF_OK) {
+        raise_text(rc, &b);
+        return NULL;
     }
-    PyObject *empty = PyUnicode_FromString("");
-    PyObject *res = empty ? PyUnicode_Join(empty, parts) : NULL;
-    Py_XDECREF(empty);
-    Py_DECREF(parts);
+    PyObject *res = sb_unicode(&b);
+    sb_free(&b);
     return res;
+}
+
+static PyObject *all_frames_as_string(ReaderObject *r) { return frames_text(r, 0); }
+
+static PyObject *reader_all_frames_as_yaml(ReaderObject *r, PyObject *unused) {
+    (void)unused;
+    if (reader_check_state(r) < 0) return NULL;
+    return frames_text(r, 1);
 }
 
 static PyObject *reader_all_frames_as_string(ReaderObject *r, PyObject *unused) {
@@ -947,7 +867,10 @@ static PyMethodDef reader_methods[] = {
      "lookup_many(target, source, stamps_int64, out_t_Nx3, out_q_Nx4) -> batched: bool"},
     {"transform_points", (PyCFunction)reader_transform_points, METH_VARARGS,
      "transform_points(target, source, stamps_int64 (1 or N), points_Nx3, out_Nx3) -> batched: bool"},
-    {"all_frames_as_string", (PyCFunction)reader_all_frames_as_string, METH_NOARGS, NULL},
+    {"all_frames_as_string", (PyCFunction)reader_all_frames_as_string, METH_NOARGS,
+     "tf2's allFramesAsString (built by the core, text.c)"},
+    {"all_frames_as_yaml", (PyCFunction)reader_all_frames_as_yaml, METH_NOARGS,
+     "tf2's allFramesAsYAML, byte for byte (built by the core, text.c)"},
     {"frames", (PyCFunction)reader_frames, METH_NOARGS, "per-frame bookkeeping, in frame id order"},
     {"samples", (PyCFunction)reader_samples, METH_O, "samples(name) -> [(stamp, parent, t, q)], oldest first"},
     {"header", (PyCFunction)reader_header, METH_NOARGS, "the header fields as a dict"},
@@ -1418,8 +1341,74 @@ static PyObject *mod_set_state(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
+/* time_text(ns) -> tf2's displayTimePoint text ("%.6f" seconds), from the core (text.c). */
+static PyObject *mod_time_text(PyObject *self, PyObject *arg) {
+    (void)self;
+    int64_t ns;
+    if (parse_stamp(arg, &ns, "ns") < 0) return NULL;
+    char buf[SHMTF_TIME_TEXT_MAX];
+    shmtf_time_text(ns, buf);
+    return PyUnicode_FromString(buf);
+}
+
+/* A str item of a frame mapping, as UTF-8 (NULL with an exception if missing or not a str). */
+static const char *item_utf8(PyObject *f, const char *key, Py_ssize_t *len) {
+    PyObject *v = PyMapping_GetItemString(f, key);
+    if (!v) return NULL;
+    const char *s = v == Py_None ? (*len = 0, "") : PyUnicode_AsUTF8AndSize(v, len);
+    Py_DECREF(v); /* the UTF-8 copy lives as long as the str, which the mapping holds */
+    return s;
+}
+
+static int item_i64(PyObject *f, const char *key, int64_t *out) {
+    PyObject *v = PyMapping_GetItemString(f, key);
+    if (!v) return -1;
+    int rc = parse_stamp(v, out, key);
+    Py_DECREF(v);
+    return rc;
+}
+
+/* frames_yaml(frames) -> tf2's allFramesAsYAML of frame mappings (Reader.frames()' fields:
+ * name, parent, authority, kind, count, newest_ns, oldest_ns), e.g. of a snapshot. */
+static PyObject *mod_frames_yaml(PyObject *self, PyObject *arg) {
+    (void)self;
+    PyObject *seq = PySequence_Fast(arg, "frames must be a sequence of frame mappings");
+    if (!seq) return NULL;
+    strbuf_t b;
+    sb_init(&b);
+    Py_ssize_t n = PySequence_Fast_GET_SIZE(seq);
+    if (n == 0) sb_puts(&b, "[]");
+    for (Py_ssize_t i = 0; i < n; i++) {
+        PyObject *f = PySequence_Fast_GET_ITEM(seq, i);
+        Py_ssize_t nl, pl, al, kl;
+        int64_t count, newest, oldest;
+        const char *name = item_utf8(f, "name", &nl);
+        const char *parent = name ? item_utf8(f, "parent", &pl) : NULL;
+        const char *auth = parent ? item_utf8(f, "authority", &al) : NULL;
+        const char *kind = auth ? item_utf8(f, "kind", &kl) : NULL;
+        if (!kind || item_i64(f, "count", &count) < 0 || item_i64(f, "newest_ns", &newest) < 0 ||
+            item_i64(f, "oldest_ns", &oldest) < 0) {
+            Py_DECREF(seq);
+            sb_free(&b);
+            return NULL;
+        }
+        uint32_t k = strcmp(kind, "dynamic") == 0  ? KIND_DYNAMIC
+                     : strcmp(kind, "static") == 0 ? KIND_STATIC
+                                                    : KIND_NONE;
+        text_yaml_entry(&b, name, (size_t)nl, parent, (size_t)pl, auth, (size_t)al, k,
+                        count < 0 ? 0 : (uint32_t)count, newest, oldest);
+    }
+    Py_DECREF(seq);
+    PyObject *res = sb_unicode(&b);
+    sb_free(&b);
+    return res;
+}
+
 static PyMethodDef module_methods[] = {
     {"set_state", mod_set_state, METH_VARARGS, "set_state(buffer, state)"},
+    {"time_text", mod_time_text, METH_O, "time_text(ns) -> tf2's time text (displayTimePoint, '%.6f' seconds)"},
+    {"frames_yaml", mod_frames_yaml, METH_O,
+     "frames_yaml(frames) -> tf2's allFramesAsYAML of frame mappings (as Reader.frames() gives)"},
     {"set_message_classes", mod_set_message_classes, METH_VARARGS,
      "set_message_classes(TransformStamped, Header, Time, Transform, Vector3, Quaternion)"},
     {"to_message", transform_to_message, METH_O, "to_message(Transform) -> geometry_msgs/TransformStamped"},
