@@ -16,7 +16,6 @@ Every transform returned maps points given in the *source* frame into the
 
 from __future__ import annotations
 
-import math
 import threading
 import time as _time
 from collections.abc import Callable
@@ -441,8 +440,8 @@ class Buffer(_core.BufferBase):
         return self._call(lambda r: r.all_frames_as_string())
 
     def all_frames_as_yaml(self) -> str:
-        """tf2's allFramesAsYAML, byte for byte (the input of view_frames)."""
-        return frames_yaml(self._call(lambda r: r.frames()))
+        """tf2's allFramesAsYAML, byte for byte (the input of view_frames; built by the C core)."""
+        return self._call(lambda r: r.all_frames_as_yaml())
 
     # ------------------------------------------------------------------ the segment itself
 
@@ -535,38 +534,6 @@ def _attach_alive(name: str, timeout_s: float) -> Attachment | None:
         if _time.monotonic() >= deadline:
             return None
         _time.sleep(0.05)
-
-
-def frames_yaml(frames: list[dict[str, Any]]) -> str:
-    """Format frame bookkeeping exactly as tf2's BufferCore::allFramesAsYAML."""
-    if not frames:
-        return "[]"
-    out = []
-    for f in frames:
-        if f["kind"] == "none" or f["count"] == 0:
-            continue
-        newest, oldest = (0, 0) if f["kind"] == "static" else (f["newest_ns"], f["oldest_ns"])
-        span = newest - oldest
-        rate = f["count"] * 1e9 / (span if span > 100_000 else 100_000)
-        out.append(
-            f"{f['name']}: \n"
-            f"  parent: '{f['parent']}'\n"
-            f"  broadcaster: '{f['authority']}'\n"
-            f"  rate: {rate:.3f}\n"
-            f"  most_recent_transform: {tf2_seconds(newest):.6f}\n"
-            f"  oldest_transform: {tf2_seconds(oldest):.6f}\n"
-            f"  buffer_length: {tf2_seconds(span):.3f}\n"
-        )
-    return "".join(out)
-
-
-def tf2_seconds(ns: int) -> float:
-    """Seconds as tf2's durationToSec prints them: whole seconds + 1e-9 * the rest.
-
-    Not ``ns / 1e9``: the two round differently in the sixth decimal for some stamps.
-    """
-    nsec = int(math.fmod(ns, 1_000_000_000))  # truncates towards zero, like std::chrono
-    return float((ns - nsec) // 1_000_000_000) + 1e-9 * float(nsec)
 
 
 def _stamps_array(stamps_ns: Any) -> npt.NDArray[np.int64]:

@@ -6,8 +6,10 @@ segment read-only and never disturbs the writer.
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -19,6 +21,7 @@ __all__ = [
     "FrameInfo",
     "SegmentSnapshot",
     "WriterStatus",
+    "frames_yaml",
     "snapshot",
     "writer_status",
 ]
@@ -151,3 +154,12 @@ def snapshot(name: str | None = None) -> SegmentSnapshot:
         return SegmentSnapshot(mapping.name, len(mapping.map), header, frames, taken)
     finally:
         mapping.close()
+
+
+def frames_yaml(frames: Sequence[FrameInfo]) -> str:
+    """tf2's allFramesAsYAML of these frames, byte for byte (``[]`` when there are none).
+
+    The text, times included, is built by the C core, the same code that builds
+    ``Buffer.all_frames_as_yaml()`` and the C and C++ APIs' dumps.
+    """
+    return _core.frames_yaml([dataclasses.asdict(f) for f in frames])

@@ -241,9 +241,10 @@ def mat_vec(a: Mat, v: Vec) -> Vec:
 
 def duration_to_sec(ns: int) -> float:
     """Seconds as tf2::durationToSec: whole seconds plus 1e-9 * remaining nanoseconds."""
-    # C++ % truncates towards zero.
-    nsec = int(math.fmod(ns, 1_000_000_000))
+    # C++ % truncates towards zero; in integers (a float fmod cannot hold epoch-scale stamps).
+    nsec = abs(ns) % 1_000_000_000 * (1 if ns >= 0 else -1)
     sec = (ns - nsec) // 1_000_000_000
+    sec = (sec + 2**31) % 2**32 - 2**31  # tf2 casts the seconds to int32_t
     return float(sec) + 1e-9 * float(nsec)
 
 

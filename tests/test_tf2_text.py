@@ -122,3 +122,33 @@ def test_yaml_times_are_printed_with_tf2_duration_to_sec(shm):
     assert "  most_recent_transform: 0.001186\n  oldest_transform: 0.001186\n" in (
         buf.all_frames_as_yaml()
     )
+
+
+def test_yaml_prints_epoch_scale_stamps_to_the_nanosecond_split(shm):
+    """A float fmod of 1.7e18 ns lost the nanoseconds and printed a second early."""
+    store, buf = shm
+    put(store, "world", "base", 1_700_000_623_357_348_000)
+    assert "  most_recent_transform: 1700000623.357348\n" in buf.all_frames_as_yaml()
+
+
+def test_time_text_splits_seconds_and_nanoseconds_in_integers_like_tf2():
+    from shmtf import _core
+
+    # at 1.7e18 a double holds multiples of 256 ns: a float split is off by a second here
+    assert _core.time_text(1_700_000_623_357_348_000) == "1700000623.357348"
+    assert _core.time_text(1_700_000_622_999_999_999) == "1700000623.000000"  # %.6f rounds up
+    assert _core.time_text(0) == "0.000000"
+    assert _core.time_text(-1_500_000_000) == "-1.500000"
+    # tf2's durationToSec casts the whole seconds to int32_t: past 2038 they wrap
+    assert _core.time_text(2**31 * 1_000_000_000) == "-2147483648.000000"
+
+
+def test_dump_yaml_and_buffer_yaml_are_one_text(shm):
+    from shmtf.reader.inspect import FrameInfo, frames_yaml
+
+    store, buf = shm
+    put(store, "world", "base", 1_700_000_623_357_348_000, authority="a")
+    put(store, "base", "laser", 5, static=True, authority="b")
+    frames = buf._frame_info()
+    assert frames_yaml([FrameInfo(**f) for f in frames]) == buf.all_frames_as_yaml()
+    assert frames_yaml([]) == "[]"

@@ -270,7 +270,7 @@ class TransformStore:
         tags = [
             REJECTION_REASONS[r] for r in range(1, len(REJECTION_REASONS)) if every & (1 << r)
         ] or [name]
-        when = f" at time {stamp / 1e9:.6f}" if stamp is not None else ""
+        when = f" at time {_core.time_text(stamp)}" if stamp is not None else ""
         level = logging.DEBUG if name in _QUIET else logging.ERROR
         self._log(
             level,

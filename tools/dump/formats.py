@@ -4,7 +4,7 @@
   Times are integer nanoseconds, as in the segment: stamps exceed 2^53, so
   read them with a parser that keeps big integers (Python's does).
 * YAML is tf2's ``BufferCore::allFramesAsYAML`` byte for byte, as
-  :func:`shmtf.reader.buffer.frames_yaml` formats it.
+  :func:`shmtf.reader.inspect.frames_yaml` formats it (in the C core).
 * DOT is the graph ``view_frames`` draws from that YAML: one edge per frame,
   from its parent, labelled with broadcaster, rate, buffer length and stamps,
   and a legend with the time it was recorded at (here the writer's time).
@@ -19,7 +19,7 @@ import subprocess
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from shmtf.reader.buffer import frames_yaml
+from shmtf.reader.inspect import frames_yaml
 from shmtf.tools.dump.errors import DumpError, ExitCode
 
 if TYPE_CHECKING:
@@ -184,7 +184,7 @@ def error_doc(code: ExitCode, message: str, segment: str | None) -> dict[str, An
 
 def yaml_text(snap: SegmentSnapshot) -> str:
     """tf2's allFramesAsYAML of the snapshot, byte for byte (``[]`` for a buffer without frames)."""
-    return frames_yaml([dataclasses.asdict(f) for f in snap.frames])
+    return frames_yaml(snap.frames)
 
 
 def _dot_escape(text: str) -> str:
@@ -209,7 +209,7 @@ def dot_text(snap: SegmentSnapshot, tree: FrameTree) -> str:
     """
     out = ["digraph G {"]
     for frame in snap.frames:
-        entry = frames_yaml([dataclasses.asdict(frame)])
+        entry = frames_yaml([frame])
         if not entry or entry == "[]":
             continue  # a frame known only as a parent, or emptied by a clear: not in tf2's YAML
         rate, newest, oldest, length = (
