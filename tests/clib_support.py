@@ -131,3 +131,12 @@ def bits(values: list[float] | tuple[float, ...]) -> bytes:
 
 def hex_floats(fields: list[str]) -> list[float]:
     return [float.fromhex(f) for f in fields]
+
+
+def compile_cpp(prefix: Path, source: Path, out: Path, flags: list[str] | None = None) -> Path:
+    """Compile a C++17 program against the installed library (and the ROS headers if found)."""
+    inc, lib = prefix / "include" / "shmtf", prefix / "lib"
+    _run(["g++", "-std=c++17", "-O2", "-Wall", "-Wextra", "-Werror", str(source), f"-I{inc}",
+          *ros_include_flags(), *(flags or []), f"-L{lib}", "-lshmtf", f"-Wl,-rpath,{lib}",
+          "-pthread", "-o", str(out)])
+    return out

@@ -48,3 +48,11 @@ settings.register_profile(
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
 )
 settings.load_profile(os.environ.get("SHMTF_HYPOTHESIS_PROFILE", "shmtf_default"))
+
+
+@pytest.fixture(scope="session")
+def clib_prefix(tmp_path_factory):
+    """libshmtf built by CMakeLists.txt with the system compiler and installed in a scratch prefix."""
+    from clib_support import build_library
+
+    return build_library(tmp_path_factory.mktemp("clib"))

@@ -19,7 +19,6 @@ import pytest
 from clib_support import (
     ask,
     bits,
-    build_library,
     compile_probe,
     hex_floats,
     ros_include_flags,
@@ -33,10 +32,9 @@ EPOCH = 1_700_000_000 * S
 
 
 @pytest.fixture(scope="module")
-def probes(tmp_path_factory):
+def probes(tmp_path_factory, clib_prefix):
     """(c_probe, cpp_probe, cpp_probe_without_ros_headers) built against an installed libshmtf."""
-    work = tmp_path_factory.mktemp("clib")
-    prefix = build_library(work)
+    work, prefix = tmp_path_factory.mktemp("probes"), clib_prefix
     return (
         compile_probe(prefix, work / "probe_c", "c"),
         compile_probe(prefix, work / "probe_cpp", "c++", ros_include_flags()),
