@@ -12,6 +12,7 @@ lookups from that segment with tf2's semantics, without a TransformListener.
 
 from __future__ import annotations
 
+from shmtf import _core
 from shmtf._core import Transform
 from shmtf.errors import (
     ConnectivityException,
@@ -29,7 +30,7 @@ from shmtf.errors import (
 )
 from shmtf.reader.buffer import Buffer
 
-__version__ = "0.1.0"
+__version__: str = _core.VERSION  # the VERSION file's, compiled into the core
 
 __all__ = [
     "Buffer",

@@ -7,6 +7,7 @@ import numpy as np
 import numpy.typing as npt
 from typing_extensions import Buffer as _Buf
 
+VERSION: str
 FORMAT_VERSION: int
 HEADER_SIZE: int
 SAMPLE_SIZE: int

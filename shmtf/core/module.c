@@ -1458,6 +1458,10 @@ PyMODINIT_FUNC PyInit__core(void) {
     PyModule_AddObjectRef(m, "Reader", (PyObject *)&ReaderType);
     PyModule_AddObjectRef(m, "Writer", (PyObject *)&WriterType);
     PyModule_AddObjectRef(m, "BufferBase", (PyObject *)&BufferBaseType);
+#ifndef SHMTF_VERSION_STRING
+#define SHMTF_VERSION_STRING "0.0.0"
+#endif
+    PyModule_AddStringConstant(m, "VERSION", SHMTF_VERSION_STRING); /* the VERSION file's */
     PyModule_AddIntConstant(m, "FORMAT_VERSION", SHMTF_FORMAT_VERSION);
     PyModule_AddIntConstant(m, "HEADER_SIZE", SHMTF_HEADER_SIZE);
     PyModule_AddIntConstant(m, "SAMPLE_SIZE", SHMTF_SAMPLE_SIZE);
