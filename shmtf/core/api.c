@@ -25,8 +25,14 @@
 #define NAME_MAX_LEN 250 /* shmtf.naming: one path component of at most 250 characters */
 #define STALE_NS 1000000000LL /* shmtf.reader.inspect.STALE_AFTER_S */
 
+#define NAME_CACHE 8 /* a power of two */
+
 struct shmtf_reader {
     char name[NAME_MAX_LEN + 2];
+    /* the last names validated, by the caller's pointer (a node passes the same literals again
+     * and again); a hit is confirmed by comparing the text, so a reused buffer is safe */
+    const char *nc_ptr[NAME_CACHE];
+    uint32_t nc_id[NAME_CACHE];
     uint8_t *map;
     size_t size;
     seg_t seg;
@@ -38,7 +44,8 @@ struct shmtf_reader {
 
 /* ---------------------------------------------------------------- errors */
 
-static _Thread_local strbuf_t last_error;
+/* initial-exec: one instruction to reach it, not a __tls_get_addr call per access */
+static _Thread_local strbuf_t last_error __attribute__((tls_model("initial-exec")));
 
 static int fail_text(int status, strbuf_t *msg) {
     sb_free(&last_error);
@@ -60,8 +67,10 @@ static int fail(int status, const char *fmt, ...) {
 }
 
 static int ok(void) {
-    last_error.len = 0;
-    if (last_error.p) last_error.p[0] = '\0';
+    if (last_error.len) {
+        last_error.len = 0;
+        last_error.p[0] = '\0';
+    }
     return SHMTF_OK;
 }
 
@@ -267,6 +276,7 @@ static int ready(shmtf_reader *r) {
     r->seg = seg;
     names_free(&r->names);
     names_init(&r->names);
+    memset(r->nc_ptr, 0, sizeof r->nc_ptr);
     walk_ctx_init(&r->ctx, &r->seg);
     char why[160];
     rc = names_refresh(&r->names, &r->seg, why, sizeof why);
@@ -277,6 +287,11 @@ static int ready(shmtf_reader *r) {
 
 /* tf2 validateFrameId for lookupTransform: the id, or 0 with the error set in *status. */
 static uint32_t validate(shmtf_reader *r, const char *name, const char *arg, int *status) {
+    unsigned slot = (unsigned)((uintptr_t)name >> 3) & (NAME_CACHE - 1);
+    if (r->nc_ptr[slot] == name && name) {
+        uint32_t id = r->nc_id[slot];
+        if (strcmp(name, r->names.name[id - 1]) == 0) return id; /* validated and found before */
+    }
     strbuf_t m;
     sb_init(&m);
     if (!name) {
@@ -307,7 +322,10 @@ static uint32_t validate(shmtf_reader *r, const char *name, const char *arg, int
     if (!id) {
         text_unknown_frame(&m, name, n, arg);
         *status = fail_text(SHMTF_E_LOOKUP, &m);
+        return 0;
     }
+    r->nc_ptr[slot] = name;
+    r->nc_id[slot] = id;
     return id;
 }
 
