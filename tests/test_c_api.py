@@ -219,3 +219,55 @@ def test_c_time_text_is_the_python_time_text(probes):
     ns = [0, 1, -1, 1_185_500, EPOCH + 623_357_348_000, 2**31 * S, -(2**62), 2**63 - 1]
     for v, rep in zip(ns, ask(probes[0], [f"time\t{v}" for v in ns]), strict=True):
         assert rep.fields[0] == _core.time_text(v)
+
+
+def test_the_documented_c_example_builds_and_prints_what_the_doc_says(tmp_path, clib_prefix):
+    """docs/c-api.md's worked example is tests/c/example.c, verbatim, and gives the output shown."""
+    from clib_support import PROBES, _run
+
+    doc = (Path(__file__).resolve().parent.parent / "docs" / "c-api.md").read_text()
+    source = (PROBES / "example.c").read_text()
+    assert f"```c\n{source}```" in doc
+    exe = tmp_path / "example"
+    _run(["gcc", "-std=c11", "-Wall", "-Werror", str(PROBES / "example.c"),
+          f"-I{clib_prefix / 'include' / 'shmtf'}", f"-L{clib_prefix / 'lib'}", "-lshmtf",
+          f"-Wl,-rpath,{clib_prefix / 'lib'}", "-o", str(exe)])
+    with open_store_and_buffer() as (store, _buf):
+        for i in range(6):  # 1 m/s along x, 100 Hz for 50 ms before t = EPOCH + 5 s
+            stamp = EPOCH + 5 * S - (5 - i) * 10_000_000
+            store.set_transform("map", "base_link", stamp, ((stamp - EPOCH) / S, 0.0, 0.0),
+                                (0.0, 0.0, 0.0, 1.0), authority="doc")
+        import subprocess
+
+        out = subprocess.run([str(exe), store.name], capture_output=True, text=True, check=True)
+    shown = doc.split("for a robot driving along x at 1 m/s:\n\n```\n", 1)[1].split("```", 1)[0]
+    assert out.stdout == shown
+
+
+def test_the_documented_cpp_example_is_in_the_doc_and_runs(tmp_path, clib_prefix):
+    from clib_support import PROBES, compile_cpp
+
+    doc = (Path(__file__).resolve().parent.parent / "docs" / "cpp.md").read_text()
+    source = (PROBES / "example.cpp").read_text()
+    assert f"```cpp\n{source}```" in doc
+    exe = compile_cpp(clib_prefix, PROBES / "example.cpp", tmp_path / "example_cpp")
+    with open_store_and_buffer() as (store, buf):
+        store.set_transform("map", "base_link", EPOCH, (1.0, 2.0, 0.0), (0.0, 0.0, 0.0, 1.0))
+        import subprocess
+
+        out = subprocess.run([str(exe)], capture_output=True, text=True, check=True,
+                             env={**__import__("os").environ, "SHMTF_SEGMENT": store.name})
+        yaml = buf.all_frames_as_yaml()
+    lines = out.stdout.splitlines()
+    assert lines[0] == "base_link at (1.000, 2.000) in map"
+    assert lines[1].startswith('no lidar_top yet: "lidar_top" passed to lookupTransform')
+    assert out.stdout.endswith(yaml)
+
+
+def test_cpp_buffer_before_the_writer_is_up_answers_like_an_empty_tf2_buffer(probes):
+    name = unique_name()
+    replies = ask(probes[1], [f"attach\t{name}", "lookup\tmap\todom\t0", "yaml", "string"])
+    assert replies[0].fields[0] == "E_NOT_FOUND"  # the probe reports isAttached() == false
+    assert replies[1].exception == "LookupException"
+    assert "the shmtf writer is not running" in replies[1].message
+    assert replies[2].text == "[]" and replies[3].text == ""

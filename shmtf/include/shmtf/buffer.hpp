@@ -138,7 +138,8 @@ class TransformException : public std::runtime_error {
 };
 class LookupException : public TransformException {
  public:
-  explicit LookupException(const std::string &w) : TransformException(w, SHMTF_E_LOOKUP) {}
+  explicit LookupException(const std::string &w, int status = SHMTF_E_LOOKUP)
+      : TransformException(w, status) {}
 };
 class ConnectivityException : public TransformException {
  public:
@@ -159,8 +160,9 @@ class TimeoutException : public TransformException {
  public:
   explicit TimeoutException(const std::string &w) : TransformException(w, SHMTF_E_TIMEOUT) {}
 };
-/// The segment could not be read (no writer, another format version, corrupt...): not one of
-/// tf2's errors, but a TransformException, so that code catching tf2's base keeps running.
+/// The segment could not be read (another format version, corrupt...): not one of tf2's errors,
+/// but a TransformException, so that code catching tf2's base keeps running. (Before the writer
+/// has created the segment, lookups throw LookupException, as tf2 does for unseen frames.)
 class SegmentException : public TransformException {
  public:
   SegmentException(const std::string &w, int status) : TransformException(w, status) {}
@@ -175,6 +177,9 @@ class SegmentException : public TransformException {
     case SHMTF_E_EXTRAPOLATION: throw ExtrapolationException(m);
     case SHMTF_E_INVALID_ARGUMENT: throw InvalidArgumentException(m);
     case SHMTF_E_TIMEOUT: throw TimeoutException(m);
+    // no segment yet: as tf2 answers a frame it has not seen, with the reason (status() keeps it)
+    case SHMTF_E_NOT_FOUND:
+    case SHMTF_E_STARTING: throw LookupException(m, status);
     default: throw SegmentException(m, status);
   }
 }
@@ -259,7 +264,8 @@ class Buffer {
     });
   }
 
-  /// tf2's allFramesAsYAML / allFramesAsString, byte for byte.
+  /// tf2's allFramesAsYAML / allFramesAsString, byte for byte. Before the writer has created
+  /// the segment, those of an empty tf2 buffer ("[]" and "").
   std::string allFramesAsYAML() { return text(true); }
   std::string allFramesAsString() { return text(false); }
 
@@ -423,6 +429,11 @@ class Buffer {
   }
 
   std::string text(bool yaml) {
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      const int rc = attach_status();
+      if (rc == SHMTF_E_NOT_FOUND || rc == SHMTF_E_STARTING) return yaml ? "[]" : "";
+    }
     std::string out;
     call([&](shmtf_reader *r) {
       char *t = nullptr;
