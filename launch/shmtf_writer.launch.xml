@@ -18,8 +18,9 @@
   <arg name="heartbeat_hz" default="20.0" description="rate of the header's clock and heartbeat"/>
   <arg name="use_sim_time" default="false" description="follow /clock"/>
   <arg name="output" default="screen" description="where the writer's log goes"/>
+  <arg name="respawn" default="true" description="restart the writer if it dies (readers re-attach by themselves)"/>
 
-  <node pkg="shmtf" exec="shmtf_writer" name="shmtf_writer" output="$(var output)" respawn="true" respawn_delay="1.0">
+  <node pkg="shmtf" exec="shmtf_writer" name="shmtf_writer" output="$(var output)" respawn="$(var respawn)" respawn_delay="1.0">
     <env name="SHMTF_SEGMENT" value="$(var segment)"/>
     <param name="max_frames" value="$(var max_frames)"/>
     <param name="ring_capacity" value="$(var ring_capacity)"/>
