@@ -19,6 +19,12 @@ ROOT = Path(__file__).resolve().parent.parent
 PROBES = ROOT / "tests" / "c"
 
 
+#: SHMTF_CLIB_SANITIZE=1 builds libshmtf and the programs with AddressSanitizer and
+#: UndefinedBehaviorSanitizer (any report ends the program with an error, failing its test).
+SANITIZE = ["-fsanitize=address,undefined", "-fno-sanitize-recover=undefined",
+            "-fno-omit-frame-pointer", "-g"] if os.environ.get("SHMTF_CLIB_SANITIZE") else []
+
+
 def _run(cmd: list[str], cwd: Path | None = None) -> None:
     res = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, check=False)
     if res.returncode != 0:
@@ -30,6 +36,10 @@ def build_library(work: Path, *, python: bool = False, extra: list[str] | None =
     build, prefix = work / "build", work / "install"
     cmd = ["cmake", "-S", str(ROOT), "-B", str(build), f"-DCMAKE_INSTALL_PREFIX={prefix}",
            f"-DSHMTF_BUILD_PYTHON={'ON' if python else 'OFF'}", f"-DPython3_EXECUTABLE={sys.executable}"]
+    if SANITIZE:
+        flags = " ".join(SANITIZE)
+        cmd += [f"-DCMAKE_C_FLAGS={flags}", f"-DCMAKE_CXX_FLAGS={flags}",
+                f"-DCMAKE_SHARED_LINKER_FLAGS={flags}"]
     _run(cmd + (extra or []))
     _run(["cmake", "--build", str(build), "-j2"])
     _run(["cmake", "--install", str(build)])
@@ -49,7 +59,8 @@ def compile_probe(prefix: Path, out: Path, lang: str, flags: list[str] | None = 
         cmd = ["gcc", "-std=c11", "-O2", "-Wall", "-Werror", str(PROBES / "probe.c")]
     else:
         cmd = ["g++", "-std=c++17", "-O2", "-Wall", "-Wextra", "-Werror", str(PROBES / "probe.cpp")]
-    cmd += [f"-I{inc}", *(flags or []), f"-L{lib}", "-lshmtf", f"-Wl,-rpath,{lib}", "-o", str(out)]
+    cmd += [f"-I{inc}", *(flags or []), *SANITIZE, f"-L{lib}", "-lshmtf", f"-Wl,-rpath,{lib}",
+            "-o", str(out)]
     _run(cmd)
     return out
 
@@ -137,6 +148,6 @@ def compile_cpp(prefix: Path, source: Path, out: Path, flags: list[str] | None =
     """Compile a C++17 program against the installed library (and the ROS headers if found)."""
     inc, lib = prefix / "include" / "shmtf", prefix / "lib"
     _run(["g++", "-std=c++17", "-O2", "-Wall", "-Wextra", "-Werror", str(source), f"-I{inc}",
-          *ros_include_flags(), *(flags or []), f"-L{lib}", "-lshmtf", f"-Wl,-rpath,{lib}",
+          *ros_include_flags(), *(flags or []), *SANITIZE, f"-L{lib}", "-lshmtf", f"-Wl,-rpath,{lib}",
           "-pthread", "-o", str(out)])
     return out

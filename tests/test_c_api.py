@@ -223,7 +223,7 @@ def test_c_time_text_is_the_python_time_text(probes):
 
 def test_the_documented_c_example_builds_and_prints_what_the_doc_says(tmp_path, clib_prefix):
     """docs/c-api.md's worked example is tests/c/example.c, verbatim, and gives the output shown."""
-    from clib_support import PROBES, _run
+    from clib_support import PROBES, SANITIZE, _run
 
     doc = (Path(__file__).resolve().parent.parent / "docs" / "c-api.md").read_text()
     source = (PROBES / "example.c").read_text()
@@ -231,7 +231,7 @@ def test_the_documented_c_example_builds_and_prints_what_the_doc_says(tmp_path, 
     exe = tmp_path / "example"
     _run(["gcc", "-std=c11", "-Wall", "-Werror", str(PROBES / "example.c"),
           f"-I{clib_prefix / 'include' / 'shmtf'}", f"-L{clib_prefix / 'lib'}", "-lshmtf",
-          f"-Wl,-rpath,{clib_prefix / 'lib'}", "-o", str(exe)])
+          f"-Wl,-rpath,{clib_prefix / 'lib'}", *SANITIZE, "-o", str(exe)])
     with open_store_and_buffer() as (store, _buf):
         for i in range(6):  # 1 m/s along x, 100 Hz for 50 ms before t = EPOCH + 5 s
             stamp = EPOCH + 5 * S - (5 - i) * 10_000_000
