@@ -271,3 +271,34 @@ def test_cpp_buffer_before_the_writer_is_up_answers_like_an_empty_tf2_buffer(pro
     assert replies[1].exception == "LookupException"
     assert "the shmtf writer is not running" in replies[1].message
     assert replies[2].text == "[]" and replies[3].text == ""
+
+
+@pytest.mark.parametrize("deskew", [False, True])
+def test_cpp_transform_pointcloud_matches_python_transform_points(tmp_path, clib_prefix, deskew):
+    """PointCloud2 with float32 x y z, an intensity and a float64 field: xyz mapped as Python maps
+    them (then rounded to float32), every other byte copied; with deskew a stamp per point."""
+    import subprocess
+
+    from clib_support import PROBES, compile_cpp
+
+    exe = compile_cpp(clib_prefix, PROBES / "cloud.cpp", tmp_path / "cloud")
+    n = 40
+    with open_store_and_buffer() as (store, buf):
+        for i in range(12):
+            stamp = EPOCH + i * 10_000_000
+            yaw = 0.05 * i
+            store.set_transform("map", "lidar", stamp, (0.1 * i, 2.0, 0.5),
+                                (0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)))
+        stamp = EPOCH + 5_000_000
+        args = [str(exe), store.name, "map", "lidar", str(stamp), str(n)] + (["1"] if deskew else [])
+        out = subprocess.run(args, capture_output=True, text=True, check=True).stdout.splitlines()
+        pts = np.array([[np.float32(0.5 * i), np.float32(-0.25 * i), np.float32(1.0 + i)]
+                        for i in range(n)], dtype=np.float64)
+        stamps = [stamp + 1_000_000 * i for i in range(n)] if deskew else stamp
+        want = buf.transform_points(pts, "map", "lidar", stamps).astype(np.float32)
+    assert out[0] == "ok\tmap", out[0]
+    rows = [[float.fromhex(v) for v in line.split("\t")] for line in out[1:]]
+    got = np.array([r[:3] for r in rows], dtype=np.float32)
+    assert got.tobytes() == want.tobytes()
+    assert [r[3] for r in rows] == [100.0 + i for i in range(n)]  # intensity copied
+    assert [r[4] for r in rows] == [1e-3 * i for i in range(n)]  # the float64 field copied

@@ -233,11 +233,11 @@ SHMTF_API int shmtf_attach(const char *name, shmtf_reader **out) {
         free(r);
         return rc;
     }
-    names_init(&r->names);
+    ntab_init(&r->names);
     walk_ctx_init(&r->ctx, &r->seg);
     atomic_init(&r->plan_busy, 0);
     char why[160];
-    rc = names_refresh(&r->names, &r->seg, why, sizeof why);
+    rc = ntab_refresh(&r->names, &r->seg, why, sizeof why);
     if (rc != SHMTF_OK) {
         shmtf_detach(r);
         return fail(rc, "%s", why);
@@ -248,7 +248,7 @@ SHMTF_API int shmtf_attach(const char *name, shmtf_reader **out) {
 
 SHMTF_API void shmtf_detach(shmtf_reader *r) {
     if (!r) return;
-    names_free(&r->names);
+    ntab_free(&r->names);
     q_plan_free(&r->plan);
     if (r->map) munmap(r->map, r->size);
     free(r);
@@ -274,12 +274,12 @@ static int ready(shmtf_reader *r) {
     r->map = map;
     r->size = size;
     r->seg = seg;
-    names_free(&r->names);
-    names_init(&r->names);
+    ntab_free(&r->names);
+    ntab_init(&r->names);
     memset(r->nc_ptr, 0, sizeof r->nc_ptr);
     walk_ctx_init(&r->ctx, &r->seg);
     char why[160];
-    rc = names_refresh(&r->names, &r->seg, why, sizeof why);
+    rc = ntab_refresh(&r->names, &r->seg, why, sizeof why);
     return rc == SHMTF_OK ? SHMTF_OK : fail(rc, "%s", why);
 }
 
@@ -309,15 +309,15 @@ static uint32_t validate(shmtf_reader *r, const char *name, const char *arg, int
         *status = fail_text(SHMTF_E_INVALID_ARGUMENT, &m);
         return 0;
     }
-    uint32_t id = names_find(&r->names, name, n);
+    uint32_t id = ntab_find(&r->names, name, n);
     if (!id) {
         char why[160];
-        int rc = names_refresh(&r->names, &r->seg, why, sizeof why);
+        int rc = ntab_refresh(&r->names, &r->seg, why, sizeof why);
         if (rc != SHMTF_OK) {
             *status = fail(rc, "%s", why);
             return 0;
         }
-        id = names_find(&r->names, name, n);
+        id = ntab_find(&r->names, name, n);
     }
     if (!id) {
         text_unknown_frame(&m, name, n, arg);
@@ -344,15 +344,15 @@ static uint32_t validate_quiet(shmtf_reader *r, const char *name, const char *ar
     } else if (name[0] == '/') {
         why = TEXT_WHY_SLASH;
     } else {
-        id = names_find(&r->names, name, n);
+        id = ntab_find(&r->names, name, n);
         if (!id) {
             char e[160];
-            int rc = names_refresh(&r->names, &r->seg, e, sizeof e);
+            int rc = ntab_refresh(&r->names, &r->seg, e, sizeof e);
             if (rc != SHMTF_OK) {
                 *status = fail(rc, "%s", e);
                 return 0;
             }
-            id = names_find(&r->names, name, n);
+            id = ntab_find(&r->names, name, n);
         }
         if (!id) {
             why = TEXT_WHY_UNKNOWN;
@@ -370,11 +370,11 @@ static uint32_t validate_quiet(shmtf_reader *r, const char *name, const char *ar
 
 static uint32_t find_refresh(shmtf_reader *r, const char *name) {
     size_t n = strlen(name);
-    uint32_t id = names_find(&r->names, name, n);
+    uint32_t id = ntab_find(&r->names, name, n);
     if (!id) {
         char why[160];
-        (void)names_refresh(&r->names, &r->seg, why, sizeof why);
-        id = names_find(&r->names, name, n);
+        (void)ntab_refresh(&r->names, &r->seg, why, sizeof why);
+        id = ntab_find(&r->names, name, n);
     }
     return id;
 }
@@ -522,7 +522,7 @@ SHMTF_API int shmtf_frame_count(shmtf_reader *r, size_t *n) {
     if (rc != SHMTF_OK) return rc;
     if (!n) return fail(SHMTF_E_USAGE, "shmtf_frame_count: n is NULL");
     char why[160];
-    rc = names_refresh(&r->names, &r->seg, why, sizeof why);
+    rc = ntab_refresh(&r->names, &r->seg, why, sizeof why);
     if (rc != SHMTF_OK) return fail(rc, "%s", why);
     *n = r->names.count;
     return ok();
@@ -547,11 +547,11 @@ SHMTF_API int shmtf_frames(shmtf_reader *r, shmtf_frame_info *frames, size_t cap
             return fail(SHMTF_E_CORRUPT, "corrupt segment: frame %u has an authority that is not UTF-8", id);
         if (fi.count && fi.newest.parent > r->names.count) {
             char why[160];
-            (void)names_refresh(&r->names, &r->seg, why, sizeof why);
+            (void)ntab_refresh(&r->names, &r->seg, why, sizeof why);
         }
         shmtf_frame_info *f = &frames[i];
-        f->name = names_get(&r->names, id, NULL);
-        f->parent = fi.count ? names_get(&r->names, fi.newest.parent, NULL) : NULL;
+        f->name = ntab_get(&r->names, id, NULL);
+        f->parent = fi.count ? ntab_get(&r->names, fi.newest.parent, NULL) : NULL;
         f->kind = (int)fi.kind;
         f->count = fi.count;
         f->newest_ns = fi.newest.stamp;

@@ -276,11 +276,11 @@ static void raise_text(int status, strbuf_t *b) {
 
 static int reader_refresh(ReaderObject *r) {
     char why[160];
-    int rc = names_refresh(&r->cnames, &r->seg, why, sizeof why);
+    int rc = ntab_refresh(&r->cnames, &r->seg, why, sizeof why);
     /* the names the core took (even if it stopped at a bad one) become interned strs */
     for (uint32_t id = (uint32_t)PyList_GET_SIZE(r->ids) + 1; id <= r->cnames.count; id++) {
         size_t n;
-        const char *s = names_get(&r->cnames, id, &n);
+        const char *s = ntab_get(&r->cnames, id, &n);
         PyObject *name = PyUnicode_DecodeUTF8(s, (Py_ssize_t)n, "strict");
         if (!name) return -1;
         PyUnicode_InternInPlace(&name); /* the dict then matches a caller's literal by identity */
@@ -312,7 +312,7 @@ static long reader_find(ReaderObject *r, PyObject *name) {
 
 static const char *reader_name(ReaderObject *r, uint32_t id) {
     if (id > r->cnames.count && reader_refresh(r) < 0) PyErr_Clear();
-    return names_get(&r->cnames, id, NULL);
+    return ntab_get(&r->cnames, id, NULL);
 }
 
 static int reader_check_state(ReaderObject *r) {
@@ -411,7 +411,7 @@ static int reader_init(ReaderObject *r, PyObject *args, PyObject *kw) {
 static void reader_dealloc(ReaderObject *r) {
     for (int i = 0; i < NAME_CACHE; i++) Py_XDECREF(r->nc_name[i]);
     q_plan_free(&r->plan);
-    names_free(&r->cnames);
+    ntab_free(&r->cnames);
     if (r->has_view) PyBuffer_Release(&r->view);
     Py_XDECREF(r->names);
     Py_XDECREF(r->ids);

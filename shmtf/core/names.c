@@ -12,14 +12,14 @@ static uint32_t hash_bytes(const char *s, size_t n) {
     return h;
 }
 
-void names_init(shmtf_names_t *t) { memset(t, 0, sizeof *t); }
+void ntab_init(shmtf_names_t *t) { memset(t, 0, sizeof *t); }
 
-void names_free(shmtf_names_t *t) {
+void ntab_free(shmtf_names_t *t) {
     for (uint32_t i = 0; i < t->count; i++) free(t->name[i]);
     free(t->name);
     free(t->len);
     free(t->slot);
-    names_init(t);
+    ntab_init(t);
 }
 
 int shmtf_utf8_valid(const char *str, size_t n) {
@@ -80,7 +80,7 @@ static int grow(shmtf_names_t *t, uint32_t need) {
     return 0;
 }
 
-int names_refresh(shmtf_names_t *t, const seg_t *seg, char *why, size_t why_len) {
+int ntab_refresh(shmtf_names_t *t, const seg_t *seg, char *why, size_t why_len) {
     uint32_t fc = ld32_acq(seg->base + H_FRAME_COUNT);
     if (fc > seg->max_frames) {
         snprintf(why, why_len, "corrupt segment: frame count %u exceeds the capacity %u", fc,
@@ -125,7 +125,7 @@ int names_refresh(shmtf_names_t *t, const seg_t *seg, char *why, size_t why_len)
     return SHMTF_OK;
 }
 
-uint32_t names_find(const shmtf_names_t *t, const char *name, size_t len) {
+uint32_t ntab_find(const shmtf_names_t *t, const char *name, size_t len) {
     if (!t->slot) return 0;
     for (uint32_t h = hash_bytes(name, len) & t->hmask;; h = (h + 1) & t->hmask) {
         uint32_t id = t->slot[h];
@@ -134,7 +134,7 @@ uint32_t names_find(const shmtf_names_t *t, const char *name, size_t len) {
     }
 }
 
-const char *names_get(const shmtf_names_t *t, uint32_t id, size_t *len) {
+const char *ntab_get(const shmtf_names_t *t, uint32_t id, size_t *len) {
     const char *s = id == 0 ? "NO_PARENT" : id <= t->count ? t->name[id - 1] : "?";
     if (len) *len = id && id <= t->count ? t->len[id - 1] : strlen(s);
     return s;

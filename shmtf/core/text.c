@@ -78,7 +78,7 @@ int shmtf_time_text(int64_t ns, char out[SHMTF_TIME_TEXT_MAX]) {
 
 static void put_name(strbuf_t *b, shmtf_names_t *names, uint32_t id) {
     size_t n;
-    const char *s = names_get(names, id, &n);
+    const char *s = ntab_get(names, id, &n);
     sb_putn(b, s, n);
 }
 
@@ -86,7 +86,7 @@ static void put_name(strbuf_t *b, shmtf_names_t *names, uint32_t id) {
 static void refresh_for(shmtf_names_t *names, const seg_t *seg, uint32_t id) {
     if (id > names->count) {
         char why[160];
-        (void)names_refresh(names, seg, why, sizeof why);
+        (void)ntab_refresh(names, seg, why, sizeof why);
     }
 }
 
@@ -184,7 +184,7 @@ void text_can_invalid(strbuf_t *b, const char *name, size_t len, const char *arg
 
 int text_all_frames_as_string(strbuf_t *b, const seg_t *seg, shmtf_names_t *names) {
     char why[160];
-    int rc = names_refresh(names, seg, why, sizeof why);
+    int rc = ntab_refresh(names, seg, why, sizeof why);
     if (rc != SHMTF_OK) {
         sb_puts(b, why);
         return rc;
@@ -231,7 +231,7 @@ void text_yaml_entry(strbuf_t *b, const char *name, size_t name_len, const char 
 
 int text_all_frames_as_yaml(strbuf_t *b, const seg_t *seg, shmtf_names_t *names) {
     char why[160];
-    int rc = names_refresh(names, seg, why, sizeof why);
+    int rc = ntab_refresh(names, seg, why, sizeof why);
     if (rc != SHMTF_OK) {
         sb_puts(b, why);
         return rc;
@@ -256,8 +256,8 @@ int text_all_frames_as_yaml(strbuf_t *b, const seg_t *seg, shmtf_names_t *names)
         }
         refresh_for(names, seg, fi.newest.parent);
         size_t nl, pl;
-        const char *nm = names_get(names, id, &nl);
-        const char *pn = names_get(names, fi.newest.parent, &pl);
+        const char *nm = ntab_get(names, id, &nl);
+        const char *pn = ntab_get(names, fi.newest.parent, &pl);
         text_yaml_entry(b, nm, nl, pn, pl, fi.authority, fi.auth_len, fi.kind, fi.count,
                         fi.newest.stamp, fi.oldest.stamp);
     }
