@@ -4,6 +4,7 @@ Run from the repository root::
 
     .venv/bin/python bench/cpp.py             # 5 repeats x 200k calls; about a minute
     .venv/bin/python bench/cpp.py --quick     # 3 x 20k
+    .venv/bin/python bench/cpp.py --callgrind # also instructions per call (valgrind), load-free
 
 tf2 is the real one, built from ros2/geometry2 ``jazzy`` outside this repository: its install
 prefix comes from ``SHMTF_TF2_PREFIX`` (default ``/work/oracle``, ``install/`` under it, with the
@@ -95,6 +96,23 @@ def write_chain(store, path: Path) -> None:  # noqa: ANN001
             f.write(struct.pack("<iq7d", k, stamp, *t, *q))
 
 
+def count_instructions(exe: Path, cmd: list[str], work: Path) -> dict[str, float]:
+    """Instructions per call (per stamp for many) of each loop: callgrind, minus a 0-call run."""
+    def total(scenario: str, calls: int) -> int:
+        out = work / f"cg.{exe.name}.{scenario}.{calls}"
+        _run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", str(exe), *cmd,
+              str(calls), scenario])
+        for line in out.read_text().splitlines():
+            if line.startswith("summary:") or line.startswith("totals:"):
+                return int(line.split()[1])
+        raise SystemExit(f"no totals in {out}")
+
+    calls = {"latest": 2000, "interpolated": 2000, "many": 3}
+    per = {s: (total(s, c) - total(s, 0)) / c for s, c in calls.items()}
+    per["many"] /= N_STAMPS
+    return per
+
+
 def stat(values: list[float]) -> str:
     return f"{statistics.median(values):.3g} [{min(values):.3g}-{max(values):.3g}]"
 
@@ -102,12 +120,15 @@ def stat(values: list[float]) -> str:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--callgrind", action="store_true",
+                    help="also count instructions per call under valgrind's callgrind")
     args = ap.parse_args(argv)
     repeats, calls = (3, 20_000) if args.quick else (5, 200_000)
     meta = _harness.metadata(sys.argv)
     tf2_prefix = Path(os.environ.get("SHMTF_TF2_PREFIX", "/work/oracle"))
     from shmtf.writer import TransformStore
 
+    instr: dict[str, dict[str, float]] = {}
     name = f"shmtf_bench_cpp_{uuid.uuid4().hex[:10]}"
     store = TransformStore.create(name=name, max_frames=16, ring_capacity=1024, name_capacity=32,
                                   cache_time_ns=_chain.CACHE_TIME_NS)
@@ -128,6 +149,8 @@ def main(argv: list[str] | None = None) -> int:
                 order = list(sides) if r % 2 == 0 else list(reversed(sides))
                 for side in order:
                     runs[side].append(json.loads(_run([str(sides[side]), *cmd]).splitlines()[-1]))
+            if args.callgrind:
+                instr = {s: count_instructions(exe, cmd[:-1], work) for s, exe in sides.items()}
     finally:
         store.close()
         store.unlink()
@@ -153,14 +176,24 @@ def main(argv: list[str] | None = None) -> int:
             fig["ratio"] = [o / t for o, t in zip(ours, tf2, strict=True)]
             theirs, ratio = f"{stat(tf2)} ns", f"{stat(fig['ratio'])}x"
         met = "met" if statistics.median(ours) <= TARGETS[scen] else "not met"
-        rows.append((label, f"{stat(ours)} ns", theirs, ratio, f"<= {TARGETS[scen]:g} ns: {met}"))
+        if instr:
+            fig["instructions"] = {s: v[scen] for s, v in instr.items()}
+            ours_i = f"{instr['shmtf'][scen]:,.0f} instr"
+            theirs_i = f"{instr['tf2'][scen]:,.0f} instr" if "tf2" in instr else ""
+            rows.append((label, f"{stat(ours)} ns; {ours_i}",
+                         f"{theirs}; {theirs_i}" if theirs_i else theirs, ratio,
+                         f"<= {TARGETS[scen]:g} ns: {met}"))
+        else:
+            rows.append((label, f"{stat(ours)} ns", theirs, ratio, f"<= {TARGETS[scen]:g} ns: {met}"))
         figures[scen] = fig
     md = "\n".join([
         "# C++ lookups: shmtf::Buffer vs tf2::BufferCore (depth 3)", "",
         f"{meta['date']}, {meta['machine']}, commit {meta['commit']}; {repeats} repeats x "
         f"{calls} calls, the two programs in turns. {_harness.load_line(meta)}", "",
         _harness.md_table(["figure", "shmtf", "tf2 BufferCore", "shmtf / tf2", "target"], rows),
-        "", "Both return geometry_msgs::msg::TransformStamped; median [min-max] over repeats. "
+        "", "Both return geometry_msgs::msg::TransformStamped; median [min-max] over repeats"
+        + ("; instructions per call (per stamp for lookupMany) counted by callgrind, which load "
+           "does not move. " if instr else ". ") +
         f"The two sides' answers differ by at most {max(diffs.values()) if diffs else float('nan'):.3g} "
         "(translation and quaternion components).", "",
     ])

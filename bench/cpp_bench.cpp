@@ -1,7 +1,9 @@
 // cpp_bench: C++ lookups timed on one side, shmtf::Buffer (-DBENCH_SHMTF) or tf2::BufferCore
 // (-DBENCH_TF2); bench/cpp.py builds both, feeds them the same chain and runs them in turns.
 //
-//   cpp_bench SAMPLES_FILE SEGMENT DEPTH LATEST_NS MID_NS SWEEP_FIRST_NS SWEEP_STEP_NS N_STAMPS CALLS
+//   cpp_bench SAMPLES_FILE SEGMENT DEPTH LATEST_NS MID_NS SWEEP_FIRST_NS SWEEP_STEP_NS N_STAMPS CALLS [ONLY]
+// ONLY (latest, interpolated or many): run just that loop, CALLS times (rounds for many), with no
+// warm-up; bench/cpp.py counts its instructions under callgrind, minus a run with CALLS = 0.
 // SAMPLES_FILE: records of (int32 edge, int64 stamp, 7 doubles t xyz q xyzw), the chain's samples
 // (tf2 loads them into its BufferCore; shmtf reads the segment the harness wrote them into).
 // Prints one JSON line: ns per call for "latest", "interpolated", ns per stamp for "many",
@@ -23,8 +25,14 @@
 
 static const char *FRAMES[] = {"map", "odom", "base_link", "torso", "shoulder", "wrist", "camera"};
 
+static std::string only;
+
 template <class F>
 double time_ns_per_call(F &&f, long calls) {
+  if (!only.empty()) {
+    for (long i = 0; i < calls; i++) f(i);
+    return 0;
+  }
   for (long i = 0; i < calls / 10; i++) f(i);  // warm-up
   auto t0 = std::chrono::steady_clock::now();
   for (long i = 0; i < calls; i++) f(i);
@@ -45,6 +53,8 @@ int main(int argc, char **argv) {
   const long long latest = std::atoll(argv[4]), mid = std::atoll(argv[5]);
   const long long first = std::atoll(argv[6]), step = std::atoll(argv[7]);
   const long n = std::atol(argv[8]), calls = std::atol(argv[9]);
+  if (argc > 10) only = argv[10];
+  auto run = [&](const char *scenario) { return only.empty() || only == scenario; };
   const std::string target = FRAMES[0], source = FRAMES[depth];
   std::vector<std::int64_t> stamps(n);
   for (long i = 0; i < n; i++) stamps[i] = first + i * step;
@@ -65,15 +75,15 @@ int main(int argc, char **argv) {
   put(a_latest, l);
   stamp_latest = static_cast<long long>(l.header.stamp.sec) * 1000000000LL + l.header.stamp.nanosec;
   put(a_mid, buf.lookupTransform(target, source, shmtf::Time(mid)));
-  ns_latest = time_ns_per_call([&](long) {
+  if (run("latest")) ns_latest = time_ns_per_call([&](long) {
     sink = buf.lookupTransform(target, source, shmtf::TimePointZero).transform.translation.x;
   }, calls);
   const shmtf::TimePoint when{std::chrono::nanoseconds(mid)};
-  ns_mid = time_ns_per_call([&](long) {
+  if (run("interpolated")) ns_mid = time_ns_per_call([&](long) {
     sink = buf.lookupTransform(target, source, when).transform.translation.x;
   }, calls);
-  const long rounds = calls / n > 3 ? calls / n : 3;
-  ns_many = time_ns_per_call([&](long) {
+  const long rounds = !only.empty() ? calls : calls / n > 3 ? calls / n : 3;
+  if (run("many")) ns_many = time_ns_per_call([&](long) {
     buf.lookupMany(target, source, stamps.data(), n, tr.data(), rot.data());
     sink = tr[0];
   }, rounds) / static_cast<double>(n);
@@ -115,15 +125,15 @@ int main(int argc, char **argv) {
   put(a_latest, l);
   stamp_latest = static_cast<long long>(l.header.stamp.sec) * 1000000000LL + l.header.stamp.nanosec;
   put(a_mid, core.lookupTransform(target, source, when));
-  ns_latest = time_ns_per_call([&](long) {
+  if (run("latest")) ns_latest = time_ns_per_call([&](long) {
     sink = core.lookupTransform(target, source, zero).transform.translation.x;
   }, calls);
-  ns_mid = time_ns_per_call([&](long) {
+  if (run("interpolated")) ns_mid = time_ns_per_call([&](long) {
     sink = core.lookupTransform(target, source, when).transform.translation.x;
   }, calls);
   // tf2 has no batch: one lookupTransform per stamp into the same arrays
-  const long rounds = calls / n > 3 ? calls / n / 4 + 1 : 2;
-  ns_many = time_ns_per_call([&](long) {
+  const long rounds = !only.empty() ? calls : calls / n > 3 ? calls / n / 4 + 1 : 2;
+  if (run("many")) ns_many = time_ns_per_call([&](long) {
     for (long i = 0; i < n; i++) {
       auto t = core.lookupTransform(target, source, tf2::TimePoint(std::chrono::nanoseconds(stamps[i])));
       tr[3 * i] = t.transform.translation.x;
