@@ -536,19 +536,10 @@ SHMTF_API int shmtf_frames(shmtf_reader *r, shmtf_frame_info *frames, size_t cap
     for (size_t i = 0; i < fill; i++) {
         uint32_t id = (uint32_t)i + 1;
         frame_info_t fi;
-        int gd = frame_read_info(&r->seg, id, &fi);
-        if (gd != GD_OK) {
-            strbuf_t m;
-            sb_init(&m);
-            int code = text_frame_error(&m, &r->names, gd, id);
-            return fail_text(code, &m);
-        }
-        if (!shmtf_utf8_valid(fi.authority, fi.auth_len))
-            return fail(SHMTF_E_CORRUPT, "corrupt segment: frame %u has an authority that is not UTF-8", id);
-        if (fi.count && fi.newest.parent > r->names.count) {
-            char why[160];
-            (void)ntab_refresh(&r->names, &r->seg, why, sizeof why);
-        }
+        strbuf_t m;
+        sb_init(&m);
+        int code = q_frame_info(&r->seg, &r->names, id, &fi, &m);
+        if (code != SHMTF_OK) return fail_text(code, &m);
         shmtf_frame_info *f = &frames[i];
         f->name = ntab_get(&r->names, id, NULL);
         f->parent = fi.count ? ntab_get(&r->names, fi.newest.parent, NULL) : NULL;

@@ -742,15 +742,13 @@ static PyObject *reader_frames(ReaderObject *r, PyObject *unused) {
     PyObject *list = PyList_New(0);
     for (uint32_t id = 1; list && id <= fc; id++) {
         frame_info_t fi;
-        int gd = frame_read_info(&r->seg, id, &fi);
-        if (gd != GD_OK) {
-            walk_err_t e = {.code = gd == GD_CORRUPT ? WALK_CORRUPT : WALK_CONTENDED, .frame = id};
-            raise_walk(r, &e, 0, 0);
+        strbuf_t err;
+        sb_init(&err);
+        int rc = q_frame_info(&r->seg, &r->cnames, id, &fi, &err); /* the core's checks (query.c) */
+        if (rc != SHMTF_OK) {
+            raise_text(rc, &err);
             Py_DECREF(list);
             return NULL;
-        }
-        if (gd == GD_OK && fi.kind != KIND_NONE && fi.count && !(fi.newest.parent <= fc)) {
-            reader_refresh(r);
         }
         PyObject *t = info_tuple(r, id, &fi);
         if (!t || PyList_Append(list, t) < 0) {

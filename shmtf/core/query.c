@@ -101,3 +101,17 @@ ptrdiff_t q_many(const seg_t *seg, batch_plan_t **kept, atomic_int *plan_busy, i
     }
     return -1;
 }
+
+int q_frame_info(const seg_t *seg, shmtf_names_t *names, uint32_t id, frame_info_t *fi, strbuf_t *err) {
+    int gd = frame_read_info(seg, id, fi);
+    if (gd != GD_OK) return text_frame_error(err, names, gd, id);
+    if (!shmtf_utf8_valid(fi->authority, fi->auth_len)) {
+        sb_printf(err, "corrupt segment: frame %u has an authority that is not UTF-8", id);
+        return SHMTF_E_CORRUPT;
+    }
+    if (fi->kind != KIND_NONE && fi->count && fi->newest.parent > names->count) {
+        char why[160];
+        (void)ntab_refresh(names, seg, why, sizeof why);
+    }
+    return SHMTF_OK;
+}

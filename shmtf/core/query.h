@@ -12,6 +12,8 @@
 
 #include "batch.h"
 #include "lookup.h"
+#include "names.h"
+#include "text.h"
 
 /* The stamp tf2 gives an identity lookup (target == source) of frame `id` (0: a frame the
  * segment does not know) at `time`: the time itself, or at time 0 the frame's latest. */
@@ -44,6 +46,11 @@ int q_lookup_full(walk_ctx_t *ctx, uint32_t tid, int64_t tt, uint32_t sid, int64
 ptrdiff_t q_many(const seg_t *seg, batch_plan_t **plan, atomic_int *plan_busy, int identity,
                  uint32_t tid, uint32_t sid, const int64_t *stamps, size_t ns, size_t n, int mode,
                  double *oa, double *ob, walk_err_t *err, int *batched);
+
+/* One frame's bookkeeping for the frame lists (shmtf_frames, Reader.frames): frame_read_info
+ * with its failures, and an authority that is not UTF-8, as errors (status returned, message
+ * in err); the parent's name is brought into the table. */
+int q_frame_info(const seg_t *seg, shmtf_names_t *names, uint32_t id, frame_info_t *fi, strbuf_t *err);
 
 /* Free a plan kept by q_many. */
 void q_plan_free(batch_plan_t **plan);
