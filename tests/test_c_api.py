@@ -302,3 +302,41 @@ def test_cpp_transform_pointcloud_matches_python_transform_points(tmp_path, clib
     assert got.tobytes() == want.tobytes()
     assert [r[3] for r in rows] == [100.0 + i for i in range(n)]  # intensity copied
     assert [r[4] for r in rows] == [1e-3 * i for i in range(n)]  # the float64 field copied
+
+
+def test_c_reader_re_attaches_by_itself_after_a_writer_restart(probes):
+    """A restarted writer supersedes the segment; the C reader's next call maps the new one."""
+    import subprocess
+
+    from shmtf.writer import TransformStore
+
+    name = unique_name()
+    first = TransformStore.create(name=name, max_frames=8, ring_capacity=8, name_capacity=16)
+    second = None
+    proc = subprocess.Popen([str(probes[0])], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                            text=True)
+
+    def say(line: str) -> str:
+        assert proc.stdin is not None and proc.stdout is not None
+        proc.stdin.write(line + "\n")
+        proc.stdin.flush()
+        return proc.stdout.readline().rstrip("\n")
+
+    try:
+        first.set_transform("map", "odom", 5, (1.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))
+        assert say(f"attach\t{name}") == "ok"
+        assert say("lookup\tmap\todom\t0").startswith("ok\t5\t")
+        first.close()  # the writer stops; a new one starts on the same name
+        second = TransformStore.create(name=name, max_frames=8, ring_capacity=8, name_capacity=16)
+        second.set_transform("world", "odom", 7, (2.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))
+        reply = say("lookup\tworld\todom\t0").split("\t")
+        assert reply[:2] == ["ok", "7"] and float.fromhex(reply[2]) == 2.0, reply
+        assert say("lookup\tmap\todom\t0").split("\t")[:3] == ["err", "E_LOOKUP", "LookupException"]
+    finally:
+        assert proc.stdin is not None
+        proc.stdin.close()
+        proc.wait(timeout=30)
+        for st in (first, second):
+            if st is not None:
+                st.close()
+        Path("/dev/shm", name).unlink(missing_ok=True)
