@@ -569,8 +569,11 @@ class Buffer(BufferCoreMixin, _core.BufferBase):
         return self._call(lambda r: r.all_frames_as_string())
 
     def all_frames_as_yaml(self) -> str:
-        """tf2's allFramesAsYAML, byte for byte (the input of view_frames)."""
-        return frames_yaml(self._frame_info())
+        """tf2's allFramesAsYAML, byte for byte (the input of view_frames; text by the C core).
+
+        Local frames are listed with the shared ones (a frame the Buffer holds data for itself
+        shows its own bookkeeping)."""
+        return _core.frames_yaml(self._frame_info())
 
     # ------------------------------------------------------------------ the segment itself
 
@@ -682,38 +685,6 @@ def _attach_alive(name: str, timeout_s: float) -> Attachment | None:
         if _time.monotonic() >= deadline:
             return None
         _time.sleep(0.05)
-
-
-def frames_yaml(frames: list[dict[str, Any]]) -> str:
-    """Format frame bookkeeping exactly as tf2's BufferCore::allFramesAsYAML."""
-    if not frames:
-        return "[]"
-    out = []
-    for f in frames:
-        if f["kind"] == "none" or f["count"] == 0:
-            continue
-        newest, oldest = (0, 0) if f["kind"] == "static" else (f["newest_ns"], f["oldest_ns"])
-        span = newest - oldest
-        rate = f["count"] * 1e9 / (span if span > 100_000 else 100_000)
-        out.append(
-            f"{f['name']}: \n"
-            f"  parent: '{f['parent']}'\n"
-            f"  broadcaster: '{f['authority']}'\n"
-            f"  rate: {rate:.3f}\n"
-            f"  most_recent_transform: {tf2_seconds(newest):.6f}\n"
-            f"  oldest_transform: {tf2_seconds(oldest):.6f}\n"
-            f"  buffer_length: {tf2_seconds(span):.3f}\n"
-        )
-    return "".join(out)
-
-
-def tf2_seconds(ns: int) -> float:
-    """Seconds as tf2's durationToSec prints them: whole seconds + 1e-9 * the rest.
-
-    Not ``ns / 1e9``: the two round differently in the sixth decimal for some stamps.
-    """
-    nsec = abs(ns) % 1_000_000_000 * (1 if ns >= 0 else -1)  # C++ %, in integers (not fmod)
-    return float((ns - nsec) // 1_000_000_000) + 1e-9 * float(nsec)
 
 
 def _stamps_array(stamps_ns: Any) -> npt.NDArray[np.int64]:

@@ -1,11 +1,13 @@
 """Type stubs for shmtf's C11 core (shmtf/core/*.c)."""
 
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 from typing_extensions import Buffer as _Buf
 
+VERSION: str
 FORMAT_VERSION: int
 HEADER_SIZE: int
 SAMPLE_SIZE: int
@@ -65,6 +67,7 @@ class Reader:
     ) -> bool:
         """Map points (N,3) into out; True when the batch kernel answered (not per stamp)."""
     def all_frames_as_string(self) -> str: ...
+    def all_frames_as_yaml(self) -> str: ...
     def frames(self) -> list[dict[str, Any]]:
         """Per frame, in id order: name, parent, kind, count, newest_ns, oldest_ns, authority,
         inserts, last_insert_mono_ns, and (format v2) other_authority, authority_changes."""
@@ -151,3 +154,8 @@ def set_message_classes(
     quaternion: type, /,
 ) -> None: ...
 def to_message(t: Transform, /) -> Any: ...
+def time_text(ns: int, /) -> str:
+    """tf2's time text (displayTimePoint): seconds with six decimals, split as durationToSec."""
+
+def frames_yaml(frames: Sequence[Mapping[str, Any]], /) -> str:
+    """tf2's allFramesAsYAML of frame mappings with Reader.frames()' fields."""

@@ -61,10 +61,15 @@ done
 read -r INC NPINC SUFFIX < <("$PY" -c 'import sysconfig, numpy
 print(sysconfig.get_paths()["include"], numpy.get_include(), sysconfig.get_config_var("EXT_SUFFIX"))')
 OBJS=() PIDS=()
-for src in module segment lookup batch store cdr; do  # -O1: quicker to build, still optimised
+# The _core extension's sources, as setup.py lists them (one list; CMakeLists.txt is held equal).
+CORE_SOURCES=$(sed -n '/"shmtf._core"/,/include_dirs/p' "$REPO/setup.py" | grep -o 'shmtf/core/[a-z_]*\.c')
+VERSION_STRING=$(tr -d '[:space:]' < "$REPO/VERSION")
+for path in $CORE_SOURCES; do  # -O1: quicker to build, still optimised
+    src=$(basename "$path" .c)
     "$CC" -std=c11 -O1 -fPIC -Wall -Wextra -Wno-missing-field-initializers \
         -fno-math-errno -fno-trapping-math -ffp-contract=off "${SAN[@]}" \
-        -DNPY_NO_DEPRECATED_API=NPY_1_7_API_VERSION -I"$REPO/shmtf/core" -I"$INC" -I"$NPINC" \
+        -DNPY_NO_DEPRECATED_API=NPY_1_7_API_VERSION -DSHMTF_VERSION_STRING="\"$VERSION_STRING\"" \
+        -I"$REPO/shmtf/core" -I"$REPO/shmtf/include" -I"$INC" -I"$NPINC" \
         -c "$REPO/shmtf/core/$src.c" -o "$OUT/$src.o" &
     PIDS+=($!)
     OBJS+=("$OUT/$src.o")

@@ -19,6 +19,11 @@
 #define SHMTF_STAMP_MAX (2147483647LL * 1000000000LL + 999999999LL)
 #define SHMTF_CACHE_TIME_MAX SHMTF_STAMP_MAX /* the longest builtin_interfaces/Duration */
 
+/* Why a stamp outside the range is refused, in every binding's message. */
+#define STAMP_RANGE_TEXT                                                                                         \
+    "a builtin_interfaces/Time cannot carry it (its seconds must fit in int32: "                                 \
+    "-2147483648000000000 to 2147483647999999999 ns)"
+
 /* Whether a builtin_interfaces/Time can carry `ns`. */
 static inline int stamp_in_range(int64_t ns) { return ns >= SHMTF_STAMP_MIN && ns <= SHMTF_STAMP_MAX; }
 
