@@ -51,7 +51,6 @@ T = TypeVar("T")
 #: How long a Buffer waits for the segment to appear by default (MTB's tf_server_timeout_ms is 5 s).
 DEFAULT_ATTACH_TIMEOUT = 5.0
 _POLL_S = 0.001
-_CLOCK_SIM = 1  # header clock_kind: the writer follows /clock
 _STALE_NS = int(STALE_AFTER_S * 1e9)
 _DEFAULT_CACHE_NS = 10_000_000_000
 
@@ -185,7 +184,7 @@ class Buffer(_core.BufferBase):
         clock, which is what the writer uses then.
         """
         _hb, wt, kind = self._clock()
-        return wt if kind == _CLOCK_SIM else _time.time_ns()
+        return wt if kind == _core.CLOCK_SIM else _time.time_ns()
 
     def writer_status(self) -> WriterStatus:
         """The health of the writer of the segment this Buffer reads (the fallback's: ALIVE)."""
@@ -512,7 +511,7 @@ class _Deadline:
         """Account for the time since the last call; whether the timeout has passed."""
         heartbeat_ns, writer_ns, kind = clock
         mono = _time.monotonic_ns()
-        if kind == _CLOCK_SIM and mono - heartbeat_ns <= _STALE_NS:
+        if kind == _core.CLOCK_SIM and mono - heartbeat_ns <= _STALE_NS:
             if self._sim is not None and writer_ns > self._sim:
                 self.elapsed_ns += writer_ns - self._sim
             self._sim = writer_ns

@@ -6,9 +6,9 @@ machine where nobody started ``shmtf-writer``: the Buffer then subscribes to
 tf2_ros TransformListener would, and answers lookups from what it received.
 
 To keep tf2's semantics without a second implementation, the fallback is the
-writer in miniature: a :class:`~shmtf.writer.listener.StoreListener` (same QoS,
+writer in miniature: a :class:`~shmtf.ingest.listener.StoreListener` (same QoS,
 raw CDR ingest, same time rules) feeding a private
-:class:`~shmtf.writer.store.TransformStore`, which the Buffer reads through
+:class:`~shmtf.ingest.store.TransformStore`, which the Buffer reads through
 the same C reader as the shared segment. The private segment's name is
 unlinked as soon as the Buffer has mapped it, so nothing is left in
 ``/dev/shm`` whatever happens to the process.
@@ -37,8 +37,8 @@ from shmtf.errors import SegmentError
 from shmtf.segment import open_segment, unlink_segment
 
 if TYPE_CHECKING:
-    from shmtf.writer.listener import StoreListener
-    from shmtf.writer.store import TransformStore
+    from shmtf.ingest.listener import StoreListener
+    from shmtf.ingest.store import TransformStore
 
 __all__ = ["Fallback", "WriterProbe", "probe_writer"]
 
@@ -108,8 +108,9 @@ class Fallback:
     ) -> None:
         from rclpy.clock import Clock
         from rclpy.clock_type import ClockType
-        from shmtf.writer.listener import StoreListener
-        from shmtf.writer.store import TransformStore
+
+        from shmtf.ingest.listener import StoreListener
+        from shmtf.ingest.store import TransformStore
 
         self.node = node
         self.shared_name = shared_name

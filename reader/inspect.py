@@ -120,7 +120,8 @@ class SegmentSnapshot:
         heartbeat's time is used as it is.
         """
         now = self.writer_time_ns
-        if self.status is WriterStatus.ALIVE and int(self.header["clock_kind"]) == 0:
+        on_system_time = int(self.header["clock_kind"]) == _core.CLOCK_SYSTEM
+        if self.status is WriterStatus.ALIVE and on_system_time:
             now += max(0, self.taken_mono_ns - int(self.header["heartbeat_mono_ns"]))
         return now
 

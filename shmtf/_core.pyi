@@ -14,6 +14,8 @@ STATE_INITIALIZING: int
 STATE_OPEN: int
 STATE_CLOSED: int
 STATE_SUPERSEDED: int
+CLOCK_SYSTEM: int
+CLOCK_SIM: int
 REASONS: tuple[str, ...]
 
 class Transform:

@@ -16,6 +16,6 @@ ln -s "$REPO/tools" "$view/shmtf/tools"
 status=0
 "$PY" -m ruff check "$REPO/shmtf" "$REPO/writer" "$REPO/reader" "$REPO/tools" || status=1
 cd "$view" && "$PY" -m mypy --strict --config-file "$REPO/pyproject.toml" --follow-imports=silent --ignore-missing-imports \
-    -p shmtf.reader -p shmtf.writer -p shmtf.tools.dump -m shmtf -m shmtf.errors -m shmtf.segment -m shmtf.naming \
+    -p shmtf.reader -p shmtf.writer -p shmtf.ingest -p shmtf.tools.dump -m shmtf -m shmtf.errors -m shmtf.segment -m shmtf.naming \
     -m shmtf.stamps -m shmtf.messages || status=1
 exit $status

@@ -6,6 +6,6 @@
 
 from __future__ import annotations
 
-from shmtf.writer.store import REJECTION_REASONS, TransformStore
+from shmtf.ingest.store import REJECTION_REASONS, TransformStore
 
 __all__ = ["REJECTION_REASONS", "TransformStore"]

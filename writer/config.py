@@ -25,13 +25,11 @@ from dataclasses import dataclass
 from typing import Any
 
 from shmtf.errors import WriterConfigError
+from shmtf.ingest.store import DEFAULT_HEARTBEAT_HZ
 from shmtf.naming import normalize_segment_name
 from shmtf.segment import Capacities
 
 __all__ = ["DEFAULT_HEARTBEAT_HZ", "PARAMETERS", "WriterConfig", "parameters_help"]
-
-#: Header clock and heartbeat rate; readers call a writer stale after 1 s without one.
-DEFAULT_HEARTBEAT_HZ = 20.0
 
 #: name -> (default, description), in the order --help lists them.
 PARAMETERS: dict[str, tuple[Any, str]] = {

@@ -39,9 +39,8 @@ from collections.abc import Sequence
 from types import FrameType
 from typing import TYPE_CHECKING, Any
 
-from shmtf.writer.throttle import ReportThrottle
-
 from shmtf.errors import RosDependencyError, WriterConfigError, WriterRunningError
+from shmtf.ingest.throttle import ReportThrottle
 
 if TYPE_CHECKING:
     from shmtf.writer.writer_node import WriterNode
@@ -140,7 +139,8 @@ def _import_ros() -> Any:
     """Import rclpy and tf2_msgs, or exit with code 4; return the rclpy module."""
     try:
         import rclpy  # imported here, not at the top, so that a missing ROS gives exit code 4
-        from shmtf.writer.listener import load_tfmessage
+
+        from shmtf.ingest.listener import load_tfmessage
 
         load_tfmessage()
     except RosDependencyError as exc:

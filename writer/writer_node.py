@@ -3,9 +3,9 @@
 It declares the writer's ROS parameters, creates the segment (a new
 incarnation; refused with ``WriterRunningError`` while another writer lives),
 routes shmtf's Python logging into rclpy's logger and attaches a
-:class:`~shmtf.writer.listener.StoreListener` with an ingest thread: /tf and
+:class:`~shmtf.ingest.listener.StoreListener` with an ingest thread: /tf and
 /tf_static are taken by a thread of their own that waits on just them
-(:mod:`shmtf.writer.ingest`), and the executor that spins this node runs only
+(:mod:`shmtf.ingest.loop`), and the executor that spins this node runs only
 the heartbeat timer, ``/clock``, the jump callback and the parameter services.
 The program around it (argument handling, signals, exit codes) is
 ``shmtf.writer.node``.
@@ -20,9 +20,10 @@ from typing import Any
 
 from rclpy.node import Node
 from shmtf.writer.config import WriterConfig
-from shmtf.writer.listener import StoreListener
 from shmtf.writer.logbridge import route_to_rclpy
-from shmtf.writer.store import TransformStore
+
+from shmtf.ingest.listener import StoreListener
+from shmtf.ingest.store import TransformStore
 
 __all__ = ["NODE_NAME", "WriterNode"]
 

@@ -1477,6 +1477,8 @@ PyMODINIT_FUNC PyInit__core(void) {
     PyModule_AddIntConstant(m, "STATE_OPEN", STATE_OPEN);
     PyModule_AddIntConstant(m, "STATE_CLOSED", STATE_CLOSED);
     PyModule_AddIntConstant(m, "STATE_SUPERSEDED", STATE_SUPERSEDED);
+    PyModule_AddIntConstant(m, "CLOCK_SYSTEM", CLOCK_KIND_SYSTEM);
+    PyModule_AddIntConstant(m, "CLOCK_SIM", CLOCK_KIND_SIM);
     PyObject *reasons = PyTuple_New(SHMTF_N_REASONS);
     for (int i = 0; reasons && i < SHMTF_N_REASONS; i++)
         PyTuple_SET_ITEM(reasons, i, PyUnicode_FromString(REASON_NAMES[i]));

@@ -65,6 +65,10 @@ _Static_assert(sizeof(double) == 8, "IEEE-754 binary64 doubles required");
 #define STATE_CLOSED 2u
 #define STATE_SUPERSEDED 3u
 
+/* header clock kinds (H_CLOCK_KIND): which clock H_WRITER_TIME_NS follows */
+#define CLOCK_KIND_SYSTEM 0u
+#define CLOCK_KIND_SIM 1u /* the writer follows /clock (use_sim_time) */
+
 /* rejection reasons: index into the H_REJECTED counter array */
 enum shmtf_reason {
     R_STORED = 0, /* not a rejection: slot 0 of the array is unused */

@@ -56,7 +56,7 @@ def test_the_ingest_thread_feeds_the_store_without_an_executor_and_a_stall_stops
     ros_context, store, raw, caplog
 ):
     import rclpy
-    from shmtf.writer.listener import StoreListener, tf_qos, tf_static_qos
+    from shmtf.ingest.listener import StoreListener, tf_qos, tf_static_qos
     from tf2_msgs.msg import TFMessage
 
     node = rclpy.create_node("shmtf_test_ingest", context=ros_context)
@@ -80,7 +80,7 @@ def test_the_ingest_thread_feeds_the_store_without_an_executor_and_a_stall_stops
 
         # A stuck ingest thread: hold the store's lock, so that it blocks on the next message.
         beat = _heartbeat(store)
-        with caplog.at_level(logging.ERROR, logger="shmtf.writer.listener"), store._lock:
+        with caplog.at_level(logging.ERROR, logger="shmtf.ingest.listener"), store._lock:
             pub.publish(_tf("odom", 2 * S))
             time.sleep(0.8)  # past the loop's 0.5 s
             problem = listener.ingest_problem()

@@ -18,7 +18,7 @@ from collections.abc import Iterator
 import pytest
 from shmtf.reader import WriterStatus
 from shmtf.writer import TransformStore
-from shmtf.writer.clock import BackwardJumpDetector
+from shmtf.ingest.clock import BackwardJumpDetector
 from shmtf.writer.config import WriterConfig
 from shmtf.writer.logbridge import RclpyLogHandler, route_to_rclpy
 from shmtf.writer.node import ExitCode, main
@@ -380,7 +380,7 @@ def test_listener_clears_on_a_backward_jump_of_ros_time_only(ros_context, store)
     from rclpy.parameter import Parameter
     from rclpy.serialization import serialize_message
     from rclpy.time import Time
-    from shmtf.writer.listener import StoreListener
+    from shmtf.ingest.listener import StoreListener
 
     node = rclpy.create_node(
         "shmtf_test_listener",

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import time
 
-from shmtf.writer.throttle import ReportThrottle
+from shmtf.ingest.throttle import ReportThrottle
 
 
 def test_a_repeated_error_is_reported_once_per_period_with_the_count_held_back() -> None:

@@ -22,6 +22,8 @@ from typing import TYPE_CHECKING, Any
 from shmtf.reader.buffer import frames_yaml
 from shmtf.tools.dump.errors import DumpError, ExitCode
 
+from shmtf import _core
+
 if TYPE_CHECKING:
     from shmtf.reader.inspect import SegmentSnapshot
     from shmtf.tools.dump.echo import EchoResult
@@ -43,7 +45,12 @@ __all__ = [
 #: Version of the JSON documents; raised on any incompatible change to docs/dump-json-schema.json.
 SCHEMA_VERSION = 1
 
-_STATES = {0: "initializing", 1: "open", 2: "closed", 3: "superseded"}
+_STATES = {
+    _core.STATE_INITIALIZING: "initializing",
+    _core.STATE_OPEN: "open",
+    _core.STATE_CLOSED: "closed",
+    _core.STATE_SUPERSEDED: "superseded",
+}
 
 
 def dumps(doc: dict[str, Any], *, lines: bool = False) -> str:
@@ -69,7 +76,7 @@ def segment_doc(snap: SegmentSnapshot, use: Usage) -> dict[str, Any]:
             "state": _STATES.get(int(h["state"]), str(h["state"])),
             "status": snap.status.value,
             "heartbeat_age_s": snap.heartbeat_age_s,
-            "clock": "sim" if int(h["clock_kind"]) == 1 else "system",
+            "clock": "sim" if int(h["clock_kind"]) == _core.CLOCK_SIM else "system",
             "time_ns": snap.writer_time_ns,
         },
         "capacities": {

@@ -17,6 +17,8 @@ from shmtf.reader.inspect import WriterStatus
 from shmtf.tools.dump.model import health_text
 from shmtf.tools.dump.term import cell_width, elide, pad, printable
 
+from shmtf import _core
+
 if TYPE_CHECKING:
     from shmtf.reader.inspect import SegmentSnapshot
     from shmtf.tools.dump.echo import EchoResult
@@ -213,7 +215,7 @@ def summary_lines(snap: SegmentSnapshot, use: Usage, term: Terminal) -> list[str
     h = snap.header
     size = int(h["segment_size"])
     mapped = "" if snap.mapped_size == size else f", {fmt_bytes(snap.mapped_size)} mapped"
-    clock = "simulated time (/clock)" if int(h["clock_kind"]) == 1 else "system time"
+    clock = "simulated time (/clock)" if int(h["clock_kind"]) == _core.CLOCK_SIM else "system time"
     rejected = {k: int(v) for k, v in h["rejected"].items() if int(v)}
     lost = int(h["overwritten"]) + int(h["clears"])
     room = None if term.width is None else max(20, term.width - LABEL_WIDTH)

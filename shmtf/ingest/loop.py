@@ -40,7 +40,8 @@ from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
 
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-from shmtf.writer.throttle import ReportThrottle
+
+from shmtf.ingest.throttle import ReportThrottle
 
 if TYPE_CHECKING:
     from rclpy.node import Node
@@ -48,7 +49,7 @@ if TYPE_CHECKING:
 
 __all__ = ["IngestLoop"]
 
-log = logging.getLogger("shmtf.writer.ingest")
+log = logging.getLogger("shmtf.ingest.loop")
 
 #: Longest wait without traffic: how often an idle loop comes round to show it is alive.
 WAIT_S = 0.1

@@ -23,7 +23,7 @@ Two ways to take the messages:
 * ``thread=False`` (the fallback's): ordinary subscriptions on the node, whose
   executor runs a callback per wake-up; each callback also takes what is
   already queued on its subscription;
-* ``thread=True`` (the writer's): an :class:`~shmtf.writer.ingest.IngestLoop`,
+* ``thread=True`` (the writer's): an :class:`~shmtf.ingest.loop.IngestLoop`,
   subscriptions that no executor sees, taken by a thread of their own that
   waits on just them; the executor keeps the timer, ``/clock``, the jump
   callback and the parameter services, and no longer wakes per message. The
@@ -48,16 +48,17 @@ from rclpy.clock import Clock, ClockChange, JumpThreshold, TimeJump
 from rclpy.clock_type import ClockType
 from rclpy.duration import Duration
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from shmtf.writer.clock import DEFAULT_JUMP_THRESHOLD_NS, BackwardJumpDetector
-from shmtf.writer.config import DEFAULT_HEARTBEAT_HZ
-from shmtf.writer.ingest import IngestLoop
-from shmtf.writer.throttle import ReportThrottle
 
 from shmtf.errors import RosDependencyError
+from shmtf.ingest.clock import DEFAULT_JUMP_THRESHOLD_NS, BackwardJumpDetector
+from shmtf.ingest.loop import IngestLoop
+from shmtf.ingest.store import DEFAULT_HEARTBEAT_HZ
+from shmtf.ingest.throttle import ReportThrottle
 
 if TYPE_CHECKING:
     from rclpy.node import Node
-    from shmtf.writer.store import TransformStore
+
+    from shmtf.ingest.store import TransformStore
 
 __all__ = [
     "AUTHORITY",
@@ -68,7 +69,7 @@ __all__ = [
     "tf_static_qos",
 ]
 
-log = logging.getLogger("shmtf.writer.listener")
+log = logging.getLogger("shmtf.ingest.listener")
 
 #: Messages one callback takes from its subscription's queue beyond the one it was called with.
 _DRAIN_LIMIT = 256

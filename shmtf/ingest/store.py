@@ -25,7 +25,7 @@ from shmtf.stamps import stamp_to_ns
 if TYPE_CHECKING:
     from types import TracebackType
 
-__all__ = ["REJECTION_REASONS", "TransformStore"]
+__all__ = ["DEFAULT_HEARTBEAT_HZ", "REJECTION_REASONS", "TransformStore"]
 
 log = logging.getLogger("shmtf.writer")
 
@@ -35,8 +35,8 @@ _STORED = 0
 _DUPLICATE = REJECTION_REASONS.index("TF_DUPLICATE")
 _QUIET = {"TF_DUPLICATE", "TF_RING_FULL"}  # counted, but normal enough to log only at debug level
 
-CLOCK_SYSTEM = 0
-CLOCK_SIM = 1
+#: Header clock and heartbeat rate; readers call a writer stale after 1 s without one.
+DEFAULT_HEARTBEAT_HZ = 20.0
 
 
 class _RateLimitedLog:
@@ -75,7 +75,7 @@ class TransformStore:
         self._lock = threading.Lock()
         self._closed = False
         self._clock_ns: int | None = None
-        self._clock_kind = CLOCK_SYSTEM
+        self._clock_kind = _core.CLOCK_SYSTEM
         self._stop = threading.Event()
         self._beat: threading.Thread | None = None
 
@@ -88,7 +88,7 @@ class TransformStore:
         ring_capacity: int = Capacities.ring_capacity,
         name_capacity: int = Capacities.name_capacity,
         cache_time_ns: int = Capacities.cache_time_ns,
-        heartbeat_hz: float = 20.0,
+        heartbeat_hz: float = DEFAULT_HEARTBEAT_HZ,
     ) -> TransformStore:
         """Create a new incarnation of segment ``name`` (default: from ``ROS_DOMAIN_ID``).
 
@@ -290,7 +290,7 @@ class TransformStore:
     def set_clock(self, now_ns: int | None, *, sim: bool = False) -> None:
         """Set the writer's ROS time published in the header (``None``: follow the system clock)."""
         self._clock_ns = now_ns
-        self._clock_kind = CLOCK_SIM if sim else CLOCK_SYSTEM
+        self._clock_kind = _core.CLOCK_SIM if sim else _core.CLOCK_SYSTEM
         self.heartbeat()
 
     def heartbeat(self) -> None:
