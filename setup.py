@@ -19,6 +19,11 @@ setup(
                 # compute both arms and vectorise (values and rounding are unchanged).
                 "-fno-math-errno", "-fno-trapping-math", "-ffp-contract=off",
             ],
-        )
+        ),
+        Extension(
+            "shmtf._cloud",
+            sources=["shmtf/core/cloud.c"],
+            extra_compile_args=["-std=c11", "-O3", "-Wall", "-Wextra", "-ffp-contract=off"],
+        ),
     ],
 )

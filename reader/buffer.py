@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
 from shmtf.reader.attach import Attachment, attach, detach
+from shmtf.reader.convert import TransformMixin
 from shmtf.reader.fallback import Fallback, WriterProbe, probe_writer
 from shmtf.reader.inspect import STALE_AFTER_S, WriterStatus, writer_status
 from shmtf.reader.waiter import TransformWaiter
@@ -55,7 +56,7 @@ _STALE_NS = int(STALE_AFTER_S * 1e9)
 _DEFAULT_CACHE_NS = 10_000_000_000
 
 
-class Buffer(_core.BufferBase):
+class Buffer(TransformMixin, _core.BufferBase):
     """A tf2_ros-compatible transform buffer backed by the shmtf segment.
 
     Args:

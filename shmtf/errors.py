@@ -4,6 +4,13 @@ The tf2 family (``TransformException`` and its five subclasses) mirrors tf2_py,
 which tf2_ros re-exports, so that code written against ``tf2_ros`` catches the
 same names with the same messages. The ``Segment*`` family is about the shared
 memory itself: missing, foreign, corrupt, or busy.
+
+Everything a lookup, ``can_transform`` or ``transform()`` can raise is a
+``TransformException``, the segment errors included: a node's ``except
+TransformException`` (tf2_ros's idiom around every lookup) must keep it running
+when the segment goes away or is found corrupt mid-flight, as it would for a
+missing frame. So the segment errors a lookup can meet derive from both
+families; only the writer's own errors (:class:`WriterRunningError`) do not.
 """
 
 from __future__ import annotations
@@ -24,6 +31,7 @@ __all__ = [
     "SegmentVersionError",
     "TimeoutException",
     "TransformException",
+    "TypeException",
     "WriterConfigError",
     "WriterRunningError",
 ]
@@ -53,20 +61,39 @@ class TimeoutException(TransformException):
     """The transform did not become available within the timeout (tf2.TimeoutException)."""
 
 
+class TypeException(TransformException):
+    """``transform()`` was given an object of a type no conversion is registered for.
+
+    tf2_ros raises its ``buffer_interface.TypeException`` here; shmtf's is also a
+    TransformException, so that nothing ``transform()`` raises escapes a node's
+    ``except TransformException``. ``errstr`` holds the message, as in tf2_ros.
+    """
+
+    def __init__(self, errstr: str) -> None:
+        super().__init__(errstr)
+        self.errstr = errstr
+
+
 class SegmentError(Exception):
     """Base of errors about the shared-memory segment itself."""
 
 
-class SegmentNotFoundError(SegmentError):
-    """No segment of that name exists: the writer is not running."""
+class SegmentNotFoundError(SegmentError, TransformException):
+    """No segment of that name exists: the writer is not running.
+
+    A TransformException too: a lookup meets it when the writer that was replaced went away.
+    """
 
 
 class SegmentStartingError(SegmentNotFoundError):
     """The segment exists but its writer has not finished creating it (readers wait and retry)."""
 
 
-class SegmentCorruptError(SegmentError):
-    """The segment is not an shmtf segment, is truncated, or holds out-of-range values."""
+class SegmentCorruptError(SegmentError, TransformException):
+    """The segment is not an shmtf segment, is truncated, or holds out-of-range values.
+
+    A TransformException too: the C core validates every read, so a lookup can meet it.
+    """
 
 
 class SegmentVersionError(SegmentCorruptError):
@@ -81,8 +108,11 @@ class SegmentContendedError(SegmentError, TransformException):
     """
 
 
-class SegmentSupersededError(SegmentError):
-    """The mapped segment was replaced by a newer writer incarnation; readers re-attach."""
+class SegmentSupersededError(SegmentError, TransformException):
+    """The mapped segment was replaced by a newer writer incarnation; readers re-attach.
+
+    A TransformException too, should re-attaching meet another replacement at once.
+    """
 
 
 class WriterRunningError(SegmentError):

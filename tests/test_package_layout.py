@@ -34,9 +34,7 @@ def test_fallback_source_names_no_writer_module():
     assert "shmtf.writer" not in text
 
 
-@pytest.mark.parametrize(
-    "module", ["shmtf", "shmtf.reader", "shmtf.ingest", "shmtf.registration"]
-)
+@pytest.mark.parametrize("module", ["shmtf", "shmtf.reader", "shmtf.ingest", "shmtf.registration"])
 def test_module_imports_without_rclpy(module):
     mods = imported_after(f"import {module}")
     assert module in mods
@@ -44,8 +42,9 @@ def test_module_imports_without_rclpy(module):
 
 
 def test_writer_still_exports_the_store_from_the_shared_package():
-    from shmtf.ingest import TransformStore
     from shmtf.writer import TransformStore as WriterStore
+
+    from shmtf.ingest import TransformStore
 
     assert WriterStore is TransformStore
 
@@ -65,12 +64,24 @@ def test_clock_kinds_and_states_come_from_the_core():
 
 def test_no_clock_kind_or_state_literals_left_in_the_package():
     offenders = []
-    for path in [*REPO.glob("reader/*.py"), *REPO.glob("shmtf/**/*.py"), *REPO.glob("tools/dump/*.py")]:
+    for path in [
+        *REPO.glob("reader/*.py"),
+        *REPO.glob("shmtf/**/*.py"),
+        *REPO.glob("tools/dump/*.py"),
+    ]:
         for n, line in enumerate(path.read_text().splitlines(), 1):
             squeezed = line.replace(" ", "")
-            if any(
-                s in squeezed
-                for s in ('["clock_kind"])==', "_CLOCK_SIM=", "CLOCK_SIM=1", '{0:"initializing"')
-            ) and "_core." not in line:
+            if (
+                any(
+                    s in squeezed
+                    for s in (
+                        '["clock_kind"])==',
+                        "_CLOCK_SIM=",
+                        "CLOCK_SIM=1",
+                        '{0:"initializing"',
+                    )
+                )
+                and "_core." not in line
+            ):
                 offenders.append(f"{path.relative_to(REPO)}:{n}: {line.strip()}")
     assert not offenders, offenders

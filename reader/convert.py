@@ -1,0 +1,152 @@
+"""Buffer.transform() and transform_full(): tf2_ros BufferInterface's conversion API.
+
+``buffer.transform(pose, "map")`` looks up the transform from the object's
+``header.frame_id`` at its ``header.stamp`` into ``target_frame``, hands it to the function
+registered for the object's type (:mod:`shmtf.registration`; :mod:`shmtf.tf2_geometry_msgs`
+and :mod:`shmtf.tf2_sensor_msgs` register the usual ones, as do tf2_geometry_msgs and user
+code through tf2_ros's registry where tf2_ros is installed), and converts the result with
+``new_type`` if one is given, exactly as tf2_ros does.
+
+When the registered function is one of shmtf's own, the lookup returns a
+:class:`shmtf.Transform` (no ``TransformStamped`` is built) and the function's fast variant
+applies it: the same numbers, a fraction of the cost.
+
+Everything these raise is a ``TransformException``: the lookup's tf2 errors,
+:class:`~shmtf.errors.TypeException` for an unregistered type, and
+:class:`~shmtf.errors.InvalidArgumentException` for an object the conversion cannot take.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any, Protocol
+
+from shmtf.registration import TransformRegistration, convert, fast_path
+from shmtf.stamps import stamp_to_ns
+
+if TYPE_CHECKING:
+    from shmtf import _core
+
+__all__ = ["TransformMixin"]
+
+_NS = 1_000_000_000
+
+
+def _header_ns(stamp: Any) -> int:
+    """A header's ``builtin_interfaces/Time`` as nanoseconds (any stamp_to_ns type too)."""
+    try:
+        return int(stamp.sec * _NS + stamp.nanosec)
+    except AttributeError:
+        return stamp_to_ns(stamp, "header.stamp")
+
+
+class _Lookups(Protocol):
+    """What the mixin needs from the Buffer it is mixed into."""
+
+    def lookup(
+        self, target_frame: str, source_frame: str, time: Any = 0, timeout: Any = 0.0
+    ) -> _core.Transform: ...
+
+    def lookup_full(
+        self,
+        target_frame: str,
+        target_time: Any,
+        source_frame: str,
+        source_time: Any,
+        fixed_frame: str,
+        timeout: Any = 0.0,
+    ) -> _core.Transform: ...
+
+    def lookup_transform(
+        self, target_frame: str, source_frame: str, time: Any, timeout: Any = None
+    ) -> Any: ...
+
+    def lookup_transform_full(
+        self,
+        target_frame: str,
+        target_time: Any,
+        source_frame: str,
+        source_time: Any,
+        fixed_frame: str,
+        timeout: Any = None,
+    ) -> Any: ...
+
+
+class TransformMixin:
+    """tf2_ros ``BufferInterface.transform`` and ``transform_full`` for :class:`shmtf.Buffer`."""
+
+    __slots__ = ()
+
+    def transform(
+        self: _Lookups,
+        object_stamped: Any,
+        target_frame: str,
+        timeout: Any = 0.0,
+        new_type: Any = None,
+    ) -> Any:
+        """Transform a stamped object into ``target_frame`` (tf2_ros ``transform``).
+
+        Args:
+            object_stamped: a message with a ``header`` whose type has a registered
+                conversion (PointStamped, PoseStamped, PointCloud2, ... once
+                ``shmtf.tf2_geometry_msgs`` / ``shmtf.tf2_sensor_msgs`` are imported).
+            target_frame: the frame to express the object in.
+            timeout: seconds (or an rclpy Duration) to wait for the transform.
+            new_type: convert the result to this type (tf2_ros ``convert``).
+
+        Returns:
+            The object in ``target_frame`` at its own stamp.
+
+        Raises:
+            TransformException: the lookup failed (its tf2 subclass), or TypeException
+                for a type nothing is registered for.
+        """
+        do_transform = TransformRegistration().get(type(object_stamped))
+        header = object_stamped.header
+        fast = fast_path(do_transform)
+        if fast is not None:
+            t = self.lookup(target_frame, header.frame_id, _header_ns(header.stamp), timeout)
+            res = fast(object_stamped, t)
+        else:
+            res = do_transform(
+                object_stamped,
+                self.lookup_transform(target_frame, header.frame_id, header.stamp, timeout),
+            )
+        return res if new_type is None else convert(res, new_type)
+
+    def transform_full(
+        self: _Lookups,
+        object_stamped: Any,
+        target_frame: str,
+        target_time: Any,
+        fixed_frame: str,
+        timeout: Any = 0.0,
+        new_type: Any = None,
+    ) -> Any:
+        """Transform a stamped object into ``target_frame`` at ``target_time`` (tf2_ros
+        ``transform_full``), through ``fixed_frame``, the frame taken not to move between
+        the object's stamp and ``target_time``.
+
+        Returns:
+            The object in ``target_frame``, stamped ``target_time``.
+        """
+        do_transform = TransformRegistration().get(type(object_stamped))
+        header = object_stamped.header
+        fast = fast_path(do_transform)
+        if fast is not None:
+            t = self.lookup_full(
+                target_frame,
+                target_time,
+                header.frame_id,
+                _header_ns(header.stamp),
+                fixed_frame,
+                timeout,
+            )
+            res = fast(object_stamped, t)
+        else:
+            res = do_transform(
+                object_stamped,
+                self.lookup_transform_full(
+                    target_frame, target_time, header.frame_id, header.stamp, fixed_frame, timeout
+                ),
+            )
+        return res if new_type is None else convert(res, new_type)
