@@ -25,15 +25,18 @@ from shmtf.errors import (
     SegmentVersionError,
     TimeoutException,
     TransformException,
+    TypeException,
     WriterRunningError,
 )
 from shmtf.reader.buffer import Buffer
+from shmtf.registration import ConvertRegistration, TransformRegistration, convert
 
 __version__ = "0.1.0"
 
 __all__ = [
     "Buffer",
     "ConnectivityException",
+    "ConvertRegistration",
     "ExtrapolationException",
     "InvalidArgumentException",
     "LookupException",
@@ -45,6 +48,9 @@ __all__ = [
     "TimeoutException",
     "Transform",
     "TransformException",
+    "TransformRegistration",
+    "TypeException",
     "WriterRunningError",
     "__version__",
+    "convert",
 ]
