@@ -21,8 +21,8 @@ setup(
             ],
         ),
         Extension(
-            "shmtf._cloud",
-            sources=["shmtf/core/cloud.c"],
+            "shmtf._convert",
+            sources=["shmtf/core/convert.c"],
             extra_compile_args=["-std=c11", "-O3", "-Wall", "-Wextra", "-ffp-contract=off"],
         ),
     ],

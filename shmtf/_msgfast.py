@@ -12,17 +12,25 @@ from __future__ import annotations
 
 from typing import Any
 
-__all__ = ["blank", "header", "point", "quaternion", "vector3"]
+__all__ = ["blank", "check_fields", "header", "point", "quaternion", "vector3"]
 
 _CHECK_FIELDS: dict[type, Any] = {}
 _NS = 1_000_000_000
+
+
+def check_fields(cls: Any) -> Any:
+    """The ``_check_fields`` value a default-constructed ``cls`` gets (ROS_PYTHON_CHECK_FIELDS)."""
+    check = _CHECK_FIELDS.get(cls)
+    if check is None:
+        check = _CHECK_FIELDS[cls] = cls()._check_fields
+    return check
 
 
 def blank(cls: Any) -> Any:
     """An instance of message class ``cls`` with no slot set but ``_check_fields``."""
     check = _CHECK_FIELDS.get(cls)
     if check is None:
-        check = _CHECK_FIELDS[cls] = cls()._check_fields
+        check = check_fields(cls)
     obj = cls.__new__(cls)
     obj._check_fields = check
     return obj

@@ -40,6 +40,7 @@ TransformCallback = Callable[[Any, Any], Any]
 _UNSET: Any = object()
 _lock = threading.Lock()
 _tf2_ros: Any = _UNSET  # tf2_ros.buffer_interface, None when not importable, unset until asked
+_their_map: dict[Any, Any] | None = None  # tf2_ros's TransformRegistration map, read directly
 
 
 def tf2_ros_registries() -> Any:
@@ -48,11 +49,19 @@ def tf2_ros_registries() -> Any:
     A stand-in tf2_ros that is shmtf itself (its registries are these classes) counts as
     none, so that the two never delegate to each other.
     """
-    global _tf2_ros  # noqa: PLW0603 - looked up once, on first use
+    global _tf2_ros, _their_map  # noqa: PLW0603 - looked up once, on first use
     if _tf2_ros is _UNSET:
         with _lock:
             if _tf2_ros is _UNSET:
-                _tf2_ros = _find_tf2_ros()
+                bi = _find_tf2_ros()
+                if bi is not None:
+                    # the class-level dict behind tf2_ros's add/get (name-mangled): reading it
+                    # directly saves transform() a Python call; without it, its get() is used
+                    found = getattr(
+                        bi.TransformRegistration, "_TransformRegistration__type_map", None
+                    )
+                    _their_map = found if isinstance(found, dict) else None
+                _tf2_ros = bi
     return _tf2_ros
 
 
@@ -123,6 +132,11 @@ class TransformRegistration:
         """
         bi = tf2_ros_registries()
         if bi is not None:
+            if _their_map is not None:
+                found = _their_map.get(key)
+                if found is None:
+                    raise _not_loaded(key)
+                return found  # type: ignore[no-any-return]
             try:
                 return bi.TransformRegistration().get(key)  # type: ignore[no-any-return]
             except _their_type_error() as exc:

@@ -48,7 +48,7 @@ from geometry_msgs.msg import (
 )
 from std_msgs.msg import Header
 
-from shmtf import _msgfast
+from shmtf import _convert, _msgfast
 from shmtf._rotation import Matrix, rotation_matrix
 from shmtf.registration import ConvertRegistration, TransformRegistration, register_fast_path
 
@@ -265,30 +265,37 @@ def do_transform_polygon_stamped(
 # when the registered function is the one above: the same arithmetic, the same result.
 
 
-def _core_parts(t: Transform) -> tuple[float, float, float, float, float, float, float]:
-    tx, ty, tz = t.translation.tolist()
-    qx, qy, qz, qw = t.rotation.tolist()
-    return (tx, ty, tz, qx, qy, qz, qw)
+def _core_parts(t: Transform) -> tuple[Any, tuple[float, float, float, float, float, float, float]]:
+    """(header, (tx, ty, tz, qx, qy, qz, qw)) of a shmtf.Transform, in one call into C.
 
-
-def _core_header(t: Transform) -> Any:
-    return _msgfast.header(Header, Time, t.frame_id, t.stamp_ns)
+    ``__reduce__`` gives the Transform's constructor arguments as plain tuples (translation,
+    rotation, stamp, frame_id, child_frame_id): cheaper than two numpy arrays.
+    """
+    reduced: Any = t.__reduce__()
+    _cls, (tr, q, stamp_ns, frame_id, _child) = reduced
+    return _msgfast.header(Header, Time, frame_id, stamp_ns), (*tr, *q)
 
 
 def _fast_point(point: PointStamped, t: Transform) -> PointStamped:
-    tx, ty, tz, qx, qy, qz, qw = _core_parts(t)
     p = point.point
-    rx, ry, rz = _apply(rotation_matrix(qx, qy, qz, qw), p.x, p.y, p.z)
-    return _point_stamped(_core_header(t), rx + tx, ry + ty, rz + tz)
+    return _convert.point_stamped(t, p.x, p.y, p.z)
 
 
 def _fast_pose_stamped(pose: PoseStamped, t: Transform) -> PoseStamped:
+    hdr, parts = _core_parts(t)
     res = _msgfast.blank(PoseStamped)
-    res._pose = _pose(_core_parts(t), pose.pose)
-    res._header = _core_header(t)
+    res._pose = _pose(parts, pose.pose)
+    res._header = hdr
     return res
 
 
+_convert.set_point_classes(
+    PointStamped,
+    Header,
+    Time,
+    Point,
+    *(_msgfast.check_fields(c) for c in (PointStamped, Header, Time, Point)),
+)
 TransformRegistration().add(PointStamped, do_transform_point)
 TransformRegistration().add(Vector3Stamped, do_transform_vector3)
 TransformRegistration().add(PoseStamped, do_transform_pose_stamped)

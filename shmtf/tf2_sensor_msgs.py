@@ -10,7 +10,7 @@ is kept), organised (height > 1) or not, either byte order. The output has the i
 layout and every byte that is not x, y or z (other fields, padding) copied unchanged.
 Only x, y, z are rewritten: each is widened to double, mapped by ``R p + t`` in
 tf2_sensor_msgs' order of operations, and rounded back to its field's type, in C
-(``shmtf._cloud``), with no Python per point.
+(``shmtf._convert``), with no Python per point.
 
 Differences from tf2_sensor_msgs, all about layout, none about the points' values:
 tf2_sensor_msgs repacks the result into a height-1 cloud with ``is_dense = False`` in the
@@ -33,7 +33,7 @@ from geometry_msgs.msg import Transform, TransformStamped
 from sensor_msgs.msg import PointCloud2, PointField
 from std_msgs.msg import Header
 
-from shmtf import _cloud
+from shmtf import _convert
 from shmtf._rotation import rotation_matrix
 from shmtf.errors import InvalidArgumentException
 from shmtf.registration import ConvertRegistration, TransformRegistration, register_fast_path
@@ -167,7 +167,7 @@ def _transformed(
     tx, ty, tz, qx, qy, qz, qw = parts
     m = (*rotation_matrix(qx, qy, qz, qw), tx, ty, tz)
     data = _copy_data(cloud)
-    _cloud.transform_xyz(
+    _convert.transform_xyz(
         data,
         int(cloud.height),
         int(cloud.width),
@@ -206,10 +206,10 @@ def do_transform_cloud(cloud: PointCloud2, transform: Transform | TransformStamp
 
 def _fast_cloud(cloud: PointCloud2, t: _core.Transform) -> PointCloud2:
     """do_transform_cloud with a shmtf.Transform: Buffer.transform()'s path, same result."""
-    tx, ty, tz = t.translation.tolist()
-    qx, qy, qz, qw = t.rotation.tolist()
-    hdr = Header(stamp=cloud.header.stamp, frame_id=t.frame_id)
-    return _transformed(cloud, hdr, (tx, ty, tz, qx, qy, qz, qw))
+    reduced: Any = t.__reduce__()  # the Transform's constructor arguments, as tuples
+    _cls, (tr, q, _stamp, frame_id, _child) = reduced
+    hdr = Header(stamp=cloud.header.stamp, frame_id=frame_id)
+    return _transformed(cloud, hdr, (*tr, *q))
 
 
 def _coordinate_views(cloud: PointCloud2, data: Any, layout: _Layout) -> list[npt.NDArray[Any]]:

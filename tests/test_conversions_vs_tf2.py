@@ -49,6 +49,7 @@ def tf2_env(prefix: Path) -> dict[str, str]:
 def test_conversions_and_transform_match_real_tf2():
     done = subprocess.run(
         [sys.executable, str(HERE / "tf2_oracle_conversions.py")],
+        check=False,
         env=tf2_env(Path(PREFIX)),
         capture_output=True,
         text=True,

@@ -1,5 +1,11 @@
-/* shmtf._cloud: one rigid transform applied in place to the x, y, z fields of a PointCloud2's data.
+/* shmtf._convert: the C half of shmtf.tf2_sensor_msgs and shmtf.tf2_geometry_msgs.
  *
+ * 1. transform_xyz: one rigid transform applied in place to the x, y, z fields of a PointCloud2's
+ *    data.
+ * 2. point_stamped: Buffer.transform()'s PointStamped, built from a shmtf.Transform and a point
+ *    (the one call a node makes most).
+ *
+ * transform_xyz:
  * shmtf.tf2_sensor_msgs copies the cloud's bytes, then calls transform_xyz on the copy: every
  * byte that is not x, y or z (other fields, padding between points and at the end of each row)
  * stays as it was. Each of x, y, z may be float32 or float64, at any offset inside the point,
@@ -14,6 +20,7 @@
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
+#include <float.h>
 #include <stdint.h>
 #include <string.h>
 
@@ -140,17 +147,144 @@ static PyObject *transform_xyz(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
-static PyMethodDef cloud_methods[] = {
+/* ---- point_stamped: a geometry_msgs/PointStamped from a shmtf.Transform and a point ----
+ *
+ * tf2_geometry_msgs' arithmetic: the quaternion's matrix with the factor 2/|q|^2 (identity below
+ * DBL_EPSILON in squared norm), then R p + t, every operation in the order of
+ * shmtf/_rotation.py and shmtf/tf2_geometry_msgs.py (same doubles, no contraction), so the
+ * result is bit for bit that of the Python code. The messages are made without their __init__,
+ * as shmtf/_msgfast.py makes them: instances of the classes registered by set_point_classes,
+ * their slots set directly. */
+
+enum { K_PS, K_HEADER, K_TIME, K_POINT, K_N };
+static PyObject *CLS[K_N];
+static PyObject *CHECK_VALUE[K_N]; /* the class's default _check_fields, or NULL: no such slot */
+static PyObject *S_check, *S_header, *S_point, *S_stamp, *S_frame_id, *S_sec, *S_nanosec, *S_x, *S_y, *S_z,
+    *S_reduce;
+
+static PyObject *set_point_classes(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *c[K_N], *check[K_N];
+    if (!PyArg_ParseTuple(args, "O!O!O!O!OOOO:set_point_classes", &PyType_Type, &c[0], &PyType_Type, &c[1],
+                          &PyType_Type, &c[2], &PyType_Type, &c[3], &check[0], &check[1], &check[2], &check[3]))
+        return NULL;
+    for (int i = 0; i < K_N; i++) {
+        Py_XSETREF(CLS[i], Py_NewRef(c[i]));
+        Py_XSETREF(CHECK_VALUE[i], check[i] == Py_None ? NULL : Py_NewRef(check[i]));
+    }
+    Py_RETURN_NONE;
+}
+
+static PyObject *msg_new(int k) {
+    PyTypeObject *t = (PyTypeObject *)CLS[k];
+    PyObject *o = t->tp_alloc(t, 0);
+    if (o && CHECK_VALUE[k] && PyObject_SetAttr(o, S_check, CHECK_VALUE[k]) < 0) Py_CLEAR(o);
+    return o;
+}
+
+static int set_steal(PyObject *o, PyObject *name, PyObject *v) {
+    if (!v) return -1;
+    int rc = PyObject_SetAttr(o, name, v);
+    Py_DECREF(v);
+    return rc;
+}
+
+static PyObject *point_stamped(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *transform;
+    double x, y, z;
+    if (!PyArg_ParseTuple(args, "Oddd:point_stamped", &transform, &x, &y, &z)) return NULL;
+    if (!CLS[0]) {
+        PyErr_SetString(PyExc_RuntimeError, "point_stamped: set_point_classes was not called");
+        return NULL;
+    }
+    /* the Transform's constructor arguments: (type, ((tx, ty, tz), (qx, qy, qz, qw), stamp, frame, child)) */
+    PyObject *red = PyObject_CallMethodNoArgs(transform, S_reduce);
+    if (!red) return NULL;
+    PyObject *cls, *frame, *child;
+    double t[3], q[4];
+    long long stamp;
+    int ok = PyArg_ParseTuple(red, "O((ddd)(dddd)LUO):point_stamped", &cls, &t[0], &t[1], &t[2], &q[0], &q[1], &q[2],
+                              &q[3], &stamp, &frame, &child);
+    if (!ok) {
+        Py_DECREF(red);
+        return NULL;
+    }
+    Py_INCREF(frame);
+    Py_DECREF(red);
+
+    double qx = q[0], qy = q[1], qz = q[2], qw = q[3];
+    double m[9];
+    double nq = qw * qw + qx * qx + qy * qy + qz * qz;
+    if (nq < DBL_EPSILON) {
+        const double id[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
+        memcpy(m, id, sizeof m);
+    } else {
+        double sx = qx * 2.0 / nq, sy = qy * 2.0 / nq, sz = qz * 2.0 / nq;
+        double wx = sx * qw, wy = sy * qw, wz = sz * qw;
+        double xx = sx * qx, xy = sy * qx, xz = sz * qx;
+        double yy = sy * qy, yz = sz * qy, zz = sz * qz;
+        m[0] = 1.0 - (yy + zz), m[1] = xy - wz, m[2] = xz + wy;
+        m[3] = xy + wz, m[4] = 1.0 - (xx + zz), m[5] = yz - wx;
+        m[6] = xz - wy, m[7] = yz + wx, m[8] = 1.0 - (xx + yy);
+    }
+    double ox = m[0] * x + m[1] * y + m[2] * z + t[0];
+    double oy = m[3] * x + m[4] * y + m[5] * z + t[1];
+    double oz = m[6] * x + m[7] * y + m[8] * z + t[2];
+
+    long long sec = stamp / 1000000000LL, nsec = stamp % 1000000000LL;
+    if (nsec < 0) { /* floor division, as divmod */
+        nsec += 1000000000LL;
+        sec -= 1;
+    }
+    PyObject *ps = msg_new(K_PS), *hd = msg_new(K_HEADER), *tm = msg_new(K_TIME), *pt = msg_new(K_POINT);
+    PyObject *res = NULL;
+    if (!ps || !hd || !tm || !pt) goto out;
+    if (set_steal(tm, S_sec, PyLong_FromLongLong(sec)) < 0 || set_steal(tm, S_nanosec, PyLong_FromLongLong(nsec)) < 0 ||
+        PyObject_SetAttr(hd, S_stamp, tm) < 0 || PyObject_SetAttr(hd, S_frame_id, frame) < 0 ||
+        set_steal(pt, S_x, PyFloat_FromDouble(ox)) < 0 || set_steal(pt, S_y, PyFloat_FromDouble(oy)) < 0 ||
+        set_steal(pt, S_z, PyFloat_FromDouble(oz)) < 0 || PyObject_SetAttr(ps, S_header, hd) < 0 ||
+        PyObject_SetAttr(ps, S_point, pt) < 0)
+        goto out;
+    res = Py_NewRef(ps);
+out:
+    Py_DECREF(frame);
+    Py_XDECREF(ps);
+    Py_XDECREF(hd);
+    Py_XDECREF(tm);
+    Py_XDECREF(pt);
+    return res;
+}
+
+static PyMethodDef convert_methods[] = {
     {"transform_xyz", transform_xyz, METH_VARARGS,
      "transform_xyz(data, height, width, row_step, point_step, (off_x, off_y, off_z), (size_x, size_y, "
      "size_z), swap, (r00, r01, r02, r10, r11, r12, r20, r21, r22, tx, ty, tz)): map the points' x, y, z "
      "in place"},
+    {"set_point_classes", set_point_classes, METH_VARARGS,
+     "set_point_classes(PointStamped, Header, Time, Point, check_ps, check_header, check_time, check_point): "
+     "the classes point_stamped builds, and each one's _check_fields value (None: no such slot)"},
+    {"point_stamped", point_stamped, METH_VARARGS,
+     "point_stamped(transform, x, y, z): PointStamped of transform applied to (x, y, z), with the transform's "
+     "frame_id and stamp"},
     {NULL, NULL, 0, NULL},
 };
 
-static struct PyModuleDef cloud_module = {
-    PyModuleDef_HEAD_INIT, "shmtf._cloud", "In-place rigid transform of PointCloud2 coordinates.", -1,
-    cloud_methods, NULL, NULL, NULL, NULL,
+static struct PyModuleDef convert_module = {
+    PyModuleDef_HEAD_INIT, "shmtf._convert", "The C half of shmtf's tf2_geometry_msgs and tf2_sensor_msgs.", -1,
+    convert_methods, NULL, NULL, NULL, NULL,
 };
 
-PyMODINIT_FUNC PyInit__cloud(void) { return PyModule_Create(&cloud_module); }
+PyMODINIT_FUNC PyInit__convert(void) {
+    struct {
+        PyObject **slot;
+        const char *text;
+    } names[] = {{&S_check, "_check_fields"}, {&S_header, "_header"}, {&S_point, "_point"}, {&S_stamp, "_stamp"},
+                 {&S_frame_id, "_frame_id"},  {&S_sec, "_sec"},       {&S_nanosec, "_nanosec"}, {&S_x, "_x"},
+                 {&S_y, "_y"},                {&S_z, "_z"},           {&S_reduce, "__reduce__"}};
+    for (size_t i = 0; i < sizeof names / sizeof names[0]; i++) {
+        *names[i].slot = PyUnicode_InternFromString(names[i].text);
+        if (!*names[i].slot) return NULL;
+    }
+    return PyModule_Create(&convert_module);
+}
