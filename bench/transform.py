@@ -4,6 +4,7 @@
 .venv/bin/python bench/transform.py                 # shmtf only, unless SHMTF_TF2_PREFIX is set
 SHMTF_TF2_PREFIX=/path/to/tf2-build .venv/bin/python bench/transform.py   # both sides
 .venv/bin/python bench/transform.py --quick         # fewer repeats
+.venv/bin/python bench/transform.py --instructions  # also count instructions (callgrind), ~10 min
 ```
 
 Scenarios (the chain of ``_chain.py``, 12 s at 100 Hz per edge into a 10 s cache):
@@ -26,6 +27,11 @@ itself with the build's paths. Every answer is compared between the sides before
 How: ``time.perf_counter_ns`` around a loop of calls, garbage collector off, a warm-up; the
 variants of a scenario are timed in turns, their order rotating each repeat; a ratio is taken
 per repeat, summarised as median [min-max]. Results: ``results/transform.{json,md}``.
+
+With ``--instructions``, each side of the point and cloud scenarios also runs in a process of
+its own under ``valgrind --tool=callgrind``, and the instructions executed between two
+markers around a loop of calls (``os.getpgrp()``, as in ``instructions.py``) are counted:
+a figure the machine's load cannot move.
 """
 
 from __future__ import annotations
@@ -33,8 +39,11 @@ from __future__ import annotations
 import argparse
 import gc
 import os
+import shutil
 import statistics
+import subprocess
 import sys
+import tempfile
 import time
 import uuid
 from collections.abc import Callable
@@ -179,6 +188,96 @@ def cloud_xyz(cloud: Any) -> np.ndarray:
     return np.stack([raw[:, 4 * i : 4 * i + 4].copy().view("<f4").ravel() for i in range(3)], axis=1)
 
 
+CG_VARIANTS = {
+    "shmtf transform(PointStamped)": 2000,
+    "tf2_ros transform(PointStamped)": 300,
+    "shmtf lookup_transform": 2000,
+    "tf2_ros lookup_transform": 300,
+    "shmtf transform(PointCloud2)": 3,
+    "tf2 do_transform_cloud": 3,
+}
+
+
+def cg_child(variant: str, n: int) -> int:
+    """Under callgrind: set one side up, warm up, then ``n`` calls between two markers."""
+    from builtin_interfaces.msg import Time
+    from geometry_msgs.msg import PointStamped
+    from sensor_msgs.msg import PointCloud2
+
+    from shmtf.registration import TransformRegistration
+
+    mid = int(_chain.T0 + (_chain.WRITE_SECONDS - _chain.CACHE_TIME_NS / 1e9 / 2) * 1e9) + 3_456_789
+    stamp = Time(sec=mid // 10**9, nanosec=mid % 10**9)
+    p = PointStamped()
+    p.header.frame_id, p.header.stamp = "torso", stamp
+    p.point.x, p.point.y, p.point.z = 1.0, -2.0, 0.5
+    cloud = make_cloud(mid, False)
+    reg = TransformRegistration()
+    store = None
+    if variant.startswith("shmtf"):
+        import shmtf
+        import shmtf.tf2_geometry_msgs as our_g
+        import shmtf.tf2_sensor_msgs as our_s
+
+        name = f"/shmtf_bench_cg_{uuid.uuid4().hex[:8]}"
+        store = build_store(name)
+        target: Any = shmtf.Buffer(name=name, timeout=1.0)
+        reg.add(PointStamped, our_g.do_transform_point)
+        reg.add(PointCloud2, our_s.do_transform_cloud)
+    else:
+        import tf2_geometry_msgs as real_g
+        import tf2_ros
+        import tf2_sensor_msgs as real_s
+
+        target = tf2_ros.Buffer()
+        feed_tf2(target)
+        reg.add(PointStamped, real_g.do_transform_point)
+        reg.add(PointCloud2, real_s.do_transform_cloud)
+    if "lookup_transform" in variant:
+        fn: Callable[[], Any] = lambda: target.lookup_transform("map", "torso", stamp)  # noqa: E731
+    elif "PointStamped" in variant:
+        fn = lambda: target.transform(p, "map")  # noqa: E731
+    else:
+        fn = lambda: target.transform(cloud, "map")  # noqa: E731
+    try:
+        for _ in range(3):
+            fn()
+        gc.collect()
+        gc.disable()
+        os.getpgrp()  # marker: callgrind dumps the counts so far
+        for _ in range(n):
+            fn()
+        os.getpgrp()  # marker: the dump between the two is the loop
+        gc.enable()
+    finally:
+        if store is not None:
+            target.close()
+            store.close()
+            store.unlink()
+    return 0
+
+
+def count_instructions(variant: str, n: int) -> float:
+    """Instructions per call of ``variant``, in a child under callgrind."""
+    with tempfile.TemporaryDirectory(prefix="shmtf_bench_cg.") as td:
+        cmd = [
+            "valgrind", "--tool=callgrind", "--trace-children=yes", "--dump-before=getpgrp",
+            f"--callgrind-out-file={td}/cg.%p", sys.executable, str(Path(__file__).resolve()),
+            "--cg-child", variant, "--cg-n", str(n),
+        ]  # fmt: skip
+        env = dict(os.environ, PYTHONHASHSEED="0")
+        done = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=td, check=False)
+        if done.returncode != 0:
+            raise RuntimeError(f"{variant}: {done.stderr[-2000:]}")
+        parts = sorted(Path(td).glob("cg.*.2"))
+        if len(parts) != 1:
+            raise RuntimeError(f"{variant}: expected one marker dump, found {parts}")
+        for line in parts[0].read_text().splitlines():
+            if line.startswith("summary:"):
+                return int(line.split()[1]) / n
+    raise RuntimeError(f"{variant}: no summary line")
+
+
 def fmt(us: float) -> str:
     return f"{us:,.2f}" if us < 100 else f"{us:,.0f}"
 
@@ -186,9 +285,14 @@ def fmt(us: float) -> str:
 def main(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="fewer repeats")
+    ap.add_argument("--instructions", action="store_true", help="also count instructions")
+    ap.add_argument("--cg-child", help=argparse.SUPPRESS)
+    ap.add_argument("--cg-n", type=int, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if PREFIX and not os.environ.get(_REEXEC):
         os.execve(sys.executable, [sys.executable, *sys.argv], tf2_env(Path(PREFIX)))
+    if args.cg_child:
+        return cg_child(args.cg_child, args.cg_n)
 
     meta = _harness.metadata(sys.argv)
     busy0, steal0 = _harness.machine_ticks()
@@ -305,6 +409,16 @@ def main(argv: list[str]) -> int:
         buf.close()
         store.close()
         store.unlink()
+    if args.instructions:
+        if shutil.which("valgrind") is None:
+            results["instructions"] = "valgrind not found"
+        else:
+            counts: dict[str, float] = {}
+            for variant, n in CG_VARIANTS.items():
+                if variant.startswith("shmtf") or tf2 is not None:
+                    counts[variant] = count_instructions(variant, n)
+                    print(f"  callgrind: {variant}: {counts[variant]:,.0f} instructions a call", flush=True)
+            results["instructions"] = counts
     _harness.finish(meta)
     busy1, steal1 = _harness.machine_ticks()
     wall = time.monotonic() - t_start
@@ -341,6 +455,24 @@ def main(argv: list[str]) -> int:
         ])
     rows.append(["de-skew of that cloud (one stamp per point, 100 ms sweep)",
                  cell(results["deskew_ms"], "ms"), "no tf2 call", "", ""])
+    md_cg: list[str] = []
+    counts_any = results.get("instructions")
+    if isinstance(counts_any, dict):
+        cg_rows = []
+        for ours_v, theirs_v in (
+            ("shmtf transform(PointStamped)", "tf2_ros transform(PointStamped)"),
+            ("shmtf lookup_transform", "tf2_ros lookup_transform"),
+            ("shmtf transform(PointCloud2)", "tf2 do_transform_cloud"),
+        ):
+            a, b = counts_any.get(ours_v), counts_any.get(theirs_v)
+            cg_rows.append([
+                ours_v.removeprefix("shmtf "), f"{a:,.0f}" if a else "", f"{b:,.0f}" if b else "",
+                f"{a / b:.3f}x" if a and b else "",
+            ])
+        md_cg = ["", "Instructions per call (callgrind; load cannot move these):", "",
+                 _harness.md_table(["what", "shmtf", "tf2", "shmtf / tf2"], cg_rows)]
+    elif counts_any:
+        md_cg = ["", f"Instructions: {counts_any}."]
     md = "\n".join([
         "# Buffer.transform(): shmtf against real tf2",
         "",
@@ -348,6 +480,7 @@ def main(argv: list[str]) -> int:
         f"tf2 side: {results['tf2']}.",
         "",
         _harness.md_table(["what", "shmtf", "tf2", "shmtf / tf2", "target"], rows),
+        *md_cg,
         "",
         "Median (min–max) over the repeats; ratios per repeat, in the same run, sides timed in turns. "
         "Every answer was compared between the sides first (cloud bytes identical; point within "

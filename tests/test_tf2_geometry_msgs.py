@@ -81,7 +81,8 @@ def test_off_norm_quaternion_rotates_as_its_normalised_self():
 
 
 def test_quaternion_below_epsilon_is_the_identity():
-    out = g.do_transform_point(point(4, 5, 6), transform((1, 0, 0), (0.0, 0.0, 0.0, 1e-9)))
+    # |q|² = 2e-18 < eps: the identity, although q/|q| would be a quarter turn about x
+    out = g.do_transform_point(point(4, 5, 6), transform((1, 0, 0), (1e-9, 0.0, 0.0, 1e-9)))
     assert xyz(out.point) == (5.0, 5.0, 6.0)
 
 

@@ -127,6 +127,17 @@ def test_transform_with_new_type_converts(tree):
     assert isinstance(out, PointStamped)
     assert out == buf.transform(p, "map")
 
+    class AsTuple(tuple):
+        pass
+
+    ConvertRegistration().add_convert(
+        (PointStamped, AsTuple), lambda m: AsTuple((m.point.x, m.point.y, m.point.z))
+    )
+    got = buf.transform(p, "map", new_type=AsTuple)
+    assert type(got) is AsTuple and got == pytest.approx((0.0, 1.0, 1.0), abs=1e-12)
+    full = buf.transform_full(p, "map", Time(sec=2), "map", new_type=AsTuple)
+    assert type(full) is AsTuple
+
 
 def test_transform_waits_its_timeout_then_raises_extrapolation(tree):
     _store, buf = tree
