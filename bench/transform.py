@@ -164,14 +164,21 @@ def make_cloud(stamp_ns: int, with_intensity: bool) -> Any:
     from std_msgs.msg import Header
 
     names = ["x", "y", "z", "intensity"] if with_intensity else ["x", "y", "z"]
-    dt = np.dtype({"names": names, "formats": ["<f4"] * len(names), "offsets": [0, 4, 8, 12][: len(names)]})
+    dt = np.dtype(
+        {"names": names, "formats": ["<f4"] * len(names), "offsets": [0, 4, 8, 12][: len(names)]}
+    )
     arr = np.zeros(POINTS, dt)
     rng = np.random.default_rng(5)
     for n in names:
         arr[n] = (rng.standard_normal(POINTS) * 20).astype(np.float32)
-    fields = [PointField(name=n, offset=4 * i, datatype=PointField.FLOAT32, count=1) for i, n in enumerate(names)]
+    fields = [
+        PointField(name=n, offset=4 * i, datatype=PointField.FLOAT32, count=1)
+        for i, n in enumerate(names)
+    ]
     return PointCloud2(
-        header=Header(frame_id="torso", stamp=Time(sec=stamp_ns // 10**9, nanosec=stamp_ns % 10**9)),
+        header=Header(
+            frame_id="torso", stamp=Time(sec=stamp_ns // 10**9, nanosec=stamp_ns % 10**9)
+        ),
         height=1,
         width=POINTS,
         fields=fields,
@@ -185,7 +192,9 @@ def make_cloud(stamp_ns: int, with_intensity: bool) -> Any:
 
 def cloud_xyz(cloud: Any) -> np.ndarray:
     raw = np.frombuffer(bytes(cloud.data), np.uint8).reshape(-1, cloud.point_step)
-    return np.stack([raw[:, 4 * i : 4 * i + 4].copy().view("<f4").ravel() for i in range(3)], axis=1)
+    return np.stack(
+        [raw[:, 4 * i : 4 * i + 4].copy().view("<f4").ravel() for i in range(3)], axis=1
+    )
 
 
 CG_VARIANTS = {
@@ -327,7 +336,10 @@ def main(argv: list[str]) -> int:
     results: dict[str, Any] = {"meta": meta, "tf2": tf2_why or "real tf2 (tf2_ros.Buffer)"}
     rows: list[list[str]] = []
     try:
-        mid = int(_chain.T0 + (_chain.WRITE_SECONDS - _chain.CACHE_TIME_NS / 1e9 / 2) * 1e9) + 3_456_789
+        mid = (
+            int(_chain.T0 + (_chain.WRITE_SECONDS - _chain.CACHE_TIME_NS / 1e9 / 2) * 1e9)
+            + 3_456_789
+        )
         stamp = Time(sec=mid // 10**9, nanosec=mid % 10**9)
         p = PointStamped()
         p.header.frame_id, p.header.stamp = "torso", stamp
@@ -341,7 +353,10 @@ def main(argv: list[str]) -> int:
 
         point_variants: dict[str, tuple[Callable[[], None], Callable[[], Any]]] = {
             "shmtf transform": (use_ours_point, lambda: buf.transform(p, "map")),
-            "shmtf lookup_transform": (lambda: None, lambda: buf.lookup_transform("map", "torso", stamp)),
+            "shmtf lookup_transform": (
+                lambda: None,
+                lambda: buf.lookup_transform("map", "torso", stamp),
+            ),
         }
         use_ours_point()
         ours_p = buf.transform(p, "map")
@@ -352,14 +367,21 @@ def main(argv: list[str]) -> int:
 
             use_real_point()
             theirs_p = tf2.transform(p, "map")
-            diff = max(abs(a - b) for a, b in zip(
-                (ours_p.point.x, ours_p.point.y, ours_p.point.z),
-                (theirs_p.point.x, theirs_p.point.y, theirs_p.point.z), strict=True))
+            diff = max(
+                abs(a - b)
+                for a, b in zip(
+                    (ours_p.point.x, ours_p.point.y, ours_p.point.z),
+                    (theirs_p.point.x, theirs_p.point.y, theirs_p.point.z),
+                    strict=True,
+                )
+            )
             assert diff < 1e-9 and ours_p.header == theirs_p.header, (ours_p, theirs_p)
             results["point_max_diff"] = diff
             point_variants["tf2_ros transform"] = (use_real_point, lambda: tf2.transform(p, "map"))
             point_variants["tf2_ros lookup_transform"] = (
-                lambda: None, lambda: tf2.lookup_transform("map", "torso", stamp))
+                lambda: None,
+                lambda: tf2.lookup_transform("map", "torso", stamp),
+            )
         calls = 2_000 if args.quick else 20_000
         repeats = 5 if args.quick else 15
         pt = run_turns(point_variants, calls, repeats)
@@ -367,9 +389,13 @@ def main(argv: list[str]) -> int:
         if tf2 is not None:
             results["point_ratio"] = ratio_summary(pt["shmtf transform"], pt["tf2_ros transform"])
             results["lookup_transform_ratio"] = ratio_summary(
-                pt["shmtf lookup_transform"], pt["tf2_ros lookup_transform"])
+                pt["shmtf lookup_transform"], pt["tf2_ros lookup_transform"]
+            )
 
-        clouds = {"xyz float32, 12 B": make_cloud(mid, False), "xyz + intensity, 16 B": make_cloud(mid, True)}
+        clouds = {
+            "xyz float32, 12 B": make_cloud(mid, False),
+            "xyz + intensity, 16 B": make_cloud(mid, True),
+        }
         results["cloud"] = {}
         for label, cloud in clouds.items():
             use_ours_cloud()
@@ -385,7 +411,10 @@ def main(argv: list[str]) -> int:
                 use_real_cloud()
                 theirs_c = tf2.transform(cloud, "map")
                 assert bytes(theirs_c.data) == bytes(ours_c.data), "cloud bytes differ"
-                variants["tf2 do_transform_cloud"] = (use_real_cloud, lambda c=cloud: tf2.transform(c, "map"))
+                variants["tf2 do_transform_cloud"] = (
+                    use_real_cloud,
+                    lambda c=cloud: tf2.transform(c, "map"),
+                )
             ccalls = 3 if args.quick else 10
             crep = 5 if args.quick else 11
             ct = run_turns(variants, ccalls, crep)
@@ -397,8 +426,11 @@ def main(argv: list[str]) -> int:
         # de-skew, shmtf only: one stamp per point over a 100 ms sweep
         sweep = make_cloud(mid, False)
         stamps = np.linspace(mid - 50_000_000, mid + 50_000_000, POINTS).astype(np.int64)
-        dk = run_turns({"deskew": (lambda: None, lambda: our_s.deskew_cloud(buf, sweep, "map", stamps))},
-                       3 if args.quick else 10, 5 if args.quick else 11)
+        dk = run_turns(
+            {"deskew": (lambda: None, lambda: our_s.deskew_cloud(buf, sweep, "map", stamps))},
+            3 if args.quick else 10,
+            5 if args.quick else 11,
+        )
         results["deskew_ms"] = summary([v * 1e3 for v in dk["deskew"]])
         check = our_s.deskew_cloud(buf, sweep, "map", stamps)
         one = buf.lookup("map", "torso", int(stamps[777]))
@@ -417,7 +449,10 @@ def main(argv: list[str]) -> int:
             for variant, n in CG_VARIANTS.items():
                 if variant.startswith("shmtf") or tf2 is not None:
                     counts[variant] = count_instructions(variant, n)
-                    print(f"  callgrind: {variant}: {counts[variant]:,.0f} instructions a call", flush=True)
+                    print(
+                        f"  callgrind: {variant}: {counts[variant]:,.0f} instructions a call",
+                        flush=True,
+                    )
             results["instructions"] = counts
     _harness.finish(meta)
     busy1, steal1 = _harness.machine_ticks()
@@ -434,27 +469,44 @@ def main(argv: list[str]) -> int:
         return f"{s['median']:.3f}x ({s['min']:.3f}–{s['max']:.3f})"
 
     pr = results["point"]
-    rows.append([
-        "`transform(PointStamped)`, depth 3, interpolated", cell(pr["shmtf transform"], "µs"),
-        cell(pr["tf2_ros transform"], "µs") if tf2 is not None else "not measured",
-        rcell(results["point_ratio"]) if tf2 is not None else "",
-        f"≤ {TARGET_POINT_US:g} µs: {'met' if pr['shmtf transform']['median'] <= TARGET_POINT_US else 'NOT met'}",
-    ])
-    rows.append([
-        "`lookup_transform()` (same query, for reference)", cell(pr["shmtf lookup_transform"], "µs"),
-        cell(pr["tf2_ros lookup_transform"], "µs") if tf2 is not None else "not measured",
-        rcell(results["lookup_transform_ratio"]) if tf2 is not None else "", "",
-    ])
+    rows.append(
+        [
+            "`transform(PointStamped)`, depth 3, interpolated",
+            cell(pr["shmtf transform"], "µs"),
+            cell(pr["tf2_ros transform"], "µs") if tf2 is not None else "not measured",
+            rcell(results["point_ratio"]) if tf2 is not None else "",
+            f"≤ {TARGET_POINT_US:g} µs: {'met' if pr['shmtf transform']['median'] <= TARGET_POINT_US else 'NOT met'}",
+        ]
+    )
+    rows.append(
+        [
+            "`lookup_transform()` (same query, for reference)",
+            cell(pr["shmtf lookup_transform"], "µs"),
+            cell(pr["tf2_ros lookup_transform"], "µs") if tf2 is not None else "not measured",
+            rcell(results["lookup_transform_ratio"]) if tf2 is not None else "",
+            "",
+        ]
+    )
     for label, entry in results["cloud"].items():
-        rows.append([
-            f"`transform(PointCloud2)`, 100,000 points, {label}", cell(entry["shmtf transform"], "ms"),
-            cell(entry["tf2 do_transform_cloud"], "ms") if tf2 is not None else "not measured",
-            rcell(entry["ratio"]) if tf2 is not None else "",
-            f"≤ {TARGET_CLOUD_MS:g} ms: "
-            f"{'met' if entry['shmtf transform']['median'] <= TARGET_CLOUD_MS else 'NOT met'}",
-        ])
-    rows.append(["de-skew of that cloud (one stamp per point, 100 ms sweep)",
-                 cell(results["deskew_ms"], "ms"), "no tf2 call", "", ""])
+        rows.append(
+            [
+                f"`transform(PointCloud2)`, 100,000 points, {label}",
+                cell(entry["shmtf transform"], "ms"),
+                cell(entry["tf2 do_transform_cloud"], "ms") if tf2 is not None else "not measured",
+                rcell(entry["ratio"]) if tf2 is not None else "",
+                f"≤ {TARGET_CLOUD_MS:g} ms: "
+                f"{'met' if entry['shmtf transform']['median'] <= TARGET_CLOUD_MS else 'NOT met'}",
+            ]
+        )
+    rows.append(
+        [
+            "de-skew of that cloud (one stamp per point, 100 ms sweep)",
+            cell(results["deskew_ms"], "ms"),
+            "no tf2 call",
+            "",
+            "",
+        ]
+    )
     md_cg: list[str] = []
     counts_any = results.get("instructions")
     if isinstance(counts_any, dict):
@@ -465,31 +517,41 @@ def main(argv: list[str]) -> int:
             ("shmtf transform(PointCloud2)", "tf2 do_transform_cloud"),
         ):
             a, b = counts_any.get(ours_v), counts_any.get(theirs_v)
-            cg_rows.append([
-                ours_v.removeprefix("shmtf "), f"{a:,.0f}" if a else "", f"{b:,.0f}" if b else "",
-                f"{a / b:.3f}x" if a and b else "",
-            ])
-        md_cg = ["", "Instructions per call (callgrind; load cannot move these):", "",
-                 _harness.md_table(["what", "shmtf", "tf2", "shmtf / tf2"], cg_rows)]
+            cg_rows.append(
+                [
+                    ours_v.removeprefix("shmtf "),
+                    f"{a:,.0f}" if a else "",
+                    f"{b:,.0f}" if b else "",
+                    f"{a / b:.3f}x" if a and b else "",
+                ]
+            )
+        md_cg = [
+            "",
+            "Instructions per call (callgrind; load cannot move these):",
+            "",
+            _harness.md_table(["what", "shmtf", "tf2", "shmtf / tf2"], cg_rows),
+        ]
     elif counts_any:
         md_cg = ["", f"Instructions: {counts_any}."]
-    md = "\n".join([
-        "# Buffer.transform(): shmtf against real tf2",
-        "",
-        f"{meta['date']}, {meta['machine']}, Python {meta['python']}, commit {meta['commit']}.",
-        f"tf2 side: {results['tf2']}.",
-        "",
-        _harness.md_table(["what", "shmtf", "tf2", "shmtf / tf2", "target"], rows),
-        *md_cg,
-        "",
-        "Median (min–max) over the repeats; ratios per repeat, in the same run, sides timed in turns. "
-        "Every answer was compared between the sides first (cloud bytes identical; point within "
-        f"{results.get('point_max_diff', float('nan')):.1e}).",
-        "",
-        _harness.load_line(meta),
-        f"Machine CPU busy over the run: {results['machine_busy_pct']:.0f} % of one core "
-        f"(the benchmark included); hypervisor steal: {results['steal_pct']:.0f} %.",
-    ])
+    md = "\n".join(
+        [
+            "# Buffer.transform(): shmtf against real tf2",
+            "",
+            f"{meta['date']}, {meta['machine']}, Python {meta['python']}, commit {meta['commit']}.",
+            f"tf2 side: {results['tf2']}.",
+            "",
+            _harness.md_table(["what", "shmtf", "tf2", "shmtf / tf2", "target"], rows),
+            *md_cg,
+            "",
+            "Median (min–max) over the repeats; ratios per repeat, in the same run, sides timed in turns. "
+            "Every answer was compared between the sides first (cloud bytes identical; point within "
+            f"{results.get('point_max_diff', float('nan')):.1e}).",
+            "",
+            _harness.load_line(meta),
+            f"Machine CPU busy over the run: {results['machine_busy_pct']:.0f} % of one core "
+            f"(the benchmark included); hypervisor steal: {results['steal_pct']:.0f} %.",
+        ]
+    )
     _harness.publish("transform-quick" if args.quick else "transform", results, md)
     return 0
 

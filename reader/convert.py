@@ -20,7 +20,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any, Protocol
 
-from shmtf.registration import TransformRegistration, convert, fast_path
+from shmtf.registration import convert, lookup_conversion
 from shmtf.stamps import stamp_to_ns
 
 if TYPE_CHECKING:
@@ -100,11 +100,15 @@ class TransformMixin:
             TransformException: the lookup failed (its tf2 subclass), or TypeException
                 for a type nothing is registered for.
         """
-        do_transform = TransformRegistration().get(type(object_stamped))
+        do_transform, fast = lookup_conversion(type(object_stamped))
         header = object_stamped.header
-        fast = fast_path(do_transform)
         if fast is not None:
-            t = self.lookup(target_frame, header.frame_id, _header_ns(header.stamp), timeout)
+            stamp = header.stamp
+            try:
+                ns = stamp.sec * _NS + stamp.nanosec
+            except AttributeError:
+                ns = _header_ns(stamp)
+            t = self.lookup(target_frame, header.frame_id, ns, timeout)
             res = fast(object_stamped, t)
         else:
             res = do_transform(
@@ -129,9 +133,8 @@ class TransformMixin:
         Returns:
             The object in ``target_frame``, stamped ``target_time``.
         """
-        do_transform = TransformRegistration().get(type(object_stamped))
+        do_transform, fast = lookup_conversion(type(object_stamped))
         header = object_stamped.header
-        fast = fast_path(do_transform)
         if fast is not None:
             t = self.lookup_full(
                 target_frame,

@@ -32,6 +32,7 @@ __all__ = [
     "TransformRegistration",
     "convert",
     "fast_path",
+    "lookup_conversion",
     "register_fast_path",
     "tf2_ros_registries",
 ]
@@ -97,6 +98,23 @@ def register_fast_path(do_transform: Any, with_core_transform: Callable[[Any, An
 def fast_path(do_transform: Any) -> Callable[[Any, Any], Any] | None:
     """The fast variant declared for ``do_transform``, if any."""
     return _fast_paths.get(do_transform)
+
+
+def lookup_conversion(key: Any) -> tuple[TransformCallback, Callable[[Any, Any], Any] | None]:
+    """``(TransformRegistration().get(key), its fast variant or None)`` in one call.
+
+    ``Buffer.transform()`` calls this once per object; it is the same lookup as ``get``.
+    """
+    if _tf2_ros is None:  # no tf2_ros: our own map
+        found = TransformRegistration._type_map.get(key)
+    elif _their_map is not None:  # tf2_ros's map, read directly
+        found = _their_map.get(key)
+    else:  # not looked for yet, or a tf2_ros whose map is not where expected
+        cb = TransformRegistration().get(key)
+        return cb, _fast_paths.get(cb)
+    if found is None:
+        raise _not_loaded(key)
+    return found, _fast_paths.get(found)
 
 
 def _their_type_error() -> type[BaseException] | tuple[()]:

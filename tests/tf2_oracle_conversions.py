@@ -8,7 +8,6 @@ difference found. Random cases come from a fixed seed.
 from __future__ import annotations
 
 import json
-import math
 import sys
 import uuid
 
@@ -258,7 +257,7 @@ def main() -> None:
                     (q.x, q.y, q.z, q.w),
                     authority="oracle",
                 )
-        for i in range(CASES):
+        for _ in range(CASES):
             stamp = Time(
                 sec=1_700_000_001 + int(rng.integers(0, 4)), nanosec=int(rng.integers(0, 10**9))
             )
