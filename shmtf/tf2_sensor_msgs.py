@@ -145,7 +145,7 @@ def _copy_data(cloud: PointCloud2) -> array.array[int]:
 
 
 def _result(cloud: PointCloud2, header: Header, data: array.array[int]) -> PointCloud2:
-    return PointCloud2(
+    res = PointCloud2(
         header=header,
         height=cloud.height,
         width=cloud.width,
@@ -153,9 +153,12 @@ def _result(cloud: PointCloud2, header: Header, data: array.array[int]) -> Point
         is_bigendian=cloud.is_bigendian,
         point_step=cloud.point_step,
         row_step=cloud.row_step,
-        data=data,
         is_dense=cloud.is_dense,
     )
+    # Set the slot itself: the generated setter copies an array.array('B') once more (unless
+    # ROS_PYTHON_CHECK_FIELDS is set), and ``data`` is already this message's own copy.
+    res._data = data
+    return res
 
 
 def _transformed(

@@ -60,24 +60,30 @@ static void store(unsigned char *p, int size, int swap, double v) {
 
 /* One kernel per common layout keeps the inner loop free of branches: all three float32 or all
  * three float64, native byte order. Anything else takes the general loop. */
+/* The matrix and offsets are copied into locals first: the stores go through unsigned char
+ * pointers, which may alias anything, so values read through m[] or off[] would be read again
+ * after every store. */
 #define KERNEL(NAME, T)                                                                            \
     static void NAME(unsigned char *base, Py_ssize_t height, Py_ssize_t width, Py_ssize_t row_step, \
                      Py_ssize_t point_step, const Py_ssize_t off[3], const double m[12]) {          \
+        const double m0 = m[0], m1 = m[1], m2 = m[2], m3 = m[3], m4 = m[4], m5 = m[5];             \
+        const double m6 = m[6], m7 = m[7], m8 = m[8], tx = m[9], ty = m[10], tz = m[11];           \
+        const Py_ssize_t ox_ = off[0], oy_ = off[1], oz_ = off[2];                                 \
         for (Py_ssize_t r = 0; r < height; r++) {                                                  \
             unsigned char *row = base + r * row_step;                                              \
             for (Py_ssize_t c = 0; c < width; c++) {                                               \
                 unsigned char *pt = row + c * point_step;                                          \
                 T xs, ys, zs;                                                                      \
-                memcpy(&xs, pt + off[0], sizeof(T));                                               \
-                memcpy(&ys, pt + off[1], sizeof(T));                                               \
-                memcpy(&zs, pt + off[2], sizeof(T));                                               \
+                memcpy(&xs, pt + ox_, sizeof(T));                                                  \
+                memcpy(&ys, pt + oy_, sizeof(T));                                                  \
+                memcpy(&zs, pt + oz_, sizeof(T));                                                  \
                 double x = (double)xs, y = (double)ys, z = (double)zs;                             \
-                T ox = (T)(m[0] * x + m[1] * y + m[2] * z + m[9]);                                 \
-                T oy = (T)(m[3] * x + m[4] * y + m[5] * z + m[10]);                                \
-                T oz = (T)(m[6] * x + m[7] * y + m[8] * z + m[11]);                                \
-                memcpy(pt + off[0], &ox, sizeof(T));                                               \
-                memcpy(pt + off[1], &oy, sizeof(T));                                               \
-                memcpy(pt + off[2], &oz, sizeof(T));                                               \
+                T ox = (T)(m0 * x + m1 * y + m2 * z + tx);                                         \
+                T oy = (T)(m3 * x + m4 * y + m5 * z + ty);                                         \
+                T oz = (T)(m6 * x + m7 * y + m8 * z + tz);                                         \
+                memcpy(pt + ox_, &ox, sizeof(T));                                                  \
+                memcpy(pt + oy_, &oy, sizeof(T));                                                  \
+                memcpy(pt + oz_, &oz, sizeof(T));                                                  \
             }                                                                                      \
         }                                                                                          \
     }
