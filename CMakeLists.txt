@@ -79,6 +79,12 @@ if(SHMTF_BUILD_PYTHON)
     SHMTF_VERSION_STRING="${PROJECT_VERSION}")
   install(TARGETS shmtf_core LIBRARY DESTINATION ${PYDIR}/shmtf)
 
+  # the conversions' kernels (shmtf.tf2_sensor_msgs, Buffer.transform): setup.py's shmtf._convert
+  Python3_add_library(shmtf_convert MODULE WITH_SOABI ${CORE}/convert.c)
+  set_target_properties(shmtf_convert PROPERTIES OUTPUT_NAME _convert C_STANDARD 11 C_EXTENSIONS OFF)
+  target_compile_options(shmtf_convert PRIVATE -O3 -Wall -Wextra -ffp-contract=off)
+  install(TARGETS shmtf_convert LIBRARY DESTINATION ${PYDIR}/shmtf)
+
   # the modules, laid out as pyproject.toml's package-dir maps them
   install(DIRECTORY shmtf/ DESTINATION ${PYDIR}/shmtf
     FILES_MATCHING PATTERN "*.py" PATTERN "*.pyi" PATTERN "py.typed"

@@ -46,6 +46,11 @@ setup(
                 # compute both arms and vectorise (values and rounding are unchanged).
                 "-fno-math-errno", "-fno-trapping-math", "-ffp-contract=off",
             ],
-        )
+        ),
+        Extension(
+            "shmtf._convert",
+            sources=["shmtf/core/convert.c"],
+            extra_compile_args=["-std=c11", "-O3", "-Wall", "-Wextra", "-ffp-contract=off"],
+        ),
     ],
 )

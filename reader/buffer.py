@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
 from shmtf.reader.attach import Attachment, attach, detach
+from shmtf.reader.convert import TransformMixin
 from shmtf.reader.core import BufferCoreMixin
 from shmtf.reader.fallback import Fallback, WriterProbe, probe_writer
 from shmtf.reader.inspect import STALE_AFTER_S, WriterStatus, writer_status
@@ -54,13 +55,12 @@ T = TypeVar("T")
 #: made before the writer starts answers from its local transforms and attaches by itself.
 DEFAULT_ATTACH_TIMEOUT = 0.0
 _POLL_S = 0.001
-_CLOCK_SIM = 1  # header clock_kind: the writer follows /clock
 _STALE_NS = int(STALE_AFTER_S * 1e9)
 _DEFAULT_CACHE_NS = 10_000_000_000
 _UNKNOWN = "does not exist"  # in tf2's messages about a frame it has not seen
 
 
-class Buffer(BufferCoreMixin, _core.BufferBase):
+class Buffer(TransformMixin, BufferCoreMixin, _core.BufferBase):
     """A tf2_ros-compatible transform buffer backed by the shmtf segment.
 
     Transforms set on the Buffer itself (``set_transform``, ``set_transform_static``)
@@ -215,7 +215,7 @@ class Buffer(BufferCoreMixin, _core.BufferBase):
         clock, which is what the writer uses then.
         """
         _hb, wt, kind = self._clock()
-        return wt if kind == _CLOCK_SIM else _time.time_ns()
+        return wt if kind == _core.CLOCK_SIM else _time.time_ns()
 
     def writer_status(self) -> WriterStatus:
         """The health of the writer of the segment this Buffer reads (the fallback's: ALIVE).
@@ -662,7 +662,7 @@ class _Deadline:
         """Account for the time since the last call; whether the timeout has passed."""
         heartbeat_ns, writer_ns, kind = clock
         mono = _time.monotonic_ns()
-        if kind == _CLOCK_SIM and mono - heartbeat_ns <= _STALE_NS:
+        if kind == _core.CLOCK_SIM and mono - heartbeat_ns <= _STALE_NS:
             if self._sim is not None and writer_ns > self._sim:
                 self.elapsed_ns += writer_ns - self._sim
             self._sim = writer_ns

@@ -26,15 +26,18 @@ from shmtf.errors import (
     SegmentVersionError,
     TimeoutException,
     TransformException,
+    TypeException,
     WriterRunningError,
 )
 from shmtf.reader.buffer import Buffer
+from shmtf.registration import ConvertRegistration, TransformRegistration, convert
 
 __version__: str = _core.VERSION  # the VERSION file's, compiled into the core
 
 __all__ = [
     "Buffer",
     "ConnectivityException",
+    "ConvertRegistration",
     "ExtrapolationException",
     "InvalidArgumentException",
     "LookupException",
@@ -46,6 +49,9 @@ __all__ = [
     "TimeoutException",
     "Transform",
     "TransformException",
+    "TransformRegistration",
+    "TypeException",
     "WriterRunningError",
     "__version__",
+    "convert",
 ]
