@@ -29,6 +29,7 @@ HERE = Path(__file__).resolve().parent
 CHILD = HERE / "fuzz_segment_child.py"
 GOLDEN_TREE = (HERE / "golden" / "tree.bin").read_bytes()
 TREE = fd.decode_header(GOLDEN_TREE)
+RING = fd.samples_offset(TREE["name_capacity"])  # where a frame record's ring starts
 FUZZ_SECONDS = float(os.environ.get("SHMTF_FUZZ_SECONDS", "12"))
 MIN_CASES = 100  # proves the loop ran; a loaded 2-core CI machine manages ~250 in 12 s
 
@@ -124,7 +125,7 @@ def test_reader_survives_frame_count_raised_past_capacity_under_it():
         struct.pack_into('<I', mem, 100, 2**20)          # frame_count
         base = {frame_offset(3)}                            # base_link's record
         for pos in range({TREE["ring_capacity"]}):
-            struct.pack_into('<I', mem, base + {fd.samples_offset(TREE["name_capacity"])} + 72 * pos + 8, 2**20)  # parents
+            struct.pack_into('<I', mem, base + {RING} + 72 * pos + 8, 2**20)   # sample parents
         seq = struct.unpack_from('<Q', mem, base)[0]
         struct.pack_into('<Q', mem, base, seq + 2)
         try:
@@ -248,13 +249,13 @@ def test_foreign_data_is_refused_as_not_an_shmtf_segment(blob):
         _core.Reader(aligned(blob))
 
 
-@pytest.mark.parametrize("version", [0, 2, 255, 2**32 - 1])
+@pytest.mark.parametrize("version", [0, 1, 255, 2**32 - 1])
 def test_other_format_version_is_reported_naming_both_versions(version):
     """docs/format.md §10: a different version is reported as such, naming both."""
     blob = GOLDEN_TREE[:8] + struct.pack("<I", version) + GOLDEN_TREE[12:]
     with pytest.raises(shmtf.SegmentVersionError) as info:
         _core.Reader(aligned(blob))
-    assert str(version) in str(info.value) and "1" in str(info.value)
+    assert str(version) in str(info.value) and "version 2" in str(info.value)
 
 
 def test_misaligned_buffer_is_refused_cleanly():
