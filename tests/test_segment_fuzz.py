@@ -29,6 +29,7 @@ HERE = Path(__file__).resolve().parent
 CHILD = HERE / "fuzz_segment_child.py"
 GOLDEN_TREE = (HERE / "golden" / "tree.bin").read_bytes()
 TREE = fd.decode_header(GOLDEN_TREE)
+RING = fd.samples_offset(TREE["name_capacity"])  # where a frame record's ring starts
 FUZZ_SECONDS = float(os.environ.get("SHMTF_FUZZ_SECONDS", "12"))
 # proves the loop ran; a loaded 2-core CI machine manages ~250 in 12 s (the sanitizer build of
 # tools/sanitize.sh ~10x fewer: it sets SHMTF_FUZZ_MIN_CASES)
@@ -126,7 +127,7 @@ def test_reader_survives_frame_count_raised_past_capacity_under_it():
         struct.pack_into('<I', mem, 100, 2**20)          # frame_count
         base = {frame_offset(3)}                            # base_link's record
         for pos in range({TREE["ring_capacity"]}):
-            struct.pack_into('<I', mem, base + {fd.samples_offset(TREE["name_capacity"])} + 72 * pos + 8, 2**20)  # parents
+            struct.pack_into('<I', mem, base + {RING} + 72 * pos + 8, 2**20)   # sample parents
         seq = struct.unpack_from('<Q', mem, base)[0]
         struct.pack_into('<Q', mem, base, seq + 2)
         try:
