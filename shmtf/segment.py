@@ -144,42 +144,76 @@ def _holder_pid(fd: int) -> int:
     return 0
 
 
+_SHM_DIR = "/dev/shm"  # where Linux (glibc) keeps POSIX shared-memory objects
+_CREATING = ".creating-"  # a new incarnation's name until it is complete, locked and linked
+_ABANDONED_AFTER_S = 5.0
+
+
+def _shm_path(name: str) -> str:
+    return os.path.join(_SHM_DIR, name.lstrip("/"))
+
+
+def _running_error(full: str, fd: int) -> WriterRunningError:
+    pid = _holder_pid(fd)
+    return WriterRunningError(
+        f"another shmtf writer (pid {pid or 'unknown'}) owns segment {full!r}; "
+        "one writer per segment: stop it first, or pick another segment name"
+    )
+
+
+def _remove_abandoned(full: str) -> None:
+    """Unlink half-made incarnations of ``full`` whose creator died (their lock is free).
+
+    Only names older than a few seconds: a creator locks its file right after creating it, and
+    a file seen in between must not be taken for an abandoned one.
+    """
+    prefix = full.lstrip("/") + _CREATING
+    with contextlib.suppress(OSError):
+        for entry in os.listdir(_SHM_DIR):
+            if not entry.startswith(prefix):
+                continue
+            try:
+                fd = os.open(os.path.join(_SHM_DIR, entry), os.O_RDONLY | os.O_NOFOLLOW)
+            except OSError:
+                continue
+            try:
+                if time.time() - os.fstat(fd).st_ctime < _ABANDONED_AFTER_S:
+                    continue
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                continue  # its creator is still making it
+            finally:
+                os.close(fd)  # (drops the lock we may have taken)
+            with contextlib.suppress(OSError):
+                os.unlink(os.path.join(_SHM_DIR, entry))
+
+
 def create_segment(name: str | None, caps: Capacities) -> tuple[Mapping, _core.Writer]:
     """Create a new incarnation of the segment and return it formatted, locked and open.
 
     If a segment of that name exists and its writer is alive (it holds the
     lock), raise WriterRunningError naming that writer's pid and touch nothing.
-    Otherwise the old segment is unlinked, the new one created and formatted,
-    and only then is the old one marked superseded, so that a reader that
-    re-opens the name on seeing that mark always finds a complete segment.
+
+    The new incarnation is made under a private name (``<name>.creating-<pid>-<random>``),
+    locked *before* it is sized, formatted, and only then linked to the segment's name with
+    ``link(2)``, which fails if the name exists (or renamed over a dead predecessor). So the
+    name only ever points at a complete, locked segment: two writers started at once cannot
+    both take it, the loser always finds the winner's lock (and its pid in the header), and
+    nothing is ever unlinked or replaced by a process that does not hold its lock. A dead
+    predecessor is replaced only while holding its locks, after checking the name still
+    points at it (``_link_into_place``); the
+    predecessor is then marked superseded so that its readers re-open the name.
     """
     full = normalize_segment_name(name)
     size = caps.segment_size()
-    for _attempt in range(50):
-        old_fd = -1
-        with contextlib.suppress(posix_ipc.ExistentialError):
-            old_fd = _open_fd(full, 0)
-        if old_fd >= 0:
-            try:
-                fcntl.flock(old_fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                pid = _holder_pid(old_fd)
-                os.close(old_fd)
-                raise WriterRunningError(
-                    f"another shmtf writer (pid {pid or 'unknown'}) owns segment {full!r}; "
-                    "one writer per segment: stop it first, or pick another segment name"
-                ) from None
-            unlink_segment(full)
+    _remove_abandoned(full)
+    tmp = f"{full}{_CREATING}{os.getpid()}-{secrets.token_hex(4)}"
+    fd = _open_fd(tmp, posix_ipc.O_CREX, size=0)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)  # nobody else knows this name yet
+        os.ftruncate(fd, size)
+        mem = mmap.mmap(fd, size, flags=mmap.MAP_SHARED, prot=mmap.PROT_READ | mmap.PROT_WRITE)
         try:
-            fd = _open_fd(full, posix_ipc.O_CREX, size=size)
-        except posix_ipc.ExistentialError:
-            if old_fd >= 0:
-                os.close(old_fd)
-            time.sleep(0.01)  # another writer won the race to create; look again
-            continue
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            mem = mmap.mmap(fd, size, flags=mmap.MAP_SHARED, prot=mmap.PROT_READ | mmap.PROT_WRITE)
             _core.format(
                 mem,
                 max_frames=caps.max_frames,
@@ -191,16 +225,65 @@ def create_segment(name: str | None, caps: Capacities) -> tuple[Mapping, _core.W
                 created_ns=time.time_ns(),
             )
             writer = _core.Writer(mem)
-        except BaseException:  # leave no half-made segment (and no lock) behind
-            unlink_segment(full)
-            os.close(fd)
-            if old_fd >= 0:
-                os.close(old_fd)
+            _link_into_place(full, tmp, fd)
+        except BaseException:
+            with contextlib.suppress(BufferError):
+                mem.close()
             raise
-        if old_fd >= 0:
+    except BaseException:  # leave no half-made segment behind; the name is never touched here
+        with contextlib.suppress(OSError):
+            os.unlink(_shm_path(tmp))
+        os.close(fd)
+        raise
+    with contextlib.suppress(FileNotFoundError):  # (gone already when it replaced a dead one)
+        os.unlink(_shm_path(tmp))
+    return Mapping(full, fd, mem, writable=True), writer
+
+
+def _link_into_place(full: str, tmp: str, fd: int) -> None:
+    """Give the locked, formatted segment ``tmp`` (open as ``fd``) the name ``full``.
+
+    Two locks on an existing segment: its writer's ``flock`` (held for the writer's life: the
+    liveness lock) and a POSIX record lock on its first byte (the right to replace it, held
+    only by a new writer while it checks the liveness lock and, if the old writer is dead,
+    renames itself over it). So a contender that fails the liveness lock knows it was the old
+    writer's, never another contender's, and the name is replaced (an atomic ``rename``) only
+    by the one contender that holds both locks of the segment the name still points at.
+    """
+    target, source = _shm_path(full), _shm_path(tmp)
+    for _attempt in range(2000):
+        try:
+            os.link(source, target)  # fails if the name exists
+            return
+        except FileExistsError:
+            pass
+        try:
+            old_fd = _open_fd(full, 0)
+        except posix_ipc.ExistentialError:
+            continue  # gone meanwhile: link again
+        try:
+            try:
+                fcntl.lockf(old_fd, fcntl.LOCK_EX | fcntl.LOCK_NB, 1, 0)
+            except OSError:  # another new writer is checking or replacing it: look again
+                time.sleep(0.001)
+                continue
+            try:
+                fcntl.flock(old_fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                raise _running_error(full, old_fd) from None
+            # Its writer is dead and we hold both locks: replace it if the name still points
+            # at it (rename: readers never find the name missing).
+            try:
+                same = os.stat(target).st_ino == os.fstat(old_fd).st_ino
+            except FileNotFoundError:
+                same = False
+            if not same:
+                continue
+            os.rename(source, target)
             _mark_superseded(old_fd)
-            os.close(old_fd)
-        return Mapping(full, fd, mem, writable=True), writer
+            return
+        finally:
+            os.close(old_fd)  # drops both locks
     raise WriterRunningError(f"could not create segment {full!r}: another writer keeps creating it")
 
 

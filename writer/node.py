@@ -85,17 +85,19 @@ def _fail(code: ExitCode, message: str) -> int:
 
 
 def _user_args(argv: Sequence[str]) -> list[str]:
-    """The arguments that are not ROS's (before ``--ros-args``, or after its closing ``--``)."""
-    out: list[str] = []
-    in_ros = False
-    for arg in argv[1:]:
-        if arg == "--ros-args":
-            in_ros = True
-        elif in_ros and arg == "--":
-            in_ros = False
-        elif not in_ros:
-            out.append(arg)
-    return out
+    """The arguments that are not ROS's: rclpy's own ``remove_ros_args`` (program name dropped).
+
+    Without rclpy (exit code 4 follows, with its message) the arguments before ``--ros-args``.
+    """
+    try:
+        from rclpy.utilities import remove_ros_args
+    except ImportError:
+        rest = list(argv[1:])
+        return rest[: rest.index("--ros-args")] if "--ros-args" in rest else rest
+    try:
+        return list(remove_ros_args(args=list(argv)))[1:]
+    except Exception as exc:  # rcl's argument errors have no class of their own
+        raise _Exit(ExitCode.USAGE, f"invalid ROS arguments: {exc}") from None
 
 
 class _Stop:
@@ -207,8 +209,7 @@ def _spin(node: WriterNode, stop: _Stop) -> None:
             if ingest is not None and ingest.error is not None:
                 raise _Exit(
                     ExitCode.ERROR,
-                    f"the /tf ingest thread stopped: {type(ingest.error).__name__}: "
-                    f"{ingest.error}",
+                    f"the /tf ingest thread stopped: {type(ingest.error).__name__}: {ingest.error}",
                 )
             try:
                 executor.spin_once(timeout_sec=_SPIN_TIMEOUT_S)

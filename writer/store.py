@@ -11,11 +11,12 @@ from __future__ import annotations
 
 import contextlib
 import logging
-import math
 import threading
 import time
 from collections.abc import Iterable, Sequence
 from typing import TYPE_CHECKING, Any
+
+from shmtf.writer.throttle import ReportThrottle
 
 from shmtf import _core
 from shmtf.errors import MalformedMessageError
@@ -35,27 +36,10 @@ _STORED = 0
 _DUPLICATE = REJECTION_REASONS.index("TF_DUPLICATE")
 _QUIET = {"TF_DUPLICATE", "TF_RING_FULL"}  # counted, but normal enough to log only at debug level
 
+_REPORT_PERIOD_S = 5.0  # at most one log line per rejection reason this often
+
 CLOCK_SYSTEM = 0
 CLOCK_SIM = 1
-
-
-class _RateLimitedLog:
-    """At most one log line per reason per ``period`` seconds, counting what was held back."""
-
-    def __init__(self, period: float = 5.0) -> None:
-        self.period = period
-        self._last: dict[str, float] = {}
-        self._held: dict[str, int] = {}
-
-    def __call__(self, level: int, reason: str, message: str) -> None:
-        now = time.monotonic()
-        if now - self._last.get(reason, -math.inf) < self.period:
-            self._held[reason] = self._held.get(reason, 0) + 1
-            return
-        held = self._held.pop(reason, 0)
-        self._last[reason] = now
-        suffix = f" ({held} more like this since the last report)" if held else ""
-        log.log(level, "%s%s", message, suffix)
 
 
 class TransformStore:
@@ -71,7 +55,7 @@ class TransformStore:
         self._mapping = mapping
         self._writer = writer
         self.capacities = caps
-        self._log = _RateLimitedLog()
+        self._throttle = ReportThrottle(_REPORT_PERIOD_S)
         self._lock = threading.Lock()
         self._closed = False
         self._clock_ns: int | None = None
@@ -278,6 +262,12 @@ class TransformStore:
             f"{', '.join(tags)}: ignoring transform from {parent!r} to {child!r}"
             f"{when} (authority {authority!r})",
         )
+
+    def _log(self, level: int, reason: str, message: str) -> None:
+        """Log ``message`` at most once per reason per period, with the count held back."""
+        extra = self._throttle.admit(reason)
+        if extra is not None:
+            log.log(level, "%s%s", message, extra)
 
     # ------------------------------------------------------------------ housekeeping
 

@@ -1,30 +1,34 @@
 """ReportThrottle: say a repeated error at most once per period, counting the ones held back.
 
 The writer keeps running through bad messages; what it logs about them must not flood the
-journal when a publisher sends garbage a thousand times a second.
+journal when a publisher sends garbage a thousand times a second. One throttle serves every
+rate-limited report of the writer: each report has a key (a rejection reason, say), and each
+key gets its own period and its own count of reports held back.
 """
 
 from __future__ import annotations
 
+import math
 import time
+from collections.abc import Hashable
 
 __all__ = ["ReportThrottle"]
 
 
 class ReportThrottle:
-    """One report per ``period_s``; the others are counted and mentioned in the next one."""
+    """One report per key per ``period_s``; the others are counted and named in the next one."""
 
     def __init__(self, period_s: float = 5.0) -> None:
         self.period_s = period_s
-        self._held = 0
-        self._last = -float("inf")
+        self._last: dict[Hashable, float] = {}
+        self._held: dict[Hashable, int] = {}
 
-    def admit(self) -> str | None:
-        """None if this one is held back; else the suffix for the report (the count held)."""
+    def admit(self, key: Hashable = None) -> str | None:
+        """None if this report is held back; else the suffix for it (the count held back)."""
         now = time.monotonic()
-        if now - self._last < self.period_s:
-            self._held += 1
+        if now - self._last.get(key, -math.inf) < self.period_s:
+            self._held[key] = self._held.get(key, 0) + 1
             return None
-        extra = f" ({self._held} more since the last report)" if self._held else ""
-        self._held, self._last = 0, now
-        return extra
+        held = self._held.pop(key, 0)
+        self._last[key] = now
+        return f" ({held} more since the last report)" if held else ""
