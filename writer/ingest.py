@@ -74,6 +74,8 @@ class IngestLoop:
     subscriptions (before the node is destroyed).
     """
 
+    path = "Python ingest thread (rclpy take)"
+
     def __init__(
         self,
         node: Node,

@@ -51,6 +51,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from shmtf.writer.clock import DEFAULT_JUMP_THRESHOLD_NS, BackwardJumpDetector
 from shmtf.writer.config import DEFAULT_HEARTBEAT_HZ
 from shmtf.writer.ingest import IngestLoop
+from shmtf.writer.rclloop import CTakeLoop, unavailable
 from shmtf.writer.throttle import ReportThrottle
 
 from shmtf.errors import RosDependencyError
@@ -159,8 +160,20 @@ class StoreListener:
         self._can_drain = True
         self._withheld_report = ReportThrottle(_WITHHELD_REPORT_PERIOD_S)
         self._subs: list[Any] = []
-        self.ingest: IngestLoop | None = None
-        if thread:
+        self.ingest: IngestLoop | CTakeLoop | None = None
+        #: Why the C take loop does not run (None when it does, or without a thread).
+        self.c_loop_unavailable: str | None = None
+        if thread and raw:
+            self.c_loop_unavailable = unavailable()
+        if thread and raw and self.c_loop_unavailable is None:
+            self.ingest = CTakeLoop(
+                node,
+                tf_message,
+                [("/tf", tf_qos(), False), ("/tf_static", tf_static_qos(), True)],
+                store.core_writer,
+                store.report_refusal,
+            )
+        elif thread:
             self.ingest = IngestLoop(
                 node,
                 tf_message,
@@ -284,6 +297,8 @@ class StoreListener:
         """
         if self._closed:
             return
+        if isinstance(self.ingest, CTakeLoop):
+            self.ingest.report_rejections()
         problem = self.ingest_problem()
         if problem is not None:
             if self._withheld_report.admit() is not None:

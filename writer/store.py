@@ -34,6 +34,7 @@ log = logging.getLogger("shmtf.writer")
 REJECTION_REASONS: tuple[str, ...] = tuple(str(r) for r in _core.REASONS)
 _STORED = 0
 _DUPLICATE = REJECTION_REASONS.index("TF_DUPLICATE")
+_MALFORMED = REJECTION_REASONS.index("TF_MALFORMED_MESSAGE")
 _QUIET = {"TF_DUPLICATE", "TF_RING_FULL"}  # counted, but normal enough to log only at debug level
 
 _REPORT_PERIOD_S = 5.0  # at most one log line per rejection reason this often
@@ -262,6 +263,24 @@ class TransformStore:
             f"{', '.join(tags)}: ignoring transform from {parent!r} to {child!r}"
             f"{when} (authority {authority!r})",
         )
+
+    @property
+    def core_writer(self) -> _core.Writer:
+        """The C writer (for ``shmtf._rclloop``, which stores into it under its own mutex)."""
+        self._check_open()
+        return self._writer
+
+    def report_refusal(
+        self, reason: int, child: bytes, parent: bytes, every: int, why: str = ""
+    ) -> None:
+        """Log a refusal made outside Python (the C take loop): rate-limited, as any other."""
+        if reason == _MALFORMED:
+            self._log(
+                logging.ERROR, "TF_MALFORMED_MESSAGE", f"TF_MALFORMED_MESSAGE: dropped: {why}"
+            )
+            return
+        name = lambda b: b.decode("utf-8", "backslashreplace")  # noqa: E731
+        self._report(reason, every, name(child), name(parent), None, "")
 
     def _log(self, level: int, reason: str, message: str) -> None:
         """Log ``message`` at most once per reason per period, with the count held back."""

@@ -74,10 +74,17 @@ class WriterNode(Node):
         self.get_logger().info(
             f"pid {os.getpid()} writing /tf and /tf_static into {self.store.name} "
             f"(ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '') or '0'}, "
-            f"{'raw CDR' if self.config.raw else 'generated-message'} ingest on its own thread, "
+            f"{'raw CDR' if self.config.raw else 'generated-message'} ingest: {self._path()}, "
             f"{'sim time from /clock' if self.config.use_sim_time else 'system time'}, "
             f"heartbeat {self.config.heartbeat_hz:g} Hz)"
         )
+
+    def _path(self) -> str:
+        """Which take path runs, and why not the C one when it does not."""
+        ingest = self.listener.ingest if self.listener is not None else None
+        path = getattr(ingest, "path", "executor callbacks")
+        why = self.listener.c_loop_unavailable if self.listener is not None else None
+        return f"{path} (C take loop unavailable: {why})" if why else path
 
     def close(self) -> None:
         """Stop listening and mark the segment closed (readers keep its last data)."""

@@ -12,12 +12,14 @@
 #include <Python.h>
 #include <numpy/arrayobject.h>
 #include <structmember.h>
+#include <pthread.h>
 #include <stdlib.h>
 #include <time.h>
 
 #include "batch.h"
 #include "lookup.h"
 #include "store.h"
+#include "writer_api.h"
 
 static PyObject *E_Lookup, *E_Connectivity, *E_Extrapolation, *E_InvalidArgument, *E_Corrupt,
     *E_Contended, *E_Superseded, *E_Version, *E_Malformed;
@@ -1192,12 +1194,28 @@ typedef struct {
     Py_buffer view;
     int has_view;
     store_t st;
+    /* Serialises every use of `st` and `view`: Python's calls (under the GIL) and the C take loop
+     * of shmtf._rclloop (without it) may store from two threads; the seqlocks need one writer. */
+    pthread_mutex_t mu;
+    int mu_ready;
 } WriterObject;
+
+/* Lock the writer: every method below that touches the segment runs between these. */
+static void writer_lock(WriterObject *w) { pthread_mutex_lock(&w->mu); }
+static void writer_unlock(WriterObject *w) { pthread_mutex_unlock(&w->mu); }
 
 static int writer_init(WriterObject *w, PyObject *args, PyObject *kw) {
     static char *kwlist[] = {"buffer", NULL};
     PyObject *buf;
     if (!PyArg_ParseTupleAndKeywords(args, kw, "O", kwlist, &buf)) return -1;
+    if (!w->mu_ready) {
+        pthread_mutex_init(&w->mu, NULL);
+        w->mu_ready = 1;
+    }
+    if (w->has_view) {
+        PyErr_SetString(PyExc_ValueError, "writer is already initialised");
+        return -1;
+    }
     if (PyObject_GetBuffer(buf, &w->view, PyBUF_WRITABLE) < 0) return -1;
     w->has_view = 1;
     const char *why = store_open(&w->st, w->view.buf, (uint64_t)w->view.len);
@@ -1211,6 +1229,7 @@ static int writer_init(WriterObject *w, PyObject *args, PyObject *kw) {
 static void writer_dealloc(WriterObject *w) {
     store_release(&w->st);
     if (w->has_view) PyBuffer_Release(&w->view);
+    if (w->mu_ready) pthread_mutex_destroy(&w->mu);
     Py_TYPE(w)->tp_free((PyObject *)w);
 }
 
@@ -1250,8 +1269,44 @@ static PyObject *writer_set_transform(WriterObject *w, PyObject *const *args, Py
     const char *auth = PyUnicode_AsUTF8AndSize(args[11], &al);
     if (is_static < 0 || !auth) return NULL;
     uint32_t all;
+    writer_lock(w);
+    if (!w->has_view) {
+        writer_unlock(w);
+        (void)writer_ok(w); /* sets the "released" error */
+        return NULL;
+    }
     int reason = store_set(&w->st, &in, is_static, auth, (size_t)al, mono_ns(), &all);
+    if (reason == R_STORED) ingest_notify(&w->st);
+    writer_unlock(w);
     return Py_BuildValue("(iI)", reason, all);
+}
+
+/* The rejections of one ingest_cdr call, collected under the writer's lock and turned into
+ * Python tuples after it (the strings point into the caller's buffer). */
+typedef struct {
+    int reason;
+    uint32_t all;
+    tf_in_t t;
+} reject_t;
+typedef struct {
+    reject_t *v;
+    size_t n, cap;
+    int oom;
+} rejects_t;
+
+static void collect_reject(void *ctx, int reason, uint32_t all, const tf_in_t *t) {
+    rejects_t *r = ctx;
+    if (r->n == r->cap) {
+        size_t cap = r->cap ? 2 * r->cap : 8;
+        reject_t *v = realloc(r->v, cap * sizeof *v);
+        if (!v) {
+            r->oom = 1;
+            return;
+        }
+        r->v = v;
+        r->cap = cap;
+    }
+    r->v[r->n++] = (reject_t){.reason = reason, .all = all, .t = *t};
 }
 
 /* ingest_cdr(data, static, authority, rejects: list) -> stored count; rejects gets (reason, child, parent, all) */
@@ -1262,61 +1317,63 @@ static PyObject *writer_ingest_cdr(WriterObject *w, PyObject *args) {
     Py_ssize_t al;
     PyObject *rejects;
     if (!PyArg_ParseTuple(args, "y*ps#O!", &data, &is_static, &auth, &al, &PyList_Type, &rejects)) return NULL;
-    if (writer_ok(w) < 0) {
-        PyBuffer_Release(&data);
-        return NULL;
-    }
-    tf_in_t *v;
+    rejects_t rj = {0};
     const char *why = NULL;
-    long n = cdr_parse_tfmessage(data.buf, (size_t)data.len, &v, &why);
-    PyObject *result = NULL;
-    st64(w->st.seg.base + H_MESSAGES, ld64(w->st.seg.base + H_MESSAGES) + 1);
-    if (n < 0) {
-        store_count(&w->st, R_MALFORMED_MESSAGE);
-        PyErr_Format(E_Malformed, "malformed TFMessage (%zd bytes): %s", data.len, why);
+    writer_lock(w);
+    if (!w->has_view) {
+        writer_unlock(w);
         PyBuffer_Release(&data);
+        (void)writer_ok(w); /* sets the "released" error */
         return NULL;
     }
-    long stored = 0;
-    uint64_t now = mono_ns();
-    for (long i = 0; i < n; i++) {
-        uint32_t all;
-        int reason = store_set(&w->st, &v[i], is_static, auth, (size_t)al, now, &all);
-        if (reason == R_STORED) {
-            stored++;
-        } else if (reason != R_DUPLICATE) { /* a duplicate is dropped silently, as in tf2 */
-            PyObject *t = Py_BuildValue("(is#s#I)", reason, v[i].child, (Py_ssize_t)v[i].child_len, v[i].parent,
-                                        (Py_ssize_t)v[i].parent_len, all);
-            if (!t) { /* not UTF-8: report the bytes */
-                PyErr_Clear();
-                t = Py_BuildValue("(iy#y#I)", reason, v[i].child, (Py_ssize_t)v[i].child_len, v[i].parent,
-                                  (Py_ssize_t)v[i].parent_len, all);
-            }
-            if (!t || PyList_Append(rejects, t) < 0) {
-                Py_XDECREF(t);
-                goto out;
-            }
-            Py_DECREF(t);
+    long stored = ingest_cdr_message(&w->st, data.buf, (size_t)data.len, is_static, auth, (size_t)al, mono_ns(),
+                                     collect_reject, &rj, &why);
+    writer_unlock(w);
+    PyObject *result = NULL;
+    if (stored < 0) {
+        PyErr_Format(E_Malformed, "malformed TFMessage (%zd bytes): %s", data.len, why);
+        goto out;
+    }
+    for (size_t i = 0; i < rj.n; i++) {
+        const tf_in_t *t = &rj.v[i].t;
+        PyObject *tup = Py_BuildValue("(is#s#I)", rj.v[i].reason, t->child, (Py_ssize_t)t->child_len, t->parent,
+                                      (Py_ssize_t)t->parent_len, rj.v[i].all);
+        if (!tup) { /* not UTF-8: report the bytes */
+            PyErr_Clear();
+            tup = Py_BuildValue("(iy#y#I)", rj.v[i].reason, t->child, (Py_ssize_t)t->child_len, t->parent,
+                                (Py_ssize_t)t->parent_len, rj.v[i].all);
         }
+        if (!tup || PyList_Append(rejects, tup) < 0) {
+            Py_XDECREF(tup);
+            goto out;
+        }
+        Py_DECREF(tup);
     }
     result = PyLong_FromLong(stored);
 out:
-    free(v);
+    free(rj.v);
     PyBuffer_Release(&data);
     return result;
 }
 
 static PyObject *writer_count_message(WriterObject *w, PyObject *unused) {
     (void)unused;
+    writer_lock(w);
+    if (w->has_view) st64(w->st.seg.base + H_MESSAGES, ld64(w->st.seg.base + H_MESSAGES) + 1);
+    writer_unlock(w);
     if (writer_ok(w) < 0) return NULL;
-    st64(w->st.seg.base + H_MESSAGES, ld64(w->st.seg.base + H_MESSAGES) + 1);
     Py_RETURN_NONE;
 }
 
 static PyObject *writer_clear(WriterObject *w, PyObject *unused) {
     (void)unused;
+    writer_lock(w);
+    if (w->has_view) {
+        store_clear(&w->st);
+        ingest_notify(&w->st);
+    }
+    writer_unlock(w);
     if (writer_ok(w) < 0) return NULL;
-    store_clear(&w->st);
     Py_RETURN_NONE;
 }
 
@@ -1324,38 +1381,67 @@ static PyObject *writer_heartbeat(WriterObject *w, PyObject *args) {
     long long ros_now;
     unsigned int clock_kind;
     if (!PyArg_ParseTuple(args, "LI", &ros_now, &clock_kind)) return NULL;
+    writer_lock(w);
+    if (w->has_view) {
+        uint8_t *b = w->st.seg.base;
+        st64(b + H_WRITER_TIME_NS, (uint64_t)ros_now);
+        st32(b + H_CLOCK_KIND, clock_kind);
+        st64_rel(b + H_HEARTBEAT_NS, mono_ns());
+    }
+    writer_unlock(w);
     if (writer_ok(w) < 0) return NULL;
-    uint8_t *b = w->st.seg.base;
-    st64(b + H_WRITER_TIME_NS, (uint64_t)ros_now);
-    st32(b + H_CLOCK_KIND, clock_kind);
-    st64_rel(b + H_HEARTBEAT_NS, mono_ns());
     Py_RETURN_NONE;
 }
 
 static PyObject *writer_set_state(WriterObject *w, PyObject *arg) {
     unsigned long s = PyLong_AsUnsignedLong(arg);
     if (PyErr_Occurred()) return NULL;
+    writer_lock(w);
+    if (w->has_view) {
+        st32_rel(w->st.seg.base + H_STATE, (uint32_t)s);
+        ingest_notify(&w->st); /* waiting readers see the writer close */
+    }
+    writer_unlock(w);
     if (writer_ok(w) < 0) return NULL;
-    st32_rel(w->st.seg.base + H_STATE, (uint32_t)s);
     Py_RETURN_NONE;
 }
 
 static PyObject *writer_release(WriterObject *w, PyObject *unused) {
     (void)unused;
+    writer_lock(w);
     if (w->has_view) {
         PyBuffer_Release(&w->view);
         w->has_view = 0;
     }
+    writer_unlock(w);
     Py_RETURN_NONE;
 }
 
 static PyObject *writer_header(WriterObject *w, PyObject *unused) {
     (void)unused;
     if (writer_ok(w) < 0) return NULL;
-    return header_dict(w->st.seg.base);
+    writer_lock(w);
+    PyObject *h = w->has_view ? header_dict(w->st.seg.base) : NULL;
+    writer_unlock(w);
+    if (!h && !PyErr_Occurred()) PyErr_SetString(PyExc_ValueError, "writer is released");
+    return h;
+}
+
+/* _hold(seconds): keep the writer's lock that long, the GIL released (tests: a stuck store). */
+static PyObject *writer_hold(WriterObject *w, PyObject *arg) {
+    double sec = PyFloat_AsDouble(arg);
+    if (sec == -1.0 && PyErr_Occurred()) return NULL;
+    struct timespec ts = {.tv_sec = (time_t)sec, .tv_nsec = (long)((sec - (double)(time_t)sec) * 1e9)};
+    Py_BEGIN_ALLOW_THREADS;
+    writer_lock(w);
+    nanosleep(&ts, NULL);
+    writer_unlock(w);
+    Py_END_ALLOW_THREADS;
+    Py_RETURN_NONE;
 }
 
 static PyMethodDef writer_methods[] = {
+    {"_hold", (PyCFunction)writer_hold, METH_O, "_hold(seconds): hold the writer's lock (tests)"},
     {"set_transform", (PyCFunction)(void (*)(void))writer_set_transform, METH_FASTCALL,
      "set_transform(parent, child, stamp, tx, ty, tz, qx, qy, qz, qw, static, authority) -> (reason, all)"},
     {"ingest_cdr", (PyCFunction)writer_ingest_cdr, METH_VARARGS,
@@ -1377,6 +1463,25 @@ static PyTypeObject WriterType = {
     .tp_init = (initproc)writer_init,
     .tp_dealloc = (destructor)writer_dealloc,
     .tp_methods = writer_methods,
+};
+
+/* The API lent to shmtf._rclloop (writer_api.h). */
+static store_t *api_lock(void *obj) {
+    WriterObject *w = obj;
+    writer_lock(w);
+    if (!w->has_view) {
+        writer_unlock(w);
+        return NULL;
+    }
+    return &w->st;
+}
+static void api_unlock(void *obj) { writer_unlock((WriterObject *)obj); }
+static const shmtf_writer_api_t WRITER_API = {
+    .version = SHMTF_WRITER_API_VERSION,
+    .lock = api_lock,
+    .unlock = api_unlock,
+    .ingest = ingest_cdr_message,
+    .mono_ns = mono_ns,
 };
 
 /* ================================================================ module */
@@ -1468,6 +1573,12 @@ PyMODINIT_FUNC PyInit__core(void) {
     PyModule_AddObjectRef(m, "Transform", (PyObject *)&TransformType);
     PyModule_AddObjectRef(m, "Reader", (PyObject *)&ReaderType);
     PyModule_AddObjectRef(m, "Writer", (PyObject *)&WriterType);
+    PyObject *api = PyCapsule_New((void *)&WRITER_API, SHMTF_WRITER_API_CAPSULE, NULL);
+    if (!api || PyModule_AddObject(m, "writer_api", api) < 0) {
+        Py_XDECREF(api);
+        Py_DECREF(m);
+        return NULL;
+    }
     PyModule_AddObjectRef(m, "BufferBase", (PyObject *)&BufferBaseType);
     PyModule_AddIntConstant(m, "FORMAT_VERSION", SHMTF_FORMAT_VERSION);
     PyModule_AddIntConstant(m, "HEADER_SIZE", SHMTF_HEADER_SIZE);

@@ -57,6 +57,13 @@ def counters(segment: str) -> dict:
     return out
 
 
+def c_take_loop() -> bool:
+    """Whether the writer children take /tf with the C loop (the same environment as this)."""
+    from shmtf.writer.rclloop import unavailable
+
+    return unavailable() is None
+
+
 def wait_counter(segment: str, key: str, value: int, timeout: float = 15.0) -> dict:
     return wait_until(
         lambda: (c := counters(segment))[key] >= value and c,
@@ -109,7 +116,10 @@ def test_dynamic_and_static_transforms_arrive_as_published(procs, segment):
     with shmtf.Buffer(name=segment, timeout=1.0) as buf:
         frames = {f.name: f for f in snapshot(segment).frames}
         assert frames[p + "lidar"].kind == "static" and frames[p + "odom"].kind == "dynamic"
-        assert frames[p + "odom"].authority == "Authority undetectable"
+        # the C take loop records the publishing node; the Python path cannot (no GID in rclpy)
+        assert frames[p + "odom"].authority == (
+            "/shmtf_test_pub" if c_take_loop() else "Authority undetectable"
+        )
         t = buf.lookup(p + "map", p + "base", 100 * S + 2 * S // 10)
         # odom at (2, 0.5, 0) rotated 90 degrees about z; base at (0.2, -1, 0.25) in odom
         assert t.translation.tolist() == pytest.approx([2 + 1.0, 0.5 + 0.2, 0.25])
@@ -284,8 +294,9 @@ def test_raw_and_generated_message_paths_give_identical_segments(procs, segment)
     wait_counter(other, "messages", n)
     time.sleep(0.2)
     a, b = snapshot(segment), snapshot(other)
-    # frame ids follow the order of first arrival, which differs across topics: compare by name
-    strip = ("last_insert_mono_ns",)
+    # frame ids follow the order of first arrival, which differs across topics: compare by name.
+    # The authority differs by design: only the C take loop (raw path) knows the publisher.
+    strip = ("last_insert_mono_ns", "authority")
     fa = sorted(
         ({k: v for k, v in vars(f).items() if k not in strip} for f in a.frames),
         key=lambda f: f["name"],

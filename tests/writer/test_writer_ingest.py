@@ -8,6 +8,7 @@ test_writer_e2e.py.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import time
@@ -46,16 +47,43 @@ def _tf(child: str, stamp_ns: int) -> object:
     return TFMessage(transforms=[m])
 
 
+@contextlib.contextmanager
+def _held(lock: object) -> Iterator[None]:
+    """Hold a Python lock, or run a thread that holds the C writer's lock (joined at the end)."""
+    import threading
+
+    if isinstance(lock, threading.Thread):
+        lock.start()
+        time.sleep(0.05)
+        try:
+            yield
+        finally:
+            lock.join()
+    else:
+        with lock:  # type: ignore[attr-defined]
+            yield
+
+
 def _heartbeat(store: TransformStore) -> int:
     """The header's heartbeat, read through a mapping of our own (no lock of the store's)."""
     return int(snapshot(store.name).header["heartbeat_mono_ns"])
 
 
-@pytest.mark.parametrize("raw", [True, False], ids=["raw", "typed"])
+@pytest.mark.parametrize(
+    ("raw", "path"), [(True, "c"), (True, "python"), (False, "python")], ids=["c", "raw", "typed"]
+)
 def test_the_ingest_thread_feeds_the_store_without_an_executor_and_a_stall_stops_the_heartbeat(
-    ros_context, store, raw, caplog
+    ros_context, store, raw, path, caplog, monkeypatch
 ):
+    import threading
+
     import rclpy
+    from shmtf.writer.rclloop import CTakeLoop, unavailable
+
+    if path == "c" and unavailable() is not None:
+        pytest.skip(f"the C take loop is unavailable: {unavailable()}")
+    if path == "python":
+        monkeypatch.setenv("SHMTF_TAKE_LOOP", "python")
     from shmtf.writer.listener import StoreListener, tf_qos, tf_static_qos
     from tf2_msgs.msg import TFMessage
 
@@ -67,6 +95,7 @@ def test_the_ingest_thread_feeds_the_store_without_an_executor_and_a_stall_stops
         static_pub = pub_node.create_publisher(TFMessage, "/tf_static", tf_static_qos())
         listener = StoreListener(node, store, raw=raw, thread=True)
         assert listener.ingest is not None and listener.ingest.alive
+        assert isinstance(listener.ingest, CTakeLoop) == (path == "c")
         assert list(node.subscriptions) == []  # nothing for an executor to wake for
         wait_until(lambda: pub.get_subscription_count() >= 1, 15.0, "/tf matched")
         wait_until(lambda: static_pub.get_subscription_count() >= 1, 15.0, "/tf_static matched")
@@ -78,9 +107,12 @@ def test_the_ingest_thread_feeds_the_store_without_an_executor_and_a_stall_stops
         assert kinds["odom"] == "dynamic" and kinds["lidar"] == "static"
         assert listener.ingest_problem() is None
 
-        # A stuck ingest thread: hold the store's lock, so that it blocks on the next message.
+        # A stuck ingest thread: hold the store's lock (the C writer's, for the C loop), so that
+        # it blocks on the next message.
         beat = _heartbeat(store)
-        with caplog.at_level(logging.ERROR, logger="shmtf.writer.listener"), store._lock:
+        holder = threading.Thread(target=store.core_writer._hold, args=(1.5,))
+        lock = store._lock if path == "python" else holder
+        with caplog.at_level(logging.ERROR, logger="shmtf.writer.listener"), _held(lock):
             pub.publish(_tf("odom", 2 * S))
             time.sleep(0.8)  # past the loop's 0.5 s
             problem = listener.ingest_problem()
@@ -96,7 +128,11 @@ def test_the_ingest_thread_feeds_the_store_without_an_executor_and_a_stall_stops
         # A thread that has stopped: no more heartbeats either.
         assert listener.ingest.close() is True  # stopped and joined
         assert not listener.ingest.alive
-        assert listener.ingest_problem() == "the /tf ingest thread is not running"
+        assert listener.ingest_problem() == (
+            "the C /tf take loop is not running"
+            if path == "c"
+            else "the /tf ingest thread is not running"
+        )
         beat = _heartbeat(store)
         time.sleep(0.01)
         listener.tick()

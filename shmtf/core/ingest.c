@@ -1,0 +1,58 @@
+/* The writer's per-message path and the notify word (see ingest.h). */
+#define _GNU_SOURCE
+#include "ingest.h"
+
+#include <errno.h>
+#include <limits.h>
+#include <linux/futex.h>
+#include <stdlib.h>
+#include <sys/syscall.h>
+#include <time.h>
+#include <unistd.h>
+
+long ingest_cdr_message(store_t *st, const uint8_t *buf, size_t len, int is_static, const char *authority,
+                        size_t auth_len, uint64_t now_ns, ingest_reject_fn on_reject, void *ctx, const char **why) {
+    tf_in_t *v = NULL;
+    long n = cdr_parse_tfmessage(buf, len, &v, why);
+    uint8_t *b = st->seg.base;
+    st64(b + H_MESSAGES, ld64(b + H_MESSAGES) + 1);
+    if (n < 0) {
+        store_count(st, R_MALFORMED_MESSAGE);
+        return -1;
+    }
+    long stored = 0;
+    for (long i = 0; i < n; i++) {
+        uint32_t all = 0;
+        int reason = store_set(st, &v[i], is_static, authority, auth_len, now_ns, &all);
+        if (reason == R_STORED) stored++;
+        else if (reason != R_DUPLICATE && on_reject) on_reject(ctx, reason, all, &v[i]);
+    }
+    free(v);
+    if (stored) ingest_notify(st);
+    return stored;
+}
+
+void ingest_notify(store_t *st) {
+    _Atomic uint32_t *word = (_Atomic uint32_t *)(void *)(st->seg.base + H_NOTIFY);
+    atomic_fetch_add_explicit(word, 1u, memory_order_release);
+    syscall(SYS_futex, (uint32_t *)(void *)word, FUTEX_WAKE, INT_MAX, NULL, NULL, 0);
+}
+
+int notify_wait(const uint8_t *base, uint32_t last, int64_t timeout_ns) {
+    const _Atomic uint32_t *word = (const _Atomic uint32_t *)(const void *)(base + H_NOTIFY);
+    if (atomic_load_explicit(word, memory_order_acquire) != last) return 0;
+    struct timespec ts, *tp = NULL;
+    if (timeout_ns >= 0) {
+        ts.tv_sec = (time_t)(timeout_ns / 1000000000);
+        ts.tv_nsec = (long)(timeout_ns % 1000000000);
+        tp = &ts;
+    }
+    /* FUTEX_WAIT (not _PRIVATE): the writer is another process. The kernel compares the word
+     * with `last` atomically with going to sleep, so a store between our load and the wait is
+     * never missed. */
+    long rc = syscall(SYS_futex, (const uint32_t *)(const void *)word, FUTEX_WAIT, last, tp, NULL, 0);
+    if (rc == 0) return 0;
+    if (errno == EAGAIN || errno == EINTR) return 0;
+    if (errno == ETIMEDOUT) return 1;
+    return -1;
+}

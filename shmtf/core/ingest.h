@@ -1,0 +1,40 @@
+/*
+ * The writer's per-message path, shared by the Python entry point (_core.Writer.ingest_cdr) and
+ * the C take loop (shmtf._rclloop): parse one serialized tf2_msgs/msg/TFMessage with
+ * cdr_parse_tfmessage, store every transform with store_set, count the message, and wake the
+ * readers that wait on the header's notify word.
+ */
+#ifndef SHMTF_INGEST_H
+#define SHMTF_INGEST_H
+
+#include "store.h"
+
+/* Header word readers FUTEX_WAIT on (format v2, docs/format.md). The storage helper's
+ * segment.h defines it; until that is merged, this is its offset (after the rejection counters). */
+#ifndef H_NOTIFY
+#define H_NOTIFY 264
+#endif
+
+/* Called for every transform that was refused (not for duplicates, which tf2 drops silently);
+ * `t` is the parsed transform (its strings point into the message). */
+typedef void (*ingest_reject_fn)(void *ctx, int reason, uint32_t all_reasons, const tf_in_t *t);
+
+/*
+ * Store every transform of one serialized TFMessage. Returns how many were stored, or -1 for a
+ * malformed message (counted as TF_MALFORMED_MESSAGE, *why says what is wrong). The message is
+ * counted in the header either way. Wakes waiting readers when anything was stored.
+ */
+long ingest_cdr_message(store_t *st, const uint8_t *buf, size_t len, int is_static, const char *authority,
+                        size_t auth_len, uint64_t now_ns, ingest_reject_fn on_reject, void *ctx, const char **why);
+
+/* The segment changed: H_NOTIFY += 1 (release), then FUTEX_WAKE every waiter (non-private: the
+ * readers are other processes). TODO(lead): with format v2 merged, store_set increments the word
+ * itself; this then only wakes. */
+void ingest_notify(store_t *st);
+
+/* A reader's wait for the notify word to move from `last` (FUTEX_WAIT through a read-only
+ * mapping works: the kernel only reads the word). Returns 0 when woken or the word already
+ * differs, 1 on timeout, -1 on error (errno). `timeout_ns` < 0: no timeout. */
+int notify_wait(const uint8_t *base, uint32_t last, int64_t timeout_ns);
+
+#endif

@@ -1,0 +1,540 @@
+/*
+ * shmtf._rclloop: the writer's /tf take loop in C, over rcl.
+ *
+ * The Python writer node creates the /tf and /tf_static subscriptions with rclpy (so the graph,
+ * remappings, QoS and parameters are rclpy's) and hands their rcl handles (the `pointer` of
+ * rclpy's internal handle objects, rclpy 7.1) to a Loop. The Loop's thread, a plain pthread
+ * that never takes the GIL, waits on those subscriptions and a guard condition (to stop it),
+ * takes every message serialized (rcl_take_serialized_message), and stores it with the core's
+ * ingest path (cdr_parse_tfmessage + store_set, through _core's writer_api capsule, under the
+ * _core.Writer's mutex). No Python runs per message.
+ *
+ * Authority: each message's rmw_message_info_t.publisher_gid is matched against the publishers
+ * of the two topics in the ROS graph (rcl_get_publishers_info_by_topic: endpoint GID -> node),
+ * and the node's fully qualified name is stored as the transforms' authority, as tf2 records the
+ * broadcaster. The table is refreshed when a GID is not in it (at most every REFRESH_NS); a GID
+ * still unknown after that gets the empty authority (tf2's "unknown").
+ *
+ * Health: the thread writes the monotonic time of every pass (it wakes at least every wait_ns);
+ * Python reads it and withholds the heartbeat when the loop is dead or stuck. Refused
+ * transforms go into a small ring that Python drains to log them (rate-limited there).
+ */
+#define PY_SSIZE_T_CLEAN
+#define _GNU_SOURCE
+#include <Python.h>
+#include <errno.h>
+#include <pthread.h>
+#include <stdatomic.h>
+#include <stdio.h>
+#include <string.h>
+#include <time.h>
+
+#include <rcl/error_handling.h>
+#include <rcl/graph.h>
+#include <rcl/rcl.h>
+#include <rcl/subscription.h>
+#include <rcl/wait.h>
+#include <rmw/serialized_message.h>
+#include <rmw/topic_endpoint_info_array.h>
+
+#include "writer_api.h"
+
+#define MAX_SUBS 4
+#define MAX_PUBLISHERS 256
+#define REJECT_RING 64
+#define REFRESH_NS 50000000LL /* at most one graph query per 50 ms for unknown publishers */
+#define NAME_MAX_LEN 128
+
+typedef struct {
+    uint8_t gid[RMW_GID_STORAGE_SIZE];
+    char name[SHMTF_AUTHORITY_CAPACITY];
+    size_t len;
+} publisher_t;
+
+typedef struct {
+    int reason;
+    uint32_t all;
+    char child[NAME_MAX_LEN], parent[NAME_MAX_LEN];
+    size_t child_len, parent_len; /* as received (may exceed what is kept) */
+    char why[96];
+} reject_rec_t;
+
+typedef struct {
+    PyObject_HEAD
+    /* held for the loop's life */
+    PyObject *writer; /* _core.Writer */
+    PyObject *keep;   /* the Python handles (tuple), so their rcl objects outlive the thread */
+    const shmtf_writer_api_t *api;
+    rcl_context_t *context;
+    rcl_node_t *node;
+    rcl_guard_condition_t *guard;
+    rcl_subscription_t *subs[MAX_SUBS];
+    int is_static[MAX_SUBS];
+    char topic[MAX_SUBS][256];
+    int nsubs;
+    int64_t wait_ns;
+    int take_limit;
+    /* thread */
+    pthread_t thread;
+    int started, joined;
+    atomic_int stop, running;
+    _Atomic uint64_t last_pass_ns;
+    _Atomic uint64_t taken, stored, malformed, take_errors, unknown, refreshes, passes;
+    char error[1200];
+    atomic_int has_error;
+    /* authorities: written by the thread only; read by Python under `mu` */
+    pthread_mutex_t mu;
+    publisher_t pubs[MAX_PUBLISHERS];
+    int npubs;
+    int64_t last_refresh_ns;
+    /* rejections, drained by Python under `mu` */
+    reject_rec_t rejects[REJECT_RING];
+    int rj_head, rj_count;
+    uint64_t rj_dropped;
+} LoopObject;
+
+static uint64_t now_mono(void) {
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (uint64_t)ts.tv_sec * 1000000000ull + (uint64_t)ts.tv_nsec;
+}
+
+static void set_error(LoopObject *L, const char *what) {
+    snprintf(L->error, sizeof L->error, "%s: %s", what, rcl_get_error_string().str);
+    rcl_reset_error();
+    atomic_store(&L->has_error, 1);
+}
+
+/* ---------------------------------------------------------------- authorities */
+
+static void full_name(char *out, size_t *len, const char *ns, const char *name) {
+    int n;
+    if (!ns || !*ns || strcmp(ns, "/") == 0) n = snprintf(out, SHMTF_AUTHORITY_CAPACITY, "/%s", name ? name : "");
+    else n = snprintf(out, SHMTF_AUTHORITY_CAPACITY, "%s/%s", ns, name ? name : "");
+    if (n < 0) n = 0;
+    *len = (size_t)n < SHMTF_AUTHORITY_CAPACITY ? (size_t)n : SHMTF_AUTHORITY_CAPACITY - 1;
+}
+
+/* Replace the table with the graph's current publishers of every subscribed topic. */
+static void refresh_publishers(LoopObject *L) {
+    publisher_t fresh[MAX_PUBLISHERS];
+    int n = 0;
+    rcutils_allocator_t alloc = rcutils_get_default_allocator();
+    for (int s = 0; s < L->nsubs; s++) {
+        rcl_topic_endpoint_info_array_t arr = rmw_get_zero_initialized_topic_endpoint_info_array();
+        if (rcl_get_publishers_info_by_topic(L->node, &alloc, L->topic[s], false, &arr) != RCL_RET_OK) {
+            rcl_reset_error();
+            continue;
+        }
+        for (size_t i = 0; i < arr.size && n < MAX_PUBLISHERS; i++) {
+            /* Fast DDS knows an endpoint before its node's name (which comes with the
+             * participant's ros_discovery_info): such an entry is left out, so that the GID
+             * stays unknown and is looked up again. */
+            const char *nn = arr.info_array[i].node_name;
+            if (!nn || !*nn || strcmp(nn, "_NODE_NAME_UNKNOWN_") == 0) continue;
+            memcpy(fresh[n].gid, arr.info_array[i].endpoint_gid, RMW_GID_STORAGE_SIZE);
+            full_name(fresh[n].name, &fresh[n].len, arr.info_array[i].node_namespace, arr.info_array[i].node_name);
+            n++;
+        }
+        if (rmw_topic_endpoint_info_array_fini(&arr, &alloc) != RMW_RET_OK) rcutils_reset_error();
+    }
+    pthread_mutex_lock(&L->mu);
+    memcpy(L->pubs, fresh, (size_t)n * sizeof fresh[0]);
+    L->npubs = n;
+    pthread_mutex_unlock(&L->mu);
+    atomic_fetch_add(&L->refreshes, 1);
+}
+
+static const publisher_t *find_publisher(LoopObject *L, const uint8_t *gid) {
+    for (int i = 0; i < L->npubs; i++)
+        if (memcmp(L->pubs[i].gid, gid, RMW_GID_STORAGE_SIZE) == 0) return &L->pubs[i];
+    return NULL;
+}
+
+/* The authority of a message from `gid` (NULL: unknown). Called on the loop's thread only. */
+static const publisher_t *authority_of(LoopObject *L, const uint8_t *gid) {
+    const publisher_t *p = find_publisher(L, gid);
+    if (p) return p;
+    int64_t now = (int64_t)now_mono();
+    if (now - L->last_refresh_ns >= REFRESH_NS) {
+        L->last_refresh_ns = now;
+        refresh_publishers(L);
+        p = find_publisher(L, gid);
+    }
+    if (!p) atomic_fetch_add(&L->unknown, 1);
+    return p;
+}
+
+/* ---------------------------------------------------------------- rejections */
+
+static void keep_name(char *out, const char *s, size_t n) {
+    size_t k = n < NAME_MAX_LEN - 1 ? n : NAME_MAX_LEN - 1;
+    memcpy(out, s, k);
+    out[k] = '\0';
+}
+
+static reject_rec_t *reject_slot(LoopObject *L) {
+    pthread_mutex_lock(&L->mu);
+    if (L->rj_count == REJECT_RING) { /* drop the oldest; Python is told how many */
+        L->rj_head = (L->rj_head + 1) % REJECT_RING;
+        L->rj_count--;
+        L->rj_dropped++;
+    }
+    reject_rec_t *r = &L->rejects[(L->rj_head + L->rj_count) % REJECT_RING];
+    L->rj_count++;
+    memset(r, 0, sizeof *r);
+    return r; /* caller fills it and unlocks */
+}
+
+static void on_reject(void *ctx, int reason, uint32_t all, const tf_in_t *t) {
+    LoopObject *L = ctx;
+    reject_rec_t *r = reject_slot(L);
+    r->reason = reason;
+    r->all = all;
+    keep_name(r->child, t->child, t->child_len);
+    keep_name(r->parent, t->parent, t->parent_len);
+    r->child_len = t->child_len;
+    r->parent_len = t->parent_len;
+    pthread_mutex_unlock(&L->mu);
+}
+
+static void on_malformed(LoopObject *L, size_t len, const char *why) {
+    reject_rec_t *r = reject_slot(L);
+    r->reason = R_MALFORMED_MESSAGE;
+    snprintf(r->why, sizeof r->why, "malformed TFMessage (%zu bytes): %s", len, why ? why : "?");
+    pthread_mutex_unlock(&L->mu);
+}
+
+/* ---------------------------------------------------------------- the thread */
+
+static void handle(LoopObject *L, int s, const rcl_serialized_message_t *msg, const rmw_message_info_t *info) {
+    const publisher_t *p = authority_of(L, info->publisher_gid.data);
+    store_t *st = L->api->lock(L->writer);
+    if (!st) return; /* released: the writer is shutting down */
+    const char *why = NULL;
+    long n = L->api->ingest(st, msg->buffer, msg->buffer_length, L->is_static[s], p ? p->name : "", p ? p->len : 0,
+                            L->api->mono_ns(), on_reject, L, &why);
+    L->api->unlock(L->writer);
+    if (n < 0) {
+        atomic_fetch_add(&L->malformed, 1);
+        on_malformed(L, msg->buffer_length, why);
+    } else {
+        atomic_fetch_add(&L->stored, (uint64_t)n);
+    }
+}
+
+static void *loop_main(void *arg) {
+    LoopObject *L = arg;
+    rcl_allocator_t alloc = rcl_get_default_allocator();
+    rcl_wait_set_t ws = rcl_get_zero_initialized_wait_set();
+    rcl_serialized_message_t msg = rmw_get_zero_initialized_serialized_message();
+    if (rmw_serialized_message_init(&msg, 16384, &alloc) != RMW_RET_OK) {
+        set_error(L, "cannot allocate the message buffer");
+        goto out;
+    }
+    if (rcl_wait_set_init(&ws, (size_t)L->nsubs, 1, 0, 0, 0, 0, L->context, alloc) != RCL_RET_OK) {
+        set_error(L, "rcl_wait_set_init failed");
+        goto out;
+    }
+    refresh_publishers(L);
+    L->last_refresh_ns = (int64_t)now_mono();
+    while (!atomic_load(&L->stop)) {
+        atomic_store(&L->last_pass_ns, now_mono());
+        atomic_fetch_add(&L->passes, 1);
+        if (rcl_wait_set_clear(&ws) != RCL_RET_OK) {
+            set_error(L, "rcl_wait_set_clear failed");
+            break;
+        }
+        for (int s = 0; s < L->nsubs; s++)
+            if (rcl_wait_set_add_subscription(&ws, L->subs[s], NULL) != RCL_RET_OK) {
+                set_error(L, "rcl_wait_set_add_subscription failed");
+                goto out;
+            }
+        if (rcl_wait_set_add_guard_condition(&ws, L->guard, NULL) != RCL_RET_OK) {
+            set_error(L, "rcl_wait_set_add_guard_condition failed");
+            break;
+        }
+        rcl_ret_t rc = rcl_wait(&ws, L->wait_ns);
+        if (rc == RCL_RET_TIMEOUT) {
+            rcl_reset_error();
+            continue;
+        }
+        if (rc != RCL_RET_OK) {
+            set_error(L, "rcl_wait failed");
+            break;
+        }
+        /* Take what is queued on every subscription, at most take_limit from each per pass, so
+         * that /tf_static is not starved by a /tf flood and last_pass_ns stays fresh. */
+        for (int s = 0; s < L->nsubs && !atomic_load(&L->stop); s++) {
+            for (int k = 0; k < L->take_limit; k++) {
+                rmw_message_info_t info = rmw_get_zero_initialized_message_info();
+                rc = rcl_take_serialized_message(L->subs[s], &msg, &info, NULL);
+                if (rc == RCL_RET_SUBSCRIPTION_TAKE_FAILED) break;
+                if (rc != RCL_RET_OK) {
+                    atomic_fetch_add(&L->take_errors, 1);
+                    rcl_reset_error();
+                    break;
+                }
+                atomic_fetch_add(&L->taken, 1);
+                handle(L, s, &msg, &info);
+            }
+        }
+    }
+out:
+    if (rcl_wait_set_is_valid(&ws) && rcl_wait_set_fini(&ws) != RCL_RET_OK) rcl_reset_error();
+    if (msg.buffer && rmw_serialized_message_fini(&msg) != RMW_RET_OK) rcutils_reset_error();
+    atomic_store(&L->running, 0);
+    return NULL;
+}
+
+/* ---------------------------------------------------------------- the Python type */
+
+static void *as_pointer(PyObject *o, const char *what) {
+    void *p = PyLong_AsVoidPtr(o);
+    if (!p && !PyErr_Occurred()) PyErr_Format(PyExc_ValueError, "%s is a null pointer", what);
+    return p;
+}
+
+/* Loop(writer, keep, context_ptr, node_ptr, guard_ptr, subs, wait_ns, take_limit)
+ * subs: sequence of (subscription_ptr, topic, is_static). */
+static int loop_init(LoopObject *L, PyObject *args, PyObject *kw) {
+    static char *kwlist[] = {"writer", "keep", "context", "node", "guard", "subs", "wait_ns", "take_limit", NULL};
+    PyObject *writer, *keep, *ctx, *node, *guard, *subs;
+    long long wait_ns;
+    int take_limit;
+    if (L->started) {
+        PyErr_SetString(PyExc_RuntimeError, "the loop is already started");
+        return -1;
+    }
+    if (!PyArg_ParseTupleAndKeywords(args, kw, "OOOOOOLi", kwlist, &writer, &keep, &ctx, &node, &guard, &subs,
+                                     &wait_ns, &take_limit))
+        return -1;
+    PyObject *core = PyImport_ImportModule("shmtf._core");
+    if (!core) return -1;
+    PyObject *wtype = PyObject_GetAttrString(core, "Writer");
+    Py_DECREF(core);
+    if (!wtype) return -1;
+    int ok = PyObject_IsInstance(writer, wtype);
+    Py_DECREF(wtype);
+    if (ok <= 0) {
+        if (ok == 0) PyErr_SetString(PyExc_TypeError, "writer must be a shmtf._core.Writer");
+        return -1;
+    }
+    L->api = PyCapsule_Import(SHMTF_WRITER_API_CAPSULE, 0);
+    if (!L->api) return -1;
+    if (L->api->version != SHMTF_WRITER_API_VERSION) {
+        PyErr_SetString(PyExc_ImportError, "shmtf._rclloop and shmtf._core are from different builds");
+        return -1;
+    }
+    if (wait_ns <= 0 || take_limit <= 0) {
+        PyErr_SetString(PyExc_ValueError, "wait_ns and take_limit must be positive");
+        return -1;
+    }
+    if (!(L->context = as_pointer(ctx, "context")) || !(L->node = as_pointer(node, "node")) ||
+        !(L->guard = as_pointer(guard, "guard")))
+        return -1;
+    PyObject *seq = PySequence_Fast(subs, "subs must be a sequence of (pointer, topic, static)");
+    if (!seq) return -1;
+    Py_ssize_t n = PySequence_Fast_GET_SIZE(seq);
+    if (n < 1 || n > MAX_SUBS) {
+        Py_DECREF(seq);
+        PyErr_Format(PyExc_ValueError, "between 1 and %d subscriptions", MAX_SUBS);
+        return -1;
+    }
+    for (Py_ssize_t i = 0; i < n; i++) {
+        PyObject *ptr, *topic;
+        int st;
+        if (!PyArg_ParseTuple(PySequence_Fast_GET_ITEM(seq, i), "OUp", &ptr, &topic, &st) ||
+            !(L->subs[i] = as_pointer(ptr, "subscription"))) {
+            Py_DECREF(seq);
+            return -1;
+        }
+        const char *t = PyUnicode_AsUTF8(topic);
+        if (!t || strlen(t) >= sizeof L->topic[i]) {
+            Py_DECREF(seq);
+            if (t) PyErr_SetString(PyExc_ValueError, "topic name too long");
+            return -1;
+        }
+        strcpy(L->topic[i], t);
+        L->is_static[i] = st;
+    }
+    Py_DECREF(seq);
+    L->nsubs = (int)n;
+    L->wait_ns = wait_ns;
+    L->take_limit = take_limit;
+    Py_INCREF(writer);
+    Py_XSETREF(L->writer, writer);
+    Py_INCREF(keep);
+    Py_XSETREF(L->keep, keep);
+    atomic_store(&L->last_pass_ns, now_mono());
+    return 0;
+}
+
+static PyObject *loop_new(PyTypeObject *type, PyObject *args, PyObject *kw) {
+    (void)args;
+    (void)kw;
+    LoopObject *L = (LoopObject *)type->tp_alloc(type, 0);
+    if (L) pthread_mutex_init(&L->mu, NULL);
+    return (PyObject *)L;
+}
+
+static int do_join(LoopObject *L, double timeout_s) {
+    if (!L->started || L->joined) return 1;
+    int rc;
+    Py_BEGIN_ALLOW_THREADS;
+    if (timeout_s < 0) {
+        rc = pthread_join(L->thread, NULL);
+    } else {
+        struct timespec ts;
+        clock_gettime(CLOCK_REALTIME, &ts);
+        long long ns = (long long)ts.tv_nsec + (long long)(timeout_s * 1e9);
+        ts.tv_sec += (time_t)(ns / 1000000000LL);
+        ts.tv_nsec = (long)(ns % 1000000000LL);
+        rc = pthread_timedjoin_np(L->thread, NULL, &ts);
+    }
+    Py_END_ALLOW_THREADS;
+    if (rc == 0) L->joined = 1;
+    return rc == 0;
+}
+
+static void loop_dealloc(LoopObject *L) {
+    if (L->started && !L->joined) { /* never let the thread outlive what it uses */
+        atomic_store(&L->stop, 1);
+        if (rcl_trigger_guard_condition(L->guard) != RCL_RET_OK) rcl_reset_error();
+        do_join(L, -1.0);
+    }
+    Py_XDECREF(L->writer);
+    Py_XDECREF(L->keep);
+    pthread_mutex_destroy(&L->mu);
+    Py_TYPE(L)->tp_free((PyObject *)L);
+}
+
+static PyObject *loop_start(LoopObject *L, PyObject *unused) {
+    (void)unused;
+    if (!L->writer) {
+        PyErr_SetString(PyExc_RuntimeError, "the loop is not initialised");
+        return NULL;
+    }
+    if (L->started) {
+        PyErr_SetString(PyExc_RuntimeError, "the loop is already started");
+        return NULL;
+    }
+    atomic_store(&L->running, 1);
+    atomic_store(&L->last_pass_ns, now_mono());
+    int rc = pthread_create(&L->thread, NULL, loop_main, L);
+    if (rc != 0) {
+        atomic_store(&L->running, 0);
+        errno = rc;
+        return PyErr_SetFromErrno(PyExc_OSError);
+    }
+    L->started = 1;
+    Py_RETURN_NONE;
+}
+
+/* stop(timeout_s) -> joined: ask the thread to stop, wake it through the guard, join it. */
+static PyObject *loop_stop(LoopObject *L, PyObject *args) {
+    double timeout_s = 2.0;
+    if (!PyArg_ParseTuple(args, "|d", &timeout_s)) return NULL;
+    atomic_store(&L->stop, 1);
+    if (L->started && !L->joined && rcl_trigger_guard_condition(L->guard) != RCL_RET_OK) rcl_reset_error();
+    return PyBool_FromLong(do_join(L, timeout_s));
+}
+
+static PyObject *loop_stats(LoopObject *L, PyObject *unused) {
+    (void)unused;
+    PyObject *err = atomic_load(&L->has_error) ? PyUnicode_FromString(L->error) : Py_NewRef(Py_None);
+    if (!err) return NULL;
+    return Py_BuildValue("{s:K,s:K,s:K,s:K,s:K,s:K,s:K,s:K,s:O,s:N}", "taken", (unsigned long long)L->taken,
+                         "stored", (unsigned long long)L->stored, "malformed", (unsigned long long)L->malformed,
+                         "take_errors", (unsigned long long)L->take_errors, "unknown_publisher",
+                         (unsigned long long)L->unknown, "graph_refreshes", (unsigned long long)L->refreshes,
+                         "passes", (unsigned long long)L->passes, "last_pass_ns",
+                         (unsigned long long)atomic_load(&L->last_pass_ns), "running",
+                         atomic_load(&L->running) ? Py_True : Py_False, "error", err);
+}
+
+/* take_rejections() -> (list of (reason, child, parent, all, why), dropped) */
+static PyObject *loop_take_rejections(LoopObject *L, PyObject *unused) {
+    (void)unused;
+    reject_rec_t copy[REJECT_RING];
+    int n;
+    uint64_t dropped;
+    pthread_mutex_lock(&L->mu);
+    n = L->rj_count;
+    for (int i = 0; i < n; i++) copy[i] = L->rejects[(L->rj_head + i) % REJECT_RING];
+    L->rj_count = 0;
+    L->rj_head = 0;
+    dropped = L->rj_dropped;
+    L->rj_dropped = 0;
+    pthread_mutex_unlock(&L->mu);
+    PyObject *list = PyList_New(0);
+    if (!list) return NULL;
+    for (int i = 0; i < n; i++) {
+        PyObject *t = Py_BuildValue("(iy#y#Is)", copy[i].reason, copy[i].child, (Py_ssize_t)strlen(copy[i].child),
+                                    copy[i].parent, (Py_ssize_t)strlen(copy[i].parent), copy[i].all, copy[i].why);
+        if (!t || PyList_Append(list, t) < 0) {
+            Py_XDECREF(t);
+            Py_DECREF(list);
+            return NULL;
+        }
+        Py_DECREF(t);
+    }
+    return Py_BuildValue("(NK)", list, (unsigned long long)dropped);
+}
+
+/* publishers() -> {gid bytes: node name}: the loop's current table (tests, diagnostics). */
+static PyObject *loop_publishers(LoopObject *L, PyObject *unused) {
+    (void)unused;
+    PyObject *d = PyDict_New();
+    if (!d) return NULL;
+    pthread_mutex_lock(&L->mu);
+    publisher_t copy[MAX_PUBLISHERS];
+    int n = L->npubs;
+    memcpy(copy, L->pubs, (size_t)n * sizeof copy[0]);
+    pthread_mutex_unlock(&L->mu);
+    for (int i = 0; i < n; i++) {
+        PyObject *k = PyBytes_FromStringAndSize((const char *)copy[i].gid, RMW_GID_STORAGE_SIZE);
+        PyObject *v = PyUnicode_DecodeUTF8(copy[i].name, (Py_ssize_t)copy[i].len, "replace");
+        if (!k || !v || PyDict_SetItem(d, k, v) < 0) {
+            Py_XDECREF(k);
+            Py_XDECREF(v);
+            Py_DECREF(d);
+            return NULL;
+        }
+        Py_DECREF(k);
+        Py_DECREF(v);
+    }
+    return d;
+}
+
+static PyMethodDef loop_methods[] = {
+    {"start", (PyCFunction)loop_start, METH_NOARGS, "start(): start the thread"},
+    {"stop", (PyCFunction)loop_stop, METH_VARARGS, "stop(timeout_s=2.0) -> joined"},
+    {"stats", (PyCFunction)loop_stats, METH_NOARGS, "stats() -> dict of counters, last_pass_ns, running, error"},
+    {"take_rejections", (PyCFunction)loop_take_rejections, METH_NOARGS,
+     "take_rejections() -> ([(reason, child, parent, all_reasons, why)], dropped)"},
+    {"publishers", (PyCFunction)loop_publishers, METH_NOARGS, "publishers() -> {gid: node}"},
+    {NULL}};
+
+static PyTypeObject LoopType = {
+    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "shmtf._rclloop.Loop",
+    .tp_basicsize = sizeof(LoopObject),
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_doc = "Loop(writer, keep, context, node, guard, subs, wait_ns, take_limit): the C take loop.",
+    .tp_new = loop_new,
+    .tp_init = (initproc)loop_init,
+    .tp_dealloc = (destructor)loop_dealloc,
+    .tp_methods = loop_methods,
+};
+
+static struct PyModuleDef moduledef = {PyModuleDef_HEAD_INIT, "shmtf._rclloop",
+                                       "shmtf's /tf take loop over rcl, in C.", -1, NULL};
+
+PyMODINIT_FUNC PyInit__rclloop(void) {
+    if (PyType_Ready(&LoopType) < 0) return NULL;
+    PyObject *m = PyModule_Create(&moduledef);
+    if (!m) return NULL;
+    PyModule_AddObjectRef(m, "Loop", (PyObject *)&LoopType);
+    PyModule_AddIntConstant(m, "GID_SIZE", RMW_GID_STORAGE_SIZE);
+    return m;
+}
