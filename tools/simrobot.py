@@ -468,6 +468,9 @@ def run(args: argparse.Namespace) -> int:
             static_pub = node.create_publisher(TFMessage, "/tf_static", static_qos())
             static_pub.publish(static_message(clock.now().nanoseconds))
         n_static = len(STATIC_TRANSFORMS) if static_pub else 0
+        while args.wait_subs and pub.get_subscription_count() < args.wait_subs:
+            if stop.wait(0.01):  # nothing is published before that many subscribers match
+                break
         _emit(args.json, "ready", pid=os.getpid(), node=node.get_name(),
               domain=os.environ.get("ROS_DOMAIN_ID"), static=n_static,
               streams=[{"per_msg": s.per_msg, "rate_hz": S / s.period_ns, "pool": len(s.pool)}
@@ -525,6 +528,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--duration", type=float, default=0.0, metavar="S",
                         help="stop after S seconds (default: run until SIGINT/SIGTERM)")
     parser.add_argument("--no-static", action="store_true", help="do not publish /tf_static")
+    parser.add_argument("--wait-subs", type=int, default=0, metavar="N",
+                        help="publish /tf only once N subscriptions have matched")
     parser.add_argument("--no-robot", action="store_true",
                         help="benchmark mode: only <prefix>joint_<j> frames, no /tf_static")
     parser.add_argument("--prefix", default="", help="prefix of the benchmark joint frames")
