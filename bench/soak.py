@@ -5,8 +5,8 @@ Run from the repository root::
     .venv/bin/python bench/soak.py                    # one hour: results/soak.{json,md,png}
     .venv/bin/python bench/soak.py --duration 120     # a short run: results/soak-short.*
 
-What runs, on a random ``ROS_DOMAIN_ID`` with discovery on localhost and Fast DDS on UDP only
-(``FASTDDS_BUILTIN_TRANSPORTS=UDPv4``, so that nothing of Fast DDS's is left in /dev/shm):
+What runs, on a random ``ROS_DOMAIN_ID`` with discovery on localhost (Fast DDS's files in
+/dev/shm are removed at the end, ``shmtf.tools.shmclean``):
 
 * ``shmtf.tools.simrobot --rate 1000 --per-msg 5`` (its 27 static frames on /tf_static, then
   1000 /tf messages a second of 5 transforms each, each with a fresh stamp), which starts
@@ -170,7 +170,6 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     domain = procs.random_domain()
     segment = procs.unique_segment("soak")
     env = procs.ros_env(domain, segment)
-    env["FASTDDS_BUILTIN_TRANSPORTS"] = "UDPv4"
     children: list[procs.Child] = []
     out: dict[str, Any] = {"segment": segment, "domain": domain, "duration_s": args.duration}
     with h.cleanup(children, [segment]):

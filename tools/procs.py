@@ -219,7 +219,9 @@ def stop_all(children: Sequence[Child], grace_s: float = 5.0) -> list[int]:
     """Stop every child and everything in its process group; return pids that would not go.
 
     SIGINT first (a ROS node shuts down cleanly), SIGTERM after ``grace_s``, SIGKILL after
-    another two seconds. Children are reaped, so none is left a zombie.
+    another two seconds. Children are reaped, so none is left a zombie, and then the Fast DDS
+    files in /dev/shm that no live process uses any more are removed
+    (:func:`shmtf.tools.shmclean.remove_unused`), so that a killed child leaves nothing there.
     """
     started = [c for c in children if c.proc is not None]
     for sig, wait_s in ((signal.SIGINT, grace_s), (signal.SIGTERM, 2.0), (signal.SIGKILL, 2.0)):
@@ -238,7 +240,12 @@ def stop_all(children: Sequence[Child], grace_s: float = 5.0) -> list[int]:
         assert c.proc is not None
         with contextlib.suppress(subprocess.TimeoutExpired):
             c.proc.wait(timeout=1.0)
-    return leftover_pids(started)
+    left = leftover_pids(started)
+    if started:
+        from shmtf.tools.shmclean import remove_unused
+
+        remove_unused(min_age_s=0.5)
+    return left
 
 
 # --------------------------------------------------------------------------- /proc accounting
