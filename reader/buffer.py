@@ -26,7 +26,7 @@ import numpy as np
 from shmtf.reader.attach import Attachment, attach, detach
 from shmtf.reader.fallback import Fallback, WriterProbe, probe_writer
 from shmtf.reader.inspect import STALE_AFTER_S, WriterStatus, writer_status
-from shmtf.reader.waiter import TransformWaiter
+from shmtf.reader.waiter import TransformWaiter, notify_word, wait_for_change
 
 from shmtf import _core
 from shmtf.errors import (
@@ -223,12 +223,13 @@ class Buffer(_core.BufferBase):
             return self._call(fn)
         deadline = _Deadline(seconds)
         while True:
+            last = notify_word(self._reader)  # before the try: a store after it wakes the wait
             try:
                 return self._call(fn)
             except TransformException:
                 if deadline.expired(self._clock()):
                     raise
-            _time.sleep(_POLL_S)
+            wait_for_change(self._reader, last, deadline.left_s())
 
     # ------------------------------------------------------------------ fast path (no ROS types)
 
@@ -394,10 +395,11 @@ class Buffer(_core.BufferBase):
         seconds = duration_to_seconds(timeout)
         deadline = _Deadline(seconds)
         while True:
+            last = notify_word(self._reader)
             ok, msg = self._call(check)
             if ok or seconds <= 0 or deadline.expired(self._clock()):
                 return (bool(ok), str(msg)) if return_debug_tuple else bool(ok)
-            _time.sleep(_POLL_S)
+            wait_for_change(self._reader, last, deadline.left_s())
 
     def wait_for_transform_async(self, target_frame: str, source_frame: str, time: Any) -> Any:
         """tf2_ros ``wait_for_transform_async``: an ``rclpy.task.Future`` set to True when the
@@ -411,7 +413,9 @@ class Buffer(_core.BufferBase):
             future.set_result(True)
             return future
         if self._waiter is None:
-            self._waiter = TransformWaiter(lambda t, s, ns: bool(self.can_transform(t, s, ns)))
+            self._waiter = TransformWaiter(
+                lambda t, s, ns: bool(self.can_transform(t, s, ns)), self._current
+            )
         self._waiter.add(future, target_frame, source_frame, stamp)
         return future
 
@@ -521,6 +525,10 @@ class _Deadline:
             self._sim = None
         self._mono = mono
         return self.elapsed_ns >= self.timeout_ns
+
+    def left_s(self) -> float:
+        """Seconds of the timeout not yet accounted for (a sleep bound, not a deadline)."""
+        return max(0.0, (self.timeout_ns - self.elapsed_ns) / 1e9)
 
 
 def _attach_alive(name: str, timeout_s: float) -> Attachment | None:

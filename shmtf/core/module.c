@@ -931,6 +931,38 @@ static PyObject *reader_clock(ReaderObject *r, PyObject *unused) {
                          ld32(b + H_CLOCK_KIND));
 }
 
+/* notify_word() -> the header's notify word (H_NOTIFY), which the writer bumps after a change. */
+static PyObject *reader_notify_word(ReaderObject *r, PyObject *unused) {
+    (void)unused;
+    if (!r->has_view) {
+        PyErr_SetString(PyExc_ValueError, "reader is released");
+        return NULL;
+    }
+    return PyLong_FromUnsignedLong(ld32_acq(r->seg.base + H_NOTIFY));
+}
+
+/* wait_notify(last, timeout_ns) -> word: sleep (GIL released) until the notify word differs
+ * from `last` or timeout_ns passes (< 0: no timeout); return the word then. A FUTEX_WAIT through
+ * the reader's read-only mapping: the kernel only reads the word. */
+static PyObject *reader_wait_notify(ReaderObject *r, PyObject *args) {
+    unsigned int last;
+    long long timeout_ns;
+    if (!PyArg_ParseTuple(args, "IL", &last, &timeout_ns)) return NULL;
+    if (!r->has_view) {
+        PyErr_SetString(PyExc_ValueError, "reader is released");
+        return NULL;
+    }
+    Py_buffer hold; /* keeps the mapping alive while the GIL is released */
+    if (PyObject_GetBuffer(r->view.obj, &hold, PyBUF_SIMPLE) < 0) return NULL;
+    const uint8_t *base = r->seg.base;
+    Py_BEGIN_ALLOW_THREADS;
+    notify_wait(base, (uint32_t)last, timeout_ns);
+    Py_END_ALLOW_THREADS;
+    unsigned long now = ld32_acq(base + H_NOTIFY);
+    PyBuffer_Release(&hold);
+    return PyLong_FromUnsignedLong(now);
+}
+
 static PyObject *reader_incarnation(ReaderObject *r, void *c) {
     (void)c;
     return PyLong_FromUnsignedLongLong(r->seg.incarnation);
@@ -957,6 +989,9 @@ static PyMethodDef reader_methods[] = {
     {"state", (PyCFunction)reader_state, METH_NOARGS, "writer state word"},
     {"clock", (PyCFunction)reader_clock, METH_NOARGS, "(heartbeat_mono_ns, writer_time_ns, clock_kind)"},
     {"release", (PyCFunction)reader_release, METH_NOARGS, "drop the buffer; the reader is unusable after"},
+    {"notify_word", (PyCFunction)reader_notify_word, METH_NOARGS, "the header's notify word"},
+    {"wait_notify", (PyCFunction)reader_wait_notify, METH_VARARGS,
+     "wait_notify(last, timeout_ns) -> word: sleep until the notify word differs from last"},
     {NULL}};
 
 static PyGetSetDef reader_getset[] = {{"incarnation", (getter)reader_incarnation, NULL, NULL, NULL}, {NULL}};
