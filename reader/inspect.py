@@ -67,6 +67,16 @@ class FrameInfo:
     authority: str
     inserts: int
     last_insert_mono_ns: int
+    #: Format v2: the publisher before the current one, when a second node published this
+    #: frame ("" when only one ever did), and how many times the publisher changed.
+    other_authority: str = ""
+    authority_changes: int = 0
+
+    @property
+    def publishers(self) -> tuple[str, ...]:
+        """The nodes seen publishing this frame: one, or two when another one did too."""
+        names = [a for a in (self.authority, self.other_authority) if a]
+        return tuple(dict.fromkeys(names))
 
     @property
     def is_static(self) -> bool:

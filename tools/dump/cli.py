@@ -326,7 +326,8 @@ def _show_table(args: argparse.Namespace, snap: SegmentSnapshot, out: _Out) -> E
     """The default view: summary and frame table (or its JSON)."""
     code = health_code(snap)
     use, rows = usage(snap), frame_rows(snap, args.sort)
-    warnings = _health_warnings(snap) + views.tree_warnings(build_tree(snap.frames))
+    warnings = (_health_warnings(snap) + views.tree_warnings(build_tree(snap.frames))
+                + views.publisher_warnings(rows))
     if args.json:
         out.lines([formats.dumps(formats.table_doc(snap, use, rows, exit_code=code,
                                                    warnings=warnings))])
@@ -343,7 +344,7 @@ def _show_tree(args: argparse.Namespace, snap: SegmentSnapshot, out: _Out) -> Ex
     tree = build_tree(snap.frames)
     rows = frame_rows(snap)
     lines, tree_warn = views.tree_lines(tree, rows, out.term)
-    warnings = _health_warnings(snap) + tree_warn
+    warnings = _health_warnings(snap) + tree_warn + views.publisher_warnings(rows)
     if args.json:
         out.lines([formats.dumps(formats.tree_doc(snap, usage(snap), tree, exit_code=code,
                                                   warnings=warnings))])

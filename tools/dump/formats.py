@@ -123,6 +123,7 @@ def table_doc(snap: SegmentSnapshot, use: Usage, rows: list[FrameRow], *, exit_c
 def tree_doc(snap: SegmentSnapshot, use: Usage, tree: FrameTree, *, exit_code: ExitCode,
              warnings: list[str]) -> dict[str, Any]:
     """The tree as JSON: flat, in drawing order, so a 1000-deep chain does not nest 1000 levels."""
+    info = {f.name: f for f in snap.frames}
     return {
         "schema_version": SCHEMA_VERSION,
         "view": "tree",
@@ -136,6 +137,7 @@ def tree_doc(snap: SegmentSnapshot, use: Usage, tree: FrameTree, *, exit_code: E
                 "parent": tree.parents.get(line.name),
                 "depth": line.depth,
                 "children": list(tree.children.get(line.name, [])),
+                "publishers": list(info[line.name].publishers) if line.name in info else [],
             }
             for line in tree.lines
         ],

@@ -56,6 +56,8 @@ class FrameRow:
     observed_hz: float | None = None
     delay_s: float | None = None
     max_delay_s: float | None = None
+    other_authority: str = ""
+    authority_changes: int = 0
 
 
 def writer_now_ns(snap: SegmentSnapshot) -> int:
@@ -78,6 +80,8 @@ def _row(snap: SegmentSnapshot, f: FrameInfo, now_ns: int) -> FrameRow:
         authority=f.authority,
         inserts=f.inserts,
         last_insert_mono_ns=f.last_insert_mono_ns,
+        other_authority=f.other_authority,
+        authority_changes=f.authority_changes,
     )
 
 

@@ -184,7 +184,10 @@ def render_table(columns: Sequence[Column], rows: Sequence[Sequence[Cell]],
         out.append((" " * GAP).join(parts).rstrip())
     if len(shown) < len(columns):
         hidden = ", ".join(c.header for i, c in enumerate(columns) if i not in shown)
-        out.append(term.style(f"(left out to fit: {hidden})", "dim"))
+        note = f"(left out to fit: {hidden})"
+        if term.width is not None and cell_width(note) > term.width:  # narrow: count, not names
+            note = f"({len(columns) - len(shown)} columns left out to fit)"
+        out.append(term.style(note, "dim"))
     return out
 
 
@@ -270,6 +273,7 @@ TABLE_COLUMNS = (
     Column("AGE(s)", ">"),
     Column("OLDEST(s)", ">", drop=3),
     Column("LENGTH(s)", ">", drop=2),
+    Column("PUBLISHER", drop=1),
 )
 
 _KIND_TEXT = {"dynamic": ("dynamic", ()), "static": ("static", ("cyan",)), "none": ("-", ("dim",))}
@@ -287,9 +291,12 @@ def _common_cells(row: FrameRow) -> list[Cell]:
 
 
 def table_lines(rows: Sequence[FrameRow], term: Terminal) -> list[str]:
-    """One row per frame: frame, parent, kind, samples, rate, newest stamp, age, oldest, length.
+    """One row per frame: frame, parent, kind, samples, rate, newest stamp, age, oldest, length,
+    publisher.
 
-    Stamps show milliseconds (``--json`` and ``--yaml`` have them whole).
+    Stamps show milliseconds (``--json`` and ``--yaml`` have them whole). The publisher is
+    tf2's authority (the writer records the publishing node; "Authority undetectable" where it
+    cannot tell); a frame that two nodes publish shows both, ``A + B``, in red.
     """
     if not rows:
         return ["no frames yet: the writer has stored no transforms "
@@ -303,8 +310,26 @@ def table_lines(rows: Sequence[FrameRow], term: Terminal) -> list[str]:
             (fmt_seconds(r.age_s), age_style),
             (fmt_stamp(r.oldest_ns, 3), ()),
             (fmt_seconds(r.length_s), ()),
+            publisher_cell(r),
         ])
     return render_table(TABLE_COLUMNS, cells, term)
+
+
+def publisher_cell(row: FrameRow) -> Cell:
+    """The PUBLISHER cell: the authority, or both when two nodes publish the frame (red)."""
+    if row.other_authority and row.other_authority != row.authority:
+        return (f"{printable(row.authority)} + {printable(row.other_authority)}", ("red",))
+    return (printable(row.authority) if row.authority else "-", () if row.authority else ("dim",))
+
+
+def publisher_warnings(rows: Sequence[FrameRow]) -> list[str]:
+    """A warning per frame that two nodes publish: a common tf bug, named with both nodes."""
+    return [
+        f"frame {printable(r.name)} has two publishers: {printable(r.authority)} and "
+        f"{printable(r.other_authority)} (the publisher changed {r.authority_changes} times)"
+        for r in rows
+        if r.other_authority and r.other_authority != r.authority
+    ]
 
 
 # ---------------------------------------------------------------------- watch
@@ -375,6 +400,8 @@ def _tree_note(row: FrameRow | None) -> str:
         note = f"{held}, age {fmt_seconds(row.age_s)} s"
     if row.authority:
         note += f", from {printable(row.authority)}"
+    if row.other_authority and row.other_authority != row.authority:
+        note += f" and {printable(row.other_authority)} (two publishers)"
     return note
 
 
