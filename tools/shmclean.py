@@ -45,12 +45,11 @@ def in_use(shm_dir: str = SHM_DIR) -> set[str]:
     for pid in os.listdir("/proc"):
         if not pid.isdigit():
             continue
-        with contextlib.suppress(OSError):
-            with open(f"/proc/{pid}/maps") as f:
-                for line in f:
-                    at = line.find(prefix)
-                    if at >= 0:
-                        used.add(line[at + len(prefix) :].rstrip("\n").split(" (deleted)")[0])
+        with contextlib.suppress(OSError), open(f"/proc/{pid}/maps") as f:
+            for line in f:
+                at = line.find(prefix)
+                if at >= 0:
+                    used.add(line[at + len(prefix) :].rstrip("\n").split(" (deleted)")[0])
         with contextlib.suppress(OSError):
             for fd in os.listdir(f"/proc/{pid}/fd"):
                 with contextlib.suppress(OSError):
