@@ -48,3 +48,12 @@ settings.register_profile(
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
 )
 settings.load_profile(os.environ.get("SHMTF_HYPOTHESIS_PROFILE", "shmtf_default"))
+
+
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    """Leave nothing in /dev/shm: Fast DDS files of this run's (killed or ended) participants."""
+    try:
+        from shmtf.tools.shmclean import remove_unused
+    except ImportError:
+        return
+    remove_unused(min_age_s=0.5)

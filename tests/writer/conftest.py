@@ -41,6 +41,10 @@ def procs(ros_env: dict[str, str]) -> Iterator[Procs]:
         yield p
     finally:
         p.kill_all()
+        # a killed child leaves Fast DDS's /dev/shm files behind: remove what nobody uses now
+        from shmtf.tools.shmclean import remove_unused
+
+        remove_unused(min_age_s=0.5)
 
 
 @pytest.fixture
