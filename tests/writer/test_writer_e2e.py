@@ -500,3 +500,35 @@ def test_a_tf_flood_is_all_stored_promptly_without_waking_the_executor_and_sigte
     assert snapshot(segment).status is WriterStatus.CLOSED
     out = writer.output()
     assert "SIGTERM" in out and "marked closed" in out and "did not stop" not in out, out
+
+
+def test_each_frame_records_the_node_that_publishes_it_and_a_second_publisher_is_named(
+    procs, segment
+):
+    """The C take loop maps each message's publisher GID to its node: tf2's authority."""
+    if not c_take_loop():
+        pytest.skip("the C take loop is unavailable here (the Python path cannot tell)")
+    p = prefix()
+    writer = procs.writer(segment)
+    pub_a = procs.role("pub", "shmtf_test_auth_a")
+    pub_b = procs.role("pub", "shmtf_test_auth_b")
+    wait_alive(segment, writer)
+    for pub in (pub_a, pub_b):
+        assert pub.call("wait_subs", topic="/tf", count=1)["count"] >= 1
+        assert pub.call("wait_subs", topic="/tf_static", count=1)["count"] >= 1
+    pub_a.call("tf", transforms=[tf(p + "map", p + "odom", 10 * S)])
+    pub_b.call("tf", transforms=[tf(p + "odom", p + "base", 10 * S)])
+    pub_b.call("static", transforms=[tf(p + "base", p + "lidar", 0)])
+    # one frame from both: a common tf bug, the one the dump flags
+    pub_a.call("tf", transforms=[tf(p + "map", p + "shared", 10 * S)])
+    pub_b.call("tf", transforms=[tf(p + "map", p + "shared", 11 * S)])
+    wait_counter(segment, "stored", 5)
+    frames = {f.name: f for f in snapshot(segment).frames}
+    assert frames[p + "odom"].authority == "/shmtf_test_auth_a"
+    assert frames[p + "base"].authority == "/shmtf_test_auth_b"
+    assert frames[p + "lidar"].authority == "/shmtf_test_auth_b"
+    assert frames[p + "shared"].authority == "/shmtf_test_auth_b"
+    if _core.FORMAT_VERSION >= 2:  # format v2 keeps the previous publisher (store_set's rule)
+        assert frames[p + "shared"].other_authority == "/shmtf_test_auth_a"
+        assert frames[p + "shared"].authority_changes == 1
+        assert frames[p + "odom"].other_authority == ""
