@@ -180,12 +180,16 @@ def _sent(c: procs.Child) -> tuple[float, int]:
 
 def end_to_end(path: str, rate: float, per_msg: int, publishers: int, window_s: float,
                verbose: bool) -> dict[str, Any]:
-    """The real writer (``path`` "raw" or "generated") under ``publishers`` floods of ``rate``
-    msg/s x ``per_msg``; ``path`` "counter": rclpy's floor, a raw subscription that only counts.
+    """The real writer (``path`` "raw": its default take path, the C loop where it loads;
+    "python": the raw path on the Python ingest thread; "generated") under ``publishers`` floods
+    of ``rate`` msg/s x ``per_msg``; ``path`` "counter": rclpy's floor, a raw subscription that
+    only counts.
     """
     domain = procs.random_domain()
     segment = procs.unique_segment("ingest")
     env = procs.ros_env(domain, segment)
+    if path == "python":
+        env["SHMTF_TAKE_LOOP"] = "python"
     children: list[procs.Child] = []
     with h.cleanup(children, [segment]):
         if path == "counter":
@@ -194,7 +198,7 @@ def end_to_end(path: str, rate: float, per_msg: int, publishers: int, window_s: 
             children.append(writer.start())
         else:
             writer = h.child("writer", procs.writer_command(
-                segment, raw=path == "raw", max_frames=publishers * per_msg + 16), env,
+                segment, raw=path in ("raw", "python"), max_frames=publishers * per_msg + 16), env,
                 verbose=verbose)
             children.append(writer.start())
             procs.wait_for_segment(writer, segment, READY_TIMEOUT_S)
@@ -268,7 +272,9 @@ def markdown(meta: dict[str, Any], inproc: list[dict[str, Any]], dds: list[dict[
                      "deser+set µs/msg", "all stored"], rows1)
     rows2 = []
     for r in dds:
-        label = "rclpy floor (counts only)" if r["path"] == "counter" else r["path"]
+        label = {"counter": "rclpy floor (counts only)", "raw": "writer, raw: C take loop",
+                 "python": "writer, raw: Python ingest thread",
+                 "generated": "writer, generated messages"}.get(r["path"], r["path"])
         rows2.append([label, f"{r['publishers']} x {r['rate']:g} x {r['per_msg']}",
                       f"{r['offered_per_s'] / 1e3:.1f}", f"{r['stored_per_s'] / 1e3:.1f}",
                       f"{100 * r['stored_per_s'] / max(r['offered_per_s'], 1):.0f} %",
@@ -317,6 +323,12 @@ def main() -> int:
     parser.add_argument("--wait-load", type=float, default=None, metavar="L",
                         help="first wait (up to 10 min) for the 1-min load to fall below L")
     parser.add_argument("-v", "--verbose", action="store_true")
+    parser.add_argument("--loads", default=None, metavar="R:N:P,...",
+                        help="DDS loads: rate msg/s : transforms per message : publishers")
+    parser.add_argument("--paths", default="raw,generated,counter",
+                        help="writer paths over DDS (raw, python, generated, counter)")
+    parser.add_argument("--no-in-process", action="store_true", help="skip the in-process part")
+    parser.add_argument("--name", default=None, help="results file name (default ingest)")
     parser.add_argument("--role", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.role == "counter":
@@ -328,19 +340,21 @@ def main() -> int:
     meta = h.metadata(sys.argv)
     meta["repeats"] = repeats
     t0 = time.monotonic()
-    inproc = in_process([1, 10, 100], 50_000 if args.quick else 200_000,
-                        5_000 if args.quick else 10_000, repeats)
+    inproc = [] if args.no_in_process else in_process(
+        [1, 10, 100], 50_000 if args.quick else 200_000, 5_000 if args.quick else 10_000, repeats)
     # (rate msg/s, transforms per message, publishers)
     loads = [(1000, 100, 1), (1000, 100, 2)] if args.quick else [
         (500, 100, 1), (1000, 100, 1), (1000, 100, 2), (2000, 100, 2)]
+    if args.loads:
+        loads = [tuple(int(float(x)) for x in item.split(":")) for item in args.loads.split(",")]
     dds = []
     for rate, per_msg, pubs in loads:
-        for path in ("raw", "generated", "counter"):
+        for path in args.paths.split(","):
             dds.append(end_to_end(path, rate, per_msg, pubs, window, args.verbose))
     h.finish(meta)
     meta["wall_s"] = time.monotonic() - t0
     md = markdown(meta, inproc, dds, args.quick)
-    h.publish("ingest-quick" if args.quick else "ingest",
+    h.publish(args.name or ("ingest-quick" if args.quick else "ingest"),
               {"meta": meta, "in_process": inproc, "dds": dds}, md)
     return 0
 
