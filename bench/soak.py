@@ -36,6 +36,7 @@ Writes ``bench/results/soak.{json,md,png}`` (the PNG: RSS and CPU of every proce
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 import signal
@@ -81,7 +82,10 @@ def role_reader(segment: str, index: int) -> int:
     signal.signal(signal.SIGINT, lambda *_: stop.append(1))
     signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
     buf = Buffer(name=segment, timeout=90.0)
-    while not (buf.can_transform("map", "base_link", 0) and buf.can_transform("base_link", "velodyne_top", 0)):
+    while not (
+        buf.can_transform("map", "base_link", 0)
+        and buf.can_transform("base_link", "velodyne_top", 0)
+    ):
         if stop:
             return 1
         time.sleep(0.05)
@@ -297,7 +301,7 @@ def verdicts(res: dict[str, Any]) -> dict[str, Any]:
     frames = {s["frame_count"] for s in samples}
     v["counters_consistent"] = (
         sum(head["rejected"].values()) == 0
-        and all(b >= a for a, b in zip(stored_seq, stored_seq[1:], strict=False))
+        and all(b >= a for a, b in itertools.pairwise(stored_seq))
         and len(frames) <= 1
     )
     v["frame_counts_after_warmup"] = sorted(frames)
