@@ -175,13 +175,16 @@ def scenario(path: str, background: bool, seconds: float, poll_us: float,
     domain = procs.random_domain()
     segment = procs.unique_segment("latency")
     env = procs.ros_env(domain, segment)
+    if path == "python":  # the raw path on the Python ingest thread instead of the C loop
+        env["SHMTF_TAKE_LOOP"] = "python"
     children: list[procs.Child] = []
     sim = ("-m", "shmtf.tools.simrobot", "--json")
     me = str(Path(__file__).resolve())
     with h.cleanup(children, [segment]):
         writer = None
         if path != "rclpy":
-            writer = h.child("writer", procs.writer_command(segment, raw=path == "raw"), env,
+            writer = h.child("writer", procs.writer_command(segment, raw=path != "generated"),
+                             env,
                              verbose=verbose)
             children.append(writer.start())
             procs.wait_for_segment(writer, segment, READY_TIMEOUT_S)
@@ -241,7 +244,9 @@ def scenario(path: str, background: bool, seconds: float, poll_us: float,
 
 
 def markdown(meta: dict[str, Any], rows: list[dict[str, Any]], quick: bool) -> str:
-    names = {"raw": "shmtf writer, raw path", "generated": "shmtf writer, generated path",
+    names = {"raw": "shmtf writer, raw path (C take loop)",
+             "python": "shmtf writer, raw path (Python ingest thread)",
+             "generated": "shmtf writer, generated path",
              "rclpy": "rclpy subscriber only (floor)"}
 
     def gaps(r: dict[str, Any]) -> str:
@@ -299,6 +304,8 @@ def main() -> int:
     parser.add_argument("--wait-load", type=float, default=None, metavar="L",
                         help="first wait (up to 10 min) for the 1-min load to fall below L")
     parser.add_argument("-v", "--verbose", action="store_true")
+    parser.add_argument("--paths", default="raw,python,generated,rclpy",
+                        help="consumers: raw (C loop), python, generated, rclpy (the floor)")
     parser.add_argument("--role", help=argparse.SUPPRESS)
     parser.add_argument("--segment", help=argparse.SUPPRESS)
     args = parser.parse_args()
@@ -312,7 +319,7 @@ def main() -> int:
     meta = h.metadata(sys.argv)
     meta.update(seconds=seconds, poll_us=args.poll_us)
     rows = [scenario(path, bg, seconds, args.poll_us, args.verbose)
-            for bg in (False, True) for path in ("raw", "generated", "rclpy")]
+            for bg in (False, True) for path in args.paths.split(",")]
     h.finish(meta)
     md = markdown(meta, rows, args.quick)
     name = "latency-quick" if args.quick else "latency"
