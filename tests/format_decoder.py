@@ -159,7 +159,10 @@ def decode_header(data: bytes) -> dict[str, Any]:
     head["magic"] = head["magic"].decode("ascii")
     head["state_name"] = STATES.get(head["state"], f"unknown({head['state']})")
     head["rejected"] = rejected
-    reserved = data[_HEADER.size : HEADER_SIZE]
+    # format v2's notify word (u32 at 264, bumped by the writer on every change; COMMON.md):
+    # the one header word after the counters that is not reserved
+    head["notify"] = int.from_bytes(data[264:268], "little")
+    reserved = data[_HEADER.size : 264] + data[268:HEADER_SIZE]
     head["reserved_is_zero"] = not any(reserved)
     return head
 

@@ -12,8 +12,8 @@
  * Authority: each message's rmw_message_info_t.publisher_gid is matched against the publishers
  * of the two topics in the ROS graph (rcl_get_publishers_info_by_topic: endpoint GID -> node),
  * and the node's fully qualified name is stored as the transforms' authority, as tf2 records the
- * broadcaster. The table is refreshed when a GID is not in it (at most every REFRESH_NS); a GID
- * still unknown after that gets the empty authority (tf2's "unknown").
+ * broadcaster. The table is refreshed when a GID is not in it (then with a backoff while it stays
+ * unknown, see authority_of); a message from a GID still unknown gets the empty authority.
  *
  * Health: the thread writes the monotonic time of every pass (it wakes at least every wait_ns);
  * Python reads it and withholds the heartbeat when the loop is dead or stuck. Refused
@@ -42,7 +42,9 @@
 #define MAX_SUBS 4
 #define MAX_PUBLISHERS 256
 #define REJECT_RING 64
-#define REFRESH_NS 50000000LL /* at most one graph query per 50 ms for unknown publishers */
+#define MAX_UNKNOWN 16
+#define RETRY_FIRST_NS 1000000LL    /* an unknown publisher: query the graph again after 1 ms, */
+#define RETRY_MAX_NS 1000000000LL   /* doubling up to 1 s (a publisher with no ROS node) */
 #define NAME_MAX_LEN 128
 
 typedef struct {
@@ -50,6 +52,12 @@ typedef struct {
     char name[SHMTF_AUTHORITY_CAPACITY];
     size_t len;
 } publisher_t;
+
+/* A GID not (yet) in the graph's table, and when to query the graph for it again. */
+typedef struct {
+    uint8_t gid[RMW_GID_STORAGE_SIZE];
+    int64_t next_ns, delay_ns;
+} unknown_t;
 
 typedef struct {
     int reason;
@@ -86,7 +94,8 @@ typedef struct {
     pthread_mutex_t mu;
     publisher_t pubs[MAX_PUBLISHERS];
     int npubs;
-    int64_t last_refresh_ns;
+    unknown_t unknown_gids[MAX_UNKNOWN]; /* the loop's thread only */
+    int nunknown;
     /* rejections, drained by Python under `mu` */
     reject_rec_t rejects[REJECT_RING];
     int rj_head, rj_count;
@@ -151,18 +160,41 @@ static const publisher_t *find_publisher(LoopObject *L, const uint8_t *gid) {
     return NULL;
 }
 
-/* The authority of a message from `gid` (NULL: unknown). Called on the loop's thread only. */
+/* The authority of a message from `gid` (NULL: unknown). Called on the loop's thread only.
+ * A GID not in the table makes the loop query the graph again at once, then, while it stays
+ * unknown, after 1 ms, 2 ms, 4 ms ... up to every second: Fast DDS announces a node's name a
+ * little after its endpoints, and a DDS publisher that is no ROS node never gets one. */
 static const publisher_t *authority_of(LoopObject *L, const uint8_t *gid) {
     const publisher_t *p = find_publisher(L, gid);
     if (p) return p;
     int64_t now = (int64_t)now_mono();
-    if (now - L->last_refresh_ns >= REFRESH_NS) {
-        L->last_refresh_ns = now;
+    int u = 0;
+    while (u < L->nunknown && memcmp(L->unknown_gids[u].gid, gid, RMW_GID_STORAGE_SIZE) != 0) u++;
+    if (u == L->nunknown) { /* a new one (the table is small: the oldest makes room) */
+        if (L->nunknown == MAX_UNKNOWN) {
+            memmove(&L->unknown_gids[0], &L->unknown_gids[1], (MAX_UNKNOWN - 1) * sizeof L->unknown_gids[0]);
+            L->nunknown--;
+            u = L->nunknown;
+        }
+        memcpy(L->unknown_gids[u].gid, gid, RMW_GID_STORAGE_SIZE);
+        L->unknown_gids[u].next_ns = now;
+        L->unknown_gids[u].delay_ns = RETRY_FIRST_NS;
+        L->nunknown++;
+    }
+    unknown_t *k = &L->unknown_gids[u];
+    if (now >= k->next_ns) {
         refresh_publishers(L);
         p = find_publisher(L, gid);
+        if (p) { /* known now: forget it here */
+            memmove(k, k + 1, (size_t)(L->nunknown - u - 1) * sizeof *k);
+            L->nunknown--;
+            return p;
+        }
+        k->next_ns = now + k->delay_ns;
+        k->delay_ns = k->delay_ns * 2 < RETRY_MAX_NS ? k->delay_ns * 2 : RETRY_MAX_NS;
     }
-    if (!p) atomic_fetch_add(&L->unknown, 1);
-    return p;
+    atomic_fetch_add(&L->unknown, 1);
+    return NULL;
 }
 
 /* ---------------------------------------------------------------- rejections */
@@ -237,7 +269,6 @@ static void *loop_main(void *arg) {
         goto out;
     }
     refresh_publishers(L);
-    L->last_refresh_ns = (int64_t)now_mono();
     while (!atomic_load(&L->stop)) {
         atomic_store(&L->last_pass_ns, now_mono());
         atomic_fetch_add(&L->passes, 1);

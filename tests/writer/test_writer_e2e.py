@@ -116,10 +116,9 @@ def test_dynamic_and_static_transforms_arrive_as_published(procs, segment):
     with shmtf.Buffer(name=segment, timeout=1.0) as buf:
         frames = {f.name: f for f in snapshot(segment).frames}
         assert frames[p + "lidar"].kind == "static" and frames[p + "odom"].kind == "dynamic"
-        # the C take loop records the publishing node; the Python path cannot (no GID in rclpy)
-        assert frames[p + "odom"].authority == (
-            "/shmtf_test_pub" if c_take_loop() else "Authority undetectable"
-        )
+        # the C take loop records the publishing node (below); the Python path cannot
+        if not c_take_loop():
+            assert frames[p + "odom"].authority == "Authority undetectable"
         t = buf.lookup(p + "map", p + "base", 100 * S + 2 * S // 10)
         # odom at (2, 0.5, 0) rotated 90 degrees about z; base at (0.2, -1, 0.25) in odom
         assert t.translation.tolist() == pytest.approx([2 + 1.0, 0.5 + 0.2, 0.25])
@@ -127,6 +126,29 @@ def test_dynamic_and_static_transforms_arrive_as_published(procs, segment):
         assert mid.translation.tolist() == pytest.approx([0.5, 0.5, 0.0])
         assert buf.lookup(p + "base", p + "lidar", 0).translation.tolist() == [0.5, 0.0, 1.5]
     assert writer.alive()
+    if c_take_loop():
+        assert publisher_known(pub, segment, p + "map", p + "odom", "/shmtf_test_pub")
+
+
+def publisher_known(
+    pub, segment: str, parent: str, frame: str, node: str, timeout: float = 10.0
+) -> bool:
+    """Publish ``parent -> frame`` until the writer records ``node`` as its authority.
+
+    Fast DDS announces a node's name a little after its endpoints: the first messages of a new
+    publisher may be stored with an empty authority (docs/writer.md). Once the graph has the
+    name, every message records it.
+    """
+    k, deadline = 0, time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        k += 1
+        pub.call("tf", transforms=[tf(parent, frame, 1000 * S + k)])
+        time.sleep(0.05)
+        got = {f.name: f.authority for f in snapshot(segment).frames}.get(frame)
+        if got == node:
+            return True
+        assert got in ("", None, node), f"{frame} recorded as published by {got!r}"
+    return False
 
 
 def test_static_transforms_published_before_the_writer_started_arrive_from_two_publishers(
@@ -513,16 +535,27 @@ def test_each_frame_records_the_node_that_publishes_it_and_a_second_publisher_is
     pub_a = procs.role("pub", "shmtf_test_auth_a")
     pub_b = procs.role("pub", "shmtf_test_auth_b")
     wait_alive(segment, writer)
-    for pub in (pub_a, pub_b):
+    for pub, name in ((pub_a, "a"), (pub_b, "b")):
         assert pub.call("wait_subs", topic="/tf", count=1)["count"] >= 1
         assert pub.call("wait_subs", topic="/tf_static", count=1)["count"] >= 1
+        assert publisher_known(
+            pub, segment, p + "map", p + "warm_" + name, "/shmtf_test_auth_" + name
+        )
     pub_a.call("tf", transforms=[tf(p + "map", p + "odom", 10 * S)])
     pub_b.call("tf", transforms=[tf(p + "odom", p + "base", 10 * S)])
     pub_b.call("static", transforms=[tf(p + "base", p + "lidar", 0)])
     # one frame from both: a common tf bug, the one the dump flags
     pub_a.call("tf", transforms=[tf(p + "map", p + "shared", 10 * S)])
     pub_b.call("tf", transforms=[tf(p + "map", p + "shared", 11 * S)])
-    wait_counter(segment, "stored", 5)
+    wait_until(
+        lambda: (
+            {p + n for n in ("odom", "base", "lidar")} <= {f.name for f in snapshot(segment).frames}
+            and {f.name: f.count for f in snapshot(segment).frames}.get(p + "shared") == 2
+        ),
+        15.0,
+        "the transforms of both publishers",
+    )
+    time.sleep(0.2)
     frames = {f.name: f for f in snapshot(segment).frames}
     assert frames[p + "odom"].authority == "/shmtf_test_auth_a"
     assert frames[p + "base"].authority == "/shmtf_test_auth_b"
