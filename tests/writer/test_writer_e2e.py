@@ -565,3 +565,36 @@ def test_each_frame_records_the_node_that_publishes_it_and_a_second_publisher_is
         assert frames[p + "shared"].other_authority == "/shmtf_test_auth_a"
         assert frames[p + "shared"].authority_changes == 1
         assert frames[p + "odom"].other_authority == ""
+
+
+def start_line(writer) -> str:
+    """The writer's start-up log line (the one that says which take path runs)."""
+
+    def find() -> str | None:
+        lines = [ln for ln in writer.output().splitlines() if "writing /tf and /tf_static" in ln]
+        return lines[0] if lines else None
+
+    return str(wait_until(find, 15.0, "the writer's start-up line"))
+
+
+def test_the_log_says_which_take_path_runs_and_the_python_path_still_stores(procs, segment):
+    """The C take loop by default; SHMTF_TAKE_LOOP=python (or no _rclloop) the Python thread."""
+    import sys
+
+    cmd = [sys.executable, "-m", "shmtf.writer.node", "--ros-args", "-p", f"segment:={segment}"]
+    writer = procs.start("writer:python", cmd, {**procs.env, "SHMTF_TAKE_LOOP": "python"})
+    procs.segments.append(segment)
+    wait_alive(segment, writer)
+    pub = procs.role("pub", "shmtf_test_path_pub")
+    assert pub.call("wait_subs", topic="/tf", count=1)["count"] >= 1
+    pub.call("tf", transforms=[tf("pmap", "pbase", 5 * S, (1.0, 2.0, 3.0))])
+    wait_counter(segment, "stored", 1)
+    start = start_line(writer)
+    assert "Python ingest thread" in start
+    assert "C take loop unavailable: SHMTF_TAKE_LOOP=python" in start
+    assert samples(segment, "pbase")[0][2] == (1.0, 2.0, 3.0)
+    if c_take_loop():
+        other = procs.writer(segment + "_c")
+        wait_alive(segment + "_c", other)
+        start = start_line(other)
+        assert "C take loop (rcl, no Python per message)" in start and "unavailable" not in start
