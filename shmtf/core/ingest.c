@@ -32,8 +32,10 @@ long ingest_cdr_message(store_t *st, const uint8_t *buf, size_t len, int is_stat
     return stored;
 }
 
-void ingest_notify(store_t *st) {
-    _Atomic uint32_t *word = (_Atomic uint32_t *)(void *)(st->seg.base + H_NOTIFY);
+void ingest_notify(store_t *st) { notify_bump(st->seg.base); }
+
+void notify_bump(uint8_t *base) {
+    _Atomic uint32_t *word = (_Atomic uint32_t *)(void *)(base + H_NOTIFY);
     atomic_fetch_add_explicit(word, 1u, memory_order_release);
     syscall(SYS_futex, (uint32_t *)(void *)word, FUTEX_WAKE, INT_MAX, NULL, NULL, 0);
 }

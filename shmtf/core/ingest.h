@@ -31,6 +31,8 @@ long ingest_cdr_message(store_t *st, const uint8_t *buf, size_t len, int is_stat
  * readers are other processes). TODO(lead): with format v2 merged, store_set increments the word
  * itself; this then only wakes. */
 void ingest_notify(store_t *st);
+/* The same on any mapped segment (e.g. a predecessor marked superseded). */
+void notify_bump(uint8_t *base);
 
 /* A reader's wait for the notify word to move from `last` (FUTEX_WAIT through a read-only
  * mapping works: the kernel only reads the word). Returns 0 when woken or the word already

@@ -1554,6 +1554,7 @@ static PyObject *mod_set_state(PyObject *self, PyObject *args) {
     unsigned int state;
     if (!PyArg_ParseTuple(args, "w*I", &v, &state)) return NULL;
     if (v.len >= (Py_ssize_t)(H_STATE + 4)) st32_rel((uint8_t *)v.buf + H_STATE, state);
+    if (v.len >= (Py_ssize_t)SHMTF_HEADER_SIZE) notify_bump((uint8_t *)v.buf); /* wake its waiters */
     PyBuffer_Release(&v);
     Py_RETURN_NONE;
 }
