@@ -196,7 +196,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             "publisher",
             h.py("-m", "shmtf.tools.simrobot", "--rate", str(args.rate), "--per-msg",
                  str(args.per_msg), "--duration", str(args.duration), "--wait-subs", "1",
-                 "--json", "--tick", "5"),
+                 "--name", f"soak_pub_{os.getpid()}", "--json", "--tick", "5"),
             env,
             verbose=args.verbose,
         ).start()
@@ -246,7 +246,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         except RuntimeError:
             done = None
         time.sleep(1.0)  # let the writer take the last messages
-        head = snapshot(segment).header
+        final = snapshot(segment)
+        head = final.header
         for r in readers:
             r.signal(signal.SIGTERM)
         time.sleep(1.0)
@@ -263,6 +264,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             publisher=done,
             readers=last_reader,
             writer_log=[ln for ln in writer.lines if "writing /tf" in ln][:1] + stats,
+            publisher_node=f"/soak_pub_{os.getpid()}",
+            final_frames=[{"name": f.name, "kind": f.kind, "authority": f.authority,
+                           "inserts": f.inserts} for f in final.frames],
         )
     return out
 
@@ -281,7 +285,23 @@ def verdicts(res: dict[str, Any]) -> dict[str, Any]:
     v["stored"] = int(head["stored"])
     v["sent_messages"] = int(pub.get("messages", -1)) + 1
     v["messages"] = int(head["messages"])
-    v["nothing_lost"] = sent == v["stored"] and v["sent_messages"] == v["messages"]
+    # The segment's own bookkeeping tells the publisher's transforms from anyone else's on the
+    # domain (another test run that picked the same ROS_DOMAIN_ID): each frame's authority is
+    # its publishing node (the C take loop), "" for messages that came before the graph named
+    # the node. Own = the soak publisher's frames; the rest is reported as foreign.
+    frames = res.get("final_frames")
+    if frames is not None:
+        own_names = (res["publisher_node"], "")
+        own = [f for f in frames if f["authority"] in own_names and f["kind"] != "none"]
+        foreign = [f for f in frames if f["authority"] not in own_names and f["kind"] != "none"]
+        v["own_stored"] = sum(f["inserts"] for f in own)
+        v["foreign_frames"] = {f["name"]: f["authority"] for f in foreign}
+        v["foreign_stored"] = sum(f["inserts"] for f in foreign)
+        v["own_frames"] = len(own)
+        v["nothing_lost"] = sent == v["own_stored"]
+        v["inserts_match_header"] = v["own_stored"] + v["foreign_stored"] == v["stored"]
+    else:
+        v["nothing_lost"] = sent == v["stored"] and v["sent_messages"] == v["messages"]
     samples = [s for s in res["samples"] if s["t_s"] >= WARMUP_S]
     growth = {}
     if samples:
@@ -298,13 +318,14 @@ def verdicts(res: dict[str, Any]) -> dict[str, Any]:
     v["lookups"] = {name: ev.get("counts", {}) for name, ev in res["readers"].items()}
     v["no_lookup_fails"] = bool(fails) and all(f == 0 for f in fails.values())
     stored_seq = [s["stored"] for s in res["samples"]]
-    frames = {s["frame_count"] for s in samples}
+    counts = {s["frame_count"] for s in samples}
     v["counters_consistent"] = (
         sum(head["rejected"].values()) == 0
         and all(b >= a for a, b in itertools.pairwise(stored_seq))
-        and len(frames) <= 1
+        and (len(counts) <= 1 if frames is None else
+             v["inserts_match_header"] and v["own_frames"] == N_STATIC + 8)
     )
-    v["frame_counts_after_warmup"] = sorted(frames)
+    v["frame_counts_after_warmup"] = sorted(counts)
     v["all_pass"] = all(v[k] for k in ("nothing_lost", "rss_flat", "no_lookup_fails",
                                        "counters_consistent"))
     return v
@@ -352,15 +373,19 @@ def markdown(meta: dict[str, Any], res: dict[str, Any], v: dict[str, Any]) -> st
             ["check", "result", "numbers"],
             [
                 ["nothing lost", "PASS" if v["nothing_lost"] else "FAIL",
-                 f"sent {v['sent_transforms']} transforms / stored {v['stored']}; "
-                 f"sent {v['sent_messages']} messages / counted {v['messages']}"],
+                 f"sent {v['sent_transforms']} transforms / stored {v.get('own_stored')} of "
+                 f"the publisher's (header: {v['stored']} stored, {v['messages']} messages for "
+                 f"{v['sent_messages']} sent; foreign: {v.get('foreign_stored', '?')} in "
+                 f"{len(v.get('foreign_frames', {}))} frames)"],
                 ["RSS flat (<= 1 MB after 1 min)", "PASS" if v["rss_flat"] else "FAIL",
                  ", ".join(f"{k} {g:+d} kB" for k, g in v["rss_growth_kb"].items())],
                 ["no lookup fails", "PASS" if v["no_lookup_fails"] else "FAIL",
                  ", ".join(f"{k}: {f} failed of {sum(v['lookups'][k].values())}"
                            for k, f in v["lookup_failures"].items())],
                 ["counters consistent", "PASS" if v["counters_consistent"] else "FAIL",
-                 f"rejected {sum(res['final_header']['rejected'].values())}, frame counts "
+                 f"rejected {sum(res['final_header']['rejected'].values())}, per-frame inserts "
+                 f"sum to the header's stored: {v.get('inserts_match_header')}, the "
+                 f"publisher's frames {v.get('own_frames')}, frame counts "
                  f"{v['frame_counts_after_warmup']}, overwritten "
                  f"{res['final_header']['overwritten']}"],
             ],
@@ -408,10 +433,14 @@ def main() -> int:
     meta = h.metadata(sys.argv)
     res = run(args)
     h.finish(meta)
-    v = verdicts(res)
-    name = "soak" if args.duration >= 3000 else "soak-short"
-    data = {"meta": meta, "verdicts": v, **res}
-    h.publish(name, data, markdown(meta, res, v))
+    name = "soak" if args.duration >= 3000 else f"soak-{int(args.duration // 60)}min"
+    h.write(name, {"meta": meta, **res}, "(verdicts pending)\n")  # the raw data first
+    try:
+        v = verdicts(res)
+        md = markdown(meta, res, v)
+    except Exception as exc:  # the data is written; say what failed
+        v, md = {"error": repr(exc), "all_pass": False}, f"# Soak\n\nverdicts failed: {exc!r}\n"
+    h.publish(name, {"meta": meta, "verdicts": v, **res}, md)
     if res["samples"]:
         plot(res, HERE / "results" / f"{name}.png")
     print(json.dumps(v, indent=1))

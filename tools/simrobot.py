@@ -37,6 +37,7 @@ publisher's own cost stays small and the same whatever consumes the topic.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -504,6 +505,10 @@ def run(args: argparse.Namespace) -> int:
             pub.publish(streams[i].message(clock.now().nanoseconds))
             due[i] = max(due[i] + streams[i].period_ns, now - late_limit)
         elapsed = (time.monotonic_ns() - t0) / S
+        with contextlib.suppress(Exception):  # "done" means delivered: reliable, all acked
+            from rclpy.duration import Duration
+
+            pub.wait_for_all_acked(Duration(seconds=2.0))
         sent = [s.sent for s in streams]
         _emit(args.json, "done", elapsed_s=elapsed, messages=sum(sent),
               transforms=sum(n * s.per_msg for n, s in zip(sent, streams, strict=True)),
