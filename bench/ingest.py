@@ -286,11 +286,20 @@ def markdown(meta: dict[str, Any], inproc: list[dict[str, Any]], dds: list[dict[
     t2 = h.md_table(["path", "publishers x msg/s x transforms", "offered k/s", "stored k/s",
                      "stored/offered", "msg/s taken", "CPU %", "k stored per CPU-s",
                      "rejected", "publishers CPU %", "other procs / steal %"], rows2)
-    best = {p: max((r["stored_per_s"] for r in dds if r["path"] == p), default=0.0)
-            for p in ("raw", "generated")}
-    verdict = (f"Highest rate stored by one writer over DDS: raw {best['raw'] / 1e3:.1f} k/s,"
-               f" generated {best['generated'] / 1e3:.1f} k/s (target ≥ 100 k/s: "
-               f"{'met' if best['raw'] >= 100_000 else 'MISSED'} by the raw path).")
+    paths = [p for p in ("raw", "python", "generated", "counter")
+             if any(r["path"] == p for r in dds)]
+    best = {p: max(r["stored_per_s"] for r in dds if r["path"] == p) for p in paths}
+    verdict = "Highest rate stored over DDS: " + ", ".join(
+        f"{p} {best[p] / 1e3:.1f} k/s" for p in paths) + "."
+    floor = {(r["rate"], r["per_msg"], r["publishers"]): r for r in dds if r["path"] == "counter"}
+    for r in dds:
+        f = floor.get((r["rate"], r["per_msg"], r["publishers"]))
+        if r["path"] == "raw" and f is not None:
+            verdict += (f" At {r['publishers']} x {r['rate']:g} x {r['per_msg']}: the C take loop "
+                        f"{r['writer_cpu_pct']:.1f} % vs the rclpy floor {f['writer_cpu_pct']:.1f}"
+                        f" % ({r['writer_cpu_pct'] / max(f['writer_cpu_pct'], 1e-9):.2f}x), "
+                        f"stored/offered {100 * r['stored_per_s'] / max(r['offered_per_s'], 1):.0f}"
+                        " %.")
     return "\n\n".join([
         f"# Ingest: one writer, raw CDR path vs generated messages{' (quick)' if quick else ''}",
         f"{meta['date']}, {meta['machine']}, Python {meta['python']}, commit {meta['commit']}. "
