@@ -71,7 +71,7 @@ if(SHMTF_BUILD_PYTHON)
   set(PYDIR lib/python${Python3_VERSION_MAJOR}.${Python3_VERSION_MINOR}/site-packages)
 
   Python3_add_library(shmtf_core MODULE WITH_SOABI
-    ${CORE}/module.c ${SHMTF_READER_SOURCES} ${CORE}/store.c ${CORE}/cdr.c)
+    ${CORE}/module.c ${SHMTF_READER_SOURCES} ${CORE}/store.c ${CORE}/cdr.c ${CORE}/ingest.c)
   set_target_properties(shmtf_core PROPERTIES OUTPUT_NAME _core C_STANDARD 11 C_EXTENSIONS OFF)
   target_include_directories(shmtf_core PRIVATE ${CORE} shmtf/include ${SHMTF_NUMPY_INCLUDE})
   target_compile_options(shmtf_core PRIVATE ${SHMTF_CORE_FLAGS})
@@ -85,6 +85,32 @@ if(SHMTF_BUILD_PYTHON)
   target_compile_options(shmtf_convert PRIVATE -O3 -Wall -Wextra -ffp-contract=off)
   install(TARGETS shmtf_convert LIBRARY DESTINATION ${PYDIR}/shmtf)
 
+  # the writer's C take loop (setup.py's optional shmtf._rclloop): built where rcl's headers and
+  # librcl are found on the prefix path (a sourced ROS 2 install, or the venv of the ROS wheels,
+  # which carry no CMake configs, hence the plain search); without them the writer takes /tf in
+  # Python and its log says so (docs/writer.md)
+  find_path(SHMTF_RCL_INCLUDE_ROOT NAMES rcl/rcl/rcl.h)
+  find_library(SHMTF_LIBRCL rcl)
+  find_library(SHMTF_LIBRMW rmw)
+  find_library(SHMTF_LIBRCUTILS rcutils)
+  if(SHMTF_RCL_INCLUDE_ROOT AND SHMTF_LIBRCL AND SHMTF_LIBRMW AND SHMTF_LIBRCUTILS
+     AND NOT DEFINED ENV{SHMTF_NO_RCLLOOP})
+    # ROS 2 (Humble and later) installs each package's headers in include/<package>/
+    file(GLOB SHMTF_RCL_PKG_INCLUDES LIST_DIRECTORIES true "${SHMTF_RCL_INCLUDE_ROOT}/*")
+    list(FILTER SHMTF_RCL_PKG_INCLUDES EXCLUDE REGEX "/python[^/]*$")
+    Python3_add_library(shmtf_rclloop MODULE WITH_SOABI ${CORE}/rclloop.c)
+    set_target_properties(shmtf_rclloop PROPERTIES OUTPUT_NAME _rclloop C_STANDARD 11 C_EXTENSIONS OFF)
+    target_include_directories(shmtf_rclloop PRIVATE ${CORE} ${SHMTF_RCL_PKG_INCLUDES})
+    target_compile_options(shmtf_rclloop PRIVATE ${SHMTF_CORE_FLAGS} -Wno-unused-parameter)
+    target_link_libraries(shmtf_rclloop PRIVATE ${SHMTF_LIBRCL} ${SHMTF_LIBRMW} ${SHMTF_LIBRCUTILS})
+    get_filename_component(SHMTF_RCL_LIBDIR ${SHMTF_LIBRCL} DIRECTORY)
+    set_target_properties(shmtf_rclloop PROPERTIES INSTALL_RPATH ${SHMTF_RCL_LIBDIR})
+    install(TARGETS shmtf_rclloop LIBRARY DESTINATION ${PYDIR}/shmtf)
+    message(STATUS "shmtf: building the C take loop (shmtf._rclloop) against ${SHMTF_LIBRCL}")
+  else()
+    message(STATUS "shmtf: rcl not found: no C take loop (the writer takes /tf in Python)")
+  endif()
+
   # the modules, laid out as pyproject.toml's package-dir maps them
   install(DIRECTORY shmtf/ DESTINATION ${PYDIR}/shmtf
     FILES_MATCHING PATTERN "*.py" PATTERN "*.pyi" PATTERN "py.typed"
@@ -95,7 +121,7 @@ if(SHMTF_BUILD_PYTHON)
     install(DIRECTORY ${src}/ DESTINATION ${PYDIR}/shmtf/${dst}
       FILES_MATCHING PATTERN "*.py" PATTERN "__pycache__" EXCLUDE)
   endforeach()
-  install(FILES tools/__init__.py tools/demo.py tools/simrobot.py tools/procs.py
+  install(FILES tools/__init__.py tools/demo.py tools/simrobot.py tools/procs.py tools/shmclean.py
     DESTINATION ${PYDIR}/shmtf/tools)
 
   # console scripts: bin/ for the shell, lib/shmtf/ for `ros2 run shmtf ...`

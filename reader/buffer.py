@@ -28,7 +28,7 @@ from shmtf.reader.core import BufferCoreMixin
 from shmtf.reader.fallback import Fallback, WriterProbe, probe_writer
 from shmtf.reader.inspect import STALE_AFTER_S, WriterStatus, writer_status
 from shmtf.reader.local import LocalStore, empty_reader
-from shmtf.reader.waiter import Check, TransformWaiter
+from shmtf.reader.waiter import Check, TransformWaiter, notify_word, wait_for_change
 
 from shmtf import _core
 from shmtf.errors import (
@@ -263,6 +263,19 @@ class Buffer(TransformMixin, BufferCoreMixin, _core.BufferBase):
                 self._reader = reader if base is not None else None
         return reader
 
+    def _notify_reader(self) -> _core.Reader | None:
+        """The reader whose notify word moves on new data: the attached segment's (the writer's,
+        or the fallback's private one); None before any (waits then poll)."""
+        att = self._att
+        return att.reader if att is not None else None
+
+    def _wait_bound(self, deadline: _Deadline) -> float:
+        """How long one wait for new data may sleep: what is left of the timeout, or a
+        millisecond once this Buffer holds transforms of its own (another thread's
+        ``set_transform`` does not move the shared segment's notify word)."""
+        left = deadline.left_s()
+        return min(left, _POLL_S) if self._local is not None else left
+
     def _try_attach(self) -> Attachment | None:
         """Map the shared segment if the writer has created it by now (no waiting)."""
         try:
@@ -316,12 +329,14 @@ class Buffer(TransformMixin, BufferCoreMixin, _core.BufferBase):
             return self._call(fn)
         deadline = _Deadline(seconds)
         while True:
+            reader = self._notify_reader()
+            last = notify_word(reader)  # before the try: a store after it wakes the wait
             try:
                 return self._call(fn)
             except TransformException:
                 if deadline.expired(self._clock()):
                     raise
-            _time.sleep(_POLL_S)
+            wait_for_change(reader, last, self._wait_bound(deadline))
 
     # ------------------------------------------------------------------ fast path (no ROS types)
 
@@ -487,12 +502,14 @@ class Buffer(TransformMixin, BufferCoreMixin, _core.BufferBase):
         seconds = duration_to_seconds(timeout)
         deadline = _Deadline(seconds)
         while True:
+            reader = self._notify_reader()
+            last = notify_word(reader)
             ok, msg = self._call(check)
             if ok or seconds <= 0 or deadline.expired(self._clock()):
                 if not ok and self._att is None and not self._fallback_mode and _UNKNOWN in msg:
                     msg = f"{msg} {self._not_running_note()}"
                 return (bool(ok), str(msg)) if return_debug_tuple else bool(ok)
-            _time.sleep(_POLL_S)
+            wait_for_change(reader, last, self._wait_bound(deadline))
 
     def wait_for_transform_async(self, target_frame: str, source_frame: str, time: Any) -> Any:
         """tf2_ros ``wait_for_transform_async``: an ``rclpy.task.Future`` that resolves, once the
@@ -542,7 +559,7 @@ class Buffer(TransformMixin, BufferCoreMixin, _core.BufferBase):
             future.set_result(result)
             return future
         if self._waiter is None:
-            self._waiter = TransformWaiter()
+            self._waiter = TransformWaiter(self._notify_reader)
         self._waiter.add(future, check)
         return future
 
@@ -671,6 +688,10 @@ class _Deadline:
             self._sim = None
         self._mono = mono
         return self.elapsed_ns >= self.timeout_ns
+
+    def left_s(self) -> float:
+        """Seconds of the timeout not yet accounted for (a sleep bound, not a deadline)."""
+        return max(0.0, (self.timeout_ns - self.elapsed_ns) / 1e9)
 
 
 def _attach_alive(name: str, timeout_s: float) -> Attachment | None:

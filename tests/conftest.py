@@ -59,3 +59,12 @@ def clib_prefix(tmp_path_factory):
     from clib_support import build_library
 
     return build_library(tmp_path_factory.mktemp("clib"))
+
+
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    """Leave nothing in /dev/shm: Fast DDS files of this run's (killed or ended) participants."""
+    try:
+        from shmtf.tools.shmclean import remove_unused
+    except ImportError:
+        return
+    remove_unused(min_age_s=0.5)

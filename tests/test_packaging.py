@@ -39,11 +39,17 @@ def test_the_version_has_one_source():
 
 
 def _setup_py_extension() -> tuple[list[str], list[str]]:
+    """The shmtf._core Extension's sources and flags (a flags name is read from setup.py)."""
     tree = ast.parse((ROOT / "setup.py").read_text())
     call = next(n for n in ast.walk(tree) if isinstance(n, ast.Call)
-                and getattr(n.func, "id", "") == "Extension")
+                and getattr(n.func, "id", "") == "Extension"
+                and n.args and ast.literal_eval(n.args[0]) == "shmtf._core")
     kw = {k.arg: k.value for k in call.keywords}
-    return ast.literal_eval(kw["sources"]), ast.literal_eval(kw["extra_compile_args"])
+    flags = kw["extra_compile_args"]
+    if isinstance(flags, ast.Name):
+        flags = next(n.value for n in tree.body if isinstance(n, ast.Assign)
+                     and any(getattr(t, "id", "") == flags.id for t in n.targets))
+    return ast.literal_eval(kw["sources"]), ast.literal_eval(flags)
 
 
 def test_setup_py_and_cmake_build_the_core_from_the_same_sources_and_flags():

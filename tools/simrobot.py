@@ -37,6 +37,7 @@ publisher's own cost stays small and the same whatever consumes the topic.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -468,6 +469,9 @@ def run(args: argparse.Namespace) -> int:
             static_pub = node.create_publisher(TFMessage, "/tf_static", static_qos())
             static_pub.publish(static_message(clock.now().nanoseconds))
         n_static = len(STATIC_TRANSFORMS) if static_pub else 0
+        while args.wait_subs and pub.get_subscription_count() < args.wait_subs:
+            if stop.wait(0.01):  # nothing is published before that many subscribers match
+                break
         _emit(args.json, "ready", pid=os.getpid(), node=node.get_name(),
               domain=os.environ.get("ROS_DOMAIN_ID"), static=n_static,
               streams=[{"per_msg": s.per_msg, "rate_hz": S / s.period_ns, "pool": len(s.pool)}
@@ -501,6 +505,10 @@ def run(args: argparse.Namespace) -> int:
             pub.publish(streams[i].message(clock.now().nanoseconds))
             due[i] = max(due[i] + streams[i].period_ns, now - late_limit)
         elapsed = (time.monotonic_ns() - t0) / S
+        with contextlib.suppress(Exception):  # "done" means delivered: reliable, all acked
+            from rclpy.duration import Duration
+
+            pub.wait_for_all_acked(Duration(seconds=2.0))
         sent = [s.sent for s in streams]
         _emit(args.json, "done", elapsed_s=elapsed, messages=sum(sent),
               transforms=sum(n * s.per_msg for n, s in zip(sent, streams, strict=True)),
@@ -525,6 +533,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--duration", type=float, default=0.0, metavar="S",
                         help="stop after S seconds (default: run until SIGINT/SIGTERM)")
     parser.add_argument("--no-static", action="store_true", help="do not publish /tf_static")
+    parser.add_argument("--wait-subs", type=int, default=0, metavar="N",
+                        help="publish /tf only once N subscriptions have matched")
     parser.add_argument("--no-robot", action="store_true",
                         help="benchmark mode: only <prefix>joint_<j> frames, no /tf_static")
     parser.add_argument("--prefix", default="", help="prefix of the benchmark joint frames")

@@ -14,6 +14,7 @@
 #include <structmember.h>
 #include <float.h>
 #include <math.h>
+#include <pthread.h>
 #include <stdlib.h>
 #include <time.h>
 
@@ -25,6 +26,7 @@
 #include "text.h"
 #include "tfmath.h"
 #include "timerange.h"
+#include "writer_api.h"
 
 static PyObject *E_Lookup, *E_Connectivity, *E_Extrapolation, *E_InvalidArgument, *E_Corrupt,
     *E_Contended, *E_Superseded, *E_Version, *E_Malformed;
@@ -1085,6 +1087,38 @@ static PyObject *reader_clock(ReaderObject *r, PyObject *unused) {
                          ld32(b + H_CLOCK_KIND));
 }
 
+/* notify_word() -> the header's notify word (H_NOTIFY), which the writer bumps after a change. */
+static PyObject *reader_notify_word(ReaderObject *r, PyObject *unused) {
+    (void)unused;
+    if (!r->has_view) {
+        PyErr_SetString(PyExc_ValueError, "reader is released");
+        return NULL;
+    }
+    return PyLong_FromUnsignedLong(ld32_acq(r->seg.base + H_NOTIFY));
+}
+
+/* wait_notify(last, timeout_ns) -> word: sleep (GIL released) until the notify word differs
+ * from `last` or timeout_ns passes (< 0: no timeout); return the word then. A FUTEX_WAIT through
+ * the reader's read-only mapping: the kernel only reads the word. */
+static PyObject *reader_wait_notify(ReaderObject *r, PyObject *args) {
+    unsigned int last;
+    long long timeout_ns;
+    if (!PyArg_ParseTuple(args, "IL", &last, &timeout_ns)) return NULL;
+    if (!r->has_view) {
+        PyErr_SetString(PyExc_ValueError, "reader is released");
+        return NULL;
+    }
+    Py_buffer hold; /* keeps the mapping alive while the GIL is released */
+    if (PyObject_GetBuffer(r->view.obj, &hold, PyBUF_SIMPLE) < 0) return NULL;
+    const uint8_t *base = r->seg.base;
+    Py_BEGIN_ALLOW_THREADS;
+    notify_wait(base, (uint32_t)last, timeout_ns);
+    Py_END_ALLOW_THREADS;
+    unsigned long now = ld32_acq(base + H_NOTIFY);
+    PyBuffer_Release(&hold);
+    return PyLong_FromUnsignedLong(now);
+}
+
 static PyObject *reader_incarnation(ReaderObject *r, void *c) {
     (void)c;
     return PyLong_FromUnsignedLongLong(r->seg.incarnation);
@@ -1537,6 +1571,9 @@ static PyMethodDef reader_methods[] = {
     {"velocity", (PyCFunction)reader_velocity, METH_VARARGS,
      "velocity(tracking, observation, reference, (px, py, pz), reference_point_frame, time_ns, interval_ns)"
      " -> ((vx, vy, vz), (wx, wy, wz), stamp_ns)"},
+    {"notify_word", (PyCFunction)reader_notify_word, METH_NOARGS, "the header's notify word"},
+    {"wait_notify", (PyCFunction)reader_wait_notify, METH_VARARGS,
+     "wait_notify(last, timeout_ns) -> word: sleep until the notify word differs from last"},
     {NULL}};
 
 static PyGetSetDef reader_getset[] = {{"incarnation", (getter)reader_incarnation, NULL, NULL, NULL},
@@ -1784,14 +1821,30 @@ typedef struct {
     Py_buffer view;
     int has_view;
     store_t st;
+    /* Serialises every use of `st` and `view`: Python's calls (under the GIL) and the C take loop
+     * of shmtf._rclloop (without it) may store from two threads; the seqlocks need one writer. */
+    pthread_mutex_t mu;
+    int mu_ready;
 } WriterObject;
 
+/* Lock the writer: every method below that touches the segment runs between these. */
+static void writer_lock(WriterObject *w) { pthread_mutex_lock(&w->mu); }
+static void writer_unlock(WriterObject *w) { pthread_mutex_unlock(&w->mu); }
+
 /* Writer(buffer): built aside and put in place whole, as Reader's (a failed __init__ changes
- * nothing; a second one lets go of the first buffer and name index). */
+ * nothing; a second one lets go of the first buffer and name index), the swap under the
+ * writer's lock (the C take loop may be storing into the first). */
 static int writer_init(WriterObject *w, PyObject *args, PyObject *kw) {
     static char *kwlist[] = {"buffer", NULL};
     PyObject *buf;
     if (!PyArg_ParseTupleAndKeywords(args, kw, "O", kwlist, &buf)) return -1;
+    if (!w->mu_ready) {
+        if (pthread_mutex_init(&w->mu, NULL) != 0) {
+            PyErr_SetString(PyExc_OSError, "cannot initialise the writer's mutex");
+            return -1;
+        }
+        w->mu_ready = 1;
+    }
     Py_buffer view;
     if (PyObject_GetBuffer(buf, &view, PyBUF_WRITABLE) < 0) return -1;
     store_t st = {.hash = NULL};
@@ -1802,12 +1855,14 @@ static int writer_init(WriterObject *w, PyObject *args, PyObject *kw) {
         PyBuffer_Release(&view);
         return -1;
     }
+    writer_lock(w);
     Py_buffer old_view = w->view;
     int had_view = w->has_view;
     store_release(&w->st);
     w->st = st;
     w->view = view;
     w->has_view = 1;
+    writer_unlock(w);
     if (had_view) PyBuffer_Release(&old_view);
     return 0;
 }
@@ -1815,6 +1870,7 @@ static int writer_init(WriterObject *w, PyObject *args, PyObject *kw) {
 static void writer_dealloc(WriterObject *w) {
     store_release(&w->st);
     if (w->has_view) PyBuffer_Release(&w->view);
+    if (w->mu_ready) pthread_mutex_destroy(&w->mu);
     Py_TYPE(w)->tp_free((PyObject *)w);
 }
 
@@ -1878,8 +1934,45 @@ static PyObject *writer_set_transform(WriterObject *w, PyObject *const *args, Py
     const char *auth = writer_authority(args[11], &al);
     if (!auth) return NULL;
     uint32_t all;
+    writer_lock(w);
+    if (!w->has_view) {
+        writer_unlock(w);
+        (void)writer_ok(w); /* sets the "released" error */
+        return NULL;
+    }
+    uint32_t word = ld32(w->st.seg.base + H_NOTIFY);
     int reason = store_set(&w->st, &in, is_static, auth, (size_t)al, mono_ns(), &all);
+    if (ld32(w->st.seg.base + H_NOTIFY) != word) ingest_notify(&w->st); /* it moved: wake */
+    writer_unlock(w);
     return Py_BuildValue("(iI)", reason, all);
+}
+
+/* The rejections of one ingest_cdr call, collected under the writer's lock and turned into
+ * Python tuples after it (the strings point into the caller's buffer). */
+typedef struct {
+    int reason;
+    uint32_t all;
+    tf_in_t t;
+} reject_t;
+typedef struct {
+    reject_t *v;
+    size_t n, cap;
+    int oom;
+} rejects_t;
+
+static void collect_reject(void *ctx, int reason, uint32_t all, const tf_in_t *t) {
+    rejects_t *r = ctx;
+    if (r->n == r->cap) {
+        size_t cap = r->cap ? 2 * r->cap : 8;
+        reject_t *v = realloc(r->v, cap * sizeof *v);
+        if (!v) {
+            r->oom = 1;
+            return;
+        }
+        r->v = v;
+        r->cap = cap;
+    }
+    r->v[r->n++] = (reject_t){.reason = reason, .all = all, .t = *t};
 }
 
 /* ingest_cdr(data, static, authority, rejects: list) -> stored count; rejects gets (reason, child, parent, all) */
@@ -1894,51 +1987,51 @@ static PyObject *writer_ingest_cdr(WriterObject *w, PyObject *args) {
         PyBuffer_Release(&data);
         return NULL;
     }
-    tf_in_t *v;
+    rejects_t rj = {0};
     const char *why = NULL;
-    long n = cdr_parse_tfmessage(data.buf, (size_t)data.len, &v, &why);
-    PyObject *result = NULL;
-    st64(w->st.seg.base + H_MESSAGES, ld64(w->st.seg.base + H_MESSAGES) + 1);
-    if (n < 0) {
-        store_count(&w->st, R_MALFORMED_MESSAGE);
-        PyErr_Format(E_Malformed, "malformed TFMessage (%zd bytes): %s", data.len, why);
+    writer_lock(w);
+    if (!w->has_view) {
+        writer_unlock(w);
         PyBuffer_Release(&data);
+        (void)writer_ok(w); /* sets the "released" error */
         return NULL;
     }
-    long stored = 0;
-    uint64_t now = mono_ns();
-    for (long i = 0; i < n; i++) {
-        if (writer_ok(w) < 0) goto out; /* released by Python code a reject's allocation ran (gc) */
-        uint32_t all;
-        int reason = store_set(&w->st, &v[i], is_static, auth, (size_t)al, now, &all);
-        if (reason == R_STORED) {
-            stored++;
-        } else if (reason != R_DUPLICATE) { /* a duplicate is dropped silently, as in tf2 */
-            PyObject *t = Py_BuildValue("(is#s#I)", reason, v[i].child, (Py_ssize_t)v[i].child_len, v[i].parent,
-                                        (Py_ssize_t)v[i].parent_len, all);
-            if (!t) { /* not UTF-8: report the bytes */
-                PyErr_Clear();
-                t = Py_BuildValue("(iy#y#I)", reason, v[i].child, (Py_ssize_t)v[i].child_len, v[i].parent,
-                                  (Py_ssize_t)v[i].parent_len, all);
-            }
-            if (!t || PyList_Append(rejects, t) < 0) {
-                Py_XDECREF(t);
-                goto out;
-            }
-            Py_DECREF(t);
+    long stored = ingest_cdr_message(&w->st, data.buf, (size_t)data.len, is_static, auth, (size_t)al, mono_ns(),
+                                     collect_reject, &rj, &why);
+    writer_unlock(w);
+    PyObject *result = NULL;
+    if (stored < 0) {
+        PyErr_Format(E_Malformed, "malformed TFMessage (%zd bytes): %s", data.len, why);
+        goto out;
+    }
+    for (size_t i = 0; i < rj.n; i++) {
+        const tf_in_t *t = &rj.v[i].t;
+        PyObject *tup = Py_BuildValue("(is#s#I)", rj.v[i].reason, t->child, (Py_ssize_t)t->child_len, t->parent,
+                                      (Py_ssize_t)t->parent_len, rj.v[i].all);
+        if (!tup) { /* not UTF-8: report the bytes */
+            PyErr_Clear();
+            tup = Py_BuildValue("(iy#y#I)", rj.v[i].reason, t->child, (Py_ssize_t)t->child_len, t->parent,
+                                (Py_ssize_t)t->parent_len, rj.v[i].all);
         }
+        if (!tup || PyList_Append(rejects, tup) < 0) {
+            Py_XDECREF(tup);
+            goto out;
+        }
+        Py_DECREF(tup);
     }
     result = PyLong_FromLong(stored);
 out:
-    free(v);
+    free(rj.v);
     PyBuffer_Release(&data);
     return result;
 }
 
 static PyObject *writer_count_message(WriterObject *w, PyObject *unused) {
     (void)unused;
+    writer_lock(w);
+    if (w->has_view) st64(w->st.seg.base + H_MESSAGES, ld64(w->st.seg.base + H_MESSAGES) + 1);
+    writer_unlock(w);
     if (writer_ok(w) < 0) return NULL;
-    st64(w->st.seg.base + H_MESSAGES, ld64(w->st.seg.base + H_MESSAGES) + 1);
     Py_RETURN_NONE;
 }
 
@@ -1950,15 +2043,22 @@ static PyObject *writer_reject(WriterObject *w, PyObject *arg) {
         PyErr_Format(PyExc_ValueError, "no rejection reason %ld", reason);
         return NULL;
     }
+    writer_lock(w);
+    if (w->has_view) store_count(&w->st, (int)reason);
+    writer_unlock(w);
     if (writer_ok(w) < 0) return NULL;
-    store_count(&w->st, (int)reason);
     Py_RETURN_NONE;
 }
 
 static PyObject *writer_clear(WriterObject *w, PyObject *unused) {
     (void)unused;
+    writer_lock(w);
+    if (w->has_view) {
+        store_clear(&w->st);
+        ingest_notify(&w->st);
+    }
+    writer_unlock(w);
     if (writer_ok(w) < 0) return NULL;
-    store_clear(&w->st);
     Py_RETURN_NONE;
 }
 
@@ -1968,38 +2068,67 @@ static PyObject *writer_heartbeat(WriterObject *w, PyObject *args) {
     unsigned int clock_kind;
     if (!PyArg_ParseTuple(args, "OI", &now_o, &clock_kind)) return NULL;
     if (parse_store_stamp(now_o, &ros_now, "writer_time_ns") < 0) return NULL; /* readers quote it as a time */
+    writer_lock(w);
+    if (w->has_view) {
+        uint8_t *b = w->st.seg.base;
+        st64(b + H_WRITER_TIME_NS, (uint64_t)ros_now);
+        st32(b + H_CLOCK_KIND, clock_kind);
+        st64_rel(b + H_HEARTBEAT_NS, mono_ns());
+    }
+    writer_unlock(w);
     if (writer_ok(w) < 0) return NULL;
-    uint8_t *b = w->st.seg.base;
-    st64(b + H_WRITER_TIME_NS, (uint64_t)ros_now);
-    st32(b + H_CLOCK_KIND, clock_kind);
-    st64_rel(b + H_HEARTBEAT_NS, mono_ns());
     Py_RETURN_NONE;
 }
 
 static PyObject *writer_set_state(WriterObject *w, PyObject *arg) {
     unsigned long s = PyLong_AsUnsignedLong(arg);
     if (PyErr_Occurred()) return NULL;
+    writer_lock(w);
+    if (w->has_view) {
+        st32_rel(w->st.seg.base + H_STATE, (uint32_t)s);
+        notify_bump(w->st.seg.base); /* waiting readers see the writer close */
+    }
+    writer_unlock(w);
     if (writer_ok(w) < 0) return NULL;
-    st32_rel(w->st.seg.base + H_STATE, (uint32_t)s);
     Py_RETURN_NONE;
 }
 
 static PyObject *writer_release(WriterObject *w, PyObject *unused) {
     (void)unused;
+    writer_lock(w);
     if (w->has_view) {
         PyBuffer_Release(&w->view);
         w->has_view = 0;
     }
+    writer_unlock(w);
     Py_RETURN_NONE;
 }
 
 static PyObject *writer_header(WriterObject *w, PyObject *unused) {
     (void)unused;
     if (writer_ok(w) < 0) return NULL;
-    return header_dict(w->st.seg.base);
+    writer_lock(w);
+    PyObject *h = w->has_view ? header_dict(w->st.seg.base) : NULL;
+    writer_unlock(w);
+    if (!h && !PyErr_Occurred()) PyErr_SetString(PyExc_ValueError, "writer is released");
+    return h;
+}
+
+/* _hold(seconds): keep the writer's lock that long, the GIL released (tests: a stuck store). */
+static PyObject *writer_hold(WriterObject *w, PyObject *arg) {
+    double sec = PyFloat_AsDouble(arg);
+    if (sec == -1.0 && PyErr_Occurred()) return NULL;
+    struct timespec ts = {.tv_sec = (time_t)sec, .tv_nsec = (long)((sec - (double)(time_t)sec) * 1e9)};
+    Py_BEGIN_ALLOW_THREADS;
+    writer_lock(w);
+    nanosleep(&ts, NULL);
+    writer_unlock(w);
+    Py_END_ALLOW_THREADS;
+    Py_RETURN_NONE;
 }
 
 static PyMethodDef writer_methods[] = {
+    {"_hold", (PyCFunction)writer_hold, METH_O, "_hold(seconds): hold the writer's lock (tests)"},
     {"set_transform", (PyCFunction)(void (*)(void))writer_set_transform, METH_FASTCALL,
      "set_transform(parent, child, stamp, tx, ty, tz, qx, qy, qz, qw, static, authority) -> (reason, all)"},
     {"ingest_cdr", (PyCFunction)writer_ingest_cdr, METH_VARARGS,
@@ -2022,6 +2151,25 @@ static PyTypeObject WriterType = {
     .tp_init = (initproc)writer_init,
     .tp_dealloc = (destructor)writer_dealloc,
     .tp_methods = writer_methods,
+};
+
+/* The API lent to shmtf._rclloop (writer_api.h). */
+static store_t *api_lock(void *obj) {
+    WriterObject *w = obj;
+    writer_lock(w);
+    if (!w->has_view) {
+        writer_unlock(w);
+        return NULL;
+    }
+    return &w->st;
+}
+static void api_unlock(void *obj) { writer_unlock((WriterObject *)obj); }
+static const shmtf_writer_api_t WRITER_API = {
+    .version = SHMTF_WRITER_API_VERSION,
+    .lock = api_lock,
+    .unlock = api_unlock,
+    .ingest = ingest_cdr_message,
+    .mono_ns = mono_ns,
 };
 
 /* ================================================================ module */
@@ -2097,6 +2245,7 @@ static PyObject *mod_set_state(PyObject *self, PyObject *args) {
     unsigned int state;
     if (!PyArg_ParseTuple(args, "w*I", &v, &state)) return NULL;
     if (v.len >= (Py_ssize_t)(H_STATE + 4)) st32_rel((uint8_t *)v.buf + H_STATE, state);
+    if (v.len >= (Py_ssize_t)SHMTF_HEADER_SIZE) notify_bump((uint8_t *)v.buf); /* wake its waiters */
     PyBuffer_Release(&v);
     Py_RETURN_NONE;
 }
@@ -2217,6 +2366,12 @@ PyMODINIT_FUNC PyInit__core(void) {
     PyModule_AddObjectRef(m, "Transform", (PyObject *)&TransformType);
     PyModule_AddObjectRef(m, "Reader", (PyObject *)&ReaderType);
     PyModule_AddObjectRef(m, "Writer", (PyObject *)&WriterType);
+    PyObject *api = PyCapsule_New((void *)&WRITER_API, SHMTF_WRITER_API_CAPSULE, NULL);
+    if (!api || PyModule_AddObject(m, "writer_api", api) < 0) {
+        Py_XDECREF(api);
+        Py_DECREF(m);
+        return NULL;
+    }
     PyModule_AddObjectRef(m, "BufferBase", (PyObject *)&BufferBaseType);
 #ifndef SHMTF_VERSION_STRING
 #define SHMTF_VERSION_STRING "0.0.0"

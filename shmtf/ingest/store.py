@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import contextlib
 import logging
-import math
 import threading
 import time
 from collections.abc import Iterable, Sequence
@@ -19,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 
 from shmtf import _core
 from shmtf.errors import MalformedMessageError
+from shmtf.ingest.throttle import ReportThrottle
 from shmtf.segment import Capacities, Mapping, create_segment, unlink_segment
 from shmtf.stamps import stamp_to_ns
 
@@ -39,24 +39,7 @@ _QUIET = {"TF_DUPLICATE", "TF_RING_FULL"}  # counted, but normal enough to log o
 #: Header clock and heartbeat rate; readers call a writer stale after 1 s without one.
 DEFAULT_HEARTBEAT_HZ = 20.0
 
-
-class _RateLimitedLog:
-    """At most one log line per reason per ``period`` seconds, counting what was held back."""
-
-    def __init__(self, period: float = 5.0) -> None:
-        self.period = period
-        self._last: dict[str, float] = {}
-        self._held: dict[str, int] = {}
-
-    def __call__(self, level: int, reason: str, message: str) -> None:
-        now = time.monotonic()
-        if now - self._last.get(reason, -math.inf) < self.period:
-            self._held[reason] = self._held.get(reason, 0) + 1
-            return
-        held = self._held.pop(reason, 0)
-        self._last[reason] = now
-        suffix = f" ({held} more like this since the last report)" if held else ""
-        log.log(level, "%s%s", message, suffix)
+_REPORT_PERIOD_S = 5.0  # at most one log line per rejection reason this often
 
 
 class TransformStore:
@@ -72,7 +55,7 @@ class TransformStore:
         self._mapping = mapping
         self._writer = writer
         self.capacities = caps
-        self._log = _RateLimitedLog()
+        self._throttle = ReportThrottle(_REPORT_PERIOD_S)
         self._lock = threading.Lock()
         self._closed = False
         self._clock_ns: int | None = None
@@ -292,6 +275,30 @@ class TransformStore:
             f"{', '.join(tags)}: ignoring transform from {parent!r} to {child!r}"
             f"{when} (authority {authority!r})",
         )
+
+    @property
+    def core_writer(self) -> _core.Writer:
+        """The C writer (for ``shmtf._rclloop``, which stores into it under its own mutex)."""
+        self._check_open()
+        return self._writer
+
+    def report_refusal(
+        self, reason: int, child: bytes, parent: bytes, every: int, why: str = ""
+    ) -> None:
+        """Log a refusal made outside Python (the C take loop): rate-limited, as any other."""
+        if reason == _MALFORMED:
+            self._log(
+                logging.ERROR, "TF_MALFORMED_MESSAGE", f"TF_MALFORMED_MESSAGE: dropped: {why}"
+            )
+            return
+        name = lambda b: b.decode("utf-8", "backslashreplace")  # noqa: E731
+        self._report(reason, every, name(child), name(parent), None, "")
+
+    def _log(self, level: int, reason: str, message: str) -> None:
+        """Log ``message`` at most once per reason per period, with the count held back."""
+        extra = self._throttle.admit(reason)
+        if extra is not None:
+            log.log(level, "%s%s", message, extra)
 
     # ------------------------------------------------------------------ housekeeping
 

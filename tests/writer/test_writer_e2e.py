@@ -57,6 +57,13 @@ def counters(segment: str) -> dict:
     return out
 
 
+def c_take_loop() -> bool:
+    """Whether the writer children take /tf with the C loop (the same environment as this)."""
+    from shmtf.ingest.rclloop import unavailable
+
+    return unavailable() is None
+
+
 def wait_counter(segment: str, key: str, value: int, timeout: float = 15.0) -> dict:
     return wait_until(
         lambda: (c := counters(segment))[key] >= value and c,
@@ -109,7 +116,9 @@ def test_dynamic_and_static_transforms_arrive_as_published(procs, segment):
     with shmtf.Buffer(name=segment, timeout=1.0) as buf:
         frames = {f.name: f for f in snapshot(segment).frames}
         assert frames[p + "lidar"].kind == "static" and frames[p + "odom"].kind == "dynamic"
-        assert frames[p + "odom"].authority == "Authority undetectable"
+        # the C take loop records the publishing node (below); the Python path cannot
+        if not c_take_loop():
+            assert frames[p + "odom"].authority == "Authority undetectable"
         t = buf.lookup(p + "map", p + "base", 100 * S + 2 * S // 10)
         # odom at (2, 0.5, 0) rotated 90 degrees about z; base at (0.2, -1, 0.25) in odom
         assert t.translation.tolist() == pytest.approx([2 + 1.0, 0.5 + 0.2, 0.25])
@@ -117,6 +126,29 @@ def test_dynamic_and_static_transforms_arrive_as_published(procs, segment):
         assert mid.translation.tolist() == pytest.approx([0.5, 0.5, 0.0])
         assert buf.lookup(p + "base", p + "lidar", 0).translation.tolist() == [0.5, 0.0, 1.5]
     assert writer.alive()
+    if c_take_loop():
+        assert publisher_known(pub, segment, p + "map", p + "odom", "/shmtf_test_pub")
+
+
+def publisher_known(
+    pub, segment: str, parent: str, frame: str, node: str, timeout: float = 10.0
+) -> bool:
+    """Publish ``parent -> frame`` until the writer records ``node`` as its authority.
+
+    Fast DDS announces a node's name a little after its endpoints: the first messages of a new
+    publisher may be stored with an empty authority (docs/writer.md). Once the graph has the
+    name, every message records it.
+    """
+    k, deadline = 0, time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        k += 1
+        pub.call("tf", transforms=[tf(parent, frame, 1000 * S + k)])
+        time.sleep(0.05)
+        got = {f.name: f.authority for f in snapshot(segment).frames}.get(frame)
+        if got == node:
+            return True
+        assert got in ("", None, node), f"{frame} recorded as published by {got!r}"
+    return False
 
 
 def test_static_transforms_published_before_the_writer_started_arrive_from_two_publishers(
@@ -284,8 +316,9 @@ def test_raw_and_generated_message_paths_give_identical_segments(procs, segment)
     wait_counter(other, "messages", n)
     time.sleep(0.2)
     a, b = snapshot(segment), snapshot(other)
-    # frame ids follow the order of first arrival, which differs across topics: compare by name
-    strip = ("last_insert_mono_ns",)
+    # frame ids follow the order of first arrival, which differs across topics: compare by name.
+    # The authority differs by design: only the C take loop (raw path) knows the publisher.
+    strip = ("last_insert_mono_ns", "authority")
     fa = sorted(
         ({k: v for k, v in vars(f).items() if k not in strip} for f in a.frames),
         key=lambda f: f["name"],
@@ -489,3 +522,79 @@ def test_a_tf_flood_is_all_stored_promptly_without_waking_the_executor_and_sigte
     assert snapshot(segment).status is WriterStatus.CLOSED
     out = writer.output()
     assert "SIGTERM" in out and "marked closed" in out and "did not stop" not in out, out
+
+
+def test_each_frame_records_the_node_that_publishes_it_and_a_second_publisher_is_named(
+    procs, segment
+):
+    """The C take loop maps each message's publisher GID to its node: tf2's authority."""
+    if not c_take_loop():
+        pytest.skip("the C take loop is unavailable here (the Python path cannot tell)")
+    p = prefix()
+    writer = procs.writer(segment)
+    pub_a = procs.role("pub", "shmtf_test_auth_a")
+    pub_b = procs.role("pub", "shmtf_test_auth_b")
+    wait_alive(segment, writer)
+    for pub, name in ((pub_a, "a"), (pub_b, "b")):
+        assert pub.call("wait_subs", topic="/tf", count=1)["count"] >= 1
+        assert pub.call("wait_subs", topic="/tf_static", count=1)["count"] >= 1
+        assert publisher_known(
+            pub, segment, p + "map", p + "warm_" + name, "/shmtf_test_auth_" + name
+        )
+    pub_a.call("tf", transforms=[tf(p + "map", p + "odom", 10 * S)])
+    pub_b.call("tf", transforms=[tf(p + "odom", p + "base", 10 * S)])
+    pub_b.call("static", transforms=[tf(p + "base", p + "lidar", 0)])
+    # one frame from both: a common tf bug, the one the dump flags
+    pub_a.call("tf", transforms=[tf(p + "map", p + "shared", 10 * S)])
+    pub_b.call("tf", transforms=[tf(p + "map", p + "shared", 11 * S)])
+    wait_until(
+        lambda: (
+            {p + n for n in ("odom", "base", "lidar")} <= {f.name for f in snapshot(segment).frames}
+            and {f.name: f.count for f in snapshot(segment).frames}.get(p + "shared") == 2
+        ),
+        15.0,
+        "the transforms of both publishers",
+    )
+    time.sleep(0.2)
+    frames = {f.name: f for f in snapshot(segment).frames}
+    assert frames[p + "odom"].authority == "/shmtf_test_auth_a"
+    assert frames[p + "base"].authority == "/shmtf_test_auth_b"
+    assert frames[p + "lidar"].authority == "/shmtf_test_auth_b"
+    assert frames[p + "shared"].authority == "/shmtf_test_auth_b"
+    if _core.FORMAT_VERSION >= 2:  # format v2 keeps the previous publisher (store_set's rule)
+        assert frames[p + "shared"].other_authority == "/shmtf_test_auth_a"
+        assert frames[p + "shared"].authority_changes == 1
+        assert frames[p + "odom"].other_authority == ""
+
+
+def start_line(writer) -> str:
+    """The writer's start-up log line (the one that says which take path runs)."""
+
+    def find() -> str | None:
+        lines = [ln for ln in writer.output().splitlines() if "writing /tf and /tf_static" in ln]
+        return lines[0] if lines else None
+
+    return str(wait_until(find, 15.0, "the writer's start-up line"))
+
+
+def test_the_log_says_which_take_path_runs_and_the_python_path_still_stores(procs, segment):
+    """The C take loop by default; SHMTF_TAKE_LOOP=python (or no _rclloop) the Python thread."""
+    import sys
+
+    cmd = [sys.executable, "-m", "shmtf.writer.node", "--ros-args", "-p", f"segment:={segment}"]
+    writer = procs.start("writer:python", cmd, {**procs.env, "SHMTF_TAKE_LOOP": "python"})
+    procs.segments.append(segment)
+    wait_alive(segment, writer)
+    pub = procs.role("pub", "shmtf_test_path_pub")
+    assert pub.call("wait_subs", topic="/tf", count=1)["count"] >= 1
+    pub.call("tf", transforms=[tf("pmap", "pbase", 5 * S, (1.0, 2.0, 3.0))])
+    wait_counter(segment, "stored", 1)
+    start = start_line(writer)
+    assert "Python ingest thread" in start
+    assert "C take loop unavailable: SHMTF_TAKE_LOOP=python" in start
+    assert samples(segment, "pbase")[0][2] == (1.0, 2.0, 3.0)
+    if c_take_loop():
+        other = procs.writer(segment + "_c")
+        wait_alive(segment + "_c", other)
+        start = start_line(other)
+        assert "C take loop (rcl, no Python per message)" in start and "unavailable" not in start
