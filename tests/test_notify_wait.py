@@ -127,6 +127,26 @@ def test_a_reader_waiting_for_a_transform_that_never_comes_uses_next_to_no_cpu(s
     assert used < 0.015, f"{used * 1e3:.1f} ms of CPU over 2 s of waiting"
 
 
+def test_a_future_waiting_for_a_transform_that_never_comes_uses_next_to_no_cpu(store):
+    """The Buffer's waiter thread sleeps on the notify word too, not on a millisecond timer."""
+    pytest.importorskip("rclpy")
+    store.set_transform("map", "base", S, (1.0, 0.0, 0.0), IDENTITY)
+    with shmtf.Buffer(name=store.name, timeout=1.0) as buf:
+        future = buf.wait_for_transform_async("map", "missing", S)
+        time.sleep(0.1)  # the waiter thread is up and has checked once
+        cpu0 = time.process_time()  # every thread of this process: the waiter's CPU too
+        time.sleep(1.0)
+        used = time.process_time() - cpu0
+        assert not future.done()
+        store.set_transform("map", "missing", S, (2.0, 0.0, 0.0), IDENTITY)
+        deadline = time.monotonic() + LONG_S
+        while not future.done() and time.monotonic() < deadline:
+            time.sleep(0.005)
+        assert future.done() and future.result().transform.translation.x == 2.0
+    # a check every millisecond cost tens of ms here; one per wake-up (at most every 50 ms) not
+    assert used < 0.015, f"{used * 1e3:.1f} ms of CPU over 1 s with a future pending"
+
+
 def _cdr_one(parent: str, child: str, stamp_ns: int) -> bytes:
     """A serialized TFMessage of one transform (little-endian CDR), built by hand."""
     import struct

@@ -53,7 +53,7 @@ TREE="$OUT/tree"
 rm -rf "$TREE"
 mkdir -p "$TREE/shmtf"
 cp "$REPO"/shmtf/*.py "$REPO"/shmtf/*.pyi "$REPO/shmtf/py.typed" "$TREE/shmtf/"
-for pair in writer:writer reader:reader tools:tools; do
+for pair in shmtf/ingest:ingest writer:writer reader:reader tools:tools; do
     src="${pair%%:*}" dst="${pair##*:}"
     mkdir -p "$TREE/shmtf/$dst"
     (cd "$REPO/$src" && find . -name '*.py' -exec cp --parents {} "$TREE/shmtf/$dst" \;)
