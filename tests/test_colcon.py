@@ -65,6 +65,8 @@ def test_colcon_installs_the_library_headers_config_pkgconfig_and_executables(wo
                 "lib/shmtf/shmtf_dump"):
         assert (pre / rel).exists(), rel
     assert list((pre / "lib").glob("python3.*/site-packages/shmtf/_core.*.so"))
+    if (VENV / "include" / "rcl" / "rcl" / "rcl.h").exists():  # rcl there: the C take loop too
+        assert list((pre / "lib").glob("python3.*/site-packages/shmtf/_rclloop.*.so"))
     pc = (pre / "lib/pkgconfig/shmtf.pc").read_text()
     assert "-lshmtf" in pc and f"prefix={pre}" in pc
 
@@ -74,6 +76,12 @@ def test_the_python_package_and_the_executables_run_from_the_install(workspace):
     assert res.returncode == 0, res.stderr
     where, version = res.stdout.split()
     assert where.startswith(str(workspace / "install" / "shmtf")) and version == shmtf_version()
+    if (VENV / "include" / "rcl" / "rcl" / "rcl.h").exists():  # the C take loop loads and runs
+        res = _in_workspace(workspace, "python -c 'from shmtf.ingest.rclloop import unavailable; "
+                                       "import shmtf._rclloop as m; print(m.__file__, unavailable())'")
+        assert res.returncode == 0, res.stderr
+        where, why = res.stdout.split(maxsplit=1)
+        assert where.startswith(str(workspace / "install" / "shmtf")) and why.strip() == "None"
     for exe in ("shmtf_writer", "shmtf_dump"):
         res = _in_workspace(workspace, f"{workspace}/install/shmtf/lib/shmtf/{exe} --help")
         assert res.returncode == 0 and "usage" in res.stdout.lower(), (exe, res.stderr)
