@@ -277,12 +277,19 @@ class Buffer(TransformMixin, BufferCoreMixin, _core.BufferBase):
         return att
 
     def _local_store(self) -> LocalStore:
-        """This Buffer's own transforms (created on first use: until then lookups stay as fast)."""
+        """This Buffer's own transforms (created on first use: until then lookups stay as fast).
+
+        A new store is linked to the segment at once (when one is attached), so that the frames
+        it names from the start take their place after the segment's frames in the frame order.
+        """
         with self._swap:
-            if self._local is None:
-                self._local = LocalStore(self._cache_ns)
+            local = self._local
+            if local is None:
+                local = self._local = LocalStore(self._cache_ns)
                 self._reader = None  # the next call links it
-            return self._local
+        if local.reader.shared is None and self._att is not None:
+            self._current()
+        return local
 
     @property
     def attached(self) -> bool:
@@ -578,26 +585,27 @@ class Buffer(TransformMixin, BufferCoreMixin, _core.BufferBase):
     # ------------------------------------------------------------------ the segment itself
 
     def frames(self) -> list[str]:
-        """Names of every frame this Buffer knows: the segment's in tf2 id order, then its own."""
-        reader = self._current()
-        names = list(reader.frame_names())
-        shared = reader.shared
-        if shared is None:
-            return names
-        seen = list(shared.frame_names())
-        known = set(seen)
-        return seen + [n for n in names if n not in known]
+        """Names of every frame this Buffer knows, in tf2's id order: the order in which the
+        Buffer learned of them (its own frames among the segment's, ``reader/local.py``)."""
+        return list(self._current().ordered_frame_names())
 
     def _frame_info(self) -> list[dict[str, Any]]:
-        """Per-frame bookkeeping; a frame the Buffer holds data for itself shows its own."""
+        """Per-frame bookkeeping, in frame order; a frame the Buffer holds data for itself
+        shows its own, any other the segment's (as lookups answer)."""
         reader = self._current()
-        own = list(reader.frames())
         shared = reader.shared
         if shared is None:
-            return own
-        live = {f["name"]: f for f in own if f["kind"] != "none" and f["count"] > 0}
-        merged = [live.pop(f["name"], f) for f in shared.frames()]
-        return merged + list(live.values())
+            return list(reader.frames())
+        own = {f["name"]: f for f in reader.frames()}
+        theirs = {f["name"]: f for f in shared.frames()}
+        info = []
+        for name in reader.ordered_frame_names():
+            mine = own.get(name)
+            if mine is None or (name in theirs and not (mine["kind"] != "none" and mine["count"])):
+                info.append(theirs[name])
+            else:
+                info.append(mine)
+        return info
 
     def close(self) -> None:
         """Stop using the segment (the mapping is shared; it goes with its last Buffer).

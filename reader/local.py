@@ -8,13 +8,20 @@ hold for them too). Its reader is linked to the shared segment's reader
 
 * a frame name means the local frame while the local store holds data for it
   (a static sample, or dynamic samples), and the shared frame otherwise; so a
-  chain may run from local frames into shared ones and back;
+  chain may run from local frames into shared ones and back; a frame whose
+  local history ``clear()`` emptied is tf2's empty cache (ExtrapolationException)
+  unless the segment has a cache for that name;
 * the shared segment is only read; other Buffers and processes never see
   these transforms;
 * ``clear()`` drops the local dynamic history (tf2's ``BufferCore::clear``:
   static transforms stay) and never touches the shared segment;
 * a writer restart changes the shared reader, not this store: the Buffer links
-  the new reader and the local transforms stay.
+  the new reader and the local transforms stay;
+* frames are listed (``all_frames_as_string``, ``all_frames_as_yaml``, ``frames``,
+  tf2's loop message) in the order the Buffer learned of them, as tf2 numbers
+  frames: a local frame comes after the shared frames there were when this store
+  first named it (``Reader.note_frames``), local frames named before the current
+  segment was linked come first.
 
 Refused transforms are logged (rate-limited) with tf2's reason tags, as tf2
 logs them; ``set_transform`` returns None either way, as tf2_py's does.
@@ -97,6 +104,7 @@ class LocalStore:
             reason, every = self._writer.set_transform(
                 parent, child, stamp, tx, ty, tz, qx, qy, qz, qw, bool(static), str(authority)
             )
+            self.reader.note_frames()  # new frames take their place in the Buffer's frame order
             stripped = child[1:] if child.startswith("/") else child
             if reason == _STORED and stripped not in self._live:
                 self._live.add(stripped)

@@ -114,7 +114,7 @@ void walk_ctx_init(walk_ctx_t *ctx, const seg_t *seg) {
     ctx->seg = seg;
     ctx->frame_count = frame_count_clamped(seg);
     ctx->ov = NULL;
-    ctx->s2c = ctx->l2c = NULL;
+    ctx->s2c = ctx->l2c = ctx->l2s = NULL;
     ctx->s2c_n = ctx->l2c_n = 0;
     for (int i = 0; i < SHMTF_NCURSORS; i++) {
         ctx->cur[i].id = 0; /* no frame has id 0 */
@@ -334,12 +334,26 @@ int frame_latest(walk_ctx_t *ctx, uint32_t id, int64_t *stamp, uint32_t *parent)
 
 /* ---------------------------------------------------------------- frame resolution */
 
+/* The shared frame of the same name as local frame L (0: none), for an emptied local cache. */
+static inline uint32_t walk_twin(const walk_ctx_t *ctx, uint32_t L) {
+    return ctx->l2s && L < ctx->l2c_n ? ctx->l2s[L] : 0;
+}
+
 /* frame_get for a canonical id: a local frame is read from the overlay's segment, and the
- * parent it names is mapped to its canonical id. Without an overlay this is frame_get. */
+ * parent it names is mapped to its canonical id. Without an overlay this is frame_get.
+ * An emptied local cache gives way to its shared twin when that one has a cache (lookup.h). */
 static inline int walk_get(walk_ctx_t *ctx, uint32_t id, int64_t time, sample_t *out, int64_t *t1) {
     if (!ctx->ov) return frame_get(ctx, id, time, out, t1);
     int local = id > SHMTF_LOCAL_BASE;
     int gd = local ? frame_get(ctx->ov, id - SHMTF_LOCAL_BASE, time, out, t1) : frame_get(ctx, id, time, out, t1);
+    if (gd == GD_EMPTY && local) {
+        uint32_t S = walk_twin(ctx, id - SHMTF_LOCAL_BASE);
+        int sg = S ? frame_get(ctx, S, time, out, t1) : GD_NO_CACHE;
+        if (sg != GD_NO_CACHE) {
+            gd = sg;
+            local = 0;
+        }
+    }
     if (gd == GD_OK) out->parent = walk_canon(ctx, local, out->parent);
     return gd;
 }
@@ -348,6 +362,18 @@ int walk_latest(walk_ctx_t *ctx, uint32_t id, int64_t *stamp, uint32_t *parent) 
     if (!ctx->ov) return frame_latest(ctx, id, stamp, parent);
     int local = id > SHMTF_LOCAL_BASE;
     int gd = local ? frame_latest(ctx->ov, id - SHMTF_LOCAL_BASE, stamp, parent) : frame_latest(ctx, id, stamp, parent);
+    if (gd == GD_OK && local && *parent == 0) { /* an empty local cache (a sample names a parent) */
+        uint32_t S = walk_twin(ctx, id - SHMTF_LOCAL_BASE);
+        int64_t st;
+        uint32_t par;
+        int sg = S ? frame_latest(ctx, S, &st, &par) : GD_NO_CACHE;
+        if (sg != GD_NO_CACHE) {
+            gd = sg;
+            local = 0;
+            *stamp = st;
+            *parent = par;
+        }
+    }
     if (gd == GD_OK) *parent = walk_canon(ctx, local, *parent);
     return gd;
 }

@@ -65,10 +65,13 @@ typedef struct {
 /*
  * Local transforms (a Buffer's own, from set_transform) live in a second, private segment.
  * A walk over both ("overlay") uses one id space: a shared frame keeps its id, local frame L
- * is SHMTF_LOCAL_BASE + L. A name means the local frame while the local store holds data for
- * it, else the shared one; parent ids read from either segment are mapped to that canonical
- * id through the tables s2c (shared id -> canonical) and l2c (local id -> canonical), which
- * the module rebuilds when either frame count or the local data set changes.
+ * is SHMTF_LOCAL_BASE + L. A name means the local frame while the local store has a cache
+ * for it (it was a child there), else the shared one; parent ids read from either segment are
+ * mapped to that canonical id through the tables s2c (shared id -> canonical) and l2c (local
+ * id -> canonical), which the module rebuilds when either frame count or the local data set
+ * changes. A local cache that is empty (cleared) answers with the shared frame of its name
+ * (its "twin", l2s) whenever that one has a cache: the shared frame answers while the Buffer
+ * holds no data of its own, and tf2's empty cache answers only when neither has data.
  */
 #define SHMTF_LOCAL_BASE (1u << 21) /* above SHMTF_MAX_FRAMES_LIMIT */
 
@@ -79,6 +82,7 @@ typedef struct walk_ctx {
     /* overlay: NULL for a walk over one segment (then ids are that segment's) */
     struct walk_ctx *ov;           /* the local segment's context */
     const uint32_t *s2c, *l2c;     /* canonical ids, indexed by raw id (0 unused) */
+    const uint32_t *l2s;           /* local id -> shared id of the same name (0: none); l2c_n long */
     uint32_t s2c_n, l2c_n;         /* table lengths; a raw id past them maps to itself */
 } walk_ctx_t;
 

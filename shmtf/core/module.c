@@ -311,6 +311,10 @@ typedef struct {
     /* Local transforms: set on a reader of a Buffer's private store, the shared segment it is
      * answered together with (see "Overlay" below); NULL for a plain reader. */
     struct overlay *ov;
+    /* For a Buffer's private store: born[L] is how many shared frames there were when local
+     * frame L was allocated (note_frames), which orders local frames among the shared ones. */
+    uint32_t *born;
+    uint32_t born_n;
 } ReaderObject;
 
 /* Overlay (defined below): name and id resolution across the local and the shared segment. */
@@ -579,6 +583,9 @@ static void reader_install(ReaderObject *r, Py_buffer *view, const seg_t *seg, P
     r->cnames = *cnames; /* the reader owns the table now */
     walk_ctx_init(&r->ctx, &r->seg); /* the cursors described the old segment */
     overlay_free(r);                 /* as did an overlay's translation tables (set_shared again) */
+    free(r->born);                   /* and the frames' birth order */
+    r->born = NULL;
+    r->born_n = 0;
     for (int i = 0; i < NAME_CACHE; i++) {  /* and so did the cached ids */
         old_nc[i] = r->nc_name[i];
         r->nc_name[i] = NULL;
@@ -593,6 +600,7 @@ static void reader_install(ReaderObject *r, Py_buffer *view, const seg_t *seg, P
 
 static void reader_dealloc(ReaderObject *r) {
     overlay_free(r);
+    free(r->born);
     for (int i = 0; i < NAME_CACHE; i++) Py_XDECREF(r->nc_name[i]);
     q_plan_free(&r->plan);
     ntab_free(&r->cnames);
@@ -1095,18 +1103,29 @@ static PyObject *reader_incarnation(ReaderObject *r, void *c) {
  * A Buffer's local transforms (set_transform on the Buffer) live in a private segment that
  * only this process writes. The reader of that private segment is linked to the reader of
  * the shared segment with set_shared(); its lookups then walk both, in one id space
- * (lookup.h, SHMTF_LOCAL_BASE): a frame name means the local frame while the local store
- * holds data for it, else the shared frame of that name. The shared segment is only read.
+ * (lookup.h, SHMTF_LOCAL_BASE): a frame name means the local frame while the local store has
+ * a cache for it (it was a child there), else the shared frame of that name; an emptied local
+ * cache answers with the shared frame of its name when that one has a cache (walk_get), so the
+ * shared frame answers whenever the Buffer holds no data of its own, and tf2's empty cache
+ * when neither does. The shared segment is only read.
  *
  * The translation tables are rebuilt (under the GIL, as every overlay lookup runs) when
  * either segment's frame count or the local data set changes (touch()), or the shared
  * reader is replaced (a writer restart: the Buffer links the new one).
+ *
+ * Frame order (allFramesAsString, allFramesAsYAML, loop messages, frame lists) is the order
+ * in which the Buffer learned of each frame, as tf2's ids are the order it first heard of
+ * each: the shared frames in their id order, and each local frame after the shared frames
+ * there were when it was allocated (note_frames; born[]), local frames among themselves in
+ * their id order. A name known in both takes the earlier place. Local frames allocated before
+ * the current shared segment was linked (no writer yet, or a writer restart) come first.
  */
 typedef struct overlay {
     ReaderObject *base;       /* the shared segment's reader (strong reference) */
     seg_t base_seg;
     walk_ctx_t lctx;          /* the persistent context's overlay half: this reader's segment */
     uint32_t *s2c, *l2c;      /* max_frames + 1 entries each */
+    uint32_t *s2l, *l2s;      /* the other segment's id of the same name (0: none), as long */
     uint32_t seen_base_fc, seen_own_fc;
     uint64_t gen, seen_gen;   /* local data-set changes (touch), and the one the tables are for */
 } overlay_t;
@@ -1115,6 +1134,7 @@ static void overlay_bind(overlay_t *ov, walk_ctx_t *ctx, walk_ctx_t *lctx) {
     ctx->ov = lctx;
     ctx->s2c = ov->s2c;
     ctx->l2c = ov->l2c;
+    ctx->l2s = ov->l2s;
     ctx->s2c_n = ov->seen_base_fc + 1;
     ctx->l2c_n = ov->seen_own_fc + 1;
 }
@@ -1137,6 +1157,8 @@ static void overlay_free(ReaderObject *r) {
     Py_XDECREF(ov->base);
     free(ov->s2c);
     free(ov->l2c);
+    free(ov->s2l);
+    free(ov->l2s);
     free(ov);
     walk_ctx_init(&r->ctx, &r->seg);
 }
@@ -1145,8 +1167,9 @@ static void name_cache_clear(ReaderObject *r) {
     for (int i = 0; i < NAME_CACHE; i++) Py_CLEAR(r->nc_name[i]);
 }
 
-/* Whether local frame L holds data (a static sample, or dynamic samples): then its name is local. */
-static int local_live(ReaderObject *r, uint32_t L, int *live) {
+/* Whether local frame L has a cache (it was a child here, perhaps emptied since): then its
+ * name is local (an empty one gives way to the shared twin in the walk, lookup.h). */
+static int local_cached(ReaderObject *r, uint32_t L, int *cached) {
     frame_info_t fi;
     int gd = frame_read_info(&r->seg, L, &fi);
     if (gd != GD_OK) {
@@ -1154,8 +1177,38 @@ static int local_live(ReaderObject *r, uint32_t L, int *live) {
         raise_walk(r, &e, 0, 0);
         return -1;
     }
-    *live = fi.kind != KIND_NONE && fi.count > 0;
+    *cached = fi.kind != KIND_NONE;
     return 0;
+}
+
+static int overlay_base_ok(ReaderObject *r);
+
+/* Shared frames there are now (0 while not linked): a local frame allocated now comes after them. */
+static uint32_t overlay_shared_count(ReaderObject *r) {
+    if (!r->ov || !overlay_base_ok(r)) return 0;
+    uint32_t fc = ld32_acq(r->ov->base_seg.base + H_FRAME_COUNT);
+    return fc > r->ov->base_seg.max_frames ? r->ov->base_seg.max_frames : fc;
+}
+
+/* Record `shared_count` as the birth of every local frame allocated since the last call. */
+static int born_note(ReaderObject *r, uint32_t shared_count) {
+    uint32_t fc = ld32_acq(r->seg.base + H_FRAME_COUNT);
+    if (fc > r->seg.max_frames) fc = r->seg.max_frames;
+    if (fc <= r->born_n) return 0;
+    if (!r->born && !(r->born = calloc((size_t)r->seg.max_frames + 1, sizeof(uint32_t)))) {
+        PyErr_NoMemory();
+        return -1;
+    }
+    for (uint32_t L = r->born_n + 1; L <= fc; L++) r->born[L] = shared_count;
+    r->born_n = fc;
+    return 0;
+}
+
+/* note_frames(): the local store may have allocated frames; they come after today's shared ones. */
+static PyObject *reader_note_frames(ReaderObject *r, PyObject *unused) {
+    (void)unused;
+    if (reader_live(r) < 0 || born_note(r, overlay_shared_count(r)) < 0) return NULL;
+    Py_RETURN_NONE;
 }
 
 static long dict_id(PyObject *names, PyObject *name) {
@@ -1169,17 +1222,20 @@ static int overlay_rebuild(ReaderObject *r) {
     ReaderObject *base = ov->base;
     if (reader_refresh(base) < 0 || reader_refresh(r) < 0) return -1;
     uint32_t nb = (uint32_t)PyList_GET_SIZE(base->ids), nl = (uint32_t)PyList_GET_SIZE(r->ids);
+    if (born_note(r, nb) < 0) return -1; /* frames allocated without note_frames: from now on */
     ov->seen_gen = ov->gen;
     for (uint32_t L = 1; L <= nl; L++) {
-        int live;
-        if (local_live(r, L, &live) < 0) return -1;
-        long S = live ? 0 : dict_id(base->names, PyList_GET_ITEM(r->ids, L - 1));
+        int cached;
+        if (local_cached(r, L, &cached) < 0) return -1;
+        long S = dict_id(base->names, PyList_GET_ITEM(r->ids, L - 1));
         if (S < 0) return -1;
-        ov->l2c[L] = S > 0 ? (uint32_t)S : SHMTF_LOCAL_BASE + L;
+        ov->l2s[L] = (uint32_t)S;
+        ov->l2c[L] = S > 0 && !cached ? (uint32_t)S : SHMTF_LOCAL_BASE + L;
     }
     for (uint32_t S = 1; S <= nb; S++) {
         long L = dict_id(r->names, PyList_GET_ITEM(base->ids, S - 1));
         if (L < 0) return -1;
+        ov->s2l[S] = (uint32_t)L;
         ov->s2c[S] = L > 0 && ov->l2c[L] == SHMTF_LOCAL_BASE + (uint32_t)L ? ov->l2c[L] : S;
     }
     ov->seen_base_fc = nb;
@@ -1254,26 +1310,94 @@ static int frames_line(PyObject *parts, ReaderObject *r, walk_ctx_t *ctx, uint32
     return rc;
 }
 
-/* tf2 allFramesAsString over both segments: the shared frames, then the local ones. */
+typedef struct {
+    uint64_t key;
+    uint32_t id;
+} order_t;
+
+/* The place of a frame in the Buffer's order (see above): shared frame S at 2S, local frame L
+ * just after the born[L] shared frames there were then, local frames in id order among them. */
+static uint64_t order_shared(uint32_t S) { return (uint64_t)2 * S << 32; }
+static uint64_t order_local(ReaderObject *r, uint32_t L) {
+    uint32_t b = r->born && L <= r->born_n ? r->born[L] : r->ov->seen_base_fc;
+    return ((uint64_t)2 * b + 1) << 32 | L;
+}
+
+static int order_cmp(const void *a, const void *b) {
+    uint64_t x = ((const order_t *)a)->key, y = ((const order_t *)b)->key;
+    return (x > y) - (x < y);
+}
+
+/* Every frame of the walk, once, by canonical id, in the Buffer's order (malloc'd; *n of them). */
+static order_t *overlay_order(ReaderObject *r, uint32_t *n) {
+    overlay_t *ov = r->ov;
+    order_t *o = malloc(((size_t)ov->seen_base_fc + ov->seen_own_fc + 1) * sizeof *o);
+    if (!o) {
+        PyErr_NoMemory();
+        return NULL;
+    }
+    uint32_t k = 0;
+    for (uint32_t S = 1; S <= ov->seen_base_fc; S++) {
+        if (ov->s2c[S] != S) continue;
+        uint64_t key = order_shared(S);
+        uint32_t L = ov->s2l[S];
+        if (L && order_local(r, L) < key) key = order_local(r, L);
+        o[k++] = (order_t){key, S};
+    }
+    for (uint32_t L = 1; L <= ov->seen_own_fc; L++) {
+        if (ov->l2c[L] != SHMTF_LOCAL_BASE + L) continue;
+        uint64_t key = order_local(r, L);
+        uint32_t S = ov->l2s[L];
+        if (S && order_shared(S) < key) key = order_shared(S);
+        o[k++] = (order_t){key, SHMTF_LOCAL_BASE + L};
+    }
+    qsort(o, k, sizeof *o, order_cmp);
+    *n = k;
+    return o;
+}
+
+/* tf2 allFramesAsString over both segments, in the Buffer's order. */
 static PyObject *overlay_all_frames(ReaderObject *r) {
     if (overlay_sync(r) < 0) return NULL;
-    overlay_t *ov = r->ov;
+    uint32_t n;
+    order_t *o = overlay_order(r, &n);
+    if (!o) return NULL;
     PyObject *parts = PyList_New(0);
-    if (!parts) return NULL;
+    if (!parts) goto fail;
     walk_ctx_t ctx, lctx;
     reader_walk_init(r, &ctx, &lctx);
-    for (uint32_t S = 1; S <= ov->seen_base_fc; S++)
-        if (ov->s2c[S] == S && frames_line(parts, r, &ctx, S) < 0) goto fail;
-    for (uint32_t L = 1; L <= ov->seen_own_fc; L++)
-        if (ov->l2c[L] == SHMTF_LOCAL_BASE + L && frames_line(parts, r, &ctx, SHMTF_LOCAL_BASE + L) < 0) goto fail;
+    for (uint32_t i = 0; i < n; i++)
+        if (frames_line(parts, r, &ctx, o[i].id) < 0) goto fail;
+    free(o);
     PyObject *empty = PyUnicode_FromString("");
     PyObject *res = empty ? PyUnicode_Join(empty, parts) : NULL;
     Py_XDECREF(empty);
     Py_DECREF(parts);
     return res;
 fail:
-    Py_DECREF(parts);
+    free(o);
+    Py_XDECREF(parts);
     return NULL;
+}
+
+/* ordered_frame_names(): every frame name the lookups know, in the Buffer's order (tf2's id
+ * order; for a plain reader its id order). */
+static PyObject *reader_ordered_frame_names(ReaderObject *r, PyObject *unused) {
+    (void)unused;
+    if (reader_live(r) < 0 || reader_refresh(r) < 0) return NULL;
+    if (!r->ov) return PyList_GetSlice(r->ids, 0, PyList_GET_SIZE(r->ids));
+    if (overlay_sync(r) < 0) return NULL;
+    uint32_t n;
+    order_t *o = overlay_order(r, &n);
+    if (!o) return NULL;
+    PyObject *out = PyList_New(n);
+    for (uint32_t i = 0; out && i < n; i++) {
+        uint32_t id = o[i].id;
+        PyObject *ids = id > SHMTF_LOCAL_BASE ? r->ids : r->ov->base->ids;
+        PyList_SET_ITEM(out, i, Py_NewRef(PyList_GET_ITEM(ids, (id > SHMTF_LOCAL_BASE ? id - SHMTF_LOCAL_BASE : id) - 1)));
+    }
+    free(o);
+    return out;
 }
 
 /* set_shared(reader or None): answer this reader's lookups together with that segment. */
@@ -1300,15 +1424,21 @@ static PyObject *reader_set_shared(ReaderObject *r, PyObject *arg) {
     if (ov) {
         ov->s2c = calloc((size_t)base->seg.max_frames + 1, sizeof(uint32_t));
         ov->l2c = calloc((size_t)r->seg.max_frames + 1, sizeof(uint32_t));
+        ov->s2l = calloc((size_t)base->seg.max_frames + 1, sizeof(uint32_t));
+        ov->l2s = calloc((size_t)r->seg.max_frames + 1, sizeof(uint32_t));
     }
-    if (!ov || !ov->s2c || !ov->l2c) {
+    if (!ov || !ov->s2c || !ov->l2c || !ov->s2l || !ov->l2s || born_note(r, 0) < 0) {
         if (ov) {
             free(ov->s2c);
             free(ov->l2c);
+            free(ov->s2l);
+            free(ov->l2s);
             free(ov);
         }
-        return PyErr_NoMemory();
+        return PyErr_Occurred() ? NULL : PyErr_NoMemory();
     }
+    /* a new shared segment: the local frames known so far were learned before all of its frames */
+    for (uint32_t L = 1; L <= r->born_n; L++) r->born[L] = 0;
     overlay_free(r);
     Py_INCREF(base);
     ov->base = base;
@@ -1532,6 +1662,11 @@ static PyMethodDef reader_methods[] = {
      "set_shared(reader or None): answer lookups on this (local) reader together with that shared segment"},
     {"touch", (PyCFunction)reader_touch, METH_NOARGS,
      "touch(): the local data set changed (a frame got its first sample, or a clear)"},
+    {"note_frames", (PyCFunction)reader_note_frames, METH_NOARGS,
+     "note_frames(): frames this (local) store allocated since the last call come after the shared "
+     "frames there are now (the Buffer's frame order)"},
+    {"ordered_frame_names", (PyCFunction)reader_ordered_frame_names, METH_NOARGS,
+     "every frame name lookups know, in the Buffer's order (tf2's id order)"},
     {"latest_common_time", (PyCFunction)reader_latest_common_time, METH_VARARGS,
      "latest_common_time(target, source) -> int ns (tf2 getLatestCommonTime)"},
     {"velocity", (PyCFunction)reader_velocity, METH_VARARGS,
