@@ -262,3 +262,122 @@ def test_local_cache_time_follows_the_buffers_cache_time(seg, caplog):
             buf.lookup("a", "b", 3 * S)
     finally:
         buf.close()
+
+
+def both(store, buf, alone, parent, child, stamp, static, authority):
+    """One transform into the segment (store) or the Buffer (buf), and into ``alone``."""
+    m = msg(parent, child, stamp, (0.5, 0.0, 0.0))
+    if store is not None:
+        (store.set_transform_static if static else store.set_transform)(m, authority)
+    else:
+        (buf.set_transform_static if static else buf.set_transform)(m, authority)
+    (alone.set_transform_static if static else alone.set_transform)(m, authority)
+
+
+# tf2 0.36.4's allFramesAsString after ORDER (checked with tf2_py's BufferCore): frames in the
+# order tf2 first heard of each, whichever half of the Buffer holds it.
+ORDER_TEXT = (
+    "Frame odom exists with parent map.\n"
+    "Frame camera exists with parent odom.\n"
+    "Frame flag exists with parent mast.\n"
+    "Frame mast exists with parent base.\n"
+    "Frame base exists with parent odom.\n"
+    "Frame lens exists with parent base.\n"
+)
+ORDER = [  # (shared?, parent, child, stamp, static)
+    (True, "map", "odom", 1 * S, False),
+    (True, "map", "odom", 2 * S, False),
+    (False, "odom", "camera", 0, True),  # local frames between shared ones
+    (False, "mast", "flag", 0, True),  # mast first heard of here, as a local parent ...
+    (True, "odom", "base", 0, True),
+    (True, "base", "mast", 0, True),  # ... and a shared child later: it keeps its first place
+    (False, "base", "lens", 1 * S, False),
+]
+
+
+def test_frames_are_listed_in_the_order_the_buffer_learned_of_them_as_tf2_numbers_them(seg):
+    store, buffer = seg
+    buf = buffer()
+    alone = shmtf.Buffer(name=unique_name())  # every transform itself: tf2's order
+    try:
+        for shared, parent, child, stamp, static in ORDER:
+            auth = "writer" if shared else "node"
+            both(store if shared else None, buf, alone, parent, child, stamp, static, auth)
+        assert alone.all_frames_as_string() == ORDER_TEXT
+        assert buf.all_frames_as_string() == ORDER_TEXT
+        assert buf.all_frames_as_yaml() == alone.all_frames_as_yaml()
+        assert (
+            buf.frames()
+            == alone.frames()
+            == ["odom", "map", "camera", "flag", "mast", "base", "lens"]
+        )
+        # tf2's loop message lists the frames in that order too
+        both(None, buf, alone, "lens", "map", 0, True, "node")  # map -> lens -> base -> odom -> map
+        with pytest.raises(shmtf.LookupException) as want:
+            alone.lookup("flag", "odom", 0)
+        with pytest.raises(shmtf.LookupException) as got:
+            buf.lookup("flag", "odom", 0)
+        assert str(got.value) == str(want.value)
+        assert "Frame odom exists with parent map.\nFrame map exists with parent lens.\n" in str(
+            got.value
+        )
+    finally:
+        alone.close()
+
+
+def test_a_frame_whose_local_history_was_cleared_is_tf2s_empty_cache(seg):
+    """tf2: a frame whose history clear() emptied still has its (empty) cache, so a chain
+    ending there is an ExtrapolationException with no time in its message; the segment knows
+    the name only as a parent, which must not make it a frame without a cache."""
+    store, buffer = seg
+    buf = buffer()
+    alone = shmtf.Buffer(name=unique_name())
+    try:
+        both(store, buf, alone, "odom", "gps", 0, True, "writer")
+        both(None, buf, alone, "odom", "base", 1 * S, False, "node")
+        both(None, buf, alone, "odom", "base", 2 * S, False, "node")
+        both(store, buf, alone, "base", "arm", 0, True, "writer")  # base: a parent in the segment
+        buf.clear()
+        alone.clear()
+        for target, source, stamp in (("odom", "arm", S + S // 2), ("gps", "base", S + S // 2)):
+            with pytest.raises(shmtf.ExtrapolationException) as got:
+                buf.lookup(target, source, stamp)
+            assert str(got.value) == (
+                f", when looking up transform from frame [{source}] to frame [{target}]"
+            )
+            assert buf.can_transform(target, source, stamp, return_debug_tuple=True) == (
+                alone.can_transform(target, source, stamp, return_debug_tuple=True)
+            )
+        assert buf.lookup("arm", "base", 0).stamp_ns == alone.lookup("arm", "base", 0).stamp_ns
+        text = "Frame gps exists with parent odom.\nFrame base exists with parent NO_PARENT.\n"
+        assert (
+            buf.all_frames_as_string()
+            == alone.all_frames_as_string()
+            == (text + "Frame arm exists with parent base.\n")
+        )
+        assert buf.all_frames_as_yaml() == alone.all_frames_as_yaml()
+    finally:
+        alone.close()
+
+
+def test_a_cleared_local_frame_answers_with_the_shared_frame_once_the_segment_has_data_for_it(
+    seg,
+):
+    """The documented rule: while the Buffer holds no data for a name, the shared frame answers;
+    here the segment gets data for the name after the local history was cleared, with no new
+    frame in the segment (nothing makes the Buffer rebuild its tables)."""
+    store, buffer = seg
+    buf = buffer()
+    store.set_transform_static(msg("odom", "gps", 0), "writer")  # odom, gps: in the segment
+    buf.set_transform(msg("odom", "base", 1 * S, (1.0, 0.0, 0.0)), "node")
+    store.set_transform_static(msg("base", "arm", 0, (0.0, 2.0, 0.0)), "writer")
+    buf.clear()
+    with pytest.raises(shmtf.ExtrapolationException):
+        buf.lookup("odom", "arm", 1 * S)
+    frames = store.header()["frame_count"]
+    store.set_transform_static(msg("odom", "base", 0, (5.0, 0.0, 0.0)), "writer")
+    assert store.header()["frame_count"] == frames
+    got = buf.lookup("odom", "arm", 1 * S)
+    assert (got.translation[0], got.translation[1]) == (5.0, 2.0)
+    assert "Frame base exists with parent odom." in buf.all_frames_as_string()
+    assert "base: \n  parent: 'odom'\n  broadcaster: 'writer'" in buf.all_frames_as_yaml()
