@@ -381,3 +381,34 @@ def test_a_cleared_local_frame_answers_with_the_shared_frame_once_the_segment_ha
     assert (got.translation[0], got.translation[1]) == (5.0, 2.0)
     assert "Frame base exists with parent odom." in buf.all_frames_as_string()
     assert "base: \n  parent: 'odom'\n  broadcaster: 'writer'" in buf.all_frames_as_yaml()
+
+
+def test_after_a_writer_restart_local_frames_come_before_the_new_segments_frames():
+    """The new incarnation numbers its frames afresh: the frames the Buffer knew of itself
+    before it linked the new segment are listed first, then the segment's, in its id order."""
+    name = unique_name()
+    first = TransformStore.create(name=name, **DEFAULT_STORE)
+    buf = shmtf.Buffer(name=name, timeout=1.0, require_writer=True)
+    second = None
+    try:
+        first.set_transform_static(msg("map", "odom", 0), "writer")
+        first.set_transform_static(msg("odom", "base", 0), "writer")
+        buf.set_transform_static(msg("base", "camera", 0), "node")  # after map, odom, base
+        assert buf.frames() == ["odom", "map", "base", "camera"]
+        first.close()
+        second = TransformStore.create(name=name, **DEFAULT_STORE)
+        second.set_transform_static(msg("map", "odom", 0), "writer")
+        second.set_transform_static(msg("odom", "base", 0), "writer")
+        # base too: the Buffer knew it (camera's parent) before it linked the new segment
+        assert buf.all_frames_as_string() == (
+            "Frame camera exists with parent base.\n"
+            "Frame base exists with parent odom.\n"
+            "Frame odom exists with parent map.\n"
+        )
+        assert buf.frames() == ["camera", "base", "odom", "map"]
+    finally:
+        buf.close()
+        for store in (first, second):
+            if store is not None:
+                store.close()
+        first.unlink()
