@@ -5,6 +5,7 @@
 #include <math.h>
 #include <stdlib.h>
 
+#include "names.h" /* shmtf_utf8_valid: one UTF-8 check for names and authorities */
 #include "store.h"
 #include "tfmath.h"
 #include "timerange.h"
@@ -114,42 +115,6 @@ static uint32_t frame_allocate(store_t *st, const char *name, size_t len) {
     return id;
 }
 
-/* Whether s[0..n) is well-formed UTF-8 (no overlongs, no surrogates, at most U+10FFFF). */
-static int utf8_valid(const char *str, size_t n) {
-    const uint8_t *s = (const uint8_t *)str;
-    size_t i = 0;
-    while (i < n) {
-        uint8_t c = s[i];
-        if (c < 0x80) {
-            i++;
-            continue;
-        }
-        size_t len;
-        uint32_t cp;
-        if (c >= 0xC2 && c <= 0xDF) {
-            len = 2;
-            cp = c & 0x1F;
-        } else if (c >= 0xE0 && c <= 0xEF) {
-            len = 3;
-            cp = c & 0x0F;
-        } else if (c >= 0xF0 && c <= 0xF4) {
-            len = 4;
-            cp = c & 0x07;
-        } else {
-            return 0;
-        }
-        if (n - i < len) return 0;
-        for (size_t k = 1; k < len; k++) {
-            if ((s[i + k] & 0xC0) != 0x80) return 0;
-            cp = (cp << 6) | (s[i + k] & 0x3F);
-        }
-        if ((len == 3 && cp < 0x800) || (len == 4 && (cp < 0x10000 || cp > 0x10FFFF)) ||
-            (cp >= 0xD800 && cp <= 0xDFFF))
-            return 0;
-        i += len;
-    }
-    return 1;
-}
 
 static void strip_slash(const char **s, size_t *n) {
     if (*n > 0 && (*s)[0] == '/') {
@@ -335,7 +300,7 @@ int store_set(store_t *st, const tf_in_t *in_raw, int is_static, const char *aut
         store_count(st, R_NAME_TOO_LONG);
         return R_NAME_TOO_LONG;
     }
-    if (!utf8_valid(in.child, in.child_len) || !utf8_valid(in.parent, in.parent_len)) {
+    if (!shmtf_utf8_valid(in.child, in.child_len) || !shmtf_utf8_valid(in.parent, in.parent_len)) {
         store_count(st, R_INVALID_NAME);
         return R_INVALID_NAME;
     }
