@@ -26,8 +26,6 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
-import pytest
-
 S = 1_000_000_000
 GOLDEN = Path(__file__).parent / "golden" / "dump"
 SCHEMA = Path(__file__).parent.parent / "docs" / "dump-json-schema.json"
@@ -52,7 +50,7 @@ def unique_name() -> str:
 @contextlib.contextmanager
 def store(heartbeat_hz: float = 0.0, **caps: int) -> Iterator[Any]:
     """A TransformStore on a fresh segment, closed and unlinked afterwards."""
-    writer = pytest.importorskip("shmtf.writer")
+    import shmtf.writer as writer
     params = {"max_frames": 16, "ring_capacity": 8, "name_capacity": 64, "cache_time_ns": 10 * S}
     params.update(caps)
     st = writer.TransformStore.create(unique_name(), heartbeat_hz=heartbeat_hz, **params)

@@ -28,11 +28,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 import seqlock_stress as stress
+from shmtf.writer import TransformStore
 from store_support import S, unique_name
 
-shmtf = pytest.importorskip("shmtf")
-_core = pytest.importorskip("shmtf._core")
-from shmtf.writer import TransformStore  # noqa: E402
+import shmtf
+from shmtf import _core
 
 HERE = Path(__file__).resolve().parent
 STRESS_SECONDS = float(os.environ.get("SHMTF_STRESS_SECONDS", "6"))

@@ -82,7 +82,7 @@ def test_exit_4_when_the_writer_is_stale():
 
 
 def test_exit_5_when_the_writer_stopped_cleanly():
-    writer = pytest.importorskip("shmtf.writer")
+    import shmtf.writer as writer
     st = writer.TransformStore.create(unique_name(), heartbeat_hz=0, max_frames=8, ring_capacity=4)
     try:
         st.set_transform("map", "odom", 1 * S, (0, 0, 0), IDENTITY)
@@ -105,7 +105,7 @@ def test_exit_6_when_the_segment_is_corrupt():
 
 def test_exit_4_for_a_segment_left_half_created():
     """An object of size 0 is a segment its writer has not sized yet; one that stays so is dead."""
-    posix_ipc = pytest.importorskip("posix_ipc")
+    import posix_ipc
     name = "/" + unique_name()
     shm = posix_ipc.SharedMemory(name, flags=posix_ipc.O_CREX, size=0)
     try:

@@ -16,7 +16,7 @@ from __future__ import annotations
 import pytest
 from misuse_support import child_output
 
-pytest.importorskip("shmtf._core")
+import shmtf._core  # noqa: F401  (a broken build fails here, never skips)
 
 S = 1_000_000_000
 STAMP_MIN = -(2**31) * S  # builtin_interfaces/Time: int32 sec, nanosec < 10^9

@@ -14,12 +14,11 @@ import select
 import time
 
 import pytest
+from shmtf.writer import TransformStore
 from store_support import S, unique_name
 
-shmtf = pytest.importorskip("shmtf")
-from shmtf.writer import TransformStore  # noqa: E402
-
-from shmtf.segment import open_segment  # noqa: E402
+import shmtf
+from shmtf.segment import open_segment
 
 CAPS = {"max_frames": 8, "ring_capacity": 16, "name_capacity": 16, "heartbeat_hz": 0}
 IDENTITY = (0.0, 0.0, 0.0, 1.0)

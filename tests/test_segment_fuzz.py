@@ -35,10 +35,11 @@ FUZZ_SECONDS = float(os.environ.get("SHMTF_FUZZ_SECONDS", "12"))
 # tools/sanitize.sh ~10x fewer: it sets SHMTF_FUZZ_MIN_CASES)
 MIN_CASES = int(os.environ.get("SHMTF_FUZZ_MIN_CASES", "100"))
 
-shmtf = pytest.importorskip("shmtf")
-_core = pytest.importorskip("shmtf._core")
-posix_ipc = pytest.importorskip("posix_ipc")
+import posix_ipc  # noqa: E402
 from shmtf.writer import TransformStore  # noqa: E402
+
+import shmtf  # noqa: E402
+from shmtf import _core  # noqa: E402
 
 
 def aligned(data: bytes) -> mmap.mmap | bytes:

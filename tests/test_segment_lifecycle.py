@@ -17,17 +17,16 @@ import time
 import uuid
 from pathlib import Path
 
+import posix_ipc
 import pytest
+from shmtf.reader import WriterStatus, snapshot
+from shmtf.writer import TransformStore
 from store_support import S, unique_name
 
-shmtf = pytest.importorskip("shmtf")
-posix_ipc = pytest.importorskip("posix_ipc")
-from shmtf.reader import WriterStatus, snapshot  # noqa: E402
-from shmtf.writer import TransformStore  # noqa: E402
-
-from shmtf import _core  # noqa: E402
-from shmtf.naming import default_segment_name  # noqa: E402
-from shmtf.segment import open_segment  # noqa: E402
+import shmtf
+from shmtf import _core
+from shmtf.naming import default_segment_name
+from shmtf.segment import open_segment
 
 PROCS = Path(__file__).resolve().parent / "lifecycle_procs.py"
 CAPS = {"max_frames": 8, "ring_capacity": 8, "name_capacity": 16}

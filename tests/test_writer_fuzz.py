@@ -23,7 +23,7 @@ FUZZ_SECONDS = float(os.environ.get("SHMTF_FUZZ_SECONDS", "12"))
 # proves the loop ran; a loaded 2-core machine manages ~150 in 12 s (the sanitizer build ~10x fewer)
 MIN_CASES = int(os.environ.get("SHMTF_FUZZ_MIN_CASES", "40"))
 
-pytest.importorskip("shmtf._core")
+import shmtf._core  # noqa: E402, F401 (a broken build fails here, never skips)
 
 
 def test_writer_and_readers_never_crash_on_randomly_damaged_segments(tmp_path):

@@ -13,13 +13,11 @@ import contextlib
 import os
 import select
 
-import pytest
+from shmtf.writer import TransformStore
 from store_support import unique_name
 
-shmtf = pytest.importorskip("shmtf")
-from shmtf.writer import TransformStore  # noqa: E402
-
-from shmtf.segment import unlink_segment  # noqa: E402
+import shmtf
+from shmtf.segment import unlink_segment
 
 PAIRS = 500
 CAPS = {"max_frames": 4, "ring_capacity": 2, "name_capacity": 8, "heartbeat_hz": 0}
