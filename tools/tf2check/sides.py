@@ -170,17 +170,29 @@ def _from_transform(t: Any) -> Outcome:
     return ("ok", tr, rot, int(t.stamp_ns), t.frame_id, t.child_frame_id)
 
 
-class Tf2Side(Side):
-    """Real tf2 0.36.4 through tf2_py's BufferCore (the oracle)."""
+def _many(
+    buf: Any,
+    errors: tuple[type[BaseException], ...],
+    target: str,
+    source: str,
+    times: tuple[int, ...],
+) -> Outcome:
+    """shmtf.Buffer.lookup_many's answer for a batch of stamps, as an Outcome."""
+    try:
+        tr, rot = buf.lookup_many(target, source, np.asarray(times, dtype=np.int64))
+    except errors as e:
+        return ("err", type(e).__name__, str(e))
+    rows = zip(tr, rot, strict=True)
+    return ("many", tuple(tuple(float(v) for v in (*a, *b)) for a, b in rows))
 
-    name = "tf2"
 
-    def __init__(self, cache_time_ns: int) -> None:
-        self._tf2 = importlib.import_module("tf2_py")
-        msgs = importlib.import_module("geometry_msgs.msg")
-        self._ts = msgs.TransformStamped
-        self.tf2_errors = (self._tf2.TransformException,)
-        self.core = self._tf2.BufferCore(_Ns(cache_time_ns))
+class _BufferCoreSide(Side):
+    """A side answered through tf2_py's BufferCore interface (``self.core``): set_transform,
+    the ``*_core`` lookups, the frame texts and get_latest_common_time. Real tf2 and a
+    writer-less shmtf.Buffer are both asked this way, by the same code."""
+
+    core: Any
+    _ts: Any
 
     def set(
         self, parent: str, child: str, stamp: int, xyz: Any, q: Any, static: bool, authority: str
@@ -215,6 +227,19 @@ class Tf2Side(Side):
 
     def common(self, target: str, source: str) -> Outcome:
         return ("time", int(self.core.get_latest_common_time(target, source).nanoseconds))
+
+
+class Tf2Side(_BufferCoreSide):
+    """Real tf2 0.36.4 through tf2_py's BufferCore (the oracle)."""
+
+    name = "tf2"
+
+    def __init__(self, cache_time_ns: int) -> None:
+        self._tf2 = importlib.import_module("tf2_py")
+        msgs = importlib.import_module("geometry_msgs.msg")
+        self._ts = msgs.TransformStamped
+        self.tf2_errors = (self._tf2.TransformException,)
+        self.core = self._tf2.BufferCore(_Ns(cache_time_ns))
 
 
 class ShmtfSide(Side):
@@ -276,12 +301,7 @@ class ShmtfSide(Side):
         return ("can", bool(answer[0]), str(answer[1]))
 
     def many(self, target: str, source: str, times: tuple[int, ...]) -> Outcome:
-        try:
-            tr, rot = self.buf.lookup_many(target, source, np.asarray(times, dtype=np.int64))
-        except self.tf2_errors as e:
-            return ("err", type(e).__name__, str(e))
-        rows = zip(tr, rot, strict=True)
-        return ("many", tuple(tuple(float(v) for v in (*a, *b)) for a, b in rows))
+        return _many(self.buf, self.tf2_errors, target, source, times)
 
     def text(self) -> str:
         return f"{self.buf.all_frames_as_string()}\n--- yaml ---\n{self.buf.all_frames_as_yaml()}"
@@ -307,7 +327,7 @@ class ShmtfSide(Side):
 WRITER_NOTE = "(the shmtf writer is not running"
 
 
-class LocalSide(Side):
+class LocalSide(_BufferCoreSide):
     """shmtf.Buffer as tf2_py's BufferCore: its own transforms, no segment, tf2_py's names.
 
     tf2's messages about unknown frames come with shmtf's note that the writer is not running
@@ -334,7 +354,7 @@ class LocalSide(Side):
         self.tf2_errors = (shmtf.TransformException,)
         # A segment name no writer has: the Buffer answers from what is set on it.
         name = f"shmtf_tf2check_none_{uuid.uuid4().hex[:12]}"
-        self.buf: Any = shmtf.Buffer(_Ns(cache_time_ns), name=name)  # methods land later
+        self.core = shmtf.Buffer(_Ns(cache_time_ns), name=name)  # methods land later
 
     @staticmethod
     def available() -> str | None:
@@ -354,50 +374,11 @@ class LocalSide(Side):
         missing = [n for n in needed if not hasattr(shmtf.Buffer, n)]
         return f"shmtf.Buffer has no {', '.join(missing)}" if missing else None
 
-    def set(
-        self, parent: str, child: str, stamp: int, xyz: Any, q: Any, static: bool, authority: str
-    ) -> None:
-        m = _transform_stamped(self._ts, parent, child, stamp, xyz, q)
-        if static:
-            self.buf.set_transform_static(m, authority)
-        else:
-            self.buf.set_transform(m, authority)
-
-    def clear(self) -> None:
-        self.buf.clear()
-
-    def lookup(self, target: str, source: str, time: int) -> Outcome:
-        return _from_msg(self.buf.lookup_transform_core(target, source, _Ns(time)))
-
-    def lookup_full(self, target: str, tt: int, source: str, st: int, fixed: str) -> Outcome:
-        return _from_msg(
-            self.buf.lookup_transform_full_core(target, _Ns(tt), source, _Ns(st), fixed)
-        )
-
-    def can(self, target: str, source: str, time: int) -> Outcome:
-        ok, msg = self.buf.can_transform_core(target, source, _Ns(time))
-        return ("can", bool(ok), str(msg))
-
-    def can_full(self, target: str, tt: int, source: str, st: int, fixed: str) -> Outcome:
-        ok, msg = self.buf.can_transform_full_core(target, _Ns(tt), source, _Ns(st), fixed)
-        return ("can", bool(ok), str(msg))
-
     def many(self, target: str, source: str, times: tuple[int, ...]) -> Outcome:
-        try:
-            tr, rot = self.buf.lookup_many(target, source, np.asarray(times, dtype=np.int64))
-        except self.tf2_errors as e:
-            return ("err", type(e).__name__, str(e))
-        rows = zip(tr, rot, strict=True)
-        return ("many", tuple(tuple(float(v) for v in (*a, *b)) for a, b in rows))
-
-    def text(self) -> str:
-        return f"{self.buf.all_frames_as_string()}\n--- yaml ---\n{self.buf.all_frames_as_yaml()}"
-
-    def common(self, target: str, source: str) -> Outcome:
-        return ("time", int(self.buf.get_latest_common_time(target, source).nanoseconds))
+        return _many(self.core, self.tf2_errors, target, source, times)
 
     def close(self) -> None:
-        self.buf.close()
+        self.core.close()
 
 
 class OverlaySide(ShmtfSide):
