@@ -10,7 +10,6 @@ segments in /dev/shm opened through ``Buffer``.
 from __future__ import annotations
 
 import contextlib
-import json
 import mmap
 import os
 import random
@@ -23,6 +22,7 @@ from pathlib import Path
 
 import format_decoder as fd
 import pytest
+from fuzz_support import run_fuzz_child
 from store_support import unique_name
 
 HERE = Path(__file__).resolve().parent
@@ -30,7 +30,6 @@ CHILD = HERE / "fuzz_segment_child.py"
 GOLDEN_TREE = (HERE / "golden" / "tree.bin").read_bytes()
 TREE = fd.decode_header(GOLDEN_TREE)
 RING = fd.samples_offset(TREE["name_capacity"])  # where a frame record's ring starts
-FUZZ_SECONDS = float(os.environ.get("SHMTF_FUZZ_SECONDS", "12"))
 # proves the loop ran; a loaded 2-core CI machine manages ~250 in 12 s (the sanitizer build of
 # tools/sanitize.sh ~10x fewer: it sets SHMTF_FUZZ_MIN_CASES)
 MIN_CASES = int(os.environ.get("SHMTF_FUZZ_MIN_CASES", "100"))
@@ -70,31 +69,7 @@ def run_child(code: str, timeout: float = 60) -> subprocess.CompletedProcess[str
 
 
 def test_readers_never_crash_on_randomly_damaged_segments(tmp_path):
-    seed = int(os.environ.get("SHMTF_FUZZ_SEED", random.SystemRandom().randrange(2**31)))
-    status = tmp_path / "case.txt"
-    cmd = [
-        sys.executable,
-        str(CHILD),
-        "--seed",
-        str(seed),
-        "--seconds",
-        str(FUZZ_SECONDS),
-        "--status",
-        str(status),
-    ]
-    print(f"fuzz seed {seed} ({FUZZ_SECONDS:g} s)")
-    proc = subprocess.run(
-        cmd, capture_output=True, text=True, timeout=FUZZ_SECONDS * 4 + 120, check=False
-    )
-    if proc.returncode != 0:
-        case = status.read_text().strip() if status.exists() else "?"
-        pytest.fail(
-            f"fuzz child died with return code {proc.returncode} (negative: signal) "
-            f"at seed {seed}, case {case}; replay: "
-            f"python {CHILD.relative_to(HERE.parent)} --seed {seed} --case {case}"
-            f"\n{proc.stderr[-3000:]}"
-        )
-    summary = json.loads(proc.stdout.strip().splitlines()[-1])
+    seed, summary = run_fuzz_child(CHILD, "fuzz", tmp_path)
     print({k: summary[k] for k in ("cases", "calls", "answers", "errors", "kinds")})
     assert summary["cases"] >= MIN_CASES, summary
     assert summary["answers"] > 0 and summary["errors"].get("SegmentCorruptError", 0) > 0
