@@ -31,11 +31,13 @@ Exit codes (also in docs/writer.md; systemd's ``RestartPreventExitStatus`` uses 
 
 from __future__ import annotations
 
+import contextlib
 import enum
 import os
 import signal
 import sys
-from collections.abc import Sequence
+import threading
+from collections.abc import Iterator, Sequence
 from types import FrameType
 from typing import TYPE_CHECKING, Any
 
@@ -48,7 +50,9 @@ if TYPE_CHECKING:
 __all__ = ["ExitCode", "main"]
 
 PROG = "shmtf-writer"
-_SPIN_TIMEOUT_S = 0.1  # how soon a signal is noticed while no message arrives
+# How often the spin loop looks at the ingest thread's health while nothing else wakes it; a
+# signal wakes it at once (see _signal_wakeup).
+_SPIN_TIMEOUT_S = 1.0
 _ERROR_REPORT_PERIOD_S = 5.0
 
 
@@ -195,35 +199,77 @@ def _start(node_class: type[WriterNode]) -> WriterNode:
         raise _Exit(ExitCode.ERROR, f"cannot start: {type(exc).__name__}: {exc}") from None
 
 
+@contextlib.contextmanager
+def _signal_wakeup(node: WriterNode, stop: _Stop) -> Iterator[None]:
+    """Wake the executor the moment SIGINT or SIGTERM arrives.
+
+    Python runs a signal handler only once the main thread is back in Python, and the main
+    thread sits in ``spin_once``; so the C-level handler's wake-up byte (``set_wakeup_fd``) is
+    read by a small thread, which records the signal and triggers a guard condition the
+    executor waits on. The spin loop then needs no short timeout to notice a signal, and an
+    idle writer's executor wakes about once a second instead of ten times.
+    """
+    read_fd, write_fd = os.pipe()
+    os.set_blocking(write_fd, False)
+    guard = node.create_guard_condition(lambda: None)
+
+    def relay() -> None:
+        while data := os.read(read_fd, 64):
+            stop.signal = data[-1]
+            guard.trigger()
+
+    previous = signal.set_wakeup_fd(write_fd, warn_on_full_buffer=False)
+    thread = threading.Thread(target=relay, name="shmtf-signal-wakeup", daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        signal.set_wakeup_fd(previous)
+        os.close(write_fd)  # the relay reads end-of-file and returns
+        thread.join(timeout=1.0)
+        os.close(read_fd)
+        node.destroy_guard_condition(guard)
+
+
 def _spin(node: WriterNode, stop: _Stop) -> None:
     """Spin until a signal; log (rate-limited) and survive exceptions from callbacks."""
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.executors import SingleThreadedExecutor
 
     executor = SingleThreadedExecutor(context=node.context)
     executor.add_node(node)
-    logger = node.get_logger()
     throttle = ReportThrottle(_ERROR_REPORT_PERIOD_S)
     try:
-        while stop.signal is None:
-            ingest = node.listener.ingest if node.listener is not None else None
-            if ingest is not None and ingest.error is not None:
-                raise _Exit(
-                    ExitCode.ERROR,
-                    f"the /tf ingest thread stopped: {type(ingest.error).__name__}: {ingest.error}",
-                )
-            try:
-                executor.spin_once(timeout_sec=_SPIN_TIMEOUT_S)
-            except (ExternalShutdownException, KeyboardInterrupt):
-                break
-            except Exception as exc:
-                extra = throttle.admit()
-                if extra is not None:
-                    logger.error(
-                        f"dropped a message: {type(exc).__name__}: {exc}{extra}; still running"
-                    )
+        with _signal_wakeup(node, stop):
+            _spin_until_stopped(node, stop, executor, throttle)
     finally:
         executor.remove_node(node)
         executor.shutdown(timeout_sec=1.0)
+
+
+def _spin_until_stopped(
+    node: WriterNode, stop: _Stop, executor: Any, throttle: ReportThrottle
+) -> None:
+    """The spin loop proper: one ``spin_once`` at a time until a signal or a dead ingest."""
+    from rclpy.executors import ExternalShutdownException
+
+    logger = node.get_logger()
+    while stop.signal is None:
+        ingest = node.listener.ingest if node.listener is not None else None
+        if ingest is not None and ingest.error is not None:
+            raise _Exit(
+                ExitCode.ERROR,
+                f"the /tf ingest thread stopped: {type(ingest.error).__name__}: {ingest.error}",
+            )
+        try:
+            executor.spin_once(timeout_sec=_SPIN_TIMEOUT_S)
+        except (ExternalShutdownException, KeyboardInterrupt):
+            break
+        except Exception as exc:
+            extra = throttle.admit()
+            if extra is not None:
+                logger.error(
+                    f"dropped a message: {type(exc).__name__}: {exc}{extra}; still running"
+                )
 
 
 def _shutdown(node: WriterNode, stop: _Stop) -> None:

@@ -2197,6 +2197,14 @@ static PyObject *writer_clear(WriterObject *w, PyObject *unused) {
     Py_RETURN_NONE;
 }
 
+/* The writer's ROS time, its clock kind and the heartbeat (the caller holds the writer's lock). */
+static void api_heartbeat(store_t *st, int64_t ros_now, uint32_t clock_kind) {
+    uint8_t *b = st->seg.base;
+    st64(b + H_WRITER_TIME_NS, (uint64_t)ros_now);
+    st32(b + H_CLOCK_KIND, clock_kind);
+    st64_rel(b + H_HEARTBEAT_NS, mono_ns());
+}
+
 static PyObject *writer_heartbeat(WriterObject *w, PyObject *args) {
     PyObject *now_o;
     int64_t ros_now;
@@ -2204,12 +2212,7 @@ static PyObject *writer_heartbeat(WriterObject *w, PyObject *args) {
     if (!PyArg_ParseTuple(args, "OI", &now_o, &clock_kind)) return NULL;
     if (parse_store_stamp(now_o, &ros_now, "writer_time_ns") < 0) return NULL; /* readers quote it as a time */
     writer_lock(w);
-    if (w->has_view) {
-        uint8_t *b = w->st.seg.base;
-        st64(b + H_WRITER_TIME_NS, (uint64_t)ros_now);
-        st32(b + H_CLOCK_KIND, clock_kind);
-        st64_rel(b + H_HEARTBEAT_NS, mono_ns());
-    }
+    if (w->has_view) api_heartbeat(&w->st, ros_now, clock_kind);
     writer_unlock(w);
     if (writer_ok(w) < 0) return NULL;
     Py_RETURN_NONE;
@@ -2305,6 +2308,7 @@ static const shmtf_writer_api_t WRITER_API = {
     .unlock = api_unlock,
     .ingest = ingest_cdr_message,
     .mono_ns = mono_ns,
+    .heartbeat = api_heartbeat,
 };
 
 /* ================================================================ module */

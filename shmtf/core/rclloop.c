@@ -3,11 +3,23 @@
  *
  * The Python writer node creates the /tf and /tf_static subscriptions with rclpy (so the graph,
  * remappings, QoS and parameters are rclpy's) and hands their rcl handles (the `pointer` of
- * rclpy's internal handle objects, rclpy 7.1) to a Loop. The Loop's thread, a plain pthread
- * that never takes the GIL, waits on those subscriptions and a guard condition (to stop it),
- * takes every message serialized (rcl_take_serialized_message), and stores it with the core's
- * ingest path (cdr_parse_tfmessage + store_set, through _core's writer_api capsule, under the
- * _core.Writer's mutex). No Python runs per message.
+ * rclpy's internal handle objects, rclpy 7.1) to a Loop. No Python runs per message, and nothing
+ * here takes the GIL.
+ *
+ * Two ways to take, chosen at start:
+ *  - "events" (where the rmw supports it, as rmw_fastrtps does): an on-new-message callback on
+ *    each subscription (rcl_subscription_set_on_new_message_callback) takes, parses and stores
+ *    what is queued right there, on the middleware's receive thread. A message then costs no
+ *    hand-over to another thread: no wake-up, no wait set, one context switch less per message,
+ *    and it is visible in the segment as soon as DDS has delivered it. The Loop's own thread is
+ *    a supervisor: every pass it sweeps each subscription (so that nothing a callback missed
+ *    stays queued for more than a pass) and, when asked, writes the heartbeat.
+ *  - "wait": the Loop's thread waits on the subscriptions and a guard condition (rcl_wait) and
+ *    takes what each wake-up finds.
+ * Either way a message is taken serialized (rcl_take_serialized_message) and stored with the
+ * core's ingest path (cdr_parse_tfmessage + store_set, through _core's writer_api capsule, under
+ * the _core.Writer's mutex). Takes from one subscription are serialised by its own mutex, so
+ * order is kept whichever thread takes.
  *
  * Authority: each message's rmw_message_info_t.publisher_gid is matched against the publishers
  * of the two topics in the ROS graph (rcl_get_publishers_info_by_topic: endpoint GID -> node),
@@ -15,9 +27,14 @@
  * broadcaster. The table is refreshed when a GID is not in it (then with a backoff while it stays
  * unknown, see authority_of); a message from a GID still unknown gets the empty authority.
  *
- * Health: the thread writes the monotonic time of every pass (it wakes at least every wait_ns);
- * Python reads it and withholds the heartbeat when the loop is dead or stuck. Refused
- * transforms go into a small ring that Python drains to log them (rate-limited there).
+ * Health: the thread writes the monotonic time of every pass (it comes round at least every
+ * wait_ns); Python reads it and withholds the heartbeat when the loop is dead or stuck. A callback
+ * stuck in a take holds its subscription's mutex, so the next sweep blocks on it and the pass time
+ * goes stale too. With set_beat(period), the thread itself writes the heartbeat (system time) at
+ * that period, but only while Python's own timer has checked in (checkin()) within the watchdog:
+ * the beat then stands for both the C side and a live Python executor, without the executor
+ * having to wake at the heartbeat's rate. Refused transforms go into a small ring that Python
+ * drains to log them (rate-limited there).
  */
 #define PY_SSIZE_T_CLEAN
 #define _GNU_SOURCE
@@ -67,7 +84,17 @@ typedef struct {
     char why[96];
 } reject_rec_t;
 
+struct LoopObject;
+
+/* One subscription's taking state: its mutex serialises takes (callback and sweep). */
 typedef struct {
+    struct LoopObject *L;
+    int s;
+    pthread_mutex_t mu;
+    rcl_serialized_message_t msg;
+} sub_ctx_t;
+
+typedef struct LoopObject {
     PyObject_HEAD
     /* held for the loop's life */
     PyObject *writer; /* _core.Writer */
@@ -82,6 +109,12 @@ typedef struct {
     int nsubs;
     int64_t wait_ns;
     int take_limit;
+    sub_ctx_t sc[MAX_SUBS];
+    int events; /* 1: takes happen in the rmw's new-message callbacks (set by the thread) */
+    atomic_int mode;  /* 0 not yet chosen, 1 events, 2 wait */
+    /* the heartbeat written by the thread (0: Python writes it) */
+    _Atomic int64_t beat_ns, watchdog_ns;
+    _Atomic uint64_t checkin_ns, beats, withheld;
     /* thread */
     pthread_t thread;
     int started, joined;
@@ -90,11 +123,13 @@ typedef struct {
     _Atomic uint64_t taken, stored, malformed, take_errors, unknown, refreshes, passes;
     char error[1200];
     atomic_int has_error;
-    /* authorities: written by the thread only; read by Python under `mu` */
+    /* authorities: changed by takers under `auth_mu` (callbacks of two subscriptions may run at
+     * once); the table is also read by Python under `mu` */
+    pthread_mutex_t auth_mu;
     pthread_mutex_t mu;
     publisher_t pubs[MAX_PUBLISHERS];
     int npubs;
-    unknown_t unknown_gids[MAX_UNKNOWN]; /* the loop's thread only */
+    unknown_t unknown_gids[MAX_UNKNOWN]; /* under auth_mu */
     int nunknown;
     /* rejections, drained by Python under `mu` */
     reject_rec_t rejects[REJECT_RING];
@@ -160,7 +195,7 @@ static const publisher_t *find_publisher(LoopObject *L, const uint8_t *gid) {
     return NULL;
 }
 
-/* The authority of a message from `gid` (NULL: unknown). Called on the loop's thread only.
+/* The authority of a message from `gid` (NULL: unknown), copied into `out`. Under auth_mu.
  * A GID not in the table makes the loop query the graph again at once, then, while it stays
  * unknown, after 1 ms, 2 ms, 4 ms ... up to every second: Fast DDS announces a node's name a
  * little after its endpoints, and a DDS publisher that is no ROS node never gets one. */
@@ -195,6 +230,15 @@ static const publisher_t *authority_of(LoopObject *L, const uint8_t *gid) {
     }
     atomic_fetch_add(&L->unknown, 1);
     return NULL;
+}
+
+/* The authority of a message from `gid` into `out` (empty when unknown), for any taker. */
+static void authority_into(LoopObject *L, const uint8_t *gid, publisher_t *out) {
+    pthread_mutex_lock(&L->auth_mu);
+    const publisher_t *p = authority_of(L, gid);
+    if (p) *out = *p;
+    else out->len = 0;
+    pthread_mutex_unlock(&L->auth_mu);
 }
 
 /* ---------------------------------------------------------------- rejections */
@@ -240,11 +284,12 @@ static void on_malformed(LoopObject *L, size_t len, const char *why) {
 /* ---------------------------------------------------------------- the thread */
 
 static void handle(LoopObject *L, int s, const rcl_serialized_message_t *msg, const rmw_message_info_t *info) {
-    const publisher_t *p = authority_of(L, info->publisher_gid.data);
+    publisher_t p;
+    authority_into(L, info->publisher_gid.data, &p);
     store_t *st = L->api->lock(L->writer);
     if (!st) return; /* released: the writer is shutting down */
     const char *why = NULL;
-    long n = L->api->ingest(st, msg->buffer, msg->buffer_length, L->is_static[s], p ? p->name : "", p ? p->len : 0,
+    long n = L->api->ingest(st, msg->buffer, msg->buffer_length, L->is_static[s], p.len ? p.name : "", p.len,
                             L->api->mono_ns(), on_reject, L, &why);
     L->api->unlock(L->writer);
     if (n < 0) {
@@ -255,37 +300,115 @@ static void handle(LoopObject *L, int s, const rcl_serialized_message_t *msg, co
     }
 }
 
+/* Take and store what is queued on subscription s, at most `limit` messages (<0: all). */
+static void drain(LoopObject *L, int s, int limit) {
+    sub_ctx_t *c = &L->sc[s];
+    pthread_mutex_lock(&c->mu);
+    for (int k = 0; (limit < 0 || k < limit) && !atomic_load(&L->stop); k++) {
+        rmw_message_info_t info = rmw_get_zero_initialized_message_info();
+        rcl_ret_t rc = rcl_take_serialized_message(L->subs[s], &c->msg, &info, NULL);
+        if (rc == RCL_RET_SUBSCRIPTION_TAKE_FAILED) break;
+        if (rc != RCL_RET_OK) {
+            atomic_fetch_add(&L->take_errors, 1);
+            rcl_reset_error();
+            break;
+        }
+        atomic_fetch_add(&L->taken, 1);
+        handle(L, s, &c->msg, &info);
+    }
+    pthread_mutex_unlock(&c->mu);
+}
+
+/* The rmw's new-message callback (events mode), on the middleware's thread. */
+static void on_new_message(const void *user_data, size_t n_events) {
+    (void)n_events; /* take until the queue is empty: one call may stand for several messages */
+    const sub_ctx_t *c = user_data;
+    drain(c->L, c->s, -1);
+}
+
+static uint64_t now_real(void) {
+    struct timespec ts;
+    clock_gettime(CLOCK_REALTIME, &ts);
+    return (uint64_t)ts.tv_sec * 1000000000ull + (uint64_t)ts.tv_nsec;
+}
+
+/* Write the heartbeat when it is due and Python's timer checked in within the watchdog. */
+static void maybe_beat(LoopObject *L, uint64_t *last_beat) {
+    int64_t period = atomic_load(&L->beat_ns);
+    if (period <= 0) return;
+    uint64_t now = now_mono();
+    if (*last_beat && now - *last_beat < (uint64_t)period) return;
+    *last_beat = now;
+    if (now - atomic_load(&L->checkin_ns) > (uint64_t)atomic_load(&L->watchdog_ns)) {
+        atomic_fetch_add(&L->withheld, 1);
+        return;
+    }
+    store_t *st = L->api->lock(L->writer);
+    if (!st) return;
+    L->api->heartbeat(st, (int64_t)now_real(), CLOCK_KIND_SYSTEM);
+    L->api->unlock(L->writer);
+    atomic_fetch_add(&L->beats, 1);
+}
+
+/* Install (or, with cb NULL, remove) the new-message callbacks; 1 when all were installed. */
+static int set_callbacks(LoopObject *L, int on) {
+    for (int s = 0; s < L->nsubs; s++) {
+        rcl_ret_t rc = rcl_subscription_set_on_new_message_callback(L->subs[s], on ? on_new_message : NULL,
+                                                                    on ? &L->sc[s] : NULL);
+        if (rc != RCL_RET_OK) {
+            rcl_reset_error();
+            if (on) {
+                for (int k = 0; k < s; k++)
+                    if (rcl_subscription_set_on_new_message_callback(L->subs[k], NULL, NULL) != RCL_RET_OK)
+                        rcl_reset_error();
+            }
+            return 0;
+        }
+    }
+    return 1;
+}
+
 static void *loop_main(void *arg) {
     LoopObject *L = arg;
     rcl_allocator_t alloc = rcl_get_default_allocator();
     rcl_wait_set_t ws = rcl_get_zero_initialized_wait_set();
-    rcl_serialized_message_t msg = rmw_get_zero_initialized_serialized_message();
-    if (rmw_serialized_message_init(&msg, 16384, &alloc) != RMW_RET_OK) {
-        set_error(L, "cannot allocate the message buffer");
-        goto out;
+    uint64_t last_beat = 0;
+    for (int s = 0; s < L->nsubs; s++) {
+        if (rmw_serialized_message_init(&L->sc[s].msg, 16384, &alloc) != RMW_RET_OK) {
+            set_error(L, "cannot allocate the message buffer");
+            goto out;
+        }
     }
-    if (rcl_wait_set_init(&ws, (size_t)L->nsubs, 1, 0, 0, 0, 0, L->context, alloc) != RCL_RET_OK) {
+    refresh_publishers(L);
+    L->events = atomic_load(&L->mode) != 2 && set_callbacks(L, 1);
+    atomic_store(&L->mode, L->events ? 1 : 2);
+    if (rcl_wait_set_init(&ws, L->events ? 0 : (size_t)L->nsubs, 1, 0, 0, 0, 0, L->context, alloc) != RCL_RET_OK) {
         set_error(L, "rcl_wait_set_init failed");
         goto out;
     }
-    refresh_publishers(L);
     while (!atomic_load(&L->stop)) {
         atomic_store(&L->last_pass_ns, now_mono());
         atomic_fetch_add(&L->passes, 1);
+        if (L->events) /* the sweep: what no callback took (and a stuck callback blocks it) */
+            for (int s = 0; s < L->nsubs; s++) drain(L, s, L->take_limit);
+        maybe_beat(L, &last_beat);
         if (rcl_wait_set_clear(&ws) != RCL_RET_OK) {
             set_error(L, "rcl_wait_set_clear failed");
             break;
         }
-        for (int s = 0; s < L->nsubs; s++)
-            if (rcl_wait_set_add_subscription(&ws, L->subs[s], NULL) != RCL_RET_OK) {
-                set_error(L, "rcl_wait_set_add_subscription failed");
-                goto out;
-            }
+        if (!L->events)
+            for (int s = 0; s < L->nsubs; s++)
+                if (rcl_wait_set_add_subscription(&ws, L->subs[s], NULL) != RCL_RET_OK) {
+                    set_error(L, "rcl_wait_set_add_subscription failed");
+                    goto out;
+                }
         if (rcl_wait_set_add_guard_condition(&ws, L->guard, NULL) != RCL_RET_OK) {
             set_error(L, "rcl_wait_set_add_guard_condition failed");
             break;
         }
-        rcl_ret_t rc = rcl_wait(&ws, L->wait_ns);
+        int64_t timeout = L->wait_ns, beat = atomic_load(&L->beat_ns);
+        if (beat > 0 && beat < timeout) timeout = beat;
+        rcl_ret_t rc = rcl_wait(&ws, timeout);
         if (rc == RCL_RET_TIMEOUT) {
             rcl_reset_error();
             continue;
@@ -296,24 +419,18 @@ static void *loop_main(void *arg) {
         }
         /* Take what is queued on every subscription, at most take_limit from each per pass, so
          * that /tf_static is not starved by a /tf flood and last_pass_ns stays fresh. */
-        for (int s = 0; s < L->nsubs && !atomic_load(&L->stop); s++) {
-            for (int k = 0; k < L->take_limit; k++) {
-                rmw_message_info_t info = rmw_get_zero_initialized_message_info();
-                rc = rcl_take_serialized_message(L->subs[s], &msg, &info, NULL);
-                if (rc == RCL_RET_SUBSCRIPTION_TAKE_FAILED) break;
-                if (rc != RCL_RET_OK) {
-                    atomic_fetch_add(&L->take_errors, 1);
-                    rcl_reset_error();
-                    break;
-                }
-                atomic_fetch_add(&L->taken, 1);
-                handle(L, s, &msg, &info);
-            }
-        }
+        if (!L->events)
+            for (int s = 0; s < L->nsubs && !atomic_load(&L->stop); s++) drain(L, s, L->take_limit);
     }
 out:
+    /* Removing a callback waits for one that is running (the rmw calls it under its own lock). */
+    if (L->events) set_callbacks(L, 0);
     if (rcl_wait_set_is_valid(&ws) && rcl_wait_set_fini(&ws) != RCL_RET_OK) rcl_reset_error();
-    if (msg.buffer && rmw_serialized_message_fini(&msg) != RMW_RET_OK) rcutils_reset_error();
+    for (int s = 0; s < L->nsubs; s++) {
+        pthread_mutex_lock(&L->sc[s].mu);
+        if (L->sc[s].msg.buffer && rmw_serialized_message_fini(&L->sc[s].msg) != RMW_RET_OK) rcutils_reset_error();
+        pthread_mutex_unlock(&L->sc[s].mu);
+    }
     atomic_store(&L->running, 0);
     return NULL;
 }
@@ -326,19 +443,20 @@ static void *as_pointer(PyObject *o, const char *what) {
     return p;
 }
 
-/* Loop(writer, keep, context_ptr, node_ptr, guard_ptr, subs, wait_ns, take_limit)
- * subs: sequence of (subscription_ptr, topic, is_static). */
+/* Loop(writer, keep, context_ptr, node_ptr, guard_ptr, subs, wait_ns, take_limit, events=True)
+ * subs: sequence of (subscription_ptr, topic, is_static); events=False: always the wait mode. */
 static int loop_init(LoopObject *L, PyObject *args, PyObject *kw) {
-    static char *kwlist[] = {"writer", "keep", "context", "node", "guard", "subs", "wait_ns", "take_limit", NULL};
+    static char *kwlist[] = {"writer", "keep",    "context",    "node",   "guard",
+                             "subs",   "wait_ns", "take_limit", "events", NULL};
     PyObject *writer, *keep, *ctx, *node, *guard, *subs;
     long long wait_ns;
-    int take_limit;
+    int take_limit, events = 1;
     if (L->started) {
         PyErr_SetString(PyExc_RuntimeError, "the loop is already started");
         return -1;
     }
-    if (!PyArg_ParseTupleAndKeywords(args, kw, "OOOOOOLi", kwlist, &writer, &keep, &ctx, &node, &guard, &subs,
-                                     &wait_ns, &take_limit))
+    if (!PyArg_ParseTupleAndKeywords(args, kw, "OOOOOOLi|p", kwlist, &writer, &keep, &ctx, &node, &guard, &subs,
+                                     &wait_ns, &take_limit, &events))
         return -1;
     PyObject *core = PyImport_ImportModule("shmtf._core");
     if (!core) return -1;
@@ -388,11 +506,14 @@ static int loop_init(LoopObject *L, PyObject *args, PyObject *kw) {
         }
         strcpy(L->topic[i], t);
         L->is_static[i] = st;
+        L->sc[i].L = L;
+        L->sc[i].s = (int)i;
     }
     Py_DECREF(seq);
     L->nsubs = (int)n;
     L->wait_ns = wait_ns;
     L->take_limit = take_limit;
+    atomic_store(&L->mode, events ? 0 : 2);
     Py_INCREF(writer);
     Py_XSETREF(L->writer, writer);
     Py_INCREF(keep);
@@ -405,7 +526,11 @@ static PyObject *loop_new(PyTypeObject *type, PyObject *args, PyObject *kw) {
     (void)args;
     (void)kw;
     LoopObject *L = (LoopObject *)type->tp_alloc(type, 0);
-    if (L) pthread_mutex_init(&L->mu, NULL);
+    if (L) {
+        pthread_mutex_init(&L->mu, NULL);
+        pthread_mutex_init(&L->auth_mu, NULL);
+        for (int i = 0; i < MAX_SUBS; i++) pthread_mutex_init(&L->sc[i].mu, NULL);
+    }
     return (PyObject *)L;
 }
 
@@ -437,6 +562,8 @@ static void loop_dealloc(LoopObject *L) {
     Py_XDECREF(L->writer);
     Py_XDECREF(L->keep);
     pthread_mutex_destroy(&L->mu);
+    pthread_mutex_destroy(&L->auth_mu);
+    for (int i = 0; i < MAX_SUBS; i++) pthread_mutex_destroy(&L->sc[i].mu);
     Py_TYPE(L)->tp_free((PyObject *)L);
 }
 
@@ -475,13 +602,40 @@ static PyObject *loop_stats(LoopObject *L, PyObject *unused) {
     (void)unused;
     PyObject *err = atomic_load(&L->has_error) ? PyUnicode_FromString(L->error) : Py_NewRef(Py_None);
     if (!err) return NULL;
-    return Py_BuildValue("{s:K,s:K,s:K,s:K,s:K,s:K,s:K,s:K,s:O,s:N}", "taken", (unsigned long long)L->taken,
-                         "stored", (unsigned long long)L->stored, "malformed", (unsigned long long)L->malformed,
-                         "take_errors", (unsigned long long)L->take_errors, "unknown_publisher",
-                         (unsigned long long)L->unknown, "graph_refreshes", (unsigned long long)L->refreshes,
-                         "passes", (unsigned long long)L->passes, "last_pass_ns",
-                         (unsigned long long)atomic_load(&L->last_pass_ns), "running",
-                         atomic_load(&L->running) ? Py_True : Py_False, "error", err);
+    int mode = atomic_load(&L->mode);
+    return Py_BuildValue("{s:K,s:K,s:K,s:K,s:K,s:K,s:K,s:K,s:O,s:N,s:s,s:K,s:K}", "taken",
+                         (unsigned long long)L->taken, "stored", (unsigned long long)L->stored, "malformed",
+                         (unsigned long long)L->malformed, "take_errors", (unsigned long long)L->take_errors,
+                         "unknown_publisher", (unsigned long long)L->unknown, "graph_refreshes",
+                         (unsigned long long)L->refreshes, "passes", (unsigned long long)L->passes,
+                         "last_pass_ns", (unsigned long long)atomic_load(&L->last_pass_ns), "running",
+                         atomic_load(&L->running) ? Py_True : Py_False, "error", err, "mode",
+                         mode == 1 ? "events" : mode == 2 ? "wait" : "starting", "beats",
+                         (unsigned long long)atomic_load(&L->beats), "beats_withheld",
+                         (unsigned long long)atomic_load(&L->withheld));
+}
+
+/* set_beat(period_ns, watchdog_ns): the thread writes the heartbeat every period_ns (system
+ * time) while checkin() was called within watchdog_ns; period_ns 0: it writes none. */
+static PyObject *loop_set_beat(LoopObject *L, PyObject *args) {
+    long long period, watchdog;
+    if (!PyArg_ParseTuple(args, "LL", &period, &watchdog)) return NULL;
+    if (period < 0 || watchdog <= 0) {
+        PyErr_SetString(PyExc_ValueError, "period_ns must be >= 0 and watchdog_ns positive");
+        return NULL;
+    }
+    atomic_store(&L->checkin_ns, now_mono());
+    atomic_store(&L->watchdog_ns, watchdog);
+    atomic_store(&L->beat_ns, period);
+    if (L->started && !L->joined && rcl_trigger_guard_condition(L->guard) != RCL_RET_OK) rcl_reset_error();
+    Py_RETURN_NONE;
+}
+
+/* checkin(): Python's timer is alive (the watchdog of the thread's heartbeat). */
+static PyObject *loop_checkin(LoopObject *L, PyObject *unused) {
+    (void)unused;
+    atomic_store(&L->checkin_ns, now_mono());
+    Py_RETURN_NONE;
 }
 
 /* take_rejections() -> (list of (reason, child, parent, all, why), dropped) */
@@ -541,7 +695,11 @@ static PyObject *loop_publishers(LoopObject *L, PyObject *unused) {
 static PyMethodDef loop_methods[] = {
     {"start", (PyCFunction)loop_start, METH_NOARGS, "start(): start the thread"},
     {"stop", (PyCFunction)loop_stop, METH_VARARGS, "stop(timeout_s=2.0) -> joined"},
-    {"stats", (PyCFunction)loop_stats, METH_NOARGS, "stats() -> dict of counters, last_pass_ns, running, error"},
+    {"stats", (PyCFunction)loop_stats, METH_NOARGS,
+     "stats() -> dict of counters, last_pass_ns, running, error, mode, beats, beats_withheld"},
+    {"set_beat", (PyCFunction)loop_set_beat, METH_VARARGS,
+     "set_beat(period_ns, watchdog_ns): the thread writes the heartbeat (0: it does not)"},
+    {"checkin", (PyCFunction)loop_checkin, METH_NOARGS, "checkin(): Python's timer is alive"},
     {"take_rejections", (PyCFunction)loop_take_rejections, METH_NOARGS,
      "take_rejections() -> ([(reason, child, parent, all_reasons, why)], dropped)"},
     {"publishers", (PyCFunction)loop_publishers, METH_NOARGS, "publishers() -> {gid: node}"},
@@ -551,7 +709,7 @@ static PyTypeObject LoopType = {
     PyVarObject_HEAD_INIT(NULL, 0).tp_name = "shmtf._rclloop.Loop",
     .tp_basicsize = sizeof(LoopObject),
     .tp_flags = Py_TPFLAGS_DEFAULT,
-    .tp_doc = "Loop(writer, keep, context, node, guard, subs, wait_ns, take_limit): the C take loop.",
+    .tp_doc = "Loop(writer, keep, context, node, guard, subs, wait_ns, take_limit, events=True): the C take loop.",
     .tp_new = loop_new,
     .tp_init = (initproc)loop_init,
     .tp_dealloc = (destructor)loop_dealloc,

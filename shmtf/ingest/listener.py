@@ -81,6 +81,14 @@ AUTHORITY = "Authority undetectable"
 #: Seconds between log lines saying the heartbeat is withheld because ingest is unhealthy.
 _WITHHELD_REPORT_PERIOD_S = 5.0
 
+#: The Python timer's period while the C take loop writes the heartbeat itself (system time): it
+#: still logs refusals, notices backward jumps of the system clock and checks in with the loop.
+_SLOW_TICK_S = 1.0
+
+#: How long the C loop keeps beating after the Python timer last checked in: a hung executor
+#: shows as a stale writer after this.
+_WATCHDOG_S = 3.0
+
 
 def tf_qos() -> QoSProfile:
     """tf2_ros's ``DynamicListenerQoS``: keep last 100, reliable, volatile."""
@@ -194,12 +202,11 @@ class StoreListener:
                     tf_message, "/tf_static", on_static, tf_static_qos(), raw=raw
                 ),
             ]
+        self._heartbeat_hz = heartbeat_hz
+        #: Whether the C take loop writes the heartbeat (system time), not this node's timer.
+        self.c_beats = False
         try:
-            # A steady timer: a node timer would run on ROS time and stop while a simulation is
-            # paused.
-            self._timer = node.create_timer(
-                1.0 / heartbeat_hz, self.tick, clock=Clock(clock_type=ClockType.STEADY_TIME)
-            )
+            self._timer = self._make_timer(1.0 / heartbeat_hz)
             self._jump_handle = self._clock.create_jump_callback(
                 JumpThreshold(
                     min_forward=None,
@@ -290,11 +297,38 @@ class StoreListener:
         """Why the ingest thread is unhealthy (dead, or stuck), or None (also without one)."""
         return None if self.ingest is None else self.ingest.problem()
 
+    def _make_timer(self, period_s: float) -> Any:
+        # A steady timer: a node timer would run on ROS time and stop while a simulation is
+        # paused.
+        return self.node.create_timer(
+            period_s, self.tick, clock=Clock(clock_type=ClockType.STEADY_TIME)
+        )
+
+    def _choose_beater(self, sim: bool) -> None:
+        """Let the C take loop write the heartbeat with system time, or take it back for /clock.
+
+        With system time the C thread beats at ``heartbeat_hz`` and this node's timer only
+        needs to come round every :data:`_SLOW_TICK_S` (so the executor no longer wakes at the
+        heartbeat's rate); simulated time is known only here, so then the timer beats.
+        """
+        c_beats = isinstance(self.ingest, CTakeLoop) and not sim
+        if c_beats == self.c_beats:
+            return
+        assert isinstance(self.ingest, CTakeLoop)
+        self.c_beats = c_beats
+        if c_beats:
+            self.ingest.set_beat(1.0 / self._heartbeat_hz, _WATCHDOG_S)
+        else:
+            self.ingest.set_beat(0.0, _WATCHDOG_S)
+        self.node.destroy_timer(self._timer)
+        self._timer = self._make_timer(_SLOW_TICK_S if c_beats else 1.0 / self._heartbeat_hz)
+
     def tick(self) -> None:
         """Write the node's ROS time and a heartbeat into the header; notice backward jumps.
 
         With an ingest thread, no heartbeat is written while :meth:`ingest_problem` reports one
-        (logged every 5 s), so that readers see the writer stale.
+        (logged every 5 s), so that readers see the writer stale. With the C take loop on system
+        time, the loop writes the heartbeat and this tick checks in with it instead.
         """
         if self._closed:
             return
@@ -310,7 +344,12 @@ class StoreListener:
         try:
             if jump is not None:
                 self._clear(jump.describe())
-            self.store.set_clock(now, sim=sim)
+            self._choose_beater(sim)
+            if self.c_beats:
+                assert isinstance(self.ingest, CTakeLoop)
+                self.ingest.checkin()
+            else:
+                self.store.set_clock(now, sim=sim)
         except ValueError:
             if not self._closed:
                 raise
@@ -326,6 +365,7 @@ class StoreListener:
                 else "deactivated"
             )
             self._clear(f"simulated time (use_sim_time) was {what}")
+            self._choose_beater(jump.clock_change == ClockChange.ROS_TIME_ACTIVATED)
         elif -jump.delta.nanoseconds > self._detector.threshold_ns:
             self._clear(f"ROS time jumped back by {-jump.delta.nanoseconds / 1e9:.3f} s")
         else:

@@ -18,6 +18,12 @@ Who published: the C loop matches each message's publisher GID against the graph
 of the two topics and stores that node's name as the transforms' authority (see
 docs/writer.md, "Who publishes each frame").
 
+Where the rmw supports it (rmw_fastrtps does), messages are taken in the subscriptions'
+new-message callbacks, on the middleware's own receive thread: no hand-over to a thread of ours
+per message. ``SHMTF_TAKE_LOOP=wait`` (or an rmw without those callbacks) keeps a C thread that
+waits on the subscriptions instead. The C thread also writes the heartbeat on system time
+(:meth:`set_beat`), watched by the Python timer's :meth:`checkin`.
+
 Health, as :class:`IngestLoop`: :meth:`problem` reports a dead loop, or one that has not come
 round for ``stall_s``; the heartbeat is withheld meanwhile. Refused transforms are collected by
 the C thread and logged from :meth:`report_rejections`, which the heartbeat tick calls.
@@ -101,7 +107,14 @@ class CTakeLoop:
     subscriptions (before the node is destroyed).
     """
 
-    path = "C take loop (rcl, no Python per message)"
+    @property
+    def path(self) -> str:
+        """What the writer's start-up line says of this path."""
+        how = {
+            "events": "taken in the rmw's new-message callbacks",
+            "wait": "taken by a thread waiting on rcl_wait",
+        }.get(self.mode, self.mode)
+        return f"C take loop (rcl, no Python per message; {how})"
 
     def __init__(
         self,
@@ -152,6 +165,7 @@ class CTakeLoop:
                 ],
                 int(wait_s * 1e9),
                 int(take_limit),
+                os.environ.get("SHMTF_TAKE_LOOP", "").lower() != "wait",
             )
         except BaseException:
             self._destroy()
@@ -207,6 +221,28 @@ class CTakeLoop:
             self._on_rejection(int(reason), bytes(child), bytes(parent), int(every), str(why))
         if dropped:
             log.debug("%d refused transforms were not reported (the report ring was full)", dropped)
+
+    def set_beat(self, period_s: float, watchdog_s: float) -> None:
+        """Have the C thread write the heartbeat (system time) every ``period_s`` (0: never),
+        while :meth:`checkin` was called within ``watchdog_s``."""
+        self._loop.set_beat(int(period_s * 1e9), int(watchdog_s * 1e9))
+
+    def checkin(self) -> None:
+        """Tell the C thread that the Python timer is alive (its heartbeat's watchdog)."""
+        self._loop.checkin()
+
+    @property
+    def mode(self) -> str:
+        """How messages are taken: "events" (in the rmw's new-message callbacks) or "wait".
+
+        The thread chooses as it starts: this waits up to a second for that (else "starting").
+        """
+        deadline = time.monotonic() + 1.0
+        while (mode := str(self._loop.stats()["mode"])) == "starting" and self.alive:
+            if time.monotonic() > deadline:
+                break
+            time.sleep(0.002)
+        return mode
 
     def publishers(self) -> dict[bytes, str]:
         """The loop's table of publisher GIDs to node names (diagnostics, tests)."""

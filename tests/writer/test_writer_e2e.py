@@ -597,4 +597,8 @@ def test_the_log_says_which_take_path_runs_and_the_python_path_still_stores(proc
         other = procs.writer(segment + "_c")
         wait_alive(segment + "_c", other)
         start = start_line(other)
-        assert "C take loop (rcl, no Python per message)" in start and "unavailable" not in start
+        assert (
+            "C take loop (rcl, no Python per message; taken in the rmw's new-message callbacks)"
+            in start
+        )
+        assert "unavailable" not in start

@@ -11,6 +11,8 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
+import subprocess
+import sys
 import time
 import uuid
 from collections.abc import Iterator
@@ -18,7 +20,7 @@ from collections.abc import Iterator
 import pytest
 from shmtf.reader import snapshot
 from shmtf.writer import TransformStore
-from writer_helpers import S, needs_ros, wait_until
+from writer_helpers import S, module_domain, needs_ros, wait_until
 
 pytestmark = [pytest.mark.slow, pytest.mark.ros, needs_ros]
 
@@ -35,7 +37,6 @@ def store() -> Iterator[TransformStore]:
         st.unlink()
 
 
-
 def _tf(child: str, stamp_ns: int) -> object:
     from geometry_msgs.msg import TransformStamped
     from tf2_msgs.msg import TFMessage
@@ -45,6 +46,31 @@ def _tf(child: str, stamp_ns: int) -> object:
     m.header.stamp.sec, m.header.stamp.nanosec = divmod(stamp_ns, S)
     m.transform.rotation.w = 1.0
     return TFMessage(transforms=[m])
+
+
+# A publisher in a process of its own: Fast DDS delivers within a process on the publishing
+# thread (which rclpy's publish holds the GIL on), so a stuck store would stall the test itself.
+_PUBLISHER = """
+import sys, rclpy
+from geometry_msgs.msg import TransformStamped
+from tf2_msgs.msg import TFMessage
+from shmtf.ingest.listener import tf_qos
+rclpy.init(domain_id=int(sys.argv[1]))
+node = rclpy.create_node("shmtf_test_ingest_stuck_pub")
+pub = node.create_publisher(TFMessage, "/tf", tf_qos())
+while pub.get_subscription_count() < 1:
+    rclpy.spin_once(node, timeout_sec=0.05)
+print("matched", flush=True)
+for line in sys.stdin:
+    m = TransformStamped()
+    m.header.frame_id, m.child_frame_id = "map", "odom"
+    m.header.stamp.sec = int(line)
+    m.transform.rotation.w = 1.0
+    pub.publish(TFMessage(transforms=[m]))
+    print("sent", flush=True)
+node.destroy_node()
+rclpy.shutdown()
+"""
 
 
 @contextlib.contextmanager
@@ -70,7 +96,9 @@ def _heartbeat(store: TransformStore) -> int:
 
 
 @pytest.mark.parametrize(
-    ("raw", "path"), [(True, "c"), (True, "python"), (False, "python")], ids=["c", "raw", "typed"]
+    ("raw", "path"),
+    [(True, "c"), (True, "c-wait"), (True, "python"), (False, "python")],
+    ids=["c", "c-wait", "raw", "typed"],
 )
 def test_the_ingest_thread_feeds_the_store_without_an_executor_and_a_stall_stops_the_heartbeat(
     ros_context, store, raw, path, caplog, monkeypatch
@@ -80,22 +108,29 @@ def test_the_ingest_thread_feeds_the_store_without_an_executor_and_a_stall_stops
     import rclpy
     from shmtf.ingest.rclloop import CTakeLoop, unavailable
 
-    if path == "c" and unavailable() is not None:
+    if path.startswith("c") and unavailable() is not None:
         pytest.skip(f"the C take loop is unavailable: {unavailable()}")
     if path == "python":
         monkeypatch.setenv("SHMTF_TAKE_LOOP", "python")
+    if path == "c-wait":  # the C loop's own thread waits on the subscriptions
+        monkeypatch.setenv("SHMTF_TAKE_LOOP", "wait")
     from shmtf.ingest.listener import StoreListener, tf_qos, tf_static_qos
     from tf2_msgs.msg import TFMessage
 
     node = rclpy.create_node("shmtf_test_ingest", context=ros_context)
     pub_node = rclpy.create_node("shmtf_test_ingest_pub", context=ros_context)
     listener = None
+    other: subprocess.Popen[str] | None = None
     try:
         pub = pub_node.create_publisher(TFMessage, "/tf", tf_qos())
         static_pub = pub_node.create_publisher(TFMessage, "/tf_static", tf_static_qos())
         listener = StoreListener(node, store, raw=raw, thread=True)
         assert listener.ingest is not None and listener.ingest.alive
-        assert isinstance(listener.ingest, CTakeLoop) == (path == "c")
+        assert isinstance(listener.ingest, CTakeLoop) == path.startswith("c")
+        if isinstance(listener.ingest, CTakeLoop):  # rmw_fastrtps has new-message callbacks
+            assert listener.ingest.mode == ("wait" if path == "c-wait" else "events")
+        # on system time the C loop writes the heartbeat itself; the Python paths need the timer
+        assert listener.c_beats == path.startswith("c")
         assert list(node.subscriptions) == []  # nothing for an executor to wake for
         wait_until(lambda: pub.get_subscription_count() >= 1, 15.0, "/tf matched")
         wait_until(lambda: static_pub.get_subscription_count() >= 1, 15.0, "/tf_static matched")
@@ -108,21 +143,33 @@ def test_the_ingest_thread_feeds_the_store_without_an_executor_and_a_stall_stops
         assert listener.ingest_problem() is None
 
         # A stuck ingest thread: hold the store's lock (the C writer's, for the C loop), so that
-        # it blocks on the next message.
-        beat = _heartbeat(store)
+        # it blocks on the next message, sent by another process.
+        other = subprocess.Popen(
+            [sys.executable, "-c", _PUBLISHER, str(module_domain(__name__))],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            text=True,
+        )
+        assert other.stdout is not None and other.stdin is not None
+        assert other.stdout.readline().strip() == "matched"
         holder = threading.Thread(target=store.core_writer._hold, args=(1.5,))
         lock = store._lock if path == "python" else holder
         with caplog.at_level(logging.ERROR, logger="shmtf.ingest.listener"), _held(lock):
-            pub.publish(_tf("odom", 2 * S))
+            beat = _heartbeat(store)  # the C loop beats itself, but not past the held lock
+            other.stdin.write("2\n")
+            other.stdin.flush()
+            assert other.stdout.readline().strip() == "sent"
             time.sleep(0.8)  # past the loop's 0.5 s
             problem = listener.ingest_problem()
             assert problem is not None and "has not come round" in problem, problem
             listener.tick()  # the executor's heartbeat timer, by hand
             assert _heartbeat(store) == beat  # withheld: readers will call the writer stale
+        other.stdin.close()
+        assert other.wait(10.0) == 0
         assert "heartbeat withheld" in caplog.text
         wait_until(lambda: listener.ingest_problem() is None, 5.0, "the thread coming round")
         listener.tick()
-        assert _heartbeat(store) > beat
+        wait_until(lambda: _heartbeat(store) > beat, 2.0, "the heartbeat again")
         assert store.counters()["stored"] == 3  # the message it was stuck on, stored
 
         # A thread that has stopped: no more heartbeats either.
@@ -130,7 +177,7 @@ def test_the_ingest_thread_feeds_the_store_without_an_executor_and_a_stall_stops
         assert not listener.ingest.alive
         assert listener.ingest_problem() == (
             "the C /tf take loop is not running"
-            if path == "c"
+            if path.startswith("c")
             else "the /tf ingest thread is not running"
         )
         beat = _heartbeat(store)
@@ -138,8 +185,49 @@ def test_the_ingest_thread_feeds_the_store_without_an_executor_and_a_stall_stops
         listener.tick()
         assert _heartbeat(store) == beat
     finally:
+        if other is not None and other.poll() is None:
+            other.kill()
+            other.wait()
         if listener is not None:
             listener.close()
             assert listener.ingest is not None and not listener.ingest.alive
         pub_node.destroy_node()
+        node.destroy_node()
+
+
+def test_the_c_loop_beats_on_system_time_only_while_the_python_timer_checks_in(
+    ros_context, store, monkeypatch
+):
+    """The C loop writes the heartbeat itself, so the executor need not wake at its rate; but a
+    Python side that stops checking in (a hung executor) stops the beat, as it did before."""
+    import rclpy
+    from shmtf import _core
+    from shmtf.ingest import listener as listener_module
+    from shmtf.ingest.rclloop import CTakeLoop, unavailable
+
+    if unavailable() is not None:
+        pytest.skip(f"the C take loop is unavailable: {unavailable()}")
+    monkeypatch.setattr(listener_module, "_WATCHDOG_S", 0.5)
+    node = rclpy.create_node("shmtf_test_c_beat", context=ros_context)
+    listener = None
+    try:
+        listener = listener_module.StoreListener(node, store, raw=True, thread=True)
+        assert isinstance(listener.ingest, CTakeLoop) and listener.c_beats
+        # beating with nobody ticking: the constructor's tick checked in
+        first = _heartbeat(store)
+        wait_until(lambda: _heartbeat(store) > first, 1.0, "a beat from the C loop")
+        header = snapshot(store.name).header
+        assert int(header["clock_kind"]) == _core.CLOCK_SYSTEM
+        assert abs(int(header["writer_time_ns"]) - time.time_ns()) < 2 * S
+        # no check-in for longer than the watchdog: the beat stops, and says so
+        time.sleep(0.7)
+        frozen = _heartbeat(store)
+        time.sleep(0.3)
+        assert _heartbeat(store) == frozen
+        assert listener.ingest.stats()["beats_withheld"] > 0
+        listener.tick()  # the timer, by hand: beating again
+        wait_until(lambda: _heartbeat(store) > frozen, 1.0, "the beat after a check-in")
+    finally:
+        if listener is not None:
+            listener.close()
         node.destroy_node()

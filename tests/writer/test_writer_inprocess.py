@@ -374,7 +374,6 @@ def test_python_log_records_reach_the_rclpy_logger_at_their_severity():
 # --------------------------------------------------------------------------- rclpy, no traffic
 
 
-
 @needs_ros
 def test_listener_clears_on_a_backward_jump_of_ros_time_only(ros_context, store):
     import rclpy
