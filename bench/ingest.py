@@ -21,7 +21,11 @@ serialized ``TFMessage``) and the generated-message path (rclpy deserializes int
    header (``stored``), the publishers' sent counts from their reports, the writer's CPU from
    ``/proc/<pid>/stat``. The same floods are also taken by rclpy's floor: a node with the
    writer's raw subscription that only counts, which shows how much of the writer's cost is
-   rclpy's (executor, take) rather than shmtf's.
+   rclpy's (executor, take) rather than shmtf's. And by the C floor (``--paths rclfloor``,
+   ``bench/rcl_floor.c``, compiled here against the venv's rcl): a C subscriber with the writer's
+   QoS that takes every message serialized in the rmw's new-message callback, as the writer's C
+   loop does, and does nothing else. It is what DDS and rcl cost on this machine before shmtf
+   parses or stores anything: the physical floor of any /tf consumer here.
 
 Writes ``bench/results/ingest.{json,md}`` (``--quick``: ``ingest-quick.*``).
 """
@@ -46,6 +50,50 @@ from shmtf.tools import simrobot as sr  # noqa: E402
 
 S = 1_000_000_000
 READY_TIMEOUT_S = 60.0
+COUNTERS = ("counter", "rclfloor")  # consumers that store nothing: they report what they took
+
+
+def build_rcl_floor(out_dir: Path) -> Path:
+    """Compile bench/rcl_floor.c against this venv's rcl and tf2_msgs; return the program.
+
+    The wheels' interface libraries reference libpython's symbols without linking it, so the
+    program links libpython too; it runs with the venv's LD_LIBRARY_PATH (which the wheels'
+    bootstrapper gives this process, and so its children).
+    """
+    import subprocess
+    import sysconfig
+
+    prefix = Path(sys.prefix)
+    pylib = sysconfig.get_config_var("LIBDIR")
+    ver = sysconfig.get_config_var("LDVERSION")
+    incs = [f"-I{d}" for d in sorted((prefix / "include").iterdir())
+            if d.is_dir() and not d.name.startswith("python")]
+    out = out_dir / "rcl_floor"
+    cmd = ["gcc", "-O2", "-std=c11", "-Wall", "-Wextra", str(HERE / "rcl_floor.c"), *incs,
+           f"-L{prefix / 'lib'}", f"-Wl,-rpath,{prefix / 'lib'}", "-Wl,--allow-shlib-undefined",
+           "-lrcl", "-lrmw", "-lrcutils", "-ltf2_msgs__rosidl_typesupport_c", "-lrosidl_runtime_c",
+           f"-L{pylib}", f"-Wl,-rpath,{pylib}", "-Wl,--no-as-needed", f"-lpython{ver}",
+           "-o", str(out)]
+    res = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    if res.returncode:
+        raise SystemExit(f"cannot build the rcl floor:\n{res.stderr[-3000:]}")
+    return out
+
+
+_FLOOR: list[Path] = []
+
+
+def rcl_floor() -> Path:
+    """The floor program, built once per run into a temporary directory."""
+    if not _FLOOR:
+        import atexit
+        import shutil
+        import tempfile
+
+        work = Path(tempfile.mkdtemp(prefix="shmtf-rcl-floor-"))
+        atexit.register(shutil.rmtree, work, True)
+        _FLOOR.append(build_rcl_floor(work))
+    return _FLOOR[0]
 
 
 # --------------------------------------------------------------------------- in process
@@ -152,10 +200,12 @@ def _taken(path: str, consumer: procs.Child, segment: str) -> Taken:
     The writer's from its segment header, now; the counter's from its newest report (messages
     only), at the time it made it.
     """
-    if path == "counter":
+    if path in COUNTERS:
         last = None
         while not consumer.events.empty():
-            last = consumer.events.get_nowait()
+            event = consumer.events.get_nowait()
+            if event.get("event") == "tick":
+                last = event
         if last is None:
             last = consumer.wait_event("tick", 5.0)
         return last["at_s"] + consumer.started_at, int(last["messages"]), 0, 0, {}
@@ -196,6 +246,9 @@ def end_to_end(path: str, rate: float, per_msg: int, publishers: int, window_s: 
             writer = h.child("counter", h.py(str(Path(__file__).resolve()), "--role", "counter"),
                              env, verbose=verbose)
             children.append(writer.start())
+        elif path == "rclfloor":
+            writer = h.child("rclfloor", [str(rcl_floor())], env, verbose=verbose)
+            children.append(writer.start())
         else:
             writer = h.child("writer", procs.writer_command(
                 segment, raw=path in ("raw", "python"), max_frames=publishers * per_msg + 16), env,
@@ -230,7 +283,7 @@ def end_to_end(path: str, rate: float, per_msg: int, publishers: int, window_s: 
     span = (head1[0] - head0[0]) or dt
     messages = (head1[1] - head0[1]) / span
     # the counter stores nothing: its "stored" is what it took, in transforms
-    stored = (head1[2] - head0[2]) / span if path != "counter" else messages * per_msg
+    stored = (head1[2] - head0[2]) / span if path not in COUNTERS else messages * per_msg
     rejected = {k: v - head0[4].get(k, 0) for k, v in head1[4].items() if v - head0[4].get(k, 0)}
     writer_cpu = win.cpu_pct("writer")
     row = {
@@ -272,7 +325,8 @@ def markdown(meta: dict[str, Any], inproc: list[dict[str, Any]], dds: list[dict[
                      "deser+set µs/msg", "all stored"], rows1)
     rows2 = []
     for r in dds:
-        label = {"counter": "rclpy floor (counts only)", "raw": "writer, raw: C take loop",
+        label = {"counter": "rclpy floor (counts only)", "rclfloor": "C floor: rcl takes only",
+                 "raw": "writer, raw: C take loop",
                  "python": "writer, raw: Python ingest thread",
                  "generated": "writer, generated messages"}.get(r["path"], r["path"])
         rows2.append([label, f"{r['publishers']} x {r['rate']:g} x {r['per_msg']}",
@@ -286,20 +340,26 @@ def markdown(meta: dict[str, Any], inproc: list[dict[str, Any]], dds: list[dict[
     t2 = h.md_table(["path", "publishers x msg/s x transforms", "offered k/s", "stored k/s",
                      "stored/offered", "msg/s taken", "CPU %", "k stored per CPU-s",
                      "rejected", "publishers CPU %", "other procs / steal %"], rows2)
-    paths = [p for p in ("raw", "python", "generated", "counter")
+    paths = [p for p in ("raw", "python", "generated", "counter", "rclfloor")
              if any(r["path"] == p for r in dds)]
     best = {p: max(r["stored_per_s"] for r in dds if r["path"] == p) for p in paths}
     verdict = "Highest rate stored over DDS: " + ", ".join(
         f"{p} {best[p] / 1e3:.1f} k/s" for p in paths) + "."
-    floor = {(r["rate"], r["per_msg"], r["publishers"]): r for r in dds if r["path"] == "counter"}
+    def floor_of(kind: str) -> dict[tuple[Any, ...], dict[str, Any]]:
+        return {(r["rate"], r["per_msg"], r["publishers"]): r for r in dds if r["path"] == kind}
+
+    floors = {"the rclpy floor": floor_of("counter"), "the C floor": floor_of("rclfloor")}
     for r in dds:
-        f = floor.get((r["rate"], r["per_msg"], r["publishers"]))
-        if r["path"] == "raw" and f is not None:
-            verdict += (f" At {r['publishers']} x {r['rate']:g} x {r['per_msg']}: the C take loop "
-                        f"{r['writer_cpu_pct']:.1f} % vs the rclpy floor {f['writer_cpu_pct']:.1f}"
-                        f" % ({r['writer_cpu_pct'] / max(f['writer_cpu_pct'], 1e-9):.2f}x), "
-                        f"stored/offered {100 * r['stored_per_s'] / max(r['offered_per_s'], 1):.0f}"
-                        " %.")
+        if r["path"] != "raw":
+            continue
+        key = (r["rate"], r["per_msg"], r["publishers"])
+        against = [f"{name} {f[key]['writer_cpu_pct']:.1f} % "
+                   f"({r['writer_cpu_pct'] / max(f[key]['writer_cpu_pct'], 1e-9):.2f}x)"
+                   for name, f in floors.items() if key in f]
+        verdict += (f" At {r['publishers']} x {r['rate']:g} x {r['per_msg']}: the C take loop "
+                    f"{r['writer_cpu_pct']:.1f} %" + (" vs " + ", ".join(against) if against else "")
+                    + f", stored/offered "
+                    f"{100 * r['stored_per_s'] / max(r['offered_per_s'], 1):.0f} %.")
     return "\n\n".join([
         f"# Ingest: one writer, raw CDR path vs generated messages{' (quick)' if quick else ''}",
         f"{meta['date']}, {meta['machine']}, Python {meta['python']}, commit {meta['commit']}. "
@@ -317,6 +377,8 @@ def markdown(meta: dict[str, Any], inproc: list[dict[str, Any]], dds: list[dict[
         "overwritten, as they should be. 'rclpy floor' is not a writer: a node with the "
         "writer's raw /tf subscription whose callback only counts; its 'stored' is what it took, "
         "in transforms, and its CPU is what rclpy costs before the writer does anything. "
+        "'C floor' is a C program that takes every message over rcl, in the rmw's new-message "
+        "callback as the writer does, and does nothing else: what DDS and rcl cost here. "
         "'other procs' is the CPU the rest of the (shared) machine used during the window, "
         "'steal' what the hypervisor took from this virtual machine.",
         t2,
@@ -335,7 +397,7 @@ def main() -> int:
     parser.add_argument("--loads", default=None, metavar="R:N:P,...",
                         help="DDS loads: rate msg/s : transforms per message : publishers")
     parser.add_argument("--paths", default="raw,generated,counter",
-                        help="writer paths over DDS (raw, python, generated, counter)")
+                        help="writer paths over DDS (raw, python, generated, counter, rclfloor)")
     parser.add_argument("--no-in-process", action="store_true", help="skip the in-process part")
     parser.add_argument("--name", default=None, help="results file name (default ingest)")
     parser.add_argument("--role", help=argparse.SUPPRESS)

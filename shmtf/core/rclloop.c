@@ -12,14 +12,15 @@
  *    what is queued right there, on the middleware's receive thread. A message then costs no
  *    hand-over to another thread: no wake-up, no wait set, one context switch less per message,
  *    and it is visible in the segment as soon as DDS has delivered it. The Loop's own thread is
- *    a supervisor: every pass it sweeps each subscription (so that nothing a callback missed
- *    stays queued for more than a pass) and, when asked, writes the heartbeat.
+ *    a supervisor that takes nothing: it watches the callbacks and, when asked, writes the
+ *    heartbeat. (It must not take: Fast DDS calls the callback holding its reader's mutex, so
+ *    a second taker with a lock of ours would make the two lock orders cross.)
  *  - "wait": the Loop's thread waits on the subscriptions and a guard condition (rcl_wait) and
  *    takes what each wake-up finds.
  * Either way a message is taken serialized (rcl_take_serialized_message) and stored with the
  * core's ingest path (cdr_parse_tfmessage + store_set, through _core's writer_api capsule, under
- * the _core.Writer's mutex). Takes from one subscription are serialised by its own mutex, so
- * order is kept whichever thread takes.
+ * the _core.Writer's mutex). Takes from one subscription are serialised (by the rmw's lock in
+ * the events mode, by there being one taker in the wait mode, and by a mutex of ours in both).
  *
  * Authority: each message's rmw_message_info_t.publisher_gid is matched against the publishers
  * of the two topics in the ROS graph (rcl_get_publishers_info_by_topic: endpoint GID -> node),
@@ -28,9 +29,10 @@
  * unknown, see authority_of); a message from a GID still unknown gets the empty authority.
  *
  * Health: the thread writes the monotonic time of every pass (it comes round at least every
- * wait_ns); Python reads it and withholds the heartbeat when the loop is dead or stuck. A callback
- * stuck in a take holds its subscription's mutex, so the next sweep blocks on it and the pass time
- * goes stale too. With set_beat(period), the thread itself writes the heartbeat (system time) at
+ * wait_ns); Python reads it and withholds the heartbeat when the loop is dead or stuck. In the
+ * events mode a callback notes when it started, and a pass reports the start of the oldest
+ * callback still running instead of its own time, so a callback stuck in a store goes stale
+ * exactly as a stuck take thread does. With set_beat(period), the thread itself writes the heartbeat (system time) at
  * that period, but only while Python's own timer has checked in (checkin()) within the watchdog:
  * the beat then stands for both the C side and a live Python executor, without the executor
  * having to wake at the heartbeat's rate. Refused transforms go into a small ring that Python
@@ -92,6 +94,7 @@ typedef struct {
     int s;
     pthread_mutex_t mu;
     rcl_serialized_message_t msg;
+    _Atomic uint64_t busy_since; /* CLOCK_MONOTONIC start of the running take, 0 when idle */
 } sub_ctx_t;
 
 typedef struct LoopObject {
@@ -107,7 +110,7 @@ typedef struct LoopObject {
     int is_static[MAX_SUBS];
     char topic[MAX_SUBS][256];
     int nsubs;
-    int64_t wait_ns;
+    int64_t wait_ns, stall_ns;
     int take_limit;
     sub_ctx_t sc[MAX_SUBS];
     int events; /* 1: takes happen in the rmw's new-message callbacks (set by the thread) */
@@ -304,6 +307,7 @@ static void handle(LoopObject *L, int s, const rcl_serialized_message_t *msg, co
 static void drain(LoopObject *L, int s, int limit) {
     sub_ctx_t *c = &L->sc[s];
     pthread_mutex_lock(&c->mu);
+    atomic_store(&c->busy_since, now_mono());
     for (int k = 0; (limit < 0 || k < limit) && !atomic_load(&L->stop); k++) {
         rmw_message_info_t info = rmw_get_zero_initialized_message_info();
         rcl_ret_t rc = rcl_take_serialized_message(L->subs[s], &c->msg, &info, NULL);
@@ -316,7 +320,18 @@ static void drain(LoopObject *L, int s, int limit) {
         atomic_fetch_add(&L->taken, 1);
         handle(L, s, &c->msg, &info);
     }
+    atomic_store(&c->busy_since, 0);
     pthread_mutex_unlock(&c->mu);
+}
+
+/* The start of the oldest take still running (0: none). */
+static uint64_t oldest_busy(LoopObject *L) {
+    uint64_t oldest = 0;
+    for (int s = 0; s < L->nsubs; s++) {
+        uint64_t b = atomic_load(&L->sc[s].busy_since);
+        if (b && (!oldest || b < oldest)) oldest = b;
+    }
+    return oldest;
 }
 
 /* The rmw's new-message callback (events mode), on the middleware's thread. */
@@ -339,7 +354,9 @@ static void maybe_beat(LoopObject *L, uint64_t *last_beat) {
     uint64_t now = now_mono();
     if (*last_beat && now - *last_beat < (uint64_t)period) return;
     *last_beat = now;
-    if (now - atomic_load(&L->checkin_ns) > (uint64_t)atomic_load(&L->watchdog_ns)) {
+    uint64_t busy = oldest_busy(L);
+    if (now - atomic_load(&L->checkin_ns) > (uint64_t)atomic_load(&L->watchdog_ns) ||
+        (busy && now - busy > (uint64_t)L->stall_ns)) {
         atomic_fetch_add(&L->withheld, 1);
         return;
     }
@@ -387,10 +404,9 @@ static void *loop_main(void *arg) {
         goto out;
     }
     while (!atomic_load(&L->stop)) {
-        atomic_store(&L->last_pass_ns, now_mono());
+        uint64_t now = now_mono(), busy = L->events ? oldest_busy(L) : 0;
+        atomic_store(&L->last_pass_ns, busy && busy < now ? busy : now);
         atomic_fetch_add(&L->passes, 1);
-        if (L->events) /* the sweep: what no callback took (and a stuck callback blocks it) */
-            for (int s = 0; s < L->nsubs; s++) drain(L, s, L->take_limit);
         maybe_beat(L, &last_beat);
         if (rcl_wait_set_clear(&ws) != RCL_RET_OK) {
             set_error(L, "rcl_wait_set_clear failed");
@@ -443,20 +459,22 @@ static void *as_pointer(PyObject *o, const char *what) {
     return p;
 }
 
-/* Loop(writer, keep, context_ptr, node_ptr, guard_ptr, subs, wait_ns, take_limit, events=True)
- * subs: sequence of (subscription_ptr, topic, is_static); events=False: always the wait mode. */
+/* Loop(writer, keep, context_ptr, node_ptr, guard_ptr, subs, wait_ns, take_limit, events=True,
+ *      stall_ns=500 ms)
+ * subs: sequence of (subscription_ptr, topic, is_static); events=False: always the wait mode;
+ * stall_ns: a take running longer than this withholds the thread's heartbeat. */
 static int loop_init(LoopObject *L, PyObject *args, PyObject *kw) {
-    static char *kwlist[] = {"writer", "keep",    "context",    "node",   "guard",
-                             "subs",   "wait_ns", "take_limit", "events", NULL};
+    static char *kwlist[] = {"writer",     "keep",   "context",  "node", "guard", "subs", "wait_ns",
+                             "take_limit", "events", "stall_ns", NULL};
     PyObject *writer, *keep, *ctx, *node, *guard, *subs;
-    long long wait_ns;
+    long long wait_ns, stall_ns = 500000000LL;
     int take_limit, events = 1;
     if (L->started) {
         PyErr_SetString(PyExc_RuntimeError, "the loop is already started");
         return -1;
     }
-    if (!PyArg_ParseTupleAndKeywords(args, kw, "OOOOOOLi|p", kwlist, &writer, &keep, &ctx, &node, &guard, &subs,
-                                     &wait_ns, &take_limit, &events))
+    if (!PyArg_ParseTupleAndKeywords(args, kw, "OOOOOOLi|pL", kwlist, &writer, &keep, &ctx, &node, &guard, &subs,
+                                     &wait_ns, &take_limit, &events, &stall_ns))
         return -1;
     PyObject *core = PyImport_ImportModule("shmtf._core");
     if (!core) return -1;
@@ -475,8 +493,8 @@ static int loop_init(LoopObject *L, PyObject *args, PyObject *kw) {
         PyErr_SetString(PyExc_ImportError, "shmtf._rclloop and shmtf._core are from different builds");
         return -1;
     }
-    if (wait_ns <= 0 || take_limit <= 0) {
-        PyErr_SetString(PyExc_ValueError, "wait_ns and take_limit must be positive");
+    if (wait_ns <= 0 || take_limit <= 0 || stall_ns <= 0) {
+        PyErr_SetString(PyExc_ValueError, "wait_ns, take_limit and stall_ns must be positive");
         return -1;
     }
     if (!(L->context = as_pointer(ctx, "context")) || !(L->node = as_pointer(node, "node")) ||
@@ -513,6 +531,7 @@ static int loop_init(LoopObject *L, PyObject *args, PyObject *kw) {
     L->nsubs = (int)n;
     L->wait_ns = wait_ns;
     L->take_limit = take_limit;
+    L->stall_ns = stall_ns;
     atomic_store(&L->mode, events ? 0 : 2);
     Py_INCREF(writer);
     Py_XSETREF(L->writer, writer);
@@ -709,7 +728,7 @@ static PyTypeObject LoopType = {
     PyVarObject_HEAD_INIT(NULL, 0).tp_name = "shmtf._rclloop.Loop",
     .tp_basicsize = sizeof(LoopObject),
     .tp_flags = Py_TPFLAGS_DEFAULT,
-    .tp_doc = "Loop(writer, keep, context, node, guard, subs, wait_ns, take_limit, events=True): the C take loop.",
+    .tp_doc = "Loop(writer, keep, context, node, guard, subs, wait_ns, take_limit, events=True, stall_ns=5e8): the C take loop.",
     .tp_new = loop_new,
     .tp_init = (initproc)loop_init,
     .tp_dealloc = (destructor)loop_dealloc,

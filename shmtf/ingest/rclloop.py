@@ -166,6 +166,7 @@ class CTakeLoop:
                 int(wait_s * 1e9),
                 int(take_limit),
                 os.environ.get("SHMTF_TAKE_LOOP", "").lower() != "wait",
+                self._stall_ns,
             )
         except BaseException:
             self._destroy()
