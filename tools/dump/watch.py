@@ -35,13 +35,29 @@ def arrival_delay_s(snap: SegmentSnapshot, row: FrameRow) -> float | None:
 
 
 class WatchState:
-    """What one ``--watch`` session remembers between refreshes."""
+    """What one ``--watch`` session remembers between refreshes.
 
-    def __init__(self) -> None:
+    Args:
+        min_window_s: the shortest time a rate is measured over. A refresh that comes soon
+            after the previous one (``--watch`` redraws at once when a quiet segment changes)
+            measures its rates from an earlier refresh instead, one at least this old; with
+            none that old, it shows no rate rather than one sample over a few milliseconds.
+    """
+
+    def __init__(self, min_window_s: float = 0.0) -> None:
         self._incarnation: int | None = None
-        self._inserts: dict[str, int] = {}
-        self._taken_ns = 0
+        self._min_window_ns = int(min_window_s * 1e9)
+        self._seen: list[tuple[int, dict[str, int]]] = []  # (taken_ns, inserts), oldest first
         self._max_delay: dict[str, float] = {}
+
+    def _since(self, now_ns: int) -> tuple[int, dict[str, int]] | None:
+        """The newest earlier refresh at least the minimum window ago (older ones are dropped)."""
+        window = self._min_window_ns
+        old = [k for k, (taken, _) in enumerate(self._seen) if now_ns - taken >= window]
+        if not old:
+            return None
+        del self._seen[:old[-1]]
+        return self._seen[0]
 
     def update(self, snap: SegmentSnapshot, rows: Sequence[FrameRow], now_ns: int) -> None:
         """Fill ``observed_hz``, ``delay_s`` and ``max_delay_s`` of ``rows`` from this refresh.
@@ -50,11 +66,12 @@ class WatchState:
         """
         incarnation = int(snap.header["incarnation"])
         if incarnation != self._incarnation:  # a new writer: counts from the old one mean nothing
-            self._incarnation, self._inserts, self._max_delay = incarnation, {}, {}
-            self._taken_ns = 0
-        dt = (now_ns - self._taken_ns) / 1e9 if self._taken_ns else 0.0
+            self._incarnation, self._seen, self._max_delay = incarnation, [], {}
+        since = self._since(now_ns)
+        taken_ns, inserts = since if since is not None else (0, {})
+        dt = (now_ns - taken_ns) / 1e9 if taken_ns else 0.0
         for row in rows:
-            before = self._inserts.get(row.name)
+            before = inserts.get(row.name)
             if row.kind == "dynamic" and before is not None and dt > 0:
                 row.observed_hz = max(0, row.inserts - before) / dt
             if row.kind == "dynamic":
@@ -63,5 +80,4 @@ class WatchState:
                 worst = max(self._max_delay.get(row.name, row.delay_s), row.delay_s)
                 self._max_delay[row.name] = worst
                 row.max_delay_s = worst
-            self._inserts[row.name] = row.inserts
-        self._taken_ns = now_ns
+        self._seen.append((now_ns, {row.name: row.inserts for row in rows}))
