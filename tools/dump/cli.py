@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses
+import math
 import os
 import sys
 import time
@@ -24,6 +25,7 @@ from shmtf.tools.dump import formats, views
 from shmtf.tools.dump.echo import echo, parse_time
 from shmtf.tools.dump.errors import DumpError, ExitCode
 from shmtf.tools.dump.model import build_tree, frame_rows, health_code, health_text, usage
+from shmtf.tools.dump.pace import Pacer, SegmentChanges
 from shmtf.tools.dump.term import Terminal, detect, printable
 from shmtf.tools.dump.watch import WatchState
 
@@ -39,6 +41,7 @@ from shmtf.naming import normalize_segment_name
 if TYPE_CHECKING:
     from collections.abc import Callable, Sequence
 
+    from shmtf.reader.buffer import Buffer
     from shmtf.reader.inspect import SegmentSnapshot
     from shmtf.tools.dump.echo import EchoResult
 
@@ -48,6 +51,10 @@ PROG = "shmtf-dump"
 #: How long a snapshot is retried while the segment is being created or replaced by its writer.
 SETTLE_S = 0.25
 _RETRY_S = 0.02
+#: How often ``echo`` looks for a writer that has not created the segment yet (a timed retry:
+#: there is no notify word to sleep on before the segment exists).
+WRITER_PROBE_S = 0.25
+_WAIT_CHUNK_S = 3600.0  # one Buffer lookup's timeout while echo --rate waits without a limit
 
 DESCRIPTION = """\
 Show what the shmtf shared-memory segment holds: the writer's health, every
@@ -109,6 +116,17 @@ def _positive(kind: type[float] | type[int]) -> Callable[[str], float | int]:
 
     parse.__name__ = kind.__name__
     return parse
+
+
+def _seconds(text: str) -> float:
+    """``echo --timeout``: seconds, zero or more."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not value >= 0:
+        raise argparse.ArgumentTypeError(f"must be zero or more seconds, not {text!r}")
+    return value
 
 
 def _time(text: str) -> int:
@@ -201,7 +219,13 @@ def build_parser() -> argparse.ArgumentParser:
                      help="ROS time in seconds, e.g. 1712345678.25 (default 0: tf2's latest "
                           "common time)")
     ech.add_argument("--rate", metavar="HZ", type=_positive(float), default=None,
-                     help="repeat HZ times a second until Ctrl-C (default: print once)")
+                     help="repeat HZ times a second until Ctrl-C (default: print once); like "
+                          "tf2_echo, wait for the transform first")
+    ech.add_argument("--timeout", metavar="S", type=_seconds, default=None,
+                     help="wait up to S seconds for a transform that cannot be computed yet (a "
+                          "frame not published yet, a writer not started yet), waking when the "
+                          "writer stores; then exit 8 with tf2's error (default: 0 once, no limit "
+                          "with --rate)")
     ech.add_argument("--precision", metavar="P", type=int, default=3, choices=range(0, 17),
                      help="decimals printed (default 3)")
     _add_common(ech, top=False, view="echo")
@@ -304,6 +328,11 @@ class _Out:
         self.stdout.write("".join(line + "\n" for line in lines))
         self.stdout.flush()
 
+    def note(self, message: str) -> None:
+        """What the tool is doing (waiting), on stderr: stdout stays what the view prints."""
+        self.stderr.write(f"{PROG}: {message}\n")
+        self.stderr.flush()
+
     def warn(self, message: str) -> None:
         """A warning on stderr: stdout stays what the view prints, for pipes."""
         self.stderr.write(f"{PROG}: " + self.err_term.style(f"warning: {message}", "yellow") + "\n")
@@ -381,20 +410,83 @@ def _show_dot(args: argparse.Namespace, snap: SegmentSnapshot, out: _Out) -> Exi
     return health_code(snap)
 
 
+def _echo_wait_s(args: argparse.Namespace) -> float:
+    """How long ``echo`` waits for its transform (and for a writer): ``--timeout``, else none
+    for a single lookup and no limit with ``--rate`` (tf2_echo waits until the transform is
+    there)."""
+    if args.timeout is not None:
+        return float(args.timeout)
+    return math.inf if args.rate is not None else 0.0
+
+
+def _wait_text(seconds: float) -> str:
+    return "Ctrl-C to stop" if math.isinf(seconds) else f"up to {seconds:g} s; Ctrl-C to stop"
+
+
+def _echo_snapshot(args: argparse.Namespace, out: _Out) -> SegmentSnapshot:
+    """``echo``'s first snapshot: waiting (``--timeout``, ``--rate``) for a writer not there yet.
+
+    There is no segment to sleep on before the writer creates it, so this is a timed retry,
+    every :data:`WRITER_PROBE_S` seconds.
+    """
+    deadline = args.started_mono + _echo_wait_s(args)
+    noted = False
+    while True:
+        try:
+            return take_snapshot(args.segment, now_mono_ns=args.now_mono, explicit=args.explicit)
+        except DumpError as exc:
+            left = deadline - time.monotonic()
+            if exc.code is not ExitCode.NOT_FOUND or left <= 0:
+                raise
+            if not noted:
+                out.note(f"waiting for the writer ({_wait_text(_echo_wait_s(args))}): "
+                         f"{printable(exc.message)}")
+                noted = True
+            time.sleep(min(left, WRITER_PROBE_S))
+
+
+def _await_transform(args: argparse.Namespace, buffer: Buffer, out: _Out,
+                     error: TransformException) -> tuple[EchoResult | None,
+                                                         TransformException | None]:
+    """Wait for a transform that cannot be computed yet, until ``echo``'s deadline.
+
+    The wait is the Buffer's lookup with a timeout: it sleeps on the segment's notify word
+    and looks again each time the writer stores, so the transform is printed as soon as it
+    can be computed. Returns the result, or the last error once the time is up.
+    """
+    wait_s = _echo_wait_s(args)
+    out.note(f"waiting for the transform from {printable(args.source)} into "
+             f"{printable(args.target)} ({_wait_text(wait_s)}): "
+             f"{type(error).__name__}: {printable(str(error))}")
+    deadline = args.started_mono + wait_s
+    while True:
+        left = deadline - time.monotonic()
+        if left <= 0:
+            return None, error
+        try:
+            return echo(buffer, args.target, args.source, args.time,
+                        timeout_s=min(left, _WAIT_CHUNK_S)), None
+        except TransformException as exc:
+            error = exc
+
+
 def _show_echo(args: argparse.Namespace, snap: SegmentSnapshot, out: _Out) -> ExitCode:
     """Look the transform up once, or ``--rate`` times a second; the code is the last lookup's.
 
     A failed lookup gives NO_TRANSFORM; otherwise the writer's health decides,
-    re-read before every repeated lookup so that a writer dying mid-echo shows.
+    re-read before every repeated lookup so that a writer dying mid-echo shows. The first
+    lookup waits (``--timeout``; with ``--rate`` until Ctrl-C by default) for a transform
+    that cannot be computed yet; the repeats are on the ``--rate`` schedule, sleeping between.
     """
     from shmtf.reader.buffer import Buffer  # only echo needs a Buffer (and numpy)
 
     repeat = args.rate is not None
     limit = args.count if repeat else 1
-    code, done, next_at = ExitCode.OK, 0, time.monotonic()
+    code, done = ExitCode.NO_TRANSFORM, 0  # Ctrl-C before any transform came: none was found
     warned: list[str] = []  # a repeating echo repeats a warning only when it changes
     with Buffer(name=snap.name, timeout=0.0) as buffer:
         try:
+            next_at = time.monotonic()
             while limit is None or done < limit:
                 if done:
                     snap = take_snapshot(snap.name, now_mono_ns=args.now_mono)
@@ -404,6 +496,12 @@ def _show_echo(args: argparse.Namespace, snap: SegmentSnapshot, out: _Out) -> Ex
                     result = echo(buffer, args.target, args.source, args.time)
                 except TransformException as exc:
                     error = exc
+                gave_up = False
+                if not done and error is not None and _echo_wait_s(args) > 0:
+                    result, error = _await_transform(args, buffer, out, error)
+                    gave_up = error is not None  # --timeout passed: a --rate echo ends too
+                    snap = take_snapshot(snap.name, now_mono_ns=args.now_mono)  # health now
+                    next_at = time.monotonic()  # the --rate schedule starts with the transform
                 code = ExitCode.NO_TRANSFORM if error is not None else health_code(snap)
                 warnings = _health_warnings(snap)
                 if args.json:
@@ -420,23 +518,31 @@ def _show_echo(args: argparse.Namespace, snap: SegmentSnapshot, out: _Out) -> Ex
                             out.warn(w)
                         warned = warnings
                 done += 1
-                if limit is not None and done >= limit:
+                if gave_up or (limit is not None and done >= limit):
                     break
                 next_at += 1.0 / args.rate
-                time.sleep(max(0.0, next_at - time.monotonic()))
+                time.sleep(max(0.0, next_at - time.monotonic()))  # the schedule is the clock
         except KeyboardInterrupt:
             pass  # Ctrl-C is how a repeating echo ends
     return code
 
 
 def _watch(args: argparse.Namespace, out: _Out) -> ExitCode:
-    """``--watch``: refresh until Ctrl-C or ``--count``, surviving a writer's restart or absence."""
-    state = WatchState()
+    """``--watch``: refresh until Ctrl-C or ``--count``, surviving a writer's restart or absence.
+
+    When each refresh happens is :class:`~shmtf.tools.dump.pace.Pacer`'s: every ``--interval``
+    while data flows, at once when a quiet segment changes (it sleeps on the notify word).
+    """
     refresh, code = 0, ExitCode.OK
-    next_at = time.monotonic()
+    changes = SegmentChanges(args.segment)
+    pacer = Pacer(changes, args.interval)
+    # refreshes are at least min_gap_s apart, from their starts; half of it leaves room for a
+    # snapshot taking longer than the previous one's
+    state = WatchState(min_window_s=pacer.min_gap_s / 2)
     try:
         while args.count is None or refresh < args.count:
             refresh += 1
+            pacer.refreshing()
             try:
                 snap = take_snapshot(args.segment, now_mono_ns=args.now_mono,
                                      explicit=args.explicit)
@@ -465,10 +571,11 @@ def _watch(args: argparse.Namespace, out: _Out) -> ExitCode:
             out.lines(lines)
             if args.count is not None and refresh >= args.count:
                 break
-            next_at += args.interval
-            time.sleep(max(0.0, next_at - time.monotonic()))
+            pacer.sleep()
     except KeyboardInterrupt:
         pass  # Ctrl-C is how --watch ends; the code is the last refresh's
+    finally:
+        changes.close()
     return code
 
 
@@ -484,10 +591,14 @@ _VIEWS: dict[str, Callable[[argparse.Namespace, SegmentSnapshot, _Out], ExitCode
 def run(args: argparse.Namespace, stdout: TextIO, stderr: TextIO) -> ExitCode:
     """Run the view ``args`` asks for; return the exit code (failures print their message)."""
     out = _Out(stdout, stderr, detect(stdout, color=args.color), detect(stderr, color=args.color))
+    args.started_mono = time.monotonic()  # echo's --timeout counts from here
     try:
         if args.watch:
             return _watch(args, out)
-        snap = take_snapshot(args.segment, now_mono_ns=args.now_mono, explicit=args.explicit)
+        if args.view == "echo":
+            snap = _echo_snapshot(args, out)
+        else:
+            snap = take_snapshot(args.segment, now_mono_ns=args.now_mono, explicit=args.explicit)
         view = "yaml" if args.yaml else "dot" if args.dot else args.view
         return _VIEWS[view](args, snap, out)
     except DumpError as exc:

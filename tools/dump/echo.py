@@ -91,13 +91,18 @@ def parse_time(text: str) -> int:
     return int((value * 1_000_000_000).to_integral_value(rounding=decimal.ROUND_HALF_EVEN))
 
 
-def echo(buffer: Buffer, target: str, source: str, time_ns: int = 0) -> EchoResult:
+def echo(buffer: Buffer, target: str, source: str, time_ns: int = 0,
+         timeout_s: float = 0.0) -> EchoResult:
     """Look the transform up and express it every way tf2_echo does.
+
+    With ``timeout_s``, wait that long for a transform that cannot be computed yet: the
+    Buffer's lookup with a timeout, which sleeps on the segment's notify word and looks
+    again each time the writer stores.
 
     Raises:
         TransformException: tf2's lookup error (LookupException, ExtrapolationException...).
     """
-    t = buffer.lookup(target, source, time_ns)
+    t = buffer.lookup(target, source, time_ns, timeout_s)
     tx, ty, tz = (float(v) for v in t.translation)
     qx, qy, qz, qw = (float(v) for v in t.rotation)
     matrix = tuple(tuple(float(v) for v in row) for row in t.as_matrix())
