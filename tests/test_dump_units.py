@@ -191,3 +191,18 @@ def test_watch_counts_samples_between_refreshes_and_keeps_the_worst_delay():
     restarted = frame_rows(_snap(5, incarnation=8))
     state.update(_snap(5, incarnation=8), restarted, now_ns=4 * S)
     assert restarted[0].observed_hz is None  # a new writer: counting starts again
+
+
+def test_watch_measures_a_refresh_soon_after_the_previous_from_an_earlier_one():
+    """An early redraw (a quiet segment changed) does not show one sample over milliseconds."""
+    state = WatchState(min_window_s=0.5)
+    state.update(_snap(100), frame_rows(_snap(100)), now_ns=10 * S)
+    state.update(_snap(110), frame_rows(_snap(110)), now_ns=11 * S)
+    soon = frame_rows(_snap(111))
+    state.update(_snap(111), soon, now_ns=11 * S + 10_000_000)  # 10 ms later: from 10 s on
+    assert soon[0].observed_hz == pytest.approx(11 / 1.01)
+    alone = WatchState(min_window_s=0.5)
+    alone.update(_snap(100), frame_rows(_snap(100)), now_ns=10 * S)
+    early = frame_rows(_snap(101))
+    alone.update(_snap(101), early, now_ns=10 * S + 10_000_000)
+    assert early[0].observed_hz is None  # no refresh old enough to measure from

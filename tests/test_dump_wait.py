@@ -240,11 +240,31 @@ def test_echo_rate_waits_for_its_first_transform_like_tf2_echo_then_repeats(chil
                      "--json")
         assert "(Ctrl-C to stop)" in echo.line("err")
         echo.asleep()
+        _, ticks0 = _wakeups(echo.proc.pid)
+        time.sleep(1.0)
+        _, ticks = _wakeups(echo.proc.pid)
         st.set_transform("odom", "late", 102 * S, (0.0, 5.0, 0.0), IDENTITY)
         code, out, err = echo.finish()
     docs = [json.loads(line) for line in out.splitlines()]
     assert len(docs) == 3 and all(d["transform"] is not None for d in docs), out
     assert code == 0, err
+    # a second of waiting: a spinning retry would be ~100 ticks (1 tick = 10 ms of CPU)
+    assert ticks - ticks0 <= 10, f"{ticks - ticks0} clock ticks of CPU in 1 s of waiting"
+
+
+def test_echo_rate_sleeps_between_its_lookups(child):
+    with store() as st:
+        fill_robot(st)
+        echo = child(*pinned(st), "echo", "odom", "laser", "--rate", "4", "--count", "6",
+                     "--json")
+        assert json.loads(echo.line())["transform"] is not None
+        _, ticks0 = _wakeups(echo.proc.pid)
+        for _ in range(4):  # a second of the schedule
+            assert json.loads(echo.line())["transform"] is not None
+        _, ticks = _wakeups(echo.proc.pid)
+        code, _, err = echo.finish()
+    assert code == 0, err
+    assert ticks - ticks0 <= 10, f"{ticks - ticks0} clock ticks of CPU over 4 repeats at 4 Hz"
 
 
 def test_echo_waits_for_a_writer_that_is_not_running_yet(child):
