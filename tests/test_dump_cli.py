@@ -335,6 +335,8 @@ def test_help_reads_well():
         assert needle in main, needle
     assert "--now-mono" not in main  # a test hook, hidden
     assert "--time T" in procs["echo"].stdout and "--rate HZ" in procs["echo"].stdout
+    assert "--timeout S" in procs["echo"].stdout and "notify word" in procs["echo"].stdout
+    assert "notify word" in procs["main"].stdout and "examples:" in procs["main"].stdout
     assert "--yaml" not in procs["echo"].stdout  # echo's help lists what echo takes
 
 

@@ -81,7 +81,15 @@ exit codes:
   8  echo: the transform could not be computed (tf2's error is printed)
 """
 
-EPILOG = EXIT_CODES + """
+WAITING = """
+waiting:
+  --watch and echo sleep on the segment's notify word (a futex that the writer bumps
+  and wakes after every store), so they wake as soon as the writer stores and use
+  next to no CPU while nothing changes. Before a writer has created the segment there is
+  nothing to sleep on: they look for it every 0.25 s.
+"""
+
+EPILOG = EXIT_CODES + WAITING + """
 environment:
   SHMTF_SEGMENT, ROS_DOMAIN_ID  choose the default segment (/shmtf_domain_<ID>)
   NO_COLOR, FORCE_COLOR         turn colour off / on (colour is on for terminals only)
@@ -91,6 +99,7 @@ examples:
   shmtf-dump                                   # health and frame table
   shmtf-dump tree                              # who is whose parent
   shmtf-dump echo map base_link --rate 1       # like tf2_echo map base_link
+  shmtf-dump echo map base_link --timeout 10   # wait up to 10 s for it to exist
   shmtf-dump echo odom base_link --time 1712345678.25
   shmtf-dump --watch                           # live rates and delays, like tf2_monitor
   shmtf-dump --json | jq '.frames[].name'      # schema: docs/dump-json-schema.json
@@ -183,17 +192,21 @@ def _add_formats(g: argparse._ArgumentGroup, d: Callable[[object], object]) -> N
 
 def _add_watch(g: argparse._ArgumentGroup, d: Callable[[object], object]) -> None:
     g.add_argument("--watch", action="store_true", default=d(False),
-                   help="redraw the frame table every --interval seconds, with the rates and "
-                        "delays seen, until Ctrl-C")
+                   help="redraw the frame table, with the rates and delays seen, until Ctrl-C: "
+                        "every --interval while data flows, and as soon as the writer stores "
+                        "when nothing had changed (it sleeps on the segment's notify word)")
     g.add_argument("--interval", metavar="S", type=_positive(float), default=d(1.0),
-                   help="seconds between --watch refreshes (default 1)")
+                   help="seconds between --watch refreshes while data flows, and the longest "
+                        "between two while nothing changes (default 1); a change after a quiet "
+                        "spell is shown at once, but not sooner than S/2 (at most 1 s) after "
+                        "the previous refresh")
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser, with one sub-parser per view."""
     fmt = argparse.RawDescriptionHelpFormatter
     parser = argparse.ArgumentParser(prog=PROG, usage=USAGE, description=DESCRIPTION,
-                                     epilog=EXIT_CODES, formatter_class=fmt)
+                                     epilog=EPILOG, formatter_class=fmt)
     _add_common(parser, top=True)
     sub = parser.add_subparsers(dest="view", metavar="VIEW", required=False, title="views")
     table = sub.add_parser("table", prog=f"{PROG} table",
@@ -211,8 +224,12 @@ def build_parser() -> argparse.ArgumentParser:
         description="The transform that maps points given in SOURCE into TARGET (the argument\n"
                     "order of tf2_echo and of Buffer.lookup): translation, rotation as a\n"
                     "quaternion (x, y, z, w) and as roll/pitch/yaw in radians and degrees, and\n"
-                    "the 4x4 matrix. Printed once, or repeated with --rate.",
-        epilog=EXIT_CODES, formatter_class=fmt)
+                    "the 4x4 matrix. Printed once, or repeated with --rate.\n\n"
+                    "A transform that cannot be computed yet (its frame not published yet,\n"
+                    "the writer not started yet) is waited for: up to --timeout seconds, or\n"
+                    "with --rate until it comes, as tf2_echo does. The wait wakes each time\n"
+                    "the writer stores, so the transform is printed as soon as it exists.",
+        epilog=EXIT_CODES + WAITING, formatter_class=fmt)
     ech.add_argument("target", metavar="TARGET", help="the frame the result maps points into")
     ech.add_argument("source", metavar="SOURCE", help="the frame the points are given in")
     ech.add_argument("--time", metavar="T", type=_time, default=0,
@@ -224,8 +241,8 @@ def build_parser() -> argparse.ArgumentParser:
     ech.add_argument("--timeout", metavar="S", type=_seconds, default=None,
                      help="wait up to S seconds for a transform that cannot be computed yet (a "
                           "frame not published yet, a writer not started yet), waking when the "
-                          "writer stores; then exit 8 with tf2's error (default: 0 once, no limit "
-                          "with --rate)")
+                          "writer stores; then exit 8 with tf2's error, or 3 if no writer came "
+                          "(default: 0 once, no limit with --rate)")
     ech.add_argument("--precision", metavar="P", type=int, default=3, choices=range(0, 17),
                      help="decimals printed (default 3)")
     _add_common(ech, top=False, view="echo")
