@@ -186,6 +186,33 @@ def test_a_busy_segment_is_redrawn_once_per_interval_not_on_every_store(child):
     assert all(h is not None and h > 20 for h in hz), hz
 
 
+def test_watch_shows_each_event_at_once_a_writer_stopping_its_successor_and_a_new_frame(child):
+    """One event at a time on a quiet segment: each is shown at once, not an interval later."""
+    import shmtf.writer as writer
+    name = unique_name()
+    caps = {"heartbeat_hz": 0, "max_frames": 8, "ring_capacity": 4}
+    old = writer.TransformStore.create(name, **caps)
+    new = None
+    try:
+        old.set_transform("map", "odom", 1 * S, (0.0, 0.0, 0.0), IDENTITY)
+        watch = child("--segment", name, "--watch", "--json", "--interval", str(LONG_S))
+        assert _frames(watch.line()) == {"map", "odom"}
+        watch.asleep()
+        old.close()  # stops cleanly: the segment stays, marked closed
+        assert json.loads(watch.line())["segment"]["writer"]["status"] == "closed"
+        watch.asleep()
+        new = writer.TransformStore.create(name, **caps)  # replaces it (marked superseded)
+        assert _frames(watch.line()) == set()
+        watch.asleep()
+        new.set_transform("map", "late", 2 * S, (0.0, 0.0, 0.0), IDENTITY)
+        assert _frames(watch.line()) == {"map", "late"}
+    finally:
+        for st in (old, new):
+            if st is not None:
+                st.close()
+        (new or old).unlink()
+
+
 def test_watch_started_before_the_writer_shows_its_segment_once_it_is_created(child):
     """No segment, no word to sleep on: a timed retry finds it, long before the interval."""
     import shmtf.writer as writer

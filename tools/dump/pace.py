@@ -6,7 +6,8 @@ read-only mapping of the segment open between refreshes and sleeps on that word
 (:meth:`shmtf._core.Reader.wait_notify`: one ``FUTEX_WAIT`` for the whole wait, no polling),
 so that:
 
-* while the segment keeps changing (a live ``/tf``), the table is redrawn every ``--interval``,
+* while the segment keeps changing (a live ``/tf``; see :meth:`Pacer.refreshing`), the table
+  is redrawn every ``--interval``,
   the window the rates are measured over, as tf2_monitor prints on a period;
 * when nothing changed since the previous refresh began, the watch sleeps on the word until the
   writer stores something (a frame appears, a publisher starts, the writer stops or is
@@ -128,16 +129,26 @@ class Pacer:
         self._interval = interval_s
         self._next_at = time.monotonic()
         self._began = self._next_at  # when the latest refresh began
-        self._this: Change | None = None
-        self._previous: Change | None = None
-        self._started = False
+        self._this: Change | None = None  # the segment as the latest refresh began
+        self._since: Change | None = None  # what it is compared with to tell flowing data
+        self._settled: Change | None = None  # the segment once an early wake's burst landed
+        self._started = self._woke = False
 
     def refreshing(self) -> None:
-        """A refresh begins: remember where the segment stands (a store after this is new)."""
+        """A refresh begins: remember where the segment stands (a store after this is new).
+
+        Data flows when the segment changed between the start of the previous refresh and
+        this one's; after an early refresh, between the end of the burst that woke it and this
+        refresh (one event, a frame appearing, is not a flow); the first refresh counts as
+        quiet.
+        """
         state = self._changes.now()
         self._began = time.monotonic()
-        self._previous = self._this if self._started else state
-        self._this, self._started = state, True
+        if not self._started:
+            self._since = state
+        else:
+            self._since = self._settled if self._woke else self._this
+        self._this, self._started, self._woke = state, True, False
 
     @property
     def min_gap_s(self) -> float:
@@ -147,19 +158,19 @@ class Pacer:
     def sleep(self) -> bool:
         """Sleep until the next refresh is due; whether it came early (a quiet segment changed).
 
-        Data flows when the segment changed between the starts of the previous refresh and of
-        this one: the next refresh is one interval after this one. Otherwise (and after the
-        first refresh) the watch sleeps on the notify word until the segment differs from what
-        this refresh showed, which may already be the case (a store while it was drawn).
+        While data flows (:meth:`refreshing`), the next refresh is one interval after this
+        one. Otherwise the watch sleeps on the notify word until the segment differs from
+        what this refresh showed, which may already be the case (a store while it was drawn).
         """
         self._next_at = max(self._next_at + self._interval, time.monotonic())
         left = self._next_at - time.monotonic()
-        if self._this != self._previous:
+        if self._this != self._since:
             time.sleep(max(0.0, left))
             return False
         if not self._changes.wait(self._this, left):
             return False
-        at = max(time.monotonic() + COALESCE_S, self._began + self.min_gap_s)
-        time.sleep(max(0.0, at - time.monotonic()))
+        time.sleep(COALESCE_S)
+        self._settled, self._woke = self._changes.now(), True
+        time.sleep(max(0.0, self._began + self.min_gap_s - time.monotonic()))
         self._next_at = time.monotonic()  # the interval runs from this refresh
         return True
