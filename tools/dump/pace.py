@@ -7,8 +7,8 @@ read-only mapping of the segment open between refreshes and sleeps on that word
 so that:
 
 * while the segment keeps changing (a live ``/tf``; see :meth:`Pacer.refreshing`), the table
-  is redrawn every ``--interval``,
-  the window the rates are measured over, as tf2_monitor prints on a period;
+  is redrawn every ``--interval``, the window the rates are measured over, as tf2_monitor
+  prints on a period;
 * when nothing changed since the previous refresh began, the watch sleeps on the word until the
   writer stores something (a frame appears, a publisher starts, the writer stops or is
   replaced) and redraws then, without waiting for the end of the interval; but not sooner
