@@ -83,10 +83,10 @@ exit codes:
 
 WAITING = """
 waiting:
-  --watch and echo sleep on the segment's notify word (a futex that the writer bumps
-  and wakes after every store), so they wake as soon as the writer stores and use
-  next to no CPU while nothing changes. Before a writer has created the segment there is
-  nothing to sleep on: they look for it every 0.25 s.
+  --watch and echo sleep on the segment's notify word (a futex that the writer
+  bumps and wakes after every store), so they wake as soon as the writer stores
+  and use next to no CPU while nothing changes. Before a writer has created the
+  segment there is nothing to sleep on: they look for it every 0.25 s.
 """
 
 EPILOG = EXIT_CODES + WAITING + """
