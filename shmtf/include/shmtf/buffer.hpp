@@ -447,7 +447,13 @@ class Buffer {
 
   static TransformStamped to_msg(const shmtf_transform &t, const std::string &target,
                                  const std::string &source) {
+#ifdef SHMTF_HAVE_GEOMETRY_MSGS
+    // every field is set below: skip the generated constructor's defaults (its two
+    // `frame_id = ""` assignments were a tenth of a latest lookup)
+    TransformStamped m(rosidl_runtime_cpp::MessageInitialization::SKIP);
+#else
     TransformStamped m;
+#endif
     std::int64_t sec = t.stamp_ns / 1000000000LL, nsec = t.stamp_ns % 1000000000LL;
     if (nsec < 0) {  // floor division, as tf2_ros's toMsg
       nsec += 1000000000LL;
