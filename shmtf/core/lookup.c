@@ -160,11 +160,14 @@ static inline void sample_at(const seg_t *s, uint8_t *fr, uint32_t start, uint32
  * On GD_OK `out` holds the (interpolated) sample and its parent. On an
  * extrapolation status, t1 receives the buffer stamp quoted by tf2.
  */
-static int frame_get(walk_ctx_t *ctx, uint32_t id, int64_t time, sample_t *out, int64_t *t1) {
-    const seg_t *s = ctx->seg;
-    uint8_t *fr = seg_frame(s, id - 1);
+static int frame_get_read(walk_ctx_t *ctx, int64_t time, sample_t *out, int64_t *t1, cursor_t *c, uint8_t *fr);
+
+/* The cursor's answer while the frame is unchanged (inlined into the walk), else a read. */
+static inline int frame_get(walk_ctx_t *ctx, uint32_t id, int64_t time, sample_t *out, int64_t *t1) {
+    uint8_t *fr = seg_frame(ctx->seg, id - 1);
     cursor_t *c = cursor_for(ctx, id);
     if (c->valid && ld64_acq(fr + F_SEQ) == c->seq) {
+        if (c->kind == KIND_NONE) return GD_NO_CACHE;
         if (c->kind == KIND_STATIC) {
             *out = c->lo;
             out->stamp = time;
@@ -180,6 +183,13 @@ static int frame_get(walk_ctx_t *ctx, uint32_t id, int64_t time, sample_t *out, 
             return GD_OK;
         }
     }
+    return frame_get_read(ctx, time, out, t1, c, fr);
+}
+
+/* frame_get's read of the frame under its seqlock, refilling the cursor. */
+__attribute__((noinline)) static int frame_get_read(walk_ctx_t *ctx, int64_t time, sample_t *out, int64_t *t1,
+                                                    cursor_t *c, uint8_t *fr) {
+    const seg_t *s = ctx->seg;
     c->valid = 0;
     for (backoff_t b = {0, 0};; ) {
         uint64_t seq = seq_read_begin(fr);
@@ -247,6 +257,11 @@ static int frame_get(walk_ctx_t *ctx, uint32_t id, int64_t time, sample_t *out, 
             continue;
         }
         /* consistent from here on */
+        if (status == GD_NO_CACHE) { /* a frame known only as a parent: kept while its seq holds */
+            c->kind = KIND_NONE;
+            c->seq = seq;
+            c->valid = 1;
+        }
         if (status != GD_OK) return status;
         if (!walk_parent_ok(ctx, c->lo.parent) || (bracket && !walk_parent_ok(ctx, c->hi.parent))) return GD_CORRUPT;
         c->kind = kind;
@@ -278,15 +293,28 @@ static int frame_get(walk_ctx_t *ctx, uint32_t id, int64_t time, sample_t *out, 
     return GD_CONTENDED;
 }
 
-int frame_latest(walk_ctx_t *ctx, uint32_t id, int64_t *stamp, uint32_t *parent) {
-    const seg_t *s = ctx->seg;
-    uint8_t *fr = seg_frame(s, id - 1);
+static int frame_latest_read(walk_ctx_t *ctx, int64_t *stamp, uint32_t *parent, cursor_t *c, uint8_t *fr);
+
+/* frame_latest with the cursor's answer inlined (the walks call this one). */
+static inline int frame_latest_fast(walk_ctx_t *ctx, uint32_t id, int64_t *stamp, uint32_t *parent) {
+    uint8_t *fr = seg_frame(ctx->seg, id - 1);
     cursor_t *c = cursor_for(ctx, id);
     if (c->latest_valid && ld64_acq(fr + F_SEQ) == c->latest_seq) {
         *stamp = c->latest_stamp;
         *parent = c->latest_parent;
         return c->latest_status;
     }
+    return frame_latest_read(ctx, stamp, parent, c, fr);
+}
+
+int frame_latest(walk_ctx_t *ctx, uint32_t id, int64_t *stamp, uint32_t *parent) {
+    return frame_latest_fast(ctx, id, stamp, parent);
+}
+
+/* frame_latest's read of the frame under its seqlock, refilling the cursor. */
+__attribute__((noinline)) static int frame_latest_read(walk_ctx_t *ctx, int64_t *stamp, uint32_t *parent,
+                                                       cursor_t *c, uint8_t *fr) {
+    const seg_t *s = ctx->seg;
     for (backoff_t b = {0, 0};; ) {
         uint64_t seq = seq_read_begin(fr);
         if (seq & 1) {
@@ -358,10 +386,11 @@ static inline int walk_get(walk_ctx_t *ctx, uint32_t id, int64_t time, sample_t 
     return gd;
 }
 
-int walk_latest(walk_ctx_t *ctx, uint32_t id, int64_t *stamp, uint32_t *parent) {
-    if (!ctx->ov) return frame_latest(ctx, id, stamp, parent);
+static inline int walk_latest_i(walk_ctx_t *ctx, uint32_t id, int64_t *stamp, uint32_t *parent) {
+    if (!ctx->ov) return frame_latest_fast(ctx, id, stamp, parent);
     int local = id > SHMTF_LOCAL_BASE;
-    int gd = local ? frame_latest(ctx->ov, id - SHMTF_LOCAL_BASE, stamp, parent) : frame_latest(ctx, id, stamp, parent);
+    int gd = local ? frame_latest_fast(ctx->ov, id - SHMTF_LOCAL_BASE, stamp, parent)
+                   : frame_latest_fast(ctx, id, stamp, parent);
     if (gd == GD_OK && local && *parent == 0) { /* an empty local cache (a sample names a parent) */
         uint32_t S = walk_twin(ctx, id - SHMTF_LOCAL_BASE);
         int64_t st;
@@ -376,6 +405,10 @@ int walk_latest(walk_ctx_t *ctx, uint32_t id, int64_t *stamp, uint32_t *parent) 
     }
     if (gd == GD_OK) *parent = walk_canon(ctx, local, *parent);
     return gd;
+}
+
+int walk_latest(walk_ctx_t *ctx, uint32_t id, int64_t *stamp, uint32_t *parent) {
+    return walk_latest_i(ctx, id, stamp, parent);
 }
 
 /* ---------------------------------------------------------------- the walk */
@@ -412,20 +445,33 @@ static int fail_frame(walk_err_t *err, int gd, uint32_t id) {
 /* tf2 BufferCore::getLatestCommonTime */
 static int latest_common_time(walk_ctx_t *ctx, uint32_t target, uint32_t source, int64_t *time,
                               walk_err_t *err) {
-    enum { MAXC = SHMTF_MAX_GRAPH_DEPTH + 2 };
-    static _Thread_local int64_t lct_time[MAXC];
-    static _Thread_local uint32_t lct_parent[MAXC];
+    /* the source chain's stamps and parents: on the stack for a short chain (reaching a
+     * thread-local array costs a __tls_get_addr call per use in a shared library), moved to
+     * the thread's arrays past SHORT frames */
+    enum { MAXC = SHMTF_MAX_GRAPH_DEPTH + 2, SHORT = 32 };
+    static _Thread_local int64_t long_time[MAXC];
+    static _Thread_local uint32_t long_parent[MAXC];
+    int64_t short_time[SHORT];
+    uint32_t short_parent[SHORT];
+    int64_t *lct_time = short_time;
+    uint32_t *lct_parent = short_parent;
     uint32_t n = 0;
     int64_t stamp;
     uint32_t parent;
     int64_t common = INT64_MAX;
     uint32_t frame = source, depth = 0;
     while (frame != 0) {
-        int gd = walk_latest(ctx, frame, &stamp, &parent);
+        int gd = walk_latest_i(ctx, frame, &stamp, &parent);
         if (gd == GD_NO_CACHE) break;
         if (gd != GD_OK) return fail_frame(err, gd, frame);
         if (parent == 0) break;
         if (stamp != 0 && stamp < common) common = stamp;
+        if (n == SHORT && lct_time == short_time) {
+            lct_time = long_time;
+            lct_parent = long_parent;
+            memcpy(lct_time, short_time, sizeof short_time);
+            memcpy(lct_parent, short_parent, sizeof short_parent);
+        }
         lct_time[n] = stamp;
         lct_parent[n] = parent;
         n++;
@@ -442,7 +488,7 @@ static int latest_common_time(walk_ctx_t *ctx, uint32_t target, uint32_t source,
     common = INT64_MAX;
     uint32_t common_parent = 0;
     for (;;) {
-        int gd = walk_latest(ctx, frame, &stamp, &parent);
+        int gd = walk_latest_i(ctx, frame, &stamp, &parent);
         if (gd == GD_NO_CACHE) break;
         if (gd != GD_OK) return fail_frame(err, gd, frame);
         if (parent == 0) break;
