@@ -287,13 +287,21 @@ static int ready(shmtf_reader *r) {
 
 /* ---------------------------------------------------------------- frame checks */
 
-/* tf2 validateFrameId for lookupTransform: the id, or 0 with the error set in *status. */
-static uint32_t validate(shmtf_reader *r, const char *name, const char *arg, int *status) {
+/* The id of a name validated and found before at this very pointer (its text compared again:
+ * a reused buffer may hold another name now), else 0. */
+static inline uint32_t validated_before(const shmtf_reader *r, const char *name) {
     unsigned slot = (unsigned)((uintptr_t)name >> 3) & (NAME_CACHE - 1);
     if (r->nc_ptr[slot] == name && name) {
         uint32_t id = r->nc_id[slot];
-        if (strcmp(name, r->names.name[id - 1]) == 0) return id; /* validated and found before */
+        if (strcmp(name, r->names.name[id - 1]) == 0) return id;
     }
+    return 0;
+}
+
+/* tf2 validateFrameId for lookupTransform: the id, or 0 with the error set in *status. */
+static uint32_t validate(shmtf_reader *r, const char *name, const char *arg, int *status) {
+    uint32_t known = validated_before(r, name);
+    if (known) return known;
     strbuf_t m;
     sb_init(&m);
     if (!name) {
@@ -326,6 +334,7 @@ static uint32_t validate(shmtf_reader *r, const char *name, const char *arg, int
         *status = fail_text(SHMTF_E_LOOKUP, &m);
         return 0;
     }
+    unsigned slot = (unsigned)((uintptr_t)name >> 3) & (NAME_CACHE - 1);
     r->nc_ptr[slot] = name;
     r->nc_id[slot] = id;
     return id;
@@ -406,17 +415,20 @@ SHMTF_API int shmtf_lookup_transform(shmtf_reader *r, const char *target, const 
     if (rc != SHMTF_OK) return rc;
     if (!out || !target || !source) return fail(SHMTF_E_USAGE, "shmtf_lookup_transform: a NULL argument");
     xform_t x;
-    if (strcmp(target, source) == 0) {
-        xform_identity(&x);
-        walk_ctx_t ctx;
-        walk_ctx_init(&ctx, &r->seg);
-        put(out, &x, q_identity_time(&ctx, time ? 0 : find_refresh(r, target), time));
-        return ok();
+    /* two names found before under different ids are different names: no strcmp of the two
+     * (the table maps a name to one id); otherwise tf2's identity test comes first */
+    uint32_t tid = validated_before(r, target), sid = validated_before(r, source);
+    if (!tid || !sid || tid == sid) {
+        if (strcmp(target, source) == 0) {
+            xform_identity(&x);
+            walk_ctx_t ctx;
+            walk_ctx_init(&ctx, &r->seg);
+            put(out, &x, q_identity_time(&ctx, time ? 0 : find_refresh(r, target), time));
+            return ok();
+        }
+        if (!tid && !(tid = validate(r, target, ARG_TARGET, &rc))) return rc;
+        if (!sid && !(sid = validate(r, source, ARG_SOURCE, &rc))) return rc;
     }
-    uint32_t tid = validate(r, target, ARG_TARGET, &rc);
-    if (!tid) return rc;
-    uint32_t sid = validate(r, source, ARG_SOURCE, &rc);
-    if (!sid) return rc;
     walk_ctx_refresh(&r->ctx);
     int64_t stamp;
     walk_err_t err;
