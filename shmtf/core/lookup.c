@@ -120,6 +120,7 @@ void walk_ctx_init(walk_ctx_t *ctx, const seg_t *seg) {
         ctx->cur[i].id = 0; /* no frame has id 0 */
         ctx->cur[i].valid = 0;
         ctx->cur[i].latest_valid = 0;
+        ctx->cur[i].memo_valid = 0;
     }
 }
 
@@ -135,6 +136,7 @@ static inline cursor_t *cursor_for(walk_ctx_t *ctx, uint32_t id) {
         c->id = id;
         c->valid = 0;
         c->latest_valid = 0;
+        c->memo_valid = 0;
     }
     return c;
 }
@@ -155,35 +157,51 @@ static inline void sample_at(const seg_t *s, uint8_t *fr, uint32_t start, uint32
     sample_load(seg_slot(s, fr, ring_pos(s, start, i)), out);
 }
 
-/*
- * tf2 TimeCache::getData (and StaticCache::getData) for frame `id` at `time`.
- * On GD_OK `out` holds the (interpolated) sample and its parent. On an
- * extrapolation status, t1 receives the buffer stamp quoted by tf2.
- */
+/* frame_get's read of the frame: the answer into `out`. */
 static int frame_get_read(walk_ctx_t *ctx, int64_t time, sample_t *out, int64_t *t1, cursor_t *c, uint8_t *fr);
 
-/* The cursor's answer while the frame is unchanged (inlined into the walk), else a read. */
-static inline int frame_get(walk_ctx_t *ctx, uint32_t id, int64_t time, sample_t *out, int64_t *t1) {
+/*
+ * tf2 TimeCache::getData (and StaticCache::getData) for frame `id` at `time`. On GD_OK *res
+ * points at the (interpolated) sample's translation, rotation and parent, what the walk reads
+ * (its stamp is not the answer's): the cursor's own copy while the frame is unchanged, else
+ * `buf` (nothing is copied out of a cursor). On an extrapolation status, t1 receives the
+ * buffer stamp quoted by tf2. The cursor hits are inlined into the walk; reads are not.
+ * memo: keep (and reuse) an interpolated sample for this very time (the latest path).
+ */
+static inline int frame_get(walk_ctx_t *ctx, uint32_t id, int64_t time, sample_t *buf, const sample_t **res,
+                            int64_t *t1, int memo) {
     uint8_t *fr = seg_frame(ctx->seg, id - 1);
     cursor_t *c = cursor_for(ctx, id);
     if (c->valid && ld64_acq(fr + F_SEQ) == c->seq) {
         if (c->kind == KIND_NONE) return GD_NO_CACHE;
         if (c->kind == KIND_STATIC) {
-            *out = c->lo;
-            out->stamp = time;
+            *res = &c->lo;
             return GD_OK;
         }
         if (c->has_hi && time >= c->lo.stamp && time < c->hi.stamp && !(c->lo_is_oldest && time == c->lo.stamp)) {
-            if (c->lo.parent == c->hi.parent) interpolate(c, time, out);
-            else *out = c->lo;
+            if (c->lo.parent != c->hi.parent) {
+                *res = &c->lo;
+            } else if (!memo) {
+                interpolate(c, time, buf);
+                *res = buf;
+            } else {
+                if (!(c->memo_valid && c->memo_time == time && c->memo_seq == c->seq)) {
+                    interpolate(c, time, &c->memo);
+                    c->memo_time = time;
+                    c->memo_seq = c->seq;
+                    c->memo_valid = 1;
+                }
+                *res = &c->memo; /* what interpolate gives for this bracket and time */
+            }
             return GD_OK;
         }
         if (!c->has_hi && c->lo_is_newest && time == c->lo.stamp) {
-            *out = c->lo;
+            *res = &c->lo;
             return GD_OK;
         }
     }
-    return frame_get_read(ctx, time, out, t1, c, fr);
+    *res = buf;
+    return frame_get_read(ctx, time, buf, t1, c, fr);
 }
 
 /* frame_get's read of the frame under its seqlock, refilling the cursor. */
@@ -370,19 +388,25 @@ static inline uint32_t walk_twin(const walk_ctx_t *ctx, uint32_t L) {
 /* frame_get for a canonical id: a local frame is read from the overlay's segment, and the
  * parent it names is mapped to its canonical id. Without an overlay this is frame_get.
  * An emptied local cache gives way to its shared twin when that one has a cache (lookup.h). */
-static inline int walk_get(walk_ctx_t *ctx, uint32_t id, int64_t time, sample_t *out, int64_t *t1) {
-    if (!ctx->ov) return frame_get(ctx, id, time, out, t1);
+static inline int walk_get(walk_ctx_t *ctx, uint32_t id, int64_t time, sample_t *buf, const sample_t **res,
+                           int64_t *t1, int memo) {
+    if (!ctx->ov) return frame_get(ctx, id, time, buf, res, t1, memo);
     int local = id > SHMTF_LOCAL_BASE;
-    int gd = local ? frame_get(ctx->ov, id - SHMTF_LOCAL_BASE, time, out, t1) : frame_get(ctx, id, time, out, t1);
+    int gd = local ? frame_get(ctx->ov, id - SHMTF_LOCAL_BASE, time, buf, res, t1, memo)
+                   : frame_get(ctx, id, time, buf, res, t1, memo);
     if (gd == GD_EMPTY && local) {
         uint32_t S = walk_twin(ctx, id - SHMTF_LOCAL_BASE);
-        int sg = S ? frame_get(ctx, S, time, out, t1) : GD_NO_CACHE;
+        int sg = S ? frame_get(ctx, S, time, buf, res, t1, memo) : GD_NO_CACHE;
         if (sg != GD_NO_CACHE) {
             gd = sg;
             local = 0;
         }
     }
-    if (gd == GD_OK) out->parent = walk_canon(ctx, local, out->parent);
+    if (gd == GD_OK) { /* the parent made canonical in a copy: the cursor keeps the raw id */
+        if (*res != buf) *buf = **res;
+        buf->parent = walk_canon(ctx, local, buf->parent);
+        *res = buf;
+    }
     return gd;
 }
 
@@ -414,7 +438,6 @@ int walk_latest(walk_ctx_t *ctx, uint32_t id, int64_t *stamp, uint32_t *parent) 
 /* ---------------------------------------------------------------- the walk */
 
 typedef struct {
-    sample_t st;
     double src_t[3], src_q[4], tgt_t[3], tgt_q[4];
     int src_n, tgt_n; /* legs accumulated on each side */
 } accum_t;
@@ -425,9 +448,9 @@ static void accum_init(accum_t *a) {
     a->src_n = a->tgt_n = 0;
 }
 
-static inline void accum_step(accum_t *a, int source) {
-    if (source) accum_side(a->st.t, a->st.q, a->src_t, a->src_q, a->src_n++);
-    else accum_side(a->st.t, a->st.q, a->tgt_t, a->tgt_q, a->tgt_n++);
+static inline void accum_step(accum_t *a, const sample_t *st, int source) {
+    if (source) accum_side(st->t, st->q, a->src_t, a->src_q, a->src_n++);
+    else accum_side(st->t, st->q, a->tgt_t, a->tgt_q, a->tgt_n++);
 }
 
 static void accum_finalize(const accum_t *a, int end, xform_t *out) {
@@ -554,26 +577,29 @@ int shmtf_lookup(walk_ctx_t *ctx, uint32_t target, uint32_t source, int64_t time
         *time_out = time;
         return WALK_OK;
     }
-    if (time == 0) {
+    int latest = time == 0;
+    if (latest) {
         int rc = latest_common_time(ctx, target, source, &time, err);
         if (rc != WALK_OK) return rc;
     }
     *time_out = time;
     accum_t acc;
     accum_init(&acc);
+    sample_t buf;              /* a sample read or interpolated here */
+    const sample_t *st = &buf; /* the current frame's: buf or a cursor's own */
     uint32_t frame = source, top_parent = frame, depth = 0;
     int maybe_extrapolated = 0;
     int src_gd = GD_EMPTY;
     int64_t src_t1 = 0;
     while (frame != 0) {
         int64_t t1 = 0;
-        int gd = walk_get(ctx, frame, time, &acc.st, &t1);
+        int gd = walk_get(ctx, frame, time, &buf, &st, &t1, latest);
         if (gd == GD_NO_CACHE) {
             top_parent = frame;
             break;
         }
         if (gd == GD_CORRUPT || gd == GD_CONTENDED) return fail_frame(err, gd, frame);
-        uint32_t parent = gd == GD_OK ? acc.st.parent : 0;
+        uint32_t parent = gd == GD_OK ? st->parent : 0;
         if (parent == 0) {
             top_parent = frame;
             maybe_extrapolated = 1;
@@ -585,7 +611,7 @@ int shmtf_lookup(walk_ctx_t *ctx, uint32_t target, uint32_t source, int64_t time
             accum_finalize(&acc, END_TARGET_PARENT_OF_SOURCE, out);
             return WALK_OK;
         }
-        accum_step(&acc, 1);
+        accum_step(&acc, st, 1);
         top_parent = frame;
         frame = parent;
         ++depth;
@@ -595,16 +621,16 @@ int shmtf_lookup(walk_ctx_t *ctx, uint32_t target, uint32_t source, int64_t time
     depth = 0;
     while (frame != top_parent) {
         int64_t t1 = 0;
-        int gd = walk_get(ctx, frame, time, &acc.st, &t1);
+        int gd = walk_get(ctx, frame, time, &buf, &st, &t1, latest);
         if (gd == GD_NO_CACHE) break;
         if (gd == GD_CORRUPT || gd == GD_CONTENDED) return fail_frame(err, gd, frame);
-        uint32_t parent = gd == GD_OK ? acc.st.parent : 0;
+        uint32_t parent = gd == GD_OK ? st->parent : 0;
         if (parent == 0) return extrapolation(err, gd, time, t1);
         if (frame == source) {
             accum_finalize(&acc, END_SOURCE_PARENT_OF_TARGET, out);
             return WALK_OK;
         }
-        accum_step(&acc, 0);
+        accum_step(&acc, st, 0);
         frame = parent;
         ++depth;
         if (depth > SHMTF_MAX_GRAPH_DEPTH) return err->code = WALK_LOOP;

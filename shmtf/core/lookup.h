@@ -58,6 +58,12 @@ typedef struct {
     /* slerp constants for (lo, hi) */
     int slerp_same;
     double theta, inv_sin, sign;
+    /* the latest path's interpolated sample (memo, at memo_time), valid while seq == memo_seq:
+     * a time-0 lookup asks for the same latest common time again until a frame changes */
+    int memo_valid;
+    int64_t memo_time;
+    uint64_t memo_seq;
+    sample_t memo;
 } cursor_t;
 
 #define SHMTF_NCURSORS 16 /* a power of two */
