@@ -39,6 +39,7 @@ import argparse
 import itertools
 import json
 import os
+import random
 import signal
 import sys
 import time
@@ -99,6 +100,8 @@ def role_reader(segment: str, index: int) -> int:
     if hasattr(buf, "transform"):
         try:
             from geometry_msgs.msg import PointStamped
+
+            import shmtf.tf2_geometry_msgs  # noqa: F401  registers PointStamped, as tf2's does
 
             point_msg = PointStamped()
             point_msg.header.frame_id = "velodyne_top"
@@ -171,7 +174,8 @@ def _steal() -> tuple[int, int]:
 def run(args: argparse.Namespace) -> dict[str, Any]:
     from shmtf.reader import snapshot
 
-    domain = procs.random_domain()
+    # Below the tests' 150..232 (procs.random_domain): a test run during the hour meets nobody.
+    domain = args.domain if args.domain is not None else random.randint(101, 149)
     segment = procs.unique_segment("soak")
     env = procs.ros_env(domain, segment)
     children: list[procs.Child] = []
@@ -355,7 +359,7 @@ def plot(res: dict[str, Any], path: Path) -> None:
     fig.savefig(path, dpi=90)
 
 
-def markdown(meta: dict[str, Any], res: dict[str, Any], v: dict[str, Any]) -> str:
+def markdown(meta: dict[str, Any], res: dict[str, Any], v: dict[str, Any], name: str) -> str:
     s = res["samples"]
     lines = [
         "# Soak",
@@ -411,7 +415,7 @@ def markdown(meta: dict[str, Any], res: dict[str, Any], v: dict[str, Any]) -> st
             f"{sum(x['steal_pct'] for x in s) / len(s):.1f} % mean. The machine is shared with "
             "other sessions; CPU figures here are not the writer-cost benchmark.",
             "",
-            "Plot: `soak.png` (RSS and CPU of every process over time).",
+            f"Plot: `{name}.png` (RSS and CPU of every process over time).",
         ]
     return "\n".join(lines) + "\n"
 
@@ -422,6 +426,8 @@ def main() -> int:
     parser.add_argument("--rate", type=float, default=1000.0)
     parser.add_argument("--per-msg", type=int, default=5)
     parser.add_argument("--readers", type=int, default=4)
+    parser.add_argument("--domain", type=int, default=None,
+                        help="ROS_DOMAIN_ID (default: random in 101..149, apart from the tests')")
     parser.add_argument("--sample", type=float, default=5.0, help="seconds between samples")
     parser.add_argument("-v", "--verbose", action="store_true")
     parser.add_argument("--role", help=argparse.SUPPRESS)
@@ -437,7 +443,7 @@ def main() -> int:
     h.write(name, {"meta": meta, **res}, "(verdicts pending)\n")  # the raw data first
     try:
         v = verdicts(res)
-        md = markdown(meta, res, v)
+        md = markdown(meta, res, v, name)
     except Exception as exc:  # the data is written; say what failed
         v, md = {"error": repr(exc), "all_pass": False}, f"# Soak\n\nverdicts failed: {exc!r}\n"
     h.publish(name, {"meta": meta, "verdicts": v, **res}, md)
