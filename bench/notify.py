@@ -5,15 +5,24 @@ Run from the repository root::
     .venv/bin/python bench/notify.py            # ~1 min: results/notify.{json,md}
     .venv/bin/python bench/notify.py --quick    # ~20 s: results/notify-quick.*
 
-Three processes, side by side in one run: a writer (``TransformStore``) that stores one
-transform ``map -> base`` at random intervals (1 to 3 ms), stamping each with
-``CLOCK_MONOTONIC`` just before the store call; and two readers of the same segment (read-only
-mappings), each looping "wait for the segment to change, take the time, look the newest
-transform up": one waits with ``_core.Reader.wait_notify`` (FUTEX_WAIT on the header's notify
-word, what Buffer waits now do), the other polls the word every millisecond (what they did
-before). Store-to-wake is the reader's wake time minus the stamp of the newest transform it
-then finds. Then the writer stops for ``--idle`` seconds and each reader's CPU time while
-waiting for a change that does not come is measured.
+A writer (``TransformStore``) stores one transform ``map -> base`` at random intervals (1 to
+3 ms), stamping each with ``CLOCK_MONOTONIC`` just before the store call; a reader of the same
+segment (a read-only mapping) loops "wait for the segment to change, take the time, look the
+newest transform up". Store-to-wake is the reader's wake time minus the stamp of the newest
+transform it then finds. Three readers, each with the writer in a run of its own, in turns
+(so that none competes with another for this machine's two cores), all in one invocation:
+
+- ``futex``: ``_core.Reader.wait_notify`` (FUTEX_WAIT on the header's notify word, what Buffer
+  waits do);
+- ``poll``: polling the word every millisecond (what they did before);
+- ``floor``: no shmtf at all, the machine's floor for waking another process: the writer puts
+  the stamp in a plain shared page and FUTEX_WAKEs a word there, the reader FUTEX_WAITs on
+  it (both through ctypes, from Python, as the shmtf pair is driven from Python). What the
+  shmtf reader takes beyond this is shmtf's; what the floor takes is the kernel's and the
+  hypervisor's wake-up of an idle process.
+
+Then the writer stops for ``--idle`` seconds and the reader's CPU time while waiting for a
+change that does not come is measured (futex and poll).
 """
 
 from __future__ import annotations
@@ -35,6 +44,77 @@ if str(HERE) not in sys.path:
 import _harness as h  # noqa: E402
 
 IDENTITY = (0.0, 0.0, 0.0, 1.0)
+FUTEX_WAIT, FUTEX_WAKE = 0, 1
+SYS_FUTEX = {"x86_64": 202, "aarch64": 98}.get(os.uname().machine, 202)
+
+
+def _futex() -> Any:
+    """libc's syscall(), for FUTEX_WAIT/FUTEX_WAKE on a shared (non-private) word."""
+    import ctypes
+
+    libc = ctypes.CDLL(None, use_errno=True)
+    libc.syscall.restype = ctypes.c_long
+    return libc.syscall
+
+
+class _Page:
+    """The floor's shared page: a u32 futex word at 0 and a u64 stamp at 8."""
+
+    def __init__(self, name: str, create: bool) -> None:
+        import ctypes
+        import mmap
+
+        import posix_ipc
+
+        flags = posix_ipc.O_CREX if create else 0
+        self.shm = posix_ipc.SharedMemory(name, flags, size=4096 if create else 0)
+        self.map = mmap.mmap(self.shm.fd, 4096)
+        self.shm.close_fd()
+        self.word = ctypes.c_uint32.from_buffer(self.map, 0)
+        self.stamp = ctypes.c_uint64.from_buffer(self.map, 8)
+        self.addr = ctypes.addressof(self.word)
+
+
+def _floor_writer(name: str, n: int, ready: Any, go: Any, done: Any) -> None:
+    import ctypes
+
+    page = _Page(name, create=True)
+    syscall = _futex()
+    ready.set()
+    go.wait()
+    rng = random.Random(1)
+    for _ in range(n):
+        time.sleep(rng.uniform(0.001, 0.003))
+        page.stamp.value = time.monotonic_ns()
+        page.word.value = (page.word.value + 1) & 0xFFFFFFFF  # x86-64 and aarch64: in order enough
+        syscall(SYS_FUTEX, ctypes.c_void_p(page.addr), FUTEX_WAKE, 2**31 - 1, None, None, 0)
+    done.set()
+    time.sleep(3600)
+
+
+def _floor_reader(name: str, n: int, out: Any, started: Any) -> None:
+    import ctypes
+
+    page = _Page(name, create=False)
+    syscall = _futex()
+
+    class Timespec(ctypes.Structure):
+        _fields_ = [("tv_sec", ctypes.c_long), ("tv_nsec", ctypes.c_long)]
+
+    timeout = Timespec(1, 0)
+    lat: list[int] = []
+    last = page.word.value
+    started.set()
+    while len(lat) < n:
+        syscall(SYS_FUTEX, ctypes.c_void_p(page.addr), FUTEX_WAIT, last, ctypes.byref(timeout),
+                None, 0)
+        word = page.word.value
+        if word == last:
+            continue
+        woke = time.monotonic_ns()
+        last = word
+        lat.append(woke - page.stamp.value)
+    out.put({"mode": "floor", "latencies_ns": lat, "idle_cpu_pct": float("nan")})
 
 
 def _writer(name: str, n: int, ready: Any, go: Any, done: Any) -> None:
@@ -96,6 +176,40 @@ def _pct(values: list[int], q: float) -> float:
     return s[min(len(s) - 1, int(q / 100 * len(s)))] / 1e3
 
 
+def _run_pair(ctx: Any, mode: str, n: int, idle: float) -> dict[str, Any]:
+    """One writer and one reader of ``mode``; the reader's results."""
+    name = f"/shmtf_notify_{os.getpid()}_{mode}"
+    ready, go, done = ctx.Event(), ctx.Event(), ctx.Event()
+    out = ctx.Queue()
+    writer = _floor_writer if mode == "floor" else _writer
+    w = ctx.Process(target=writer, args=(name, n, ready, go, done), daemon=True)
+    w.start()
+    try:
+        ready.wait(60)
+        started = ctx.Event()
+        args = (name, n - 50, out, started) if mode == "floor" else (
+            name, mode, n - 50, idle, out, started)
+        r = ctx.Process(target=_floor_reader if mode == "floor" else _reader, args=args,
+                        daemon=True)
+        r.start()
+        started.wait(60)
+        go.set()
+        res: dict[str, Any] = out.get(timeout=600)
+        r.join(10)
+    finally:
+        w.terminate()
+        w.join(5)
+        if mode == "floor":
+            import posix_ipc
+
+            posix_ipc.unlink_shared_memory(name)
+        else:
+            from shmtf.segment import unlink_segment
+
+            unlink_segment(name)
+    return res
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true")
@@ -105,46 +219,25 @@ def main() -> int:
     n = args.stores or (2000 if args.quick else 10000)
     idle = args.idle or (4.0 if args.quick else 10.0)
     meta = h.metadata(sys.argv)
-    name = f"/shmtf_notify_{os.getpid()}"
     ctx = mp.get_context("spawn")
-    ready, go, done = ctx.Event(), ctx.Event(), ctx.Event()
-    out = ctx.Queue()
-    w = ctx.Process(target=_writer, args=(name, n, ready, go, done), daemon=True)
-    w.start()
-    try:
-        ready.wait(60)
-        started = [ctx.Event(), ctx.Event()]
-        readers = [ctx.Process(target=_reader, args=(name, mode, n - 50, idle, out, ev),
-                               daemon=True) for mode, ev in zip(("futex", "poll"), started,
-                                                                strict=True)]
-        for r in readers:
-            r.start()
-        for ev in started:
-            ev.wait(60)
-        go.set()
-        res = [out.get(timeout=600) for _ in readers]
-        for r in readers:
-            r.join(10)
-    finally:
-        w.terminate()
-        w.join(5)
-        from shmtf.segment import unlink_segment
-
-        unlink_segment(name)
+    res = [_run_pair(ctx, mode, n, idle) for mode in ("futex", "floor", "poll")]
     h.finish(meta)
     by = {r["mode"]: r for r in res}
     rows, summary = [], {}
-    for mode in ("futex", "poll"):
+    for mode in ("futex", "floor", "poll"):
         lat = by[mode]["latencies_ns"]
         summary[mode] = {q: _pct(lat, q) for q in (50, 90, 99, 99.9)}
         summary[mode]["max"] = max(lat) / 1e3
         summary[mode]["idle_cpu_pct"] = by[mode]["idle_cpu_pct"]
         rows.append([
-            {"futex": "FUTEX_WAIT on the notify word", "poll": "poll every 1 ms"}[mode],
+            {"futex": "shmtf: FUTEX_WAIT on the notify word", "poll": "shmtf: poll every 1 ms",
+             "floor": "floor: bare FUTEX_WAKE -> FUTEX_WAIT, no shmtf"}[mode],
             len(lat), *(f"{summary[mode][q]:.1f}" for q in (50, 90, 99, 99.9)),
-            f"{summary[mode]['max']:.0f}", f"{by[mode]['idle_cpu_pct']:.3f}",
+            f"{summary[mode]['max']:.0f}",
+            "-" if mode == "floor" else f"{by[mode]['idle_cpu_pct']:.3f}",
         ])
     ratio = summary["poll"][99] / max(summary["futex"][99], 1e-9)
+    over_floor = {q: summary["futex"][q] / max(summary["floor"][q], 1e-9) for q in (50, 99)}
     md = "\n\n".join([
         f"# Store-to-wake{' (quick)' if args.quick else ''}",
         f"{meta['date']}, {meta['machine']}, commit {meta['commit']}. " + h.load_line(meta),
@@ -152,13 +245,16 @@ def main() -> int:
                     "max µs", "idle CPU %"], rows),
         f"p99 store-to-wake: futex {summary['futex'][99]:.1f} µs (target ≤ 50 µs: "
         f"{'met' if summary['futex'][99] <= 50 else 'MISSED'}), polling "
-        f"{summary['poll'][99]:.1f} µs, {ratio:.0f}x. A reader waiting for data that does not "
+        f"{summary['poll'][99]:.1f} µs, {ratio:.0f}x; the machine's floor for one process waking "
+        f"another {summary['floor'][99]:.1f} µs (p50 {summary['floor'][50]:.1f} µs): shmtf is "
+        f"{over_floor[50]:.2f}x the floor at p50, {over_floor[99]:.2f}x at p99. "
+        f"A reader waiting for data that does not "
         f"come: {summary['futex']['idle_cpu_pct']:.3f} % of a core with the futex (a wake-up "
         f"per 50 ms), {summary['poll']['idle_cpu_pct']:.2f} % polling.",
         "The writer stamps each transform with CLOCK_MONOTONIC just before its store call; the "
         "reader takes CLOCK_MONOTONIC as soon as its wait returns and then looks the newest "
-        "transform up, so the figure is store call + wake + return to Python. Both readers "
-        "see the same stores. The machine is shared (load above).",
+        "transform up, so the figure is store call + wake + return to Python. Each reader "
+        "ran with its own writer, one pair at a time, with the same store schedule.",
     ])
     h.publish("notify-quick" if args.quick else "notify",
               {"meta": meta, "summary": summary,
