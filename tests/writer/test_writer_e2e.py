@@ -524,6 +524,26 @@ def test_a_tf_flood_is_all_stored_promptly_without_waking_the_executor_and_sigte
     assert "SIGTERM" in out and "marked closed" in out and "did not stop" not in out, out
 
 
+def test_an_idle_writers_executor_sleeps_about_a_second_and_a_signal_still_wakes_it(procs, segment):
+    """With the C loop beating, the executor waits for its once-a-second tick, not for a
+    10 Hz spin timeout and a 20 Hz timer; SIGTERM does not wait for that second."""
+    if not c_take_loop():
+        pytest.skip("the C take loop is unavailable here (the executor beats itself)")
+    writer = procs.writer(segment)
+    wait_alive(segment, writer)
+    time.sleep(1.0)  # start-up done
+    before = _voluntary_switches(writer.pid, writer.pid)
+    time.sleep(4.0)
+    wakes = _voluntary_switches(writer.pid, writer.pid) - before
+    # ~1 a second (the tick) plus a few for graph traffic; it was ~30 a second before
+    assert wakes <= 16, wakes
+    beat = int(snapshot(segment).header["heartbeat_mono_ns"])
+    assert time.monotonic_ns() - beat < 500_000_000  # the C thread keeps the heartbeat fresh
+    writer.signal(signal.SIGTERM)
+    assert writer.wait_exit(10.0) == 0, writer.output()
+    assert snapshot(segment).status is WriterStatus.CLOSED
+
+
 def test_each_frame_records_the_node_that_publishes_it_and_a_second_publisher_is_named(
     procs, segment
 ):
