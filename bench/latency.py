@@ -18,7 +18,10 @@ poll.
 Scenarios: the real writer on its raw path and on its generated-message path, and, as the
 floor, no writer but a raw rclpy subscriber timing its own callbacks (spun by rclpy's executor,
 as any node's subscriptions are; the writer's ingest thread waits on its subscriptions itself,
-so it can come in under this floor); each with the measured
+so it can come in under this floor), and the C floor (``bench/rcl_floor.c --latency``: a C
+subscriber over rcl that records the system time on entering the rmw's new-message callback
+minus the stamp, where the writer's C loop takes: what DDS delivery alone costs here); each
+with the measured
 stream alone (100 msg/s), and with a background /tf load (the simulated robot plus a flood of
 500 msg/s x 2 transforms) through the same writer.
 
@@ -42,6 +45,7 @@ if str(HERE) not in sys.path:
     sys.path.insert(0, str(HERE))
 
 import _harness as h  # noqa: E402
+from _rclfloor import rcl_floor  # noqa: E402
 from shmtf.tools import procs  # noqa: E402
 
 READY_TIMEOUT_S = 60.0
@@ -180,9 +184,10 @@ def scenario(path: str, background: bool, seconds: float, poll_us: float,
     children: list[procs.Child] = []
     sim = ("-m", "shmtf.tools.simrobot", "--json")
     me = str(Path(__file__).resolve())
+    floors = ("rclpy", "rclfloor")
     with h.cleanup(children, [segment]):
         writer = None
-        if path != "rclpy":
+        if path not in floors:
             writer = h.child("writer", procs.writer_command(segment, raw=path != "generated"),
                              env,
                              verbose=verbose)
@@ -203,6 +208,9 @@ def scenario(path: str, background: bool, seconds: float, poll_us: float,
         if writer is not None:
             reader = h.child("poller", h.py(me, "--role", "poller", "--segment", segment,
                                             "--seconds", str(seconds), "--poll-us", str(poll_us)),
+                             env, verbose=verbose)
+        elif path == "rclfloor":
+            reader = h.child("receiver", [str(rcl_floor()), "--latency", FRAME[1], str(seconds)],
                              env, verbose=verbose)
         else:
             reader = h.child("receiver", h.py(me, "--role", "receiver", "--seconds", str(seconds)),
@@ -247,7 +255,11 @@ def markdown(meta: dict[str, Any], rows: list[dict[str, Any]], quick: bool) -> s
     names = {"raw": "shmtf writer, raw path (C take loop)",
              "python": "shmtf writer, raw path (Python ingest thread)",
              "generated": "shmtf writer, generated path",
-             "rclpy": "rclpy subscriber only (floor)"}
+             "rclpy": "rclpy subscriber only (floor)",
+             "rclfloor": "C floor: rcl new-message callback, takes only"}
+    floors = ("rclpy", "rclfloor")
+    c_floor = {r["background"]: r for r in rows if r["path"] == "rclfloor"}
+    target_us = {"none": 500.0}  # issue #11: quiet <= 0.5 ms, with background traffic <= 1 ms
 
     def gaps(r: dict[str, Any]) -> str:
         if r["poll_gap_us_p50"] is None:
@@ -262,15 +274,26 @@ def markdown(meta: dict[str, Any], rows: list[dict[str, Any]], quick: bool) -> s
           f"{r['visible_samples']} (~{r['expected_about']} sent)",
           f"{r['visible_p50_us']:.0f}", f"{r['visible_p90_us']:.0f}",
           f"{r['visible_p99_us']:.0f}", f"{r['visible_max_us']:.0f}",
-          "-" if r["path"] == "rclpy" else f"{r['p50_us']:.0f} / {r['p99_us']:.0f}",
+          "-" if r["path"] in floors else f"{r['p50_us']:.0f} / {r['p99_us']:.0f}",
           gaps(r), f"{r['consumer_cpu_pct']:.0f}",
           f"{r['others_pct']:.0f} / {r['steal_pct']:.0f}"] for r in rows])
-    verdicts = [f"- {names[r['path']]}, background {r['background']}: visible p99 "
-                f"{r['visible_p99_us'] / 1e3:.2f} ms"
-                + ("" if r["path"] == "rclpy" else
-                   f", seen by the poller p99 {r['p99_us'] / 1e3:.2f} ms (target ≤ 2 ms: "
-                   f"{'met' if r['visible_p99_us'] <= 2000 else 'MISSED'})")
-                for r in rows]
+    def verdict(r: dict[str, Any]) -> str:
+        line = (f"- {names[r['path']]}, background {r['background']}: visible p99 "
+                f"{r['visible_p99_us'] / 1e3:.2f} ms")
+        if r["path"] in floors:
+            return line
+        line += f", seen by the poller p99 {r['p99_us'] / 1e3:.2f} ms"
+        f = c_floor.get(r["background"])
+        if f is not None:
+            line += (f"; {r['visible_p99_us'] / max(f['visible_p99_us'], 1e-9):.2f}x the C "
+                     f"floor's p99 ({f['visible_p99_us'] / 1e3:.2f} ms)")
+        if r["path"] == "raw":
+            t = target_us.get(r["background"], 1000.0)
+            line += (f" (target ≤ {t / 1e3:g} ms: "
+                     f"{'met' if r['visible_p99_us'] <= t else 'MISSED'})")
+        return line
+
+    verdicts = [verdict(r) for r in rows]
     return "\n\n".join([
         f"# Latency: publish to visible in the segment{' (quick)' if quick else ''}",
         f"{meta['date']}, {meta['machine']}, Python {meta['python']}, commit {meta['commit']}. "
@@ -286,7 +309,9 @@ def markdown(meta: dict[str, Any], rows: list[dict[str, Any]], quick: bool) -> s
         "Floor rows: no writer; a raw rclpy subscription (the writer's QoS) records "
         "time.time_ns() - stamp on entering its callback, which is what a subscriber spun by "
         "rclpy's executor waits before it can do anything (the writer's ingest thread waits on "
-        "its subscriptions itself, without the executor, so it can come in under it). Loopback DDS "
+        "its subscriptions itself, without the executor, so it can come in under it); the C floor "
+        "records the same on entering the rmw's new-message callback of a C subscriber over rcl, "
+        "where the writer's C loop takes: what delivery by DDS alone costs here. Loopback DDS "
         "(ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST). CPU figures over the first half of each "
         "run: the consumer's (writer or subscriber), the rest of the machine's ('other procs', "
         "the poller excluded) and what the hypervisor stole from this VM.",
@@ -304,8 +329,9 @@ def main() -> int:
     parser.add_argument("--wait-load", type=float, default=None, metavar="L",
                         help="first wait (up to 10 min) for the 1-min load to fall below L")
     parser.add_argument("-v", "--verbose", action="store_true")
-    parser.add_argument("--paths", default="raw,python,generated,rclpy",
-                        help="consumers: raw (C loop), python, generated, rclpy (the floor)")
+    parser.add_argument("--paths", default="raw,python,generated,rclpy,rclfloor",
+                        help="consumers: raw (C loop), python, generated, rclpy and rclfloor "
+                        "(the floors)")
     parser.add_argument("--role", help=argparse.SUPPRESS)
     parser.add_argument("--segment", help=argparse.SUPPRESS)
     args = parser.parse_args()
