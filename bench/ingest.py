@@ -315,9 +315,9 @@ def markdown(meta: dict[str, Any], inproc: list[dict[str, Any]], dds: list[dict[
         against = [f"{name} {f[key]['writer_cpu_pct']:.1f} % "
                    f"({r['writer_cpu_pct'] / max(f[key]['writer_cpu_pct'], 1e-9):.2f}x)"
                    for name, f in floors.items() if key in f]
+        versus = " vs " + ", ".join(against) if against else ""
         verdict += (f" At {r['publishers']} x {r['rate']:g} x {r['per_msg']}: the C take loop "
-                    f"{r['writer_cpu_pct']:.1f} %" + (" vs " + ", ".join(against) if against else "")
-                    + f", stored/offered "
+                    f"{r['writer_cpu_pct']:.1f} %{versus}, stored/offered "
                     f"{100 * r['stored_per_s'] / max(r['offered_per_s'], 1):.0f} %.")
     return "\n\n".join([
         f"# Ingest: one writer, raw CDR path vs generated messages{' (quick)' if quick else ''}",
