@@ -81,7 +81,7 @@ def build(work: Path, tf2_prefix: Path) -> tuple[Path, Path | None]:
     return shmtf_exe, tf2_exe
 
 
-def write_chain(store, path: Path) -> None:  # noqa: ANN001
+def write_chain(store, path: Path) -> None:
     """The chain into the shmtf store (in stamp order, as a writer gets it) and into a file."""
     rows = []
     for k in range(1, len(_chain.FRAMES)):
