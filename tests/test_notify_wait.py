@@ -25,6 +25,26 @@ IDENTITY = (0.0, 0.0, 0.0, 1.0)
 LONG_S = 30.0  # timeouts long enough that only a wake (not the timeout) can end a wait
 
 
+def _wakes() -> int:
+    """How often this process's threads have blocked so far (each wake from a wait is one).
+
+    A count, not a time: polling every millisecond blocks ~1000 times a second, a futex wait
+    capped at 50 ms ~20 times, whatever the machine's speed.
+    """
+    total = 0
+    for tid in os.listdir("/proc/self/task"):
+        try:
+            with open(f"/proc/self/task/{tid}/status") as f:
+                total += sum(
+                    int(line.split()[1])
+                    for line in f
+                    if line.startswith("voluntary_ctxt_switches:")
+                )
+        except OSError:  # a thread that ended meanwhile
+            pass
+    return total
+
+
 @pytest.fixture
 def store():
     st = TransformStore.create(unique_name(), **CAPS)
@@ -117,13 +137,15 @@ def test_a_lookup_with_a_timeout_returns_what_another_process_stores_while_it_wa
 def test_a_reader_waiting_for_a_transform_that_never_comes_uses_next_to_no_cpu(store):
     store.set_transform("map", "base", S, (1.0, 0.0, 0.0), IDENTITY)
     with shmtf.Buffer(name=store.name, timeout=1.0) as buf:
-        cpu0 = time.thread_time()
+        cpu0, wakes0 = time.thread_time(), _wakes()
         with pytest.raises(shmtf.LookupException):
             buf.lookup("map", "missing", 0, timeout=1.0)
         assert not buf.can_transform("map", "missing", 0, timeout=1.0)
-        used = time.thread_time() - cpu0
-    # polling every millisecond cost tens of ms of CPU here; a futex wait a wake-up per 50 ms
-    assert used < 0.015, f"{used * 1e3:.1f} ms of CPU over 2 s of waiting"
+        used, wakes = time.thread_time() - cpu0, _wakes() - wakes0
+    # polling every millisecond woke ~2000 times here and cost tens of ms of CPU; a futex wait
+    # wakes once per 50 ms (its cap), ~40 times
+    assert wakes < 200, f"{wakes} wake-ups over 2 s of waiting"
+    assert used < 0.05, f"{used * 1e3:.1f} ms of CPU over 2 s of waiting"
 
 
 def test_a_future_waiting_for_a_transform_that_never_comes_uses_next_to_no_cpu(store):
@@ -133,17 +155,19 @@ def test_a_future_waiting_for_a_transform_that_never_comes_uses_next_to_no_cpu(s
     with shmtf.Buffer(name=store.name, timeout=1.0) as buf:
         future = buf.wait_for_transform_async("map", "missing", S)
         time.sleep(0.1)  # the waiter thread is up and has checked once
-        cpu0 = time.process_time()  # every thread of this process: the waiter's CPU too
+        cpu0, wakes0 = time.process_time(), _wakes()  # every thread: the waiter's too
         time.sleep(1.0)
-        used = time.process_time() - cpu0
+        used, wakes = time.process_time() - cpu0, _wakes() - wakes0
         assert not future.done()
         store.set_transform("map", "missing", S, (2.0, 0.0, 0.0), IDENTITY)
         deadline = time.monotonic() + LONG_S
         while not future.done() and time.monotonic() < deadline:
             time.sleep(0.005)
         assert future.done() and future.result().transform.translation.x == 2.0
-    # a check every millisecond cost tens of ms here; one per wake-up (at most every 50 ms) not
-    assert used < 0.015, f"{used * 1e3:.1f} ms of CPU over 1 s with a future pending"
+    # a check every millisecond woke ~1000 times and cost tens of ms; one per wake-up (at most
+    # every 50 ms) ~20 times
+    assert wakes < 100, f"{wakes} wake-ups over 1 s with a future pending"
+    assert used < 0.05, f"{used * 1e3:.1f} ms of CPU over 1 s with a future pending"
 
 
 def _cdr_one(parent: str, child: str, stamp_ns: int) -> bytes:
