@@ -11,8 +11,6 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
-import subprocess
-import sys
 import time
 import uuid
 from collections.abc import Iterator
@@ -20,7 +18,7 @@ from collections.abc import Iterator
 import pytest
 from shmtf.reader import snapshot
 from shmtf.writer import TransformStore
-from writer_helpers import S, module_domain, needs_ros, wait_until
+from writer_helpers import S, needs_ros, wait_until
 
 pytestmark = [pytest.mark.slow, pytest.mark.ros, needs_ros]
 
@@ -46,31 +44,6 @@ def _tf(child: str, stamp_ns: int) -> object:
     m.header.stamp.sec, m.header.stamp.nanosec = divmod(stamp_ns, S)
     m.transform.rotation.w = 1.0
     return TFMessage(transforms=[m])
-
-
-# A publisher in a process of its own: Fast DDS delivers within a process on the publishing
-# thread (which rclpy's publish holds the GIL on), so a stuck store would stall the test itself.
-_PUBLISHER = """
-import sys, rclpy
-from geometry_msgs.msg import TransformStamped
-from tf2_msgs.msg import TFMessage
-from shmtf.ingest.listener import tf_qos
-rclpy.init(domain_id=int(sys.argv[1]))
-node = rclpy.create_node("shmtf_test_ingest_stuck_pub")
-pub = node.create_publisher(TFMessage, "/tf", tf_qos())
-while pub.get_subscription_count() < 1:
-    rclpy.spin_once(node, timeout_sec=0.05)
-print("matched", flush=True)
-for line in sys.stdin:
-    m = TransformStamped()
-    m.header.frame_id, m.child_frame_id = "map", "odom"
-    m.header.stamp.sec = int(line)
-    m.transform.rotation.w = 1.0
-    pub.publish(TFMessage(transforms=[m]))
-    print("sent", flush=True)
-node.destroy_node()
-rclpy.shutdown()
-"""
 
 
 @contextlib.contextmanager
@@ -101,7 +74,7 @@ def _heartbeat(store: TransformStore) -> int:
     ids=["c", "c-wait", "raw", "typed"],
 )
 def test_the_ingest_thread_feeds_the_store_without_an_executor_and_a_stall_stops_the_heartbeat(
-    ros_context, store, raw, path, caplog, monkeypatch
+    ros_context, store, raw, path, caplog, monkeypatch, procs
 ):
     import threading
 
@@ -120,7 +93,6 @@ def test_the_ingest_thread_feeds_the_store_without_an_executor_and_a_stall_stops
     node = rclpy.create_node("shmtf_test_ingest", context=ros_context)
     pub_node = rclpy.create_node("shmtf_test_ingest_pub", context=ros_context)
     listener = None
-    other: subprocess.Popen[str] | None = None
     try:
         pub = pub_node.create_publisher(TFMessage, "/tf", tf_qos())
         static_pub = pub_node.create_publisher(TFMessage, "/tf_static", tf_static_qos())
@@ -143,29 +115,21 @@ def test_the_ingest_thread_feeds_the_store_without_an_executor_and_a_stall_stops
         assert listener.ingest_problem() is None
 
         # A stuck ingest thread: hold the store's lock (the C writer's, for the C loop), so that
-        # it blocks on the next message, sent by another process.
-        other = subprocess.Popen(
-            [sys.executable, "-c", _PUBLISHER, str(module_domain(__name__))],
-            stdin=subprocess.PIPE,
-            stdout=subprocess.PIPE,
-            text=True,
-        )
-        assert other.stdout is not None and other.stdin is not None
-        assert other.stdout.readline().strip() == "matched"
+        # it blocks on the next message. It comes from another process: Fast DDS delivers within
+        # a process on the publishing thread (where rclpy's publish holds the GIL), so a stuck
+        # store would stall the test itself.
+        other = procs.role("pub", "shmtf_test_ingest_stuck_pub")
+        assert other.call("wait_subs", topic="/tf", count=1)["count"] >= 1
         holder = threading.Thread(target=store.core_writer._hold, args=(1.5,))
         lock = store._lock if path == "python" else holder
         with caplog.at_level(logging.ERROR, logger="shmtf.ingest.listener"), _held(lock):
             beat = _heartbeat(store)  # the C loop beats itself, but not past the held lock
-            other.stdin.write("2\n")
-            other.stdin.flush()
-            assert other.stdout.readline().strip() == "sent"
+            other.call("tf", transforms=[["map", "odom", 2 * S, [0.0, 0.0, 0.0], [0, 0, 0, 1]]])
             time.sleep(0.8)  # past the loop's 0.5 s
             problem = listener.ingest_problem()
             assert problem is not None and "has not come round" in problem, problem
             listener.tick()  # the executor's heartbeat timer, by hand
             assert _heartbeat(store) == beat  # withheld: readers will call the writer stale
-        other.stdin.close()
-        assert other.wait(10.0) == 0
         assert "heartbeat withheld" in caplog.text
         wait_until(lambda: listener.ingest_problem() is None, 5.0, "the thread coming round")
         listener.tick()
@@ -185,9 +149,6 @@ def test_the_ingest_thread_feeds_the_store_without_an_executor_and_a_stall_stops
         listener.tick()
         assert _heartbeat(store) == beat
     finally:
-        if other is not None and other.poll() is None:
-            other.kill()
-            other.wait()
         if listener is not None:
             listener.close()
             assert listener.ingest is not None and not listener.ingest.alive
