@@ -316,10 +316,7 @@ class StoreListener:
             return
         assert isinstance(self.ingest, CTakeLoop)
         self.c_beats = c_beats
-        if c_beats:
-            self.ingest.set_beat(1.0 / self._heartbeat_hz, _WATCHDOG_S)
-        else:
-            self.ingest.set_beat(0.0, _WATCHDOG_S)
+        self.ingest.set_beat(1.0 / self._heartbeat_hz if c_beats else 0.0, _WATCHDOG_S)
         self.node.destroy_timer(self._timer)
         self._timer = self._make_timer(_SLOW_TICK_S if c_beats else 1.0 / self._heartbeat_hz)
 
