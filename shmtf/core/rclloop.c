@@ -113,7 +113,6 @@ typedef struct LoopObject {
     int64_t wait_ns, stall_ns;
     int take_limit;
     sub_ctx_t sc[MAX_SUBS];
-    int events; /* 1: takes happen in the rmw's new-message callbacks (set by the thread) */
     atomic_int mode;  /* 0 not yet chosen, 1 events, 2 wait */
     /* the heartbeat written by the thread (0: Python writes it) */
     _Atomic int64_t beat_ns, watchdog_ns;
@@ -347,14 +346,13 @@ static uint64_t now_real(void) {
     return (uint64_t)ts.tv_sec * 1000000000ull + (uint64_t)ts.tv_nsec;
 }
 
-/* Write the heartbeat when it is due and Python's timer checked in within the watchdog. */
-static void maybe_beat(LoopObject *L, uint64_t *last_beat) {
+/* Write the heartbeat when it is due, Python's timer checked in within the watchdog and no
+ * take has been running (since `busy`, 0: none) for longer than stall_ns; `now` is the pass's. */
+static void maybe_beat(LoopObject *L, uint64_t *last_beat, uint64_t now, uint64_t busy) {
     int64_t period = atomic_load(&L->beat_ns);
     if (period <= 0) return;
-    uint64_t now = now_mono();
     if (*last_beat && now - *last_beat < (uint64_t)period) return;
     *last_beat = now;
-    uint64_t busy = oldest_busy(L);
     if (now - atomic_load(&L->checkin_ns) > (uint64_t)atomic_load(&L->watchdog_ns) ||
         (busy && now - busy > (uint64_t)L->stall_ns)) {
         atomic_fetch_add(&L->withheld, 1);
@@ -390,6 +388,7 @@ static void *loop_main(void *arg) {
     rcl_allocator_t alloc = rcl_get_default_allocator();
     rcl_wait_set_t ws = rcl_get_zero_initialized_wait_set();
     uint64_t last_beat = 0;
+    int events = 0; /* takes happen in the rmw's new-message callbacks (mode 1) */
     for (int s = 0; s < L->nsubs; s++) {
         if (rmw_serialized_message_init(&L->sc[s].msg, 16384, &alloc) != RMW_RET_OK) {
             set_error(L, "cannot allocate the message buffer");
@@ -397,22 +396,22 @@ static void *loop_main(void *arg) {
         }
     }
     refresh_publishers(L);
-    L->events = atomic_load(&L->mode) != 2 && set_callbacks(L, 1);
-    atomic_store(&L->mode, L->events ? 1 : 2);
-    if (rcl_wait_set_init(&ws, L->events ? 0 : (size_t)L->nsubs, 1, 0, 0, 0, 0, L->context, alloc) != RCL_RET_OK) {
+    events = atomic_load(&L->mode) != 2 && set_callbacks(L, 1);
+    atomic_store(&L->mode, events ? 1 : 2);
+    if (rcl_wait_set_init(&ws, events ? 0 : (size_t)L->nsubs, 1, 0, 0, 0, 0, L->context, alloc) != RCL_RET_OK) {
         set_error(L, "rcl_wait_set_init failed");
         goto out;
     }
     while (!atomic_load(&L->stop)) {
-        uint64_t now = now_mono(), busy = L->events ? oldest_busy(L) : 0;
+        uint64_t now = now_mono(), busy = events ? oldest_busy(L) : 0;
         atomic_store(&L->last_pass_ns, busy && busy < now ? busy : now);
         atomic_fetch_add(&L->passes, 1);
-        maybe_beat(L, &last_beat);
+        maybe_beat(L, &last_beat, now, busy); /* in the wait mode this thread is the taker */
         if (rcl_wait_set_clear(&ws) != RCL_RET_OK) {
             set_error(L, "rcl_wait_set_clear failed");
             break;
         }
-        if (!L->events)
+        if (!events)
             for (int s = 0; s < L->nsubs; s++)
                 if (rcl_wait_set_add_subscription(&ws, L->subs[s], NULL) != RCL_RET_OK) {
                     set_error(L, "rcl_wait_set_add_subscription failed");
@@ -435,12 +434,12 @@ static void *loop_main(void *arg) {
         }
         /* Take what is queued on every subscription, at most take_limit from each per pass, so
          * that /tf_static is not starved by a /tf flood and last_pass_ns stays fresh. */
-        if (!L->events)
+        if (!events)
             for (int s = 0; s < L->nsubs && !atomic_load(&L->stop); s++) drain(L, s, L->take_limit);
     }
 out:
     /* Removing a callback waits for one that is running (the rmw calls it under its own lock). */
-    if (L->events) set_callbacks(L, 0);
+    if (events) set_callbacks(L, 0);
     if (rcl_wait_set_is_valid(&ws) && rcl_wait_set_fini(&ws) != RCL_RET_OK) rcl_reset_error();
     for (int s = 0; s < L->nsubs; s++) {
         pthread_mutex_lock(&L->sc[s].mu);
