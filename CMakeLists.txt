@@ -79,11 +79,11 @@ if(SHMTF_BUILD_PYTHON)
     SHMTF_VERSION_STRING="${PROJECT_VERSION}")
   install(TARGETS shmtf_core LIBRARY DESTINATION ${PYDIR}/shmtf)
 
-  # the conversions' kernels (shmtf.tf2_sensor_msgs, Buffer.transform): setup.py's shmtf._convert
-  Python3_add_library(shmtf_convert MODULE WITH_SOABI ${CORE}/convert.c)
-  set_target_properties(shmtf_convert PROPERTIES OUTPUT_NAME _convert C_STANDARD 11 C_EXTENSIONS OFF)
-  target_compile_options(shmtf_convert PRIVATE -O3 -Wall -Wextra -ffp-contract=off)
-  install(TARGETS shmtf_convert LIBRARY DESTINATION ${PYDIR}/shmtf)
+  # the conversions' kernels (shmtf.tf2_sensor_msgs, Buffer.transform): setup.py's shmtf._msgkernels
+  Python3_add_library(shmtf_msgkernels MODULE WITH_SOABI ${CORE}/msgkernels.c)
+  set_target_properties(shmtf_msgkernels PROPERTIES OUTPUT_NAME _msgkernels C_STANDARD 11 C_EXTENSIONS OFF)
+  target_compile_options(shmtf_msgkernels PRIVATE -O3 -Wall -Wextra -ffp-contract=off)
+  install(TARGETS shmtf_msgkernels LIBRARY DESTINATION ${PYDIR}/shmtf)
 
   # the writer's C take loop (setup.py's optional shmtf._rclloop): built where rcl's headers and
   # librcl are found on the prefix path (a sourced ROS 2 install, or the venv of the ROS wheels,
@@ -126,7 +126,7 @@ if(SHMTF_BUILD_PYTHON)
 
   # console scripts: bin/ for the shell, lib/shmtf/ for `ros2 run shmtf ...`
   # (the same entry points as pyproject.toml's [project.scripts])
-  foreach(entry "shmtf-writer;shmtf_writer;shmtf.writer.node;main"
+  foreach(entry "shmtf-writer;shmtf_writer;shmtf.writer.main;main"
                 "shmtf-dump;shmtf_dump;shmtf.tools.dump;main")
     list(GET entry 0 script)
     list(GET entry 1 ros_name)

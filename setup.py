@@ -1,4 +1,4 @@
-"""Build the C11 core of shmtf (``shmtf._core``), the conversion kernels (``shmtf._convert``)
+"""Build the C11 core of shmtf (``shmtf._core``), the conversion kernels (``shmtf._msgkernels``)
 and, where rcl is found, the C take loop (``shmtf._rclloop``); everything else is declared in
 pyproject.toml.
 
@@ -95,8 +95,8 @@ setup(
             extra_compile_args=CFLAGS,
         ),
         Extension(
-            "shmtf._convert",
-            sources=["shmtf/core/convert.c"],
+            "shmtf._msgkernels",
+            sources=["shmtf/core/msgkernels.c"],
             extra_compile_args=["-std=c11", "-O3", "-Wall", "-Wextra", "-ffp-contract=off"],
         ),
         *_rclloop(),

@@ -7,6 +7,6 @@ when a tf2_ros-style method has to return a message.
 from __future__ import annotations
 
 from shmtf.reader.buffer import Buffer
-from shmtf.reader.inspect import FrameInfo, SegmentSnapshot, WriterStatus, snapshot
+from shmtf.reader.health import FrameInfo, SegmentSnapshot, WriterStatus, snapshot
 
 __all__ = ["Buffer", "FrameInfo", "SegmentSnapshot", "WriterStatus", "snapshot"]

@@ -23,11 +23,11 @@ from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
 from shmtf.reader.attach import Attachment, attach, detach
-from shmtf.reader.convert import TransformMixin
-from shmtf.reader.core import BufferCoreMixin
+from shmtf.reader.buffer_core import BufferCoreMixin
 from shmtf.reader.fallback import Fallback, WriterProbe, probe_writer
-from shmtf.reader.inspect import STALE_AFTER_S, WriterStatus, writer_status
+from shmtf.reader.health import STALE_AFTER_S, WriterStatus, writer_status
 from shmtf.reader.local import LocalStore, empty_reader
+from shmtf.reader.transform_objects import TransformMixin
 from shmtf.reader.waiter import Check, TransformWaiter, notify_word, wait_for_change
 
 from shmtf import _core

@@ -30,7 +30,7 @@ import time
 from collections.abc import Callable, Iterable
 from typing import TYPE_CHECKING, Any
 
-from shmtf.reader.inspect import STALE_AFTER_S
+from shmtf.reader.health import STALE_AFTER_S
 
 from shmtf import _core
 from shmtf.errors import SegmentError

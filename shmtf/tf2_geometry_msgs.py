@@ -48,7 +48,7 @@ from geometry_msgs.msg import (
 )
 from std_msgs.msg import Header
 
-from shmtf import _convert, _msgfast
+from shmtf import _msgfast, _msgkernels
 from shmtf._rotation import Matrix, rotation_matrix
 from shmtf.registration import ConvertRegistration, TransformRegistration, register_fast_path
 
@@ -278,7 +278,7 @@ def _core_parts(t: Transform) -> tuple[Any, tuple[float, float, float, float, fl
 
 def _fast_point(point: PointStamped, t: Transform) -> PointStamped:
     p = point.point
-    return _convert.point_stamped(t, p.x, p.y, p.z)
+    return _msgkernels.point_stamped(t, p.x, p.y, p.z)
 
 
 def _fast_pose_stamped(pose: PoseStamped, t: Transform) -> PoseStamped:
@@ -289,7 +289,7 @@ def _fast_pose_stamped(pose: PoseStamped, t: Transform) -> PoseStamped:
     return res
 
 
-_convert.set_point_classes(
+_msgkernels.set_point_classes(
     PointStamped,
     Header,
     Time,

@@ -10,7 +10,7 @@ is kept), organised (height > 1) or not, either byte order. The output has the i
 layout and every byte that is not x, y or z (other fields, padding) copied unchanged.
 Only x, y, z are rewritten: each is widened to double, mapped by ``R p + t`` in
 tf2_sensor_msgs' order of operations, and rounded back to its field's type, in C
-(``shmtf._convert``), with no Python per point.
+(``shmtf._msgkernels``), with no Python per point.
 
 Differences from tf2_sensor_msgs, all about layout, none about the points' values:
 tf2_sensor_msgs repacks the result into a height-1 cloud with ``is_dense = False`` in the
@@ -33,7 +33,7 @@ from geometry_msgs.msg import Transform, TransformStamped
 from sensor_msgs.msg import PointCloud2, PointField
 from std_msgs.msg import Header
 
-from shmtf import _convert
+from shmtf import _msgkernels
 from shmtf._rotation import rotation_matrix
 from shmtf.errors import InvalidArgumentException
 from shmtf.registration import ConvertRegistration, TransformRegistration, register_fast_path
@@ -170,7 +170,7 @@ def _transformed(
     tx, ty, tz, qx, qy, qz, qw = parts
     m = (*rotation_matrix(qx, qy, qz, qw), tx, ty, tz)
     data = _copy_data(cloud)
-    _convert.transform_xyz(
+    _msgkernels.transform_xyz(
         data,
         int(cloud.height),
         int(cloud.width),

@@ -10,7 +10,7 @@ warnings and both JSON documents (against docs/dump-json-schema.json).
 from __future__ import annotations
 
 from dump_support import schema_validator
-from shmtf.reader.inspect import FrameInfo, SegmentSnapshot, snapshot
+from shmtf.reader.health import FrameInfo, SegmentSnapshot, snapshot
 from shmtf.tools.dump import formats, views
 from shmtf.tools.dump.model import build_tree, frame_rows, usage
 from shmtf.tools.dump.term import Terminal

@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from shmtf.reader.inspect import FrameInfo, SegmentSnapshot
+from shmtf.reader.health import FrameInfo, SegmentSnapshot
 from shmtf.tools.dump.echo import parse_time, rpy_from_quaternion
 from shmtf.tools.dump.model import build_tree, frame_rows
 from shmtf.tools.dump.term import Terminal, cell_width, detect, elide, printable, wants_colour

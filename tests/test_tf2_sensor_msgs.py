@@ -242,14 +242,14 @@ def test_field_past_point_step_is_refused():
 
 
 def test_c_kernel_checks_the_layout_itself():
-    from shmtf import _convert
+    from shmtf import _msgkernels
 
     data = bytearray(24)
     ident = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
     with pytest.raises(ValueError, match="do not fit"):
-        _convert.transform_xyz(data, 1, 3, 36, 12, (0, 4, 8), (4, 4, 4), False, ident)
+        _msgkernels.transform_xyz(data, 1, 3, 36, 12, (0, 4, 8), (4, 4, 4), False, ident)
     with pytest.raises(ValueError, match="outside its point"):
-        _convert.transform_xyz(data, 1, 2, 24, 12, (0, 4, 9), (4, 4, 4), False, ident)
+        _msgkernels.transform_xyz(data, 1, 2, 24, 12, (0, 4, 9), (4, 4, 4), False, ident)
 
 
 def test_empty_cloud_gives_empty_cloud():

@@ -144,7 +144,7 @@ def test_time_text_splits_seconds_and_nanoseconds_in_integers_like_tf2():
 
 
 def test_dump_yaml_and_buffer_yaml_are_one_text(shm):
-    from shmtf.reader.inspect import FrameInfo, frames_yaml
+    from shmtf.reader.health import FrameInfo, frames_yaml
 
     store, buf = shm
     put(store, "world", "base", 1_700_000_623_357_348_000, authority="a")

@@ -78,7 +78,7 @@ def writer_command(segment: str, **params: object) -> list[str]:
 
     Booleans are written ``true``/``false``, as ROS parameters want them.
     """
-    cmd = [sys.executable, "-m", "shmtf.writer.node", "--ros-args", "-p", f"segment:={segment}"]
+    cmd = [sys.executable, "-m", "shmtf.writer.main", "--ros-args", "-p", f"segment:={segment}"]
     for key, value in params.items():
         text = str(value).lower() if isinstance(value, bool) else str(value)
         cmd += ["-p", f"{key}:={text}"]

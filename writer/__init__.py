@@ -1,6 +1,6 @@
 """The writing side of shmtf: the one process per host that owns the segment.
 
-``TransformStore`` is the segment with tf2's insert rules; ``shmtf.writer.node``
+``TransformStore`` is the segment with tf2's insert rules; ``shmtf.writer.main``
 (``shmtf-writer``) feeds it from ``/tf`` and ``/tf_static``.
 """
 

@@ -25,7 +25,7 @@
 #endif
 
 #define NAME_MAX_LEN 250 /* shmtf.naming: one path component of at most 250 characters */
-#define STALE_NS 1000000000LL /* shmtf.reader.inspect.STALE_AFTER_S */
+#define STALE_NS 1000000000LL /* shmtf.reader.health.STALE_AFTER_S */
 
 #define NAME_CACHE 8 /* a power of two */
 

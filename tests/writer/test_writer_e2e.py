@@ -601,7 +601,7 @@ def test_the_log_says_which_take_path_runs_and_the_python_path_still_stores(proc
     """The C take loop by default; SHMTF_TAKE_LOOP=python (or no _rclloop) the Python thread."""
     import sys
 
-    cmd = [sys.executable, "-m", "shmtf.writer.node", "--ros-args", "-p", f"segment:={segment}"]
+    cmd = [sys.executable, "-m", "shmtf.writer.main", "--ros-args", "-p", f"segment:={segment}"]
     writer = procs.start("writer:python", cmd, {**procs.env, "SHMTF_TAKE_LOOP": "python"})
     procs.segments.append(segment)
     wait_alive(segment, writer)

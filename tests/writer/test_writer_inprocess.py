@@ -21,7 +21,7 @@ from shmtf.writer import TransformStore
 from shmtf.ingest.clock import BackwardJumpDetector
 from shmtf.writer.config import WriterConfig
 from shmtf.writer.logbridge import RclpyLogHandler, route_to_rclpy
-from shmtf.writer.node import ExitCode, main
+from shmtf.writer.main import ExitCode, main
 from writer_helpers import S, needs_ros
 
 import shmtf
@@ -428,7 +428,7 @@ def test_listener_clears_on_a_backward_jump_of_ros_time_only(ros_context, store)
 @needs_ros
 def test_writer_node_refuses_a_second_writer_and_bad_parameters(ros_context):
     from rclpy.parameter import Parameter
-    from shmtf.writer.writer_node import WriterNode
+    from shmtf.writer.node import WriterNode
 
     name = unique()
     first = WriterNode(

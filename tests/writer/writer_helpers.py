@@ -153,7 +153,7 @@ class Procs:
     def writer(self, segment: str, **params: Any) -> Proc:
         """Start ``shmtf-writer`` on ``segment`` (not waiting for it)."""
         self.segments.append(segment)
-        cmd = [sys.executable, "-m", "shmtf.writer.node", "--ros-args", "-p", f"segment:={segment}"]
+        cmd = [sys.executable, "-m", "shmtf.writer.main", "--ros-args", "-p", f"segment:={segment}"]
         for key, value in params.items():
             text = str(value).lower() if isinstance(value, bool) else str(value)
             cmd += ["-p", f"{key}:={text}"]

@@ -20,7 +20,7 @@ import sys
 import time
 from typing import TYPE_CHECKING, TextIO
 
-from shmtf.reader.inspect import WriterStatus, snapshot
+from shmtf.reader.health import WriterStatus, snapshot
 from shmtf.tools.dump import formats, views
 from shmtf.tools.dump.echo import echo, parse_time
 from shmtf.tools.dump.errors import DumpError, ExitCode
@@ -42,7 +42,7 @@ if TYPE_CHECKING:
     from collections.abc import Callable, Sequence
 
     from shmtf.reader.buffer import Buffer
-    from shmtf.reader.inspect import SegmentSnapshot
+    from shmtf.reader.health import SegmentSnapshot
     from shmtf.tools.dump.echo import EchoResult
 
 __all__ = ["build_parser", "main", "run"]

@@ -4,7 +4,7 @@
   Times are integer nanoseconds, as in the segment: stamps exceed 2^53, so
   read them with a parser that keeps big integers (Python's does).
 * YAML is tf2's ``BufferCore::allFramesAsYAML`` byte for byte, as
-  :func:`shmtf.reader.inspect.frames_yaml` formats it (in the C core).
+  :func:`shmtf.reader.health.frames_yaml` formats it (in the C core).
 * DOT is the graph ``view_frames`` draws from that YAML: one edge per frame,
   from its parent, labelled with broadcaster, rate, buffer length and stamps,
   and a legend with the time it was recorded at (here the writer's time).
@@ -19,13 +19,13 @@ import subprocess
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from shmtf.reader.inspect import frames_yaml
+from shmtf.reader.health import frames_yaml
 from shmtf.tools.dump.errors import DumpError, ExitCode
 
 from shmtf import _core
 
 if TYPE_CHECKING:
-    from shmtf.reader.inspect import SegmentSnapshot
+    from shmtf.reader.health import SegmentSnapshot
     from shmtf.tools.dump.echo import EchoResult
     from shmtf.tools.dump.model import FrameRow, FrameTree, Usage
 

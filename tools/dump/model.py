@@ -9,11 +9,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
-from shmtf.reader.inspect import STALE_AFTER_S, WriterStatus
+from shmtf.reader.health import STALE_AFTER_S, WriterStatus
 from shmtf.tools.dump.errors import ExitCode
 
 if TYPE_CHECKING:
-    from shmtf.reader.inspect import FrameInfo, SegmentSnapshot
+    from shmtf.reader.health import FrameInfo, SegmentSnapshot
 
 __all__ = [
     "FrameRow",

@@ -13,14 +13,14 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from shmtf.reader.inspect import WriterStatus
+from shmtf.reader.health import WriterStatus
 from shmtf.tools.dump.model import health_text
 from shmtf.tools.dump.term import cell_width, elide, pad, printable
 
 from shmtf import _core
 
 if TYPE_CHECKING:
-    from shmtf.reader.inspect import SegmentSnapshot
+    from shmtf.reader.health import SegmentSnapshot
     from shmtf.tools.dump.echo import EchoResult
     from shmtf.tools.dump.model import FrameRow, FrameTree, Usage
     from shmtf.tools.dump.term import Terminal

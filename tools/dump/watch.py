@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:
     from collections.abc import Sequence
 
-    from shmtf.reader.inspect import SegmentSnapshot
+    from shmtf.reader.health import SegmentSnapshot
     from shmtf.tools.dump.model import FrameRow
 
 __all__ = ["WatchState", "arrival_delay_s"]

@@ -1,4 +1,4 @@
-"""Type stubs for shmtf._convert (shmtf/core/convert.c)."""
+"""Type stubs for shmtf._msgkernels (shmtf/core/msgkernels.c)."""
 
 from typing import Any
 

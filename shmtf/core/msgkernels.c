@@ -1,4 +1,4 @@
-/* shmtf._convert: the C half of shmtf.tf2_sensor_msgs and shmtf.tf2_geometry_msgs.
+/* shmtf._msgkernels: the C half of shmtf.tf2_sensor_msgs and shmtf.tf2_geometry_msgs.
  *
  * 1. transform_xyz: one rigid transform applied in place to the x, y, z fields of a PointCloud2's
  *    data.
@@ -276,12 +276,12 @@ static PyMethodDef convert_methods[] = {
     {NULL, NULL, 0, NULL},
 };
 
-static struct PyModuleDef convert_module = {
-    PyModuleDef_HEAD_INIT, "shmtf._convert", "The C half of shmtf's tf2_geometry_msgs and tf2_sensor_msgs.", -1,
+static struct PyModuleDef msgkernels_module = {
+    PyModuleDef_HEAD_INIT, "shmtf._msgkernels", "The C half of shmtf's tf2_geometry_msgs and tf2_sensor_msgs.", -1,
     convert_methods, NULL, NULL, NULL, NULL,
 };
 
-PyMODINIT_FUNC PyInit__convert(void) {
+PyMODINIT_FUNC PyInit__msgkernels(void) {
     struct {
         PyObject **slot;
         const char *text;
@@ -292,5 +292,5 @@ PyMODINIT_FUNC PyInit__convert(void) {
         *names[i].slot = PyUnicode_InternFromString(names[i].text);
         if (!*names[i].slot) return NULL;
     }
-    return PyModule_Create(&convert_module);
+    return PyModule_Create(&msgkernels_module);
 }
