@@ -17,24 +17,9 @@ from pathlib import Path
 
 import numpy
 from setuptools import Extension, setup
-from setuptools.command.build_py import build_py
 
 HERE = Path(__file__).resolve().parent
 VERSION = (HERE / "VERSION").read_text(encoding="utf-8").strip()
-
-# Developer scripts in tools/ that are not part of the installed package (the wheel).
-DEV_MODULES = {("shmtf.tools", "build_tf2_msgs"), ("shmtf.tools", "check_ros")}
-
-
-class BuildPy(build_py):
-    """build_py without the developer scripts of tools/."""
-
-    def find_package_modules(self, package, package_dir):  # noqa: ANN001, ANN201
-        return [
-            m for m in super().find_package_modules(package, package_dir)
-            if (m[0], m[1]) not in DEV_MODULES
-        ]
-
 
 CFLAGS = [
     "-std=c11", "-O3", "-Wall", "-Wextra", "-Wno-missing-field-initializers",
@@ -82,7 +67,6 @@ def _rclloop():
 
 
 setup(
-    cmdclass={"build_py": BuildPy},
     ext_modules=[
         Extension(
             "shmtf._core",

@@ -37,7 +37,7 @@ def _env() -> dict[str, str]:
 @pytest.fixture(scope="module")
 def workspace(tmp_path_factory) -> Path:
     colcon = VENV / "bin" / "colcon"
-    assert colcon.exists(), "colcon is in tools/requirements-test.txt: run tools/bootstrap.sh"
+    assert colcon.exists(), "colcon is in tools/dev/requirements-test.txt: run tools/dev/bootstrap.sh"
     ws = tmp_path_factory.mktemp("ws")
     shutil.copytree(ROOT / "tests" / "colcon" / "consumer", ws / "src" / "consumer")
     # --paths: this repository as one package (its .venv holds other package.xml files)

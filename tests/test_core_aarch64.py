@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-SCRIPT = Path(__file__).resolve().parent.parent / "tools" / "check-aarch64.sh"
+SCRIPT = Path(__file__).resolve().parent.parent / "tools" / "dev" / "check-aarch64.sh"
 
 
 @pytest.mark.skipif(shutil.which("aarch64-linux-gnu-gcc") is None, reason="no aarch64 cross compiler")

@@ -14,7 +14,7 @@ def _ros_missing() -> str | None:
         import rclpy  # noqa: F401
         import tf2_msgs.msg  # noqa: F401
     except (ImportError, OSError) as exc:
-        return f"rclpy/tf2_msgs not importable ({exc}); run tools/bootstrap.sh"
+        return f"rclpy/tf2_msgs not importable ({exc}); run tools/dev/bootstrap.sh"
     return None
 
 

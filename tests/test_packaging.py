@@ -91,8 +91,9 @@ def test_an_sdist_builds_a_wheel_that_installs_into_a_clean_venv_and_looks_up(tm
     contents = zipfile.ZipFile(wheel).namelist()
     assert any(n.startswith("shmtf/_core.") and n.endswith(".so") for n in contents)
     # developer scripts and the C sources stay out of the wheel
-    for dev in ("shmtf/tools/build_tf2_msgs.py", "shmtf/tools/check_ros.py",
-                "shmtf/core/batch.h", "shmtf/tools/requirements-ros.txt"):
+    # (tools/dev/ is no package, so nothing of it is in the wheel)
+    assert not any(n.startswith("shmtf/tools/dev/") for n in contents)
+    for dev in ("shmtf/core/batch.h",):
         assert dev not in contents, dev
     clean = tmp_path / "clean"
     _run([sys.executable, "-m", "venv", str(clean)])

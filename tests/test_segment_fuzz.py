@@ -31,7 +31,7 @@ GOLDEN_TREE = (HERE / "golden" / "tree.bin").read_bytes()
 TREE = fd.decode_header(GOLDEN_TREE)
 RING = fd.samples_offset(TREE["name_capacity"])  # where a frame record's ring starts
 # proves the loop ran; a loaded 2-core CI machine manages ~250 in 12 s (the sanitizer build of
-# tools/sanitize.sh ~10x fewer: it sets SHMTF_FUZZ_MIN_CASES)
+# tools/dev/sanitize.sh ~10x fewer: it sets SHMTF_FUZZ_MIN_CASES)
 MIN_CASES = int(os.environ.get("SHMTF_FUZZ_MIN_CASES", "100"))
 
 import posix_ipc  # noqa: E402

@@ -1,4 +1,4 @@
-"""The package passes its own static checks: ruff, and mypy --strict (tools/check.sh)."""
+"""The package passes its own static checks: ruff, and mypy --strict (tools/dev/check.sh)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-CHECK = Path(__file__).resolve().parent.parent / "tools" / "check.sh"
+CHECK = Path(__file__).resolve().parent.parent / "tools" / "dev" / "check.sh"
 
 
 @pytest.mark.skipif(

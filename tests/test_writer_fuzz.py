@@ -3,7 +3,7 @@
 It runs in a child process, so that a segfault is a failure naming its seed and case instead of
 killing pytest. ``SHMTF_FUZZ_SECONDS`` sets its length (default 12 s) and ``SHMTF_FUZZ_SEED``
 fixes its seed (default: a fresh one, printed), ``SHMTF_FUZZ_MIN_CASES`` the cases that prove the
-loop ran (tools/sanitize.sh lowers it).
+loop ran (tools/dev/sanitize.sh lowers it).
 """
 
 from __future__ import annotations

@@ -25,7 +25,7 @@ Exit codes (also in docs/writer.md; systemd's ``RestartPreventExitStatus`` uses 
 1  unexpected error (see the log)
 2  bad command line or parameter value
 3  another writer owns the segment; the message names its pid; that writer is untouched
-4  a ROS dependency does not import (rclpy, tf2_msgs): run tools/bootstrap.sh
+4  a ROS dependency does not import (rclpy, tf2_msgs): run tools/dev/bootstrap.sh
 == ==============================================================================
 """
 
@@ -76,7 +76,7 @@ def _usage() -> str:
         f"\n{parameters_help()}\n\n"
         "exit codes: 0 stopped by SIGINT/SIGTERM, 1 error, 2 bad usage or parameter,\n"
         "            3 another writer owns the segment,\n"
-        "            4 rclpy/tf2_msgs missing (tools/bootstrap.sh)\n"
+        "            4 rclpy/tf2_msgs missing (tools/dev/bootstrap.sh)\n"
         "docs: docs/writer.md\n"
     )
 
@@ -154,7 +154,7 @@ def _import_ros() -> Any:
     except ImportError as exc:
         raise _Exit(
             ExitCode.ROS_MISSING,
-            f"cannot import rclpy ({exc}): run tools/bootstrap.sh, or source a ROS 2 install",
+            f"cannot import rclpy ({exc}): run tools/dev/bootstrap.sh, or source a ROS 2 install",
         ) from None
     return rclpy
 

@@ -114,7 +114,7 @@ def load_tfmessage() -> type[Any]:
     """Import ``tf2_msgs.msg.TFMessage`` and its type support, or say how to get it.
 
     On a sourced ROS 2 install the system tf2_msgs is found; in the project's
-    venv, ``tools/bootstrap.sh`` builds ours (no wheel provides it).
+    venv, ``tools/dev/bootstrap.sh`` builds ours (no wheel provides it).
 
     Raises:
         RosDependencyError: tf2_msgs is missing or its C type support does not load.
@@ -126,7 +126,7 @@ def load_tfmessage() -> type[Any]:
     except (ImportError, AttributeError, OSError) as exc:
         raise RosDependencyError(
             f"cannot import tf2_msgs.msg.TFMessage ({exc}): no ROS wheel provides tf2_msgs; "
-            "run tools/bootstrap.sh to build it into the venv, or source a ROS 2 install"
+            "run tools/dev/bootstrap.sh to build it into the venv, or source a ROS 2 install"
         ) from exc
     return TFMessage  # type: ignore[no-any-return]
 

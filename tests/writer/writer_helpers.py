@@ -32,7 +32,7 @@ def ros_missing() -> str | None:
         import rclpy  # noqa: F401
         from tf2_msgs.msg import TFMessage  # noqa: F401
     except ImportError as exc:
-        return f"ROS not importable ({exc}); run tools/bootstrap.sh"
+        return f"ROS not importable ({exc}); run tools/dev/bootstrap.sh"
     return None
 
 

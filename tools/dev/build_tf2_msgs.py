@@ -2,7 +2,7 @@
 """Build and install shmtf's own ``tf2_msgs`` interface package into a Python environment.
 
 The ROS 2 Jazzy wheels on PyPI ship rclpy and geometry_msgs but no ``tf2_msgs``. This script
-builds the one-message interface package in ``tools/ros_interfaces/tf2_msgs`` with CMake and
+builds the one-message interface package in ``tools/dev/ros_interfaces/tf2_msgs`` with CMake and
 installs it into the running interpreter's prefix (normally the project's ``.venv``), so that
 nothing is needed at run time beyond that interpreter:
 
@@ -13,10 +13,10 @@ nothing is needed at run time beyond that interpreter:
 
 Run it with the interpreter of the environment to install into::
 
-    .venv/bin/python tools/build_tf2_msgs.py
+    .venv/bin/python tools/dev/build_tf2_msgs.py
 
 It needs cmake (3.16 or newer), a C/C++ compiler and the build wheels listed in
-``tools/requirements-ros.txt``. It exits non-zero with the tail of the build log on failure.
+``tools/dev/requirements-ros.txt``. It exits non-zero with the tail of the build log on failure.
 """
 
 from __future__ import annotations

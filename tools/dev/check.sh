@@ -4,7 +4,7 @@
 # (pyproject.toml, package-dir); mypy cannot follow that mapping, so it checks a view of the
 # tree with the installed layout, made of symlinks in a temporary directory.
 set -euo pipefail
-REPO="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+REPO="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
 PY="${SHMTF_PYTHON:-$REPO/.venv/bin/python}"
 view="$(mktemp -d)"
 trap 'rm -rf "$view"' EXIT

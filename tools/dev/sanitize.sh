@@ -3,11 +3,11 @@
 # normal build, and run the misuse tests, the segment and writer fuzzers and the torn-read
 # stress on it. tests/test_sanitize.py runs this with short durations in the normal test command.
 #
-#   bash tools/sanitize.sh                 # 30 s per fuzzer, 7.5 s of stress, and more tests
-#   bash tools/sanitize.sh --seconds 240   # longer fuzzing (the stress gets a quarter of it)
-#   bash tools/sanitize.sh --quick         # the memory-touching misuse cases, fuzzers, stress
-#   bash tools/sanitize.sh --build-only    # just build; prints the directory to put on PYTHONPATH
-#   bash tools/sanitize.sh -- -k reinit    # extra arguments after -- go to pytest
+#   bash tools/dev/sanitize.sh                 # 30 s per fuzzer, 7.5 s of stress, and more tests
+#   bash tools/dev/sanitize.sh --seconds 240   # longer fuzzing (the stress gets a quarter of it)
+#   bash tools/dev/sanitize.sh --quick         # the memory-touching misuse cases, fuzzers, stress
+#   bash tools/dev/sanitize.sh --build-only    # just build; prints the directory to put on PYTHONPATH
+#   bash tools/dev/sanitize.sh -- -k reinit    # extra arguments after -- go to pytest
 #
 # The build goes to build/sanitize/ (SHMTF_SANITIZE_DIR overrides): the extension is compiled
 # there with gcc (CC overrides) and the same flags as setup.py plus -fsanitize=address,undefined,
@@ -19,7 +19,7 @@
 #
 # Exit status: 0 all passed, 77 the compiler cannot build with sanitizers, else a failure.
 set -euo pipefail
-REPO="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+REPO="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
 PY="${PYTHON:-$REPO/.venv/bin/python}"
 OUT="${SHMTF_SANITIZE_DIR:-$REPO/build/sanitize}"
 CC="${CC:-gcc}"

@@ -1,5 +1,5 @@
 # Interface package for tf2_msgs/msg/TFMessage only.
-# Built by tools/build_tf2_msgs.py when the environment has no tf2_msgs.
+# Built by tools/dev/build_tf2_msgs.py when the environment has no tf2_msgs.
 cmake_minimum_required(VERSION 3.16)
 project(tf2_msgs)
 

@@ -3,7 +3,7 @@
 # the acquire/release instructions the seqlock compiles to (ldar, stlr, dmb). Needs Debian's
 # gcc-aarch64-linux-gnu (apt-get install gcc-aarch64-linux-gnu). NVIDIA Orin is aarch64.
 set -euo pipefail
-CORE="$(cd "$(dirname "${BASH_SOURCE[0]}")/../shmtf/core" && pwd)"
+CORE="$(cd "$(dirname "${BASH_SOURCE[0]}")/../../shmtf/core" && pwd)"
 CC="${CC_AARCH64:-aarch64-linux-gnu-gcc}"
 out="$(mktemp -d)"
 trap 'rm -rf "$out"' EXIT
