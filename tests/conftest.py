@@ -8,14 +8,11 @@ not pass as skips.
 from __future__ import annotations
 
 import os
-import sys
 from collections.abc import Iterator
 
 import pytest
 
-sys.path.insert(0, os.path.dirname(__file__))  # so that tests can `import reference_tf2`
-
-from store_support import DEFAULT_STORE, S, open_store_and_buffer, unique_name  # noqa: F401
+from support.store import open_store_and_buffer
 
 
 @pytest.fixture
@@ -56,7 +53,7 @@ settings.load_profile(os.environ.get("SHMTF_HYPOTHESIS_PROFILE", "shmtf_default"
 @pytest.fixture(scope="session")
 def clib_prefix(tmp_path_factory):
     """libshmtf built by CMakeLists.txt with the system compiler and installed in a scratch prefix."""
-    from clib_support import build_library
+    from support.clib import build_library
 
     return build_library(tmp_path_factory.mktemp("clib"))
 

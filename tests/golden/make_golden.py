@@ -35,7 +35,7 @@ from typing import Any
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
-import format_decoder as fd  # noqa: E402
+import support.format_decoder as fd  # noqa: E402
 
 S = 1_000_000_000
 MS = 1_000_000

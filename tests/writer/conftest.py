@@ -14,7 +14,7 @@ import uuid
 from collections.abc import Iterator
 
 import pytest
-from writer_helpers import Procs, module_domain
+from support.writer import Procs, module_domain
 
 
 def pytest_configure(config: pytest.Config) -> None:

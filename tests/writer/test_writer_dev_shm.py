@@ -14,7 +14,7 @@ import os
 import signal
 
 import pytest
-from writer_helpers import needs_ros, wait_alive
+from support.writer import needs_ros, wait_alive
 
 pytestmark = [pytest.mark.slow, pytest.mark.ros, needs_ros]
 

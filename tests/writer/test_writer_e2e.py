@@ -14,7 +14,7 @@ import uuid
 
 import pytest
 from shmtf.reader import WriterStatus, snapshot
-from writer_helpers import S, needs_ros, wait_alive, wait_until
+from support.writer import S, needs_ros, wait_alive, wait_until
 
 import shmtf
 from shmtf import _core

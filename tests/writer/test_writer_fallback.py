@@ -7,7 +7,7 @@ import time
 import uuid
 
 import pytest
-from writer_helpers import S, needs_ros, wait_alive, wait_until
+from support.writer import S, needs_ros, wait_alive, wait_until
 
 from shmtf.segment import segment_exists
 

@@ -18,7 +18,7 @@ from collections.abc import Iterator
 import pytest
 from shmtf.reader import snapshot
 from shmtf.writer import TransformStore
-from writer_helpers import S, needs_ros, wait_until
+from support.writer import S, needs_ros, wait_until
 
 pytestmark = [pytest.mark.slow, pytest.mark.ros, needs_ros]
 

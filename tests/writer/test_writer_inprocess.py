@@ -22,7 +22,7 @@ from shmtf.ingest.clock import BackwardJumpDetector
 from shmtf.writer.config import WriterConfig
 from shmtf.writer.logbridge import RclpyLogHandler, route_to_rclpy
 from shmtf.writer.main import ExitCode, main
-from writer_helpers import S, needs_ros
+from support.writer import S, needs_ros
 
 import shmtf
 from shmtf import _core

@@ -103,13 +103,13 @@ if [[ $QUICK == 1 ]]; then
     PYTEST_ARGS=(-k "not capacities and not authority and not refuses_a_stamp and not \
 refuses_out_of_range and not lookup_at_a_time and not to_message and not Hash and not \
 counted_not_raised" ${PYTEST_ARGS[@]+"${PYTEST_ARGS[@]}"})
-    TESTS=("$T/test_misuse.py" "$T/test_writer_fuzz.py"
-           "$T/test_segment_fuzz.py::test_readers_never_crash_on_randomly_damaged_segments"
-           "$T/test_concurrency.py::test_readers_never_see_a_torn_or_mixed_transform_while_the_writer_rewrites")
+    TESTS=("$T/core/test_misuse.py" "$T/writer/test_writer_fuzz.py"
+           "$T/core/test_segment_fuzz.py::test_readers_never_crash_on_randomly_damaged_segments"
+           "$T/core/test_concurrency.py::test_readers_never_see_a_torn_or_mixed_transform_while_the_writer_rewrites")
 else
-    TESTS=("$T/test_misuse.py" "$T/test_writer_fuzz.py" "$T/test_segment_fuzz.py"
-           "$T/test_concurrency.py" "$T/test_batch_lookup.py" "$T/test_tf2_rules.py"
-           "$T/test_tf2_errors.py")
+    TESTS=("$T/core/test_misuse.py" "$T/writer/test_writer_fuzz.py" "$T/core/test_segment_fuzz.py"
+           "$T/core/test_concurrency.py" "$T/reader/test_batch_lookup.py" "$T/tf2/test_tf2_rules.py"
+           "$T/tf2/test_tf2_errors.py")
 fi
 "$PY" -m pytest -q -p no:cacheprovider --rootdir "$REPO" "${TESTS[@]}" \
     ${PYTEST_ARGS[@]+"${PYTEST_ARGS[@]}"}

@@ -5,8 +5,8 @@ outside this repository (see the README, "Checking against real tf2"):
 
 * ``python -m shmtf.tools.tf2check.differential``: random trees and queries applied to real
   tf2 (tf2_py's ``BufferCore``), to shmtf (a ``TransformStore`` and a ``Buffer`` on a fresh
-  segment) and to the pure-Python reference model ``tests/reference_tf2.py``; every answer of
-  shmtf and of the model must be tf2's.
+  segment) and to the pure-Python reference model ``shmtf.tools.tf2check.reference``; every
+  answer of shmtf and of the model must be tf2's.
 * ``python -m shmtf.tools.tf2check.runtests``: tf2's own Python tests, taken from a geometry2
   checkout, with shmtf standing in for tf2_ros, tf2_py, tf2_geometry_msgs and tf2_sensor_msgs.
 

@@ -6,7 +6,7 @@ Run with the interpreter of the environment that holds the tf2 build::
         /path/to/tf2-build/venv/bin/python -m shmtf.tools.tf2check.differential --queries 100000
 
 Every scenario (see ``scenario.py``) is applied to real tf2 (tf2_py's BufferCore), to shmtf (a
-TransformStore on a fresh segment, read by a Buffer) and to ``tests/reference_tf2.py``. Each
+TransformStore on a fresh segment, read by a Buffer) and to ``shmtf.tools.tf2check.reference``. Each
 query's outcome on shmtf and on the model is compared with tf2's (``compare.py``). The run
 prints one summary line (queries, differences by kind), a breakdown by side, profile and query
 kind, and the first ``--show`` differences in detail, each with the command that replays its
@@ -44,8 +44,6 @@ from shmtf.tools.tf2check.sides import (
 __all__ = ["Difference", "main", "run"]
 
 Op = tuple[Any, ...]
-_REPO = Path(__file__).resolve().parents[2]
-_DEFAULT_REFERENCE = _REPO / "tests" / "reference_tf2.py"
 
 
 @dataclass
@@ -238,8 +236,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--reference",
         type=Path,
-        default=_DEFAULT_REFERENCE,
-        help="the reference model (tests/reference_tf2.py)",
+        default=None,
+        help="a reference model file to use instead of the shipped shmtf.tools.tf2check.reference",
     )
     p.add_argument(
         "--without",
@@ -280,13 +278,18 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     reference = None
     if not args.no_reference or args.feed_readback:
-        if not args.reference.exists():
+        if args.reference is None:
+            from shmtf.tools.tf2check import reference as shipped
+
+            reference = shipped
+        elif not args.reference.exists():
             print(
                 f"tf2check: no reference model at {args.reference} (--no-reference to skip)",
                 file=sys.stderr,
             )
             return 2
-        reference = load_reference(args.reference)
+        else:
+            reference = load_reference(args.reference)
 
     # The store logs every refusal, as tf2 does; both are expected here, and not the output.
     logging.getLogger("shmtf").addHandler(logging.NullHandler())

@@ -6,7 +6,8 @@
   :class:`shmtf.Buffer` reading it (no writer process, no ROS graph).
 * :class:`LocalSide`: a :class:`shmtf.Buffer` with no segment, used as tf2_py's BufferCore
   (its own ``set_transform`` and ``clear``, local transforms, and the ``*_core`` methods);
-* :class:`ReferenceSide`: ``tests/reference_tf2.py``'s ``ReferenceBufferCore``.
+* :class:`ReferenceSide`: the reference model's ``ReferenceBufferCore``
+  (``shmtf.tools.tf2check.reference``).
 
 Every query returns an *outcome*:
 
@@ -422,7 +423,7 @@ class OverlaySide(ShmtfSide):
 
 
 def load_reference(path: Path) -> ModuleType:
-    """Import ``reference_tf2`` from the file at ``path`` (tests/reference_tf2.py)."""
+    """Import a reference model from the file at ``path`` (a copy of ``reference.py``)."""
     spec = importlib.util.spec_from_file_location("reference_tf2", path)
     if spec is None or spec.loader is None:
         raise SystemExit(f"tf2check: cannot import the reference model from {path}")

@@ -1,0 +1,22 @@
+"""The package passes its own static checks: ruff, and mypy --strict (tools/dev/check.sh)."""
+
+from __future__ import annotations
+
+import importlib.util
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from support.paths import DEV_TOOLS
+
+CHECK = DEV_TOOLS / "check.sh"
+
+
+@pytest.mark.skipif(
+    importlib.util.find_spec("mypy") is None or importlib.util.find_spec("ruff") is None,
+    reason="ruff and mypy are in the test extra",
+)
+def test_package_is_ruff_clean_and_mypy_strict_clean():
+    done = subprocess.run(["bash", str(CHECK)], capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stdout[-4000:] + done.stderr[-2000:]
