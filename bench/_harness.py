@@ -33,11 +33,32 @@ REPO = HERE.parent
 def metadata(argv: Sequence[str]) -> dict[str, Any]:
     """Date, machine, versions and the load average before the run."""
     try:
-        commit = subprocess.run(["git", "-C", str(REPO), "rev-parse", "--short", "HEAD"],
-                                capture_output=True, text=True, check=False).stdout.strip()
-        dirty = bool(subprocess.run(["git", "-C", str(REPO), "status", "--porcelain", "--",
-                                     "shmtf", "writer", "reader", "tools", "bench"],
-                                    capture_output=True, text=True, check=False).stdout.strip())
+        commit = subprocess.run(
+            ["git", "-C", str(REPO), "rev-parse", "--short", "HEAD"],
+            capture_output=True,
+            text=True,
+            check=False,
+        ).stdout.strip()
+        dirty = bool(
+            subprocess.run(
+                [
+                    "git",
+                    "-C",
+                    str(REPO),
+                    "status",
+                    "--porcelain",
+                    "--",
+                    "shmtf",
+                    "writer",
+                    "reader",
+                    "tools",
+                    "bench",
+                ],
+                capture_output=True,
+                text=True,
+                check=False,
+            ).stdout.strip()
+        )
     except OSError:
         commit, dirty = "unknown", False
     model = "unknown CPU"
@@ -64,8 +85,10 @@ def finish(meta: dict[str, Any]) -> None:
 def load_line(meta: dict[str, Any]) -> str:
     """One sentence with the load averages, for the Markdown."""
     b, a = meta["loadavg_before"], meta.get("loadavg_after", meta["loadavg_before"])
-    return (f"Load average (1, 5, 15 min) before: {b[0]:.2f}, {b[1]:.2f}, {b[2]:.2f}; after: "
-            f"{a[0]:.2f}, {a[1]:.2f}, {a[2]:.2f} (the run's own processes count in 'after').")
+    return (
+        f"Load average (1, 5, 15 min) before: {b[0]:.2f}, {b[1]:.2f}, {b[2]:.2f}; after: "
+        f"{a[0]:.2f}, {a[1]:.2f}, {a[2]:.2f} (the run's own processes count in 'after')."
+    )
 
 
 def write(name: str, data: dict[str, Any], markdown: str) -> tuple[Path, Path]:
@@ -101,8 +124,10 @@ def spin_until_stopped(node: Any) -> int:
 
 def md_table(headers: Sequence[str], rows: Sequence[Sequence[object]]) -> str:
     """A Markdown table; numbers right-aligned."""
-    out = ["| " + " | ".join(headers) + " |",
-           "|" + "|".join("---:" if i else "---" for i in range(len(headers))) + "|"]
+    out = [
+        "| " + " | ".join(headers) + " |",
+        "|" + "|".join("---:" if i else "---" for i in range(len(headers))) + "|",
+    ]
     out += ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]
     return "\n".join(out)
 
@@ -111,8 +136,10 @@ def wait_for_quiet(max_load: float, max_wait_s: float) -> float:
     """Wait (up to ``max_wait_s``) until the 1-minute load average is below ``max_load``."""
     deadline = time.monotonic() + max_wait_s
     while os.getloadavg()[0] > max_load and time.monotonic() < deadline:
-        print(f"waiting for the machine to quieten: 1-min load {os.getloadavg()[0]:.2f} "
-              f"> {max_load}", flush=True)
+        print(
+            f"waiting for the machine to quieten: 1-min load {os.getloadavg()[0]:.2f} > {max_load}",
+            flush=True,
+        )
         time.sleep(15)
     return os.getloadavg()[0]
 

@@ -28,14 +28,35 @@ def build_rcl_floor(out_dir: Path) -> Path:
     prefix = Path(sys.prefix)
     pylib = sysconfig.get_config_var("LIBDIR")
     ver = sysconfig.get_config_var("LDVERSION")
-    incs = [f"-I{d}" for d in sorted((prefix / "include").iterdir())
-            if d.is_dir() and not d.name.startswith("python")]
+    incs = [
+        f"-I{d}"
+        for d in sorted((prefix / "include").iterdir())
+        if d.is_dir() and not d.name.startswith("python")
+    ]
     out = out_dir / "rcl_floor"
-    cmd = ["gcc", "-O2", "-std=c11", "-Wall", "-Wextra", str(HERE / "rcl_floor.c"), *incs,
-           f"-L{prefix / 'lib'}", f"-Wl,-rpath,{prefix / 'lib'}", "-Wl,--allow-shlib-undefined",
-           "-lrcl", "-lrmw", "-lrcutils", "-ltf2_msgs__rosidl_typesupport_c", "-lrosidl_runtime_c",
-           f"-L{pylib}", f"-Wl,-rpath,{pylib}", "-Wl,--no-as-needed", f"-lpython{ver}",
-           "-o", str(out)]
+    cmd = [
+        "gcc",
+        "-O2",
+        "-std=c11",
+        "-Wall",
+        "-Wextra",
+        str(HERE / "rcl_floor.c"),
+        *incs,
+        f"-L{prefix / 'lib'}",
+        f"-Wl,-rpath,{prefix / 'lib'}",
+        "-Wl,--allow-shlib-undefined",
+        "-lrcl",
+        "-lrmw",
+        "-lrcutils",
+        "-ltf2_msgs__rosidl_typesupport_c",
+        "-lrosidl_runtime_c",
+        f"-L{pylib}",
+        f"-Wl,-rpath,{pylib}",
+        "-Wl,--no-as-needed",
+        f"-lpython{ver}",
+        "-o",
+        str(out),
+    ]
     res = subprocess.run(cmd, capture_output=True, text=True, check=False)
     if res.returncode:
         raise SystemExit(f"cannot build the rcl floor:\n{res.stderr[-3000:]}")

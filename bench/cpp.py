@@ -62,22 +62,59 @@ def ros_includes(venv: Path) -> list[str]:
 
 def build(work: Path, tf2_prefix: Path) -> tuple[Path, Path | None]:
     prefix = work / "install"
-    _run(["cmake", "-S", str(REPO), "-B", str(work / "build"), f"-DCMAKE_INSTALL_PREFIX={prefix}",
-          "-DSHMTF_BUILD_PYTHON=OFF"])
+    _run(
+        [
+            "cmake",
+            "-S",
+            str(REPO),
+            "-B",
+            str(work / "build"),
+            f"-DCMAKE_INSTALL_PREFIX={prefix}",
+            "-DSHMTF_BUILD_PYTHON=OFF",
+        ]
+    )
     _run(["cmake", "--build", str(work / "build"), "-j2"])
     _run(["cmake", "--install", str(work / "build")])
     src = str(HERE / "cpp_bench.cpp")
     shmtf_exe = work / "bench_shmtf"
-    _run(["g++", "-std=c++17", "-O2", "-DBENCH_SHMTF", src, f"-I{prefix}/include/shmtf",
-          *ros_includes(Path(sys.prefix)), f"-L{prefix}/lib", "-lshmtf",
-          f"-Wl,-rpath,{prefix}/lib", "-o", str(shmtf_exe)])
+    _run(
+        [
+            "g++",
+            "-std=c++17",
+            "-O2",
+            "-DBENCH_SHMTF",
+            src,
+            f"-I{prefix}/include/shmtf",
+            *ros_includes(Path(sys.prefix)),
+            f"-L{prefix}/lib",
+            "-lshmtf",
+            f"-Wl,-rpath,{prefix}/lib",
+            "-o",
+            str(shmtf_exe),
+        ]
+    )
     tf2_exe = None
     install, venv = tf2_prefix / "install", tf2_prefix / "venv"
     if (install / "lib" / "libtf2.so").exists():
         tf2_exe = work / "bench_tf2"
-        _run(["g++", "-std=c++17", "-O2", "-DBENCH_TF2", src, f"-I{install}/include/tf2",
-              *ros_includes(venv), f"-L{install}/lib", f"-L{venv}/lib", "-ltf2", "-lrcutils",
-              f"-Wl,-rpath,{install}/lib:{venv}/lib", "-o", str(tf2_exe)])
+        _run(
+            [
+                "g++",
+                "-std=c++17",
+                "-O2",
+                "-DBENCH_TF2",
+                src,
+                f"-I{install}/include/tf2",
+                *ros_includes(venv),
+                f"-L{install}/lib",
+                f"-L{venv}/lib",
+                "-ltf2",
+                "-lrcutils",
+                f"-Wl,-rpath,{install}/lib:{venv}/lib",
+                "-o",
+                str(tf2_exe),
+            ]
+        )
     return shmtf_exe, tf2_exe
 
 
@@ -98,10 +135,20 @@ def write_chain(store, path: Path) -> None:
 
 def count_instructions(exe: Path, cmd: list[str], work: Path) -> dict[str, float]:
     """Instructions per call (per stamp for many) of each loop: callgrind, minus a 0-call run."""
+
     def total(scenario: str, calls: int) -> int:
         out = work / f"cg.{exe.name}.{scenario}.{calls}"
-        _run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", str(exe), *cmd,
-              str(calls), scenario])
+        _run(
+            [
+                "valgrind",
+                "--tool=callgrind",
+                f"--callgrind-out-file={out}",
+                str(exe),
+                *cmd,
+                str(calls),
+                scenario,
+            ]
+        )
         for line in out.read_text().splitlines():
             if line.startswith("summary:") or line.startswith("totals:"):
                 return int(line.split()[1])
@@ -120,8 +167,11 @@ def stat(values: list[float]) -> str:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--callgrind", action="store_true",
-                    help="also count instructions per call under valgrind's callgrind")
+    ap.add_argument(
+        "--callgrind",
+        action="store_true",
+        help="also count instructions per call under valgrind's callgrind",
+    )
     args = ap.parse_args(argv)
     repeats, calls = (3, 20_000) if args.quick else (5, 200_000)
     meta = _harness.metadata(sys.argv)
@@ -130,8 +180,13 @@ def main(argv: list[str] | None = None) -> int:
 
     instr: dict[str, dict[str, float]] = {}
     name = f"shmtf_bench_cpp_{uuid.uuid4().hex[:10]}"
-    store = TransformStore.create(name=name, max_frames=16, ring_capacity=1024, name_capacity=32,
-                                  cache_time_ns=_chain.CACHE_TIME_NS)
+    store = TransformStore.create(
+        name=name,
+        max_frames=16,
+        ring_capacity=1024,
+        name_capacity=32,
+        cache_time_ns=_chain.CACHE_TIME_NS,
+    )
     try:
         with tempfile.TemporaryDirectory(prefix="shmtf-bench-cpp-") as tmp:
             work = Path(tmp)
@@ -141,8 +196,17 @@ def main(argv: list[str] | None = None) -> int:
             latest = _chain.newest_common_stamp(DEPTH)
             mid = latest - 5 * 10**9 + 3_333_333  # mid-window, between samples on every edge
             first = latest - SWEEP_NS - 7_000_000
-            cmd = [str(samples), name, str(DEPTH), str(latest), str(mid), str(first),
-                   str(SWEEP_NS // N_STAMPS), str(N_STAMPS), str(calls)]
+            cmd = [
+                str(samples),
+                name,
+                str(DEPTH),
+                str(latest),
+                str(mid),
+                str(first),
+                str(SWEEP_NS // N_STAMPS),
+                str(N_STAMPS),
+                str(calls),
+            ]
             sides = {"shmtf": shmtf_exe, **({"tf2": tf2_exe} if tf2_exe else {})}
             runs: dict[str, list[dict]] = {s: [] for s in sides}
             for r in range(repeats):
@@ -163,9 +227,11 @@ def main(argv: list[str] | None = None) -> int:
             diffs[key] = float(np.max(np.abs(np.array(a[key]) - np.array(b[key]))))
         assert max(diffs.values()) <= 1e-9, diffs
     rows, figures = [], {}
-    for scen, label in (("latest", "lookupTransform, latest"),
-                        ("interpolated", "lookupTransform, interpolated"),
-                        ("many", "lookupMany, 10,000-stamp sweep (per stamp)")):
+    for scen, label in (
+        ("latest", "lookupTransform, latest"),
+        ("interpolated", "lookupTransform, interpolated"),
+        ("many", "lookupMany, 10,000-stamp sweep (per stamp)"),
+    ):
         ours = [run[scen] for run in runs["shmtf"]]
         fig = {"shmtf_ns": ours, "target_ns": TARGETS[scen]}
         theirs = "not built"
@@ -180,23 +246,41 @@ def main(argv: list[str] | None = None) -> int:
             fig["instructions"] = {s: v[scen] for s, v in instr.items()}
             ours_i = f"{instr['shmtf'][scen]:,.0f} instr"
             theirs_i = f"{instr['tf2'][scen]:,.0f} instr" if "tf2" in instr else ""
-            rows.append((label, f"{stat(ours)} ns; {ours_i}",
-                         f"{theirs}; {theirs_i}" if theirs_i else theirs, ratio,
-                         f"<= {TARGETS[scen]:g} ns: {met}"))
+            rows.append(
+                (
+                    label,
+                    f"{stat(ours)} ns; {ours_i}",
+                    f"{theirs}; {theirs_i}" if theirs_i else theirs,
+                    ratio,
+                    f"<= {TARGETS[scen]:g} ns: {met}",
+                )
+            )
         else:
-            rows.append((label, f"{stat(ours)} ns", theirs, ratio, f"<= {TARGETS[scen]:g} ns: {met}"))
+            rows.append(
+                (label, f"{stat(ours)} ns", theirs, ratio, f"<= {TARGETS[scen]:g} ns: {met}")
+            )
         figures[scen] = fig
-    md = "\n".join([
-        "# C++ lookups: shmtf::Buffer vs tf2::BufferCore (depth 3)", "",
-        f"{meta['date']}, {meta['machine']}, commit {meta['commit']}; {repeats} repeats x "
-        f"{calls} calls, the two programs in turns. {_harness.load_line(meta)}", "",
-        _harness.md_table(["figure", "shmtf", "tf2 BufferCore", "shmtf / tf2", "target"], rows),
-        "", "Both return geometry_msgs::msg::TransformStamped; median [min-max] over repeats"
-        + ("; instructions per call (per stamp for lookupMany) counted by callgrind, which load "
-           "does not move. " if instr else ". ") +
-        f"The two sides' answers differ by at most {max(diffs.values()) if diffs else float('nan'):.3g} "
-        "(translation and quaternion components).", "",
-    ])
+    md = "\n".join(
+        [
+            "# C++ lookups: shmtf::Buffer vs tf2::BufferCore (depth 3)",
+            "",
+            f"{meta['date']}, {meta['machine']}, commit {meta['commit']}; {repeats} repeats x "
+            f"{calls} calls, the two programs in turns. {_harness.load_line(meta)}",
+            "",
+            _harness.md_table(["figure", "shmtf", "tf2 BufferCore", "shmtf / tf2", "target"], rows),
+            "",
+            "Both return geometry_msgs::msg::TransformStamped; median [min-max] over repeats"
+            + (
+                "; instructions per call (per stamp for lookupMany) counted by callgrind, which load "
+                "does not move. "
+                if instr
+                else ". "
+            )
+            + f"The two sides' answers differ by at most {max(diffs.values()) if diffs else float('nan'):.3g} "
+            "(translation and quaternion components).",
+            "",
+        ]
+    )
     data = {"meta": meta, "figures": figures, "answer_max_diff": diffs, "runs": runs}
     _harness.publish("cpp-quick" if args.quick else "cpp", data, md)
     return 0

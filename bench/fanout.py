@@ -107,8 +107,12 @@ def role_reader(segment: str) -> int:
 def _qmul(a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, float, float, float]:
     ax, ay, az, aw = a
     bx, by, bz, bw = b
-    return (aw * bx + ax * bw + ay * bz - az * by, aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw, aw * bw - ax * bx - ay * by - az * bz)
+    return (
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+        aw * bw - ax * bx - ay * by - az * bz,
+    )
 
 
 def _rotate(q: tuple[float, ...], v: tuple[float, ...]) -> tuple[float, float, float]:
@@ -184,8 +188,10 @@ class DictBuffer:
             return samples[i][2], samples[i][3]
         a, b = samples[i - 1], samples[i]
         r = (t - a[0]) / (b[0] - a[0])
-        return (tuple(x + r * (y - x) for x, y in zip(a[2], b[2], strict=True)),
-                _slerp(a[3], b[3], r))
+        return (
+            tuple(x + r * (y - x) for x, y in zip(a[2], b[2], strict=True)),
+            _slerp(a[3], b[3], r),
+        )
 
     def _to_root(self, chain: list[str], t: int) -> tuple[tuple[float, ...], tuple[float, ...]]:
         pos: tuple[float, ...] = (0.0, 0.0, 0.0)
@@ -241,8 +247,11 @@ def role_listener(name: str) -> int:
             counts["lookups"] = counts["failed"] = 0
 
     node.create_subscription(TFMessage, "/tf", on_tf, QoSProfile(depth=100))
-    static_qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
-                            durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    static_qos = QoSProfile(
+        depth=100,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    )
     node.create_subscription(TFMessage, "/tf_static", lambda m: on_tf(m, True), static_qos)
     node.create_timer(1.0 / LOOKUP_HZ, on_timer)
     node.create_timer(1.0, lambda: emit("tick", inserted=buf.inserted, **counts))
@@ -285,8 +294,9 @@ def _last(c: procs.Child, name: str, timeout_s: float = 3.0) -> dict[str, Any]:
     return last if last is not None else c.wait_event(name, timeout_s)
 
 
-def run_point(side: str, k: int, rate: float, per_msg: int, window_s: float,
-              verbose: bool) -> dict[str, Any]:
+def run_point(
+    side: str, k: int, rate: float, per_msg: int, window_s: float, verbose: bool
+) -> dict[str, Any]:
     """Measure one side at one K and rate; return its figures."""
     from shmtf.reader import snapshot
 
@@ -298,19 +308,35 @@ def run_point(side: str, k: int, rate: float, per_msg: int, window_s: float,
     load = os.getloadavg()
     with h.cleanup(children, [segment]):
         if side == "shmtf":
-            writer = h.child("writer", procs.writer_command(segment, raw=True), env,
-                             verbose=verbose)
+            writer = h.child(
+                "writer", procs.writer_command(segment, raw=True), env, verbose=verbose
+            )
             children.append(writer.start())
             procs.wait_for_segment(writer, segment, READY_TIMEOUT_S)
-        pub = h.child("publisher", h.py("-m", "shmtf.tools.simrobot", "--rate", str(rate),
-                                        "--per-msg", str(per_msg), "--json", "--tick", "0.5"),
-                      env,
-                      verbose=verbose)
+        pub = h.child(
+            "publisher",
+            h.py(
+                "-m",
+                "shmtf.tools.simrobot",
+                "--rate",
+                str(rate),
+                "--per-msg",
+                str(per_msg),
+                "--json",
+                "--tick",
+                "0.5",
+            ),
+            env,
+            verbose=verbose,
+        )
         children.append(pub.start())
         consumers = []
         for i in range(k):
-            role = (["--role", "reader", "--segment", segment] if side == "shmtf"
-                    else ["--role", "listener", "--name", f"listener_{i}"])
+            role = (
+                ["--role", "reader", "--segment", segment]
+                if side == "shmtf"
+                else ["--role", "listener", "--name", f"listener_{i}"]
+            )
             c = h.child(f"{side}-{i}", h.py(me, *role), env, verbose=verbose)
             consumers.append(c.start())
         children.extend(consumers)
@@ -320,8 +346,11 @@ def run_point(side: str, k: int, rate: float, per_msg: int, window_s: float,
         # The observer waits until it has discovered the nodes this side should have, for at
         # most 20 s; what it reports is what it saw, not the expectation.
         expect = 1 if side == "shmtf" else k
-        observer = h.child("observer", h.py(me, "--role", "observer", "--seconds", "20",
-                                            "--expect", str(expect)), env)
+        observer = h.child(
+            "observer",
+            h.py(me, "--role", "observer", "--seconds", "20", "--expect", str(expect)),
+            env,
+        )
         children.append(observer.start())
         names = observer.wait_event("nodes", 40.0)["names"]
         assert observer.proc is not None
@@ -361,8 +390,13 @@ def run_point(side: str, k: int, rate: float, per_msg: int, window_s: float,
     pa, pb = before[pub.name], after[pub.name]
     published = (pb["messages"] - pa["messages"]) / ((pb["at_s"] - pa["at_s"]) or 1.0)
     return {
-        "side": side, "k": k, "rate": rate, "per_msg": per_msg, "window_s": dt,
-        "loadavg_at_start": list(load), "others_pct": win.others_pct,
+        "side": side,
+        "k": k,
+        "rate": rate,
+        "per_msg": per_msg,
+        "window_s": dt,
+        "loadavg_at_start": list(load),
+        "others_pct": win.others_pct,
         "steal_pct": win.steal_pct,
         "cpu_pct_total": sum(cpu[n] for n in side_keys),
         "cpu_pct": cpu,
@@ -374,16 +408,19 @@ def run_point(side: str, k: int, rate: float, per_msg: int, window_s: float,
         "shmem_kb_sum": sum(win.after[n].shmem_kb for n in side_keys),
         "pss_kb_sum": sum(win.after[n].pss_kb for n in side_keys),
         "threads_sum": sum(win.after[n].threads for n in side_keys),
-        "ros_nodes": nodes, "participants": len(nodes),
+        "ros_nodes": nodes,
+        "participants": len(nodes),
         "published_msg_per_s": published,
         "received_msg_per_s_min": min(received),
         "received_msg_per_s_mean": sum(received) / len(received),
         "kept_up": min(received) >= 0.97 * published,
         # A side that fell behind would have used about this much to keep up (CPU taken as
         # proportional to the messages taken): an estimate, marked as such in the table.
-        "cpu_pct_total_if_kept_up": (sum(cpu[n] for n in side_keys) * published
-                                     / max(sum(received) / len(received), 1e-9)),
-        "lookups": lookups, "lookups_failed": failed,
+        "cpu_pct_total_if_kept_up": (
+            sum(cpu[n] for n in side_keys) * published / max(sum(received) / len(received), 1e-9)
+        ),
+        "lookups": lookups,
+        "lookups_failed": failed,
     }
 
 
@@ -399,65 +436,102 @@ def markdown(meta: dict[str, Any], points: list[dict[str, Any]], quick: bool) ->
             if not other["kept_up"]:
                 est = other["cpu_pct_total_if_kept_up"] / max(p["cpu_pct_total"], 1e-9)
                 ratio += f" (~{est:.1f}x if they had kept up)"
-        rows.append([
-            f"{rate:g} x {p['per_msg']}", k, side, f"{p['cpu_pct_total']:.1f}",
-            "" if p["writer_cpu_pct"] is None else f"{p['writer_cpu_pct']:.1f}",
-            f"{p['consumer_cpu_pct_mean']:.2f}", ratio,
-            f"{p['rss_kb_sum'] / 1024:.0f}", f"{p['pss_kb_sum'] / 1024:.0f}", p["threads_sum"],
-            p["participants"], f"{p['published_msg_per_s']:.0f}",
-            f"{p['received_msg_per_s_min']:.0f}{'' if p['kept_up'] else ' (behind)'}",
-            f"{p['publisher_cpu_pct']:.1f}", f"{p['others_pct']:.0f} / {p['steal_pct']:.0f}",
-        ])
+        rows.append(
+            [
+                f"{rate:g} x {p['per_msg']}",
+                k,
+                side,
+                f"{p['cpu_pct_total']:.1f}",
+                "" if p["writer_cpu_pct"] is None else f"{p['writer_cpu_pct']:.1f}",
+                f"{p['consumer_cpu_pct_mean']:.2f}",
+                ratio,
+                f"{p['rss_kb_sum'] / 1024:.0f}",
+                f"{p['pss_kb_sum'] / 1024:.0f}",
+                p["threads_sum"],
+                p["participants"],
+                f"{p['published_msg_per_s']:.0f}",
+                f"{p['received_msg_per_s_min']:.0f}{'' if p['kept_up'] else ' (behind)'}",
+                f"{p['publisher_cpu_pct']:.1f}",
+                f"{p['others_pct']:.0f} / {p['steal_pct']:.0f}",
+            ]
+        )
     table = h.md_table(
-        ["/tf msg/s x transforms", "K", "side", "CPU % total", "writer %", "per consumer %",
-         "listeners/shmtf CPU", "RSS MB sum", "PSS MB sum", "threads", "DDS participants",
-         "published msg/s", "min received msg/s", "publisher %", "other procs / steal %"],
-        rows)
+        [
+            "/tf msg/s x transforms",
+            "K",
+            "side",
+            "CPU % total",
+            "writer %",
+            "per consumer %",
+            "listeners/shmtf CPU",
+            "RSS MB sum",
+            "PSS MB sum",
+            "threads",
+            "DDS participants",
+            "published msg/s",
+            "min received msg/s",
+            "publisher %",
+            "other procs / steal %",
+        ],
+        rows,
+    )
     rates = sorted({p["rate"] for p in points})
     k8 = [(by.get((r, 8, "shmtf")), by.get((r, 8, "listeners"))) for r in rates]
     verdicts = []
     for s, lst in k8:
         if s and lst:
             ok = s["cpu_pct_total"] * 5 <= lst["cpu_pct_total"]
-            behind = "" if lst["kept_up"] else (
-                f" The listeners did not keep up (slowest took {lst['received_msg_per_s_min']:.0f}"
-                f" of {lst['published_msg_per_s']:.0f} msg/s), so their figure is a lower bound;"
-                f" keeping up would have taken ~{lst['cpu_pct_total_if_kept_up']:.0f} % "
-                f"(~{lst['cpu_pct_total_if_kept_up'] / max(s['cpu_pct_total'], 1e-9):.1f}x),"
-                " more than they got on this machine during the window.")
-            verdicts.append(f"- {s['rate']:g} msg/s, K=8: shmtf {s['cpu_pct_total']:.1f} % vs "
-                            f"listeners {lst['cpu_pct_total']:.1f} % of a core "
-                            f"({lst['cpu_pct_total'] / max(s['cpu_pct_total'], 1e-9):.1f}x): "
-                            f"target ≤ 1/5 {'met' if ok else 'MISSED'}.{behind}")
+            behind = (
+                ""
+                if lst["kept_up"]
+                else (
+                    f" The listeners did not keep up (slowest took {lst['received_msg_per_s_min']:.0f}"
+                    f" of {lst['published_msg_per_s']:.0f} msg/s), so their figure is a lower bound;"
+                    f" keeping up would have taken ~{lst['cpu_pct_total_if_kept_up']:.0f} % "
+                    f"(~{lst['cpu_pct_total_if_kept_up'] / max(s['cpu_pct_total'], 1e-9):.1f}x),"
+                    " more than they got on this machine during the window."
+                )
+            )
+            verdicts.append(
+                f"- {s['rate']:g} msg/s, K=8: shmtf {s['cpu_pct_total']:.1f} % vs "
+                f"listeners {lst['cpu_pct_total']:.1f} % of a core "
+                f"({lst['cpu_pct_total'] / max(s['cpu_pct_total'], 1e-9):.1f}x): "
+                f"target ≤ 1/5 {'met' if ok else 'MISSED'}.{behind}"
+            )
     readers = [p for p in points if p["side"] == "shmtf"]
     if readers:
         worst = max(p["consumer_cpu_pct_max"] for p in readers)
-        verdicts.append(f"- Largest CPU of one shmtf reader process: {worst:.2f} % of a core "
-                        f"(target ≤ 1 %: {'met' if worst <= 1.0 else 'MISSED'}).")
-    loads = ", ".join(sorted({f"{p['per_msg']} transforms/msg at {p['rate']:g} msg/s"
-                              for p in points}))
-    return "\n\n".join([
-        f"# Fan-out: shmtf vs a listener per process{' (quick)' if quick else ''}",
-        f"{meta['date']}, {meta['machine']}, Python {meta['python']}, commit {meta['commit']}. "
-        + h.load_line(meta),
-        f"Each point: {points[0]['window_s']:.1f} s window; /tf from one simrobot publisher "
-        f"({loads}; 27 static frames); every consumer "
-        f"does {len(LOOKUPS)} lookups at {LOOKUP_HZ:g} Hz. CPU is user+sys from /proc/<pid>/stat "
-        "in % of one core, summed over the side's processes: shmtf = writer + K readers, "
-        "listeners = K listener processes; the publisher is excluded from both and shown on its "
-        "own. RSS sums count the shared pages (libraries, the segment) once per process; PSS "
-        "sums count them once. DDS participants = ROS nodes seen by an observer process, without "
-        "the observer and the publisher (one context per process). 'published' is the "
-        "publisher's own count over the window; 'min received' is the lowest "
-        "rate at which a consumer (the writer, or each listener) took messages: below the "
-        "published rate means it did not keep up. 'other procs' is the CPU the rest of the "
-        "machine used during the window (shared machine), 'steal' what the hypervisor took. "
-        "The listener is a faithful stand-in for tf2_ros's TransformListener (rclpy "
-        "subscription, generated messages, a Python dict-of-lists buffer), not tf2_ros "
-        "itself, which cannot be installed here.",
-        table,
-        "\n".join(verdicts),
-    ])
+        verdicts.append(
+            f"- Largest CPU of one shmtf reader process: {worst:.2f} % of a core "
+            f"(target ≤ 1 %: {'met' if worst <= 1.0 else 'MISSED'})."
+        )
+    loads = ", ".join(
+        sorted({f"{p['per_msg']} transforms/msg at {p['rate']:g} msg/s" for p in points})
+    )
+    return "\n\n".join(
+        [
+            f"# Fan-out: shmtf vs a listener per process{' (quick)' if quick else ''}",
+            f"{meta['date']}, {meta['machine']}, Python {meta['python']}, commit {meta['commit']}. "
+            + h.load_line(meta),
+            f"Each point: {points[0]['window_s']:.1f} s window; /tf from one simrobot publisher "
+            f"({loads}; 27 static frames); every consumer "
+            f"does {len(LOOKUPS)} lookups at {LOOKUP_HZ:g} Hz. CPU is user+sys from /proc/<pid>/stat "
+            "in % of one core, summed over the side's processes: shmtf = writer + K readers, "
+            "listeners = K listener processes; the publisher is excluded from both and shown on its "
+            "own. RSS sums count the shared pages (libraries, the segment) once per process; PSS "
+            "sums count them once. DDS participants = ROS nodes seen by an observer process, without "
+            "the observer and the publisher (one context per process). 'published' is the "
+            "publisher's own count over the window; 'min received' is the lowest "
+            "rate at which a consumer (the writer, or each listener) took messages: below the "
+            "published rate means it did not keep up. 'other procs' is the CPU the rest of the "
+            "machine used during the window (shared machine), 'steal' what the hypervisor took. "
+            "The listener is a faithful stand-in for tf2_ros's TransformListener (rclpy "
+            "subscription, generated messages, a Python dict-of-lists buffer), not tf2_ros "
+            "itself, which cannot be installed here.",
+            table,
+            "\n".join(verdicts),
+        ]
+    )
 
 
 def main() -> int:
@@ -465,11 +539,20 @@ def main() -> int:
     parser.add_argument("--quick", action="store_true", help="K = 1, 8 and 4 s windows")
     parser.add_argument("--k", type=int, nargs="+", help="values of K (default 1 2 4 8)")
     parser.add_argument("--rates", type=float, nargs="+", default=[200.0, 1000.0])
-    parser.add_argument("--per-msg", type=int, default=None,
-                        help="transforms per message (default 5 at 200 msg/s, else 1)")
+    parser.add_argument(
+        "--per-msg",
+        type=int,
+        default=None,
+        help="transforms per message (default 5 at 200 msg/s, else 1)",
+    )
     parser.add_argument("--window", type=float, default=None, help="seconds (default 8, quick 4)")
-    parser.add_argument("--wait-load", type=float, default=None, metavar="L",
-                        help="first wait (up to 10 min) for the 1-min load to fall below L")
+    parser.add_argument(
+        "--wait-load",
+        type=float,
+        default=None,
+        metavar="L",
+        help="first wait (up to 10 min) for the 1-min load to fall below L",
+    )
     parser.add_argument("-v", "--verbose", action="store_true", help="echo the children's output")
     parser.add_argument("--role", help=argparse.SUPPRESS)
     parser.add_argument("--segment", help=argparse.SUPPRESS)
@@ -499,12 +582,15 @@ def main() -> int:
                 per_msg = args.per_msg or (5 if rate <= 200 else 1)
                 p = run_point(side, k, rate, per_msg, window, args.verbose)
                 points.append(p)
-                print(f"{rate:6g} msg/s K={k} {side:9s}: CPU {p['cpu_pct_total']:6.1f} % "
-                      f"(per consumer {p['consumer_cpu_pct_mean']:.2f} %, writer "
-                      f"{p['writer_cpu_pct'] or 0:.1f} %), RSS {p['rss_kb_sum'] / 1024:.0f} MB, "
-                      f"threads {p['threads_sum']}, participants {p['participants']}, "
-                      f"received >= {p['received_msg_per_s_min']:.0f} msg/s, "
-                      f"others {p['others_pct']:.0f} %, steal {p['steal_pct']:.0f} %", flush=True)
+                print(
+                    f"{rate:6g} msg/s K={k} {side:9s}: CPU {p['cpu_pct_total']:6.1f} % "
+                    f"(per consumer {p['consumer_cpu_pct_mean']:.2f} %, writer "
+                    f"{p['writer_cpu_pct'] or 0:.1f} %), RSS {p['rss_kb_sum'] / 1024:.0f} MB, "
+                    f"threads {p['threads_sum']}, participants {p['participants']}, "
+                    f"received >= {p['received_msg_per_s_min']:.0f} msg/s, "
+                    f"others {p['others_pct']:.0f} %, steal {p['steal_pct']:.0f} %",
+                    flush=True,
+                )
     h.finish(meta)
     meta["wall_s"] = time.monotonic() - t0
     md = markdown(meta, points, args.quick)

@@ -118,10 +118,22 @@ def role_poller(segment: str, seconds: float, poll_us: float) -> int:
             time.sleep(pause)
     buf.close()
     drift = _realtime_minus_monotonic() - offset
-    print(json.dumps({"event": "result", "latency_us": latencies, "visible_us": visible,
-                      "unmatched": unmatched, "clock_drift_us": drift / 1e3, "polls": polls,
-                      "gap_us_p50": _pct(gaps, 50), "gap_us_p99": _pct(gaps, 99),
-                      "gap_us_max": max(gaps)}), flush=True)
+    print(
+        json.dumps(
+            {
+                "event": "result",
+                "latency_us": latencies,
+                "visible_us": visible,
+                "unmatched": unmatched,
+                "clock_drift_us": drift / 1e3,
+                "polls": polls,
+                "gap_us_p50": _pct(gaps, 50),
+                "gap_us_p99": _pct(gaps, 99),
+                "gap_us_max": max(gaps),
+            }
+        ),
+        flush=True,
+    )
     return 0
 
 
@@ -131,7 +143,7 @@ def _child_frame(data: bytes) -> bytes:
     at = 4 + 16 + n
     at += -(at - 4) % 4
     m = struct.unpack_from("<I", data, at)[0]
-    return data[at + 4:at + 4 + m - 1]
+    return data[at + 4 : at + 4 + m - 1]
 
 
 def role_receiver(seconds: float) -> int:
@@ -168,8 +180,9 @@ def role_receiver(seconds: float) -> int:
     return 0
 
 
-def scenario(path: str, background: bool, seconds: float, poll_us: float,
-             verbose: bool) -> dict[str, Any]:
+def scenario(
+    path: str, background: bool, seconds: float, poll_us: float, verbose: bool
+) -> dict[str, Any]:
     """One consumer with or without background load; return the figures.
 
     ``path`` "raw" or "generated": the real writer on that path and a poller process reading
@@ -188,33 +201,89 @@ def scenario(path: str, background: bool, seconds: float, poll_us: float,
     with h.cleanup(children, [segment]):
         writer = None
         if path not in floors:
-            writer = h.child("writer", procs.writer_command(segment, raw=path != "generated"),
-                             env,
-                             verbose=verbose)
+            writer = h.child(
+                "writer",
+                procs.writer_command(segment, raw=path != "generated"),
+                env,
+                verbose=verbose,
+            )
             children.append(writer.start())
             procs.wait_for_segment(writer, segment, READY_TIMEOUT_S)
-        pubs = [h.child("stream", h.py(*sim, "--rate", "100", "--per-msg", "1", "--no-robot",
-                                       "--prefix", "lat_", "--name", "latency_pub"), env,
-                        verbose=verbose)]
+        pubs = [
+            h.child(
+                "stream",
+                h.py(
+                    *sim,
+                    "--rate",
+                    "100",
+                    "--per-msg",
+                    "1",
+                    "--no-robot",
+                    "--prefix",
+                    "lat_",
+                    "--name",
+                    "latency_pub",
+                ),
+                env,
+                verbose=verbose,
+            )
+        ]
         if background:
             pubs.append(h.child("robot", h.py(*sim), env, verbose=verbose))
-            pubs.append(h.child("flood", h.py(*sim, "--rate", "500", "--per-msg", "2",
-                                              "--no-robot", "--prefix", "bg_",
-                                              "--name", "background"), env, verbose=verbose))
+            pubs.append(
+                h.child(
+                    "flood",
+                    h.py(
+                        *sim,
+                        "--rate",
+                        "500",
+                        "--per-msg",
+                        "2",
+                        "--no-robot",
+                        "--prefix",
+                        "bg_",
+                        "--name",
+                        "background",
+                    ),
+                    env,
+                    verbose=verbose,
+                )
+            )
         for p in pubs:
             children.append(p.start())
         for p in pubs:
             p.wait_event("ready", READY_TIMEOUT_S)
         if writer is not None:
-            reader = h.child("poller", h.py(me, "--role", "poller", "--segment", segment,
-                                            "--seconds", str(seconds), "--poll-us", str(poll_us)),
-                             env, verbose=verbose)
+            reader = h.child(
+                "poller",
+                h.py(
+                    me,
+                    "--role",
+                    "poller",
+                    "--segment",
+                    segment,
+                    "--seconds",
+                    str(seconds),
+                    "--poll-us",
+                    str(poll_us),
+                ),
+                env,
+                verbose=verbose,
+            )
         elif path == "rclfloor":
-            reader = h.child("receiver", [str(rcl_floor()), "--latency", FRAME[1], str(seconds)],
-                             env, verbose=verbose)
+            reader = h.child(
+                "receiver",
+                [str(rcl_floor()), "--latency", FRAME[1], str(seconds)],
+                env,
+                verbose=verbose,
+            )
         else:
-            reader = h.child("receiver", h.py(me, "--role", "receiver", "--seconds", str(seconds)),
-                             env, verbose=verbose)
+            reader = h.child(
+                "receiver",
+                h.py(me, "--role", "receiver", "--seconds", str(seconds)),
+                env,
+                verbose=verbose,
+            )
         children.append(reader.start())
         reader.wait_event("ready", READY_TIMEOUT_S)
         win = h.Window({"consumer": (writer or reader).pid, "reader": reader.pid})
@@ -227,7 +296,8 @@ def scenario(path: str, background: bool, seconds: float, poll_us: float,
     row = {
         "path": path,
         "background": "robot + 500 msg/s x 2" if background else "none",
-        "samples": len(lat), "expected_about": round(100 * seconds),
+        "samples": len(lat),
+        "expected_about": round(100 * seconds),
         "visible_samples": len(vis),
         "visible_p50_us": statistics.median(vis) if vis else None,
         "visible_p90_us": _pct(vis, 90) if vis else None,
@@ -239,24 +309,32 @@ def scenario(path: str, background: bool, seconds: float, poll_us: float,
         "p99_us": _pct(lat, 99) if lat else None,
         "max_us": max(lat) if lat else None,
         "min_us": min(lat) if lat else None,
-        "poll_gap_us_p50": res.get("gap_us_p50"), "poll_gap_us_p99": res.get("gap_us_p99"),
-        "poll_gap_us_max": res.get("gap_us_max"), "polls": res.get("polls"),
+        "poll_gap_us_p50": res.get("gap_us_p50"),
+        "poll_gap_us_p99": res.get("gap_us_p99"),
+        "poll_gap_us_max": res.get("gap_us_max"),
+        "polls": res.get("polls"),
         "consumer_cpu_pct": win.cpu_pct("consumer"),
-        "others_pct": win.others_pct, "steal_pct": win.steal_pct,
+        "others_pct": win.others_pct,
+        "steal_pct": win.steal_pct,
     }
-    print(f"{row['path']:9s} background {row['background']:24s}: {len(lat)} samples, p50 "
-          f"{row['p50_us']:.0f} µs, p99 {row['p99_us']:.0f} µs, max {row['max_us']:.0f} µs; "
-          f"visible p50 {row['visible_p50_us']:.0f} µs, p99 {row['visible_p99_us']:.0f} µs, "
-          f"max {row['visible_max_us']:.0f} µs; steal {row['steal_pct']:.0f} %", flush=True)
+    print(
+        f"{row['path']:9s} background {row['background']:24s}: {len(lat)} samples, p50 "
+        f"{row['p50_us']:.0f} µs, p99 {row['p99_us']:.0f} µs, max {row['max_us']:.0f} µs; "
+        f"visible p50 {row['visible_p50_us']:.0f} µs, p99 {row['visible_p99_us']:.0f} µs, "
+        f"max {row['visible_max_us']:.0f} µs; steal {row['steal_pct']:.0f} %",
+        flush=True,
+    )
     return row
 
 
 def markdown(meta: dict[str, Any], rows: list[dict[str, Any]], quick: bool) -> str:
-    names = {"raw": "shmtf writer, raw path (C take loop)",
-             "python": "shmtf writer, raw path (Python ingest thread)",
-             "generated": "shmtf writer, generated path",
-             "rclpy": "rclpy subscriber only (floor)",
-             "rclfloor": "C floor: rcl new-message callback, takes only"}
+    names = {
+        "raw": "shmtf writer, raw path (C take loop)",
+        "python": "shmtf writer, raw path (Python ingest thread)",
+        "generated": "shmtf writer, generated path",
+        "rclpy": "rclpy subscriber only (floor)",
+        "rclfloor": "C floor: rcl new-message callback, takes only",
+    }
     floors = ("rclpy", "rclfloor")
     c_floor = {r["background"]: r for r in rows if r["path"] == "rclfloor"}
     target_us = {"none": 500.0}  # issue #11: quiet <= 0.5 ms, with background traffic <= 1 ms
@@ -267,71 +345,105 @@ def markdown(meta: dict[str, Any], rows: list[dict[str, Any]], quick: bool) -> s
         return f"{r['poll_gap_us_p50']:.0f} / {r['poll_gap_us_p99']:.0f}"
 
     table = h.md_table(
-        ["consumer", "background /tf", "samples", "visible p50 µs", "p90 µs", "p99 µs", "max µs",
-         "seen by poller p50 / p99 µs", "poll gap p50 / p99 µs", "consumer CPU %",
-         "other procs / steal %"],
-        [[names[r["path"]], r["background"],
-          f"{r['visible_samples']} (~{r['expected_about']} sent)",
-          f"{r['visible_p50_us']:.0f}", f"{r['visible_p90_us']:.0f}",
-          f"{r['visible_p99_us']:.0f}", f"{r['visible_max_us']:.0f}",
-          "-" if r["path"] in floors else f"{r['p50_us']:.0f} / {r['p99_us']:.0f}",
-          gaps(r), f"{r['consumer_cpu_pct']:.0f}",
-          f"{r['others_pct']:.0f} / {r['steal_pct']:.0f}"] for r in rows])
+        [
+            "consumer",
+            "background /tf",
+            "samples",
+            "visible p50 µs",
+            "p90 µs",
+            "p99 µs",
+            "max µs",
+            "seen by poller p50 / p99 µs",
+            "poll gap p50 / p99 µs",
+            "consumer CPU %",
+            "other procs / steal %",
+        ],
+        [
+            [
+                names[r["path"]],
+                r["background"],
+                f"{r['visible_samples']} (~{r['expected_about']} sent)",
+                f"{r['visible_p50_us']:.0f}",
+                f"{r['visible_p90_us']:.0f}",
+                f"{r['visible_p99_us']:.0f}",
+                f"{r['visible_max_us']:.0f}",
+                "-" if r["path"] in floors else f"{r['p50_us']:.0f} / {r['p99_us']:.0f}",
+                gaps(r),
+                f"{r['consumer_cpu_pct']:.0f}",
+                f"{r['others_pct']:.0f} / {r['steal_pct']:.0f}",
+            ]
+            for r in rows
+        ],
+    )
+
     def verdict(r: dict[str, Any]) -> str:
-        line = (f"- {names[r['path']]}, background {r['background']}: visible p99 "
-                f"{r['visible_p99_us'] / 1e3:.2f} ms")
+        line = (
+            f"- {names[r['path']]}, background {r['background']}: visible p99 "
+            f"{r['visible_p99_us'] / 1e3:.2f} ms"
+        )
         if r["path"] in floors:
             return line
         line += f", seen by the poller p99 {r['p99_us'] / 1e3:.2f} ms"
         f = c_floor.get(r["background"])
         if f is not None:
-            line += (f"; {r['visible_p99_us'] / max(f['visible_p99_us'], 1e-9):.2f}x the C "
-                     f"floor's p99 ({f['visible_p99_us'] / 1e3:.2f} ms)")
+            line += (
+                f"; {r['visible_p99_us'] / max(f['visible_p99_us'], 1e-9):.2f}x the C "
+                f"floor's p99 ({f['visible_p99_us'] / 1e3:.2f} ms)"
+            )
         if r["path"] == "raw":
             t = target_us.get(r["background"], 1000.0)
-            line += (f" (target ≤ {t / 1e3:g} ms: "
-                     f"{'met' if r['visible_p99_us'] <= t else 'MISSED'})")
+            line += f" (target ≤ {t / 1e3:g} ms: {'met' if r['visible_p99_us'] <= t else 'MISSED'})"
         return line
 
     verdicts = [verdict(r) for r in rows]
-    return "\n\n".join([
-        f"# Latency: publish to visible in the segment{' (quick)' if quick else ''}",
-        f"{meta['date']}, {meta['machine']}, Python {meta['python']}, commit {meta['commit']}. "
-        + h.load_line(meta),
-        f"{meta['seconds']:g} s per scenario; one frame at 100 msg/s, stamped with the "
-        "publisher's ROS time (system clock) just before serializing and publishing. shmtf rows: "
-        f"the real writer, and a poller process calling Buffer.lookup every ~{meta['poll_us']:g}"
-        " µs (plus the call). 'visible' is the writer's own CLOCK_MONOTONIC at the insert (it "
-        "records it in the frame under the seqlock; read back by the poller as soon as it sees "
-        "the new stamp, converted to the system clock with an offset measured at start) minus "
-        "the stamp: publish to visible, with no poll resolution in it. 'seen by poller' is "
-        "time.time_ns() - stamp when the poll noticed it, which adds up to one poll gap (shown). "
-        "Floor rows: no writer; a raw rclpy subscription (the writer's QoS) records "
-        "time.time_ns() - stamp on entering its callback, which is what a subscriber spun by "
-        "rclpy's executor waits before it can do anything (the writer's ingest thread waits on "
-        "its subscriptions itself, without the executor, so it can come in under it); the C floor "
-        "records the same on entering the rmw's new-message callback of a C subscriber over rcl, "
-        "where the writer's C loop takes: what delivery by DDS alone costs here. Loopback DDS "
-        "(ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST). CPU figures over the first half of each "
-        "run: the consumer's (writer or subscriber), the rest of the machine's ('other procs', "
-        "the poller excluded) and what the hypervisor stole from this VM.",
-        table,
-        "\n".join(verdicts),
-    ])
+    return "\n\n".join(
+        [
+            f"# Latency: publish to visible in the segment{' (quick)' if quick else ''}",
+            f"{meta['date']}, {meta['machine']}, Python {meta['python']}, commit {meta['commit']}. "
+            + h.load_line(meta),
+            f"{meta['seconds']:g} s per scenario; one frame at 100 msg/s, stamped with the "
+            "publisher's ROS time (system clock) just before serializing and publishing. shmtf rows: "
+            f"the real writer, and a poller process calling Buffer.lookup every ~{meta['poll_us']:g}"
+            " µs (plus the call). 'visible' is the writer's own CLOCK_MONOTONIC at the insert (it "
+            "records it in the frame under the seqlock; read back by the poller as soon as it sees "
+            "the new stamp, converted to the system clock with an offset measured at start) minus "
+            "the stamp: publish to visible, with no poll resolution in it. 'seen by poller' is "
+            "time.time_ns() - stamp when the poll noticed it, which adds up to one poll gap (shown). "
+            "Floor rows: no writer; a raw rclpy subscription (the writer's QoS) records "
+            "time.time_ns() - stamp on entering its callback, which is what a subscriber spun by "
+            "rclpy's executor waits before it can do anything (the writer's ingest thread waits on "
+            "its subscriptions itself, without the executor, so it can come in under it); the C floor "
+            "records the same on entering the rmw's new-message callback of a C subscriber over rcl, "
+            "where the writer's C loop takes: what delivery by DDS alone costs here. Loopback DDS "
+            "(ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST). CPU figures over the first half of each "
+            "run: the consumer's (writer or subscriber), the rest of the machine's ('other procs', "
+            "the poller excluded) and what the hypervisor stole from this VM.",
+            table,
+            "\n".join(verdicts),
+        ]
+    )
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--seconds", type=float, default=None, help="per scenario (20, quick 6)")
-    parser.add_argument("--poll-us", type=float, default=100.0,
-                        help="poller's sleep between lookups, µs (0: spin)")
-    parser.add_argument("--wait-load", type=float, default=None, metavar="L",
-                        help="first wait (up to 10 min) for the 1-min load to fall below L")
+    parser.add_argument(
+        "--poll-us", type=float, default=100.0, help="poller's sleep between lookups, µs (0: spin)"
+    )
+    parser.add_argument(
+        "--wait-load",
+        type=float,
+        default=None,
+        metavar="L",
+        help="first wait (up to 10 min) for the 1-min load to fall below L",
+    )
     parser.add_argument("-v", "--verbose", action="store_true")
-    parser.add_argument("--paths", default="raw,python,generated,rclpy,rclfloor",
-                        help="consumers: raw (C loop), python, generated, rclpy and rclfloor "
-                        "(the floors)")
+    parser.add_argument(
+        "--paths",
+        default="raw,python,generated,rclpy,rclfloor",
+        help="consumers: raw (C loop), python, generated, rclpy and rclfloor (the floors)",
+    )
     parser.add_argument("--role", help=argparse.SUPPRESS)
     parser.add_argument("--segment", help=argparse.SUPPRESS)
     args = parser.parse_args()
@@ -344,8 +456,11 @@ def main() -> int:
         h.wait_for_quiet(args.wait_load, 600)
     meta = h.metadata(sys.argv)
     meta.update(seconds=seconds, poll_us=args.poll_us)
-    rows = [scenario(path, bg, seconds, args.poll_us, args.verbose)
-            for bg in (False, True) for path in args.paths.split(",")]
+    rows = [
+        scenario(path, bg, seconds, args.poll_us, args.verbose)
+        for bg in (False, True)
+        for path in args.paths.split(",")
+    ]
     h.finish(meta)
     md = markdown(meta, rows, args.quick)
     name = "latency-quick" if args.quick else "latency"

@@ -106,8 +106,9 @@ def _floor_reader(name: str, n: int, out: Any, started: Any) -> None:
     last = page.word.value
     started.set()
     while len(lat) < n:
-        syscall(SYS_FUTEX, ctypes.c_void_p(page.addr), FUTEX_WAIT, last, ctypes.byref(timeout),
-                None, 0)
+        syscall(
+            SYS_FUTEX, ctypes.c_void_p(page.addr), FUTEX_WAIT, last, ctypes.byref(timeout), None, 0
+        )
         word = page.word.value
         if word == last:
             continue
@@ -120,8 +121,9 @@ def _floor_reader(name: str, n: int, out: Any, started: Any) -> None:
 def _writer(name: str, n: int, ready: Any, go: Any, done: Any) -> None:
     from shmtf.writer import TransformStore
 
-    store = TransformStore.create(name, max_frames=4, ring_capacity=64, name_capacity=16,
-                                  heartbeat_hz=20)
+    store = TransformStore.create(
+        name, max_frames=4, ring_capacity=64, name_capacity=16, heartbeat_hz=20
+    )
     store.set_transform("map", "base", 1, (0.0, 0.0, 0.0), IDENTITY)
     ready.set()
     go.wait()
@@ -187,10 +189,14 @@ def _run_pair(ctx: Any, mode: str, n: int, idle: float) -> dict[str, Any]:
     try:
         ready.wait(60)
         started = ctx.Event()
-        args = (name, n - 50, out, started) if mode == "floor" else (
-            name, mode, n - 50, idle, out, started)
-        r = ctx.Process(target=_floor_reader if mode == "floor" else _reader, args=args,
-                        daemon=True)
+        args = (
+            (name, n - 50, out, started)
+            if mode == "floor"
+            else (name, mode, n - 50, idle, out, started)
+        )
+        r = ctx.Process(
+            target=_floor_reader if mode == "floor" else _reader, args=args, daemon=True
+        )
         r.start()
         started.wait(60)
         go.set()
@@ -229,36 +235,57 @@ def main() -> int:
         summary[mode] = {q: _pct(lat, q) for q in (50, 90, 99, 99.9)}
         summary[mode]["max"] = max(lat) / 1e3
         summary[mode]["idle_cpu_pct"] = by[mode]["idle_cpu_pct"]
-        rows.append([
-            {"futex": "shmtf: FUTEX_WAIT on the notify word", "poll": "shmtf: poll every 1 ms",
-             "floor": "floor: bare FUTEX_WAKE -> FUTEX_WAIT, no shmtf"}[mode],
-            len(lat), *(f"{summary[mode][q]:.1f}" for q in (50, 90, 99, 99.9)),
-            f"{summary[mode]['max']:.0f}",
-            "-" if mode == "floor" else f"{by[mode]['idle_cpu_pct']:.3f}",
-        ])
+        rows.append(
+            [
+                {
+                    "futex": "shmtf: FUTEX_WAIT on the notify word",
+                    "poll": "shmtf: poll every 1 ms",
+                    "floor": "floor: bare FUTEX_WAKE -> FUTEX_WAIT, no shmtf",
+                }[mode],
+                len(lat),
+                *(f"{summary[mode][q]:.1f}" for q in (50, 90, 99, 99.9)),
+                f"{summary[mode]['max']:.0f}",
+                "-" if mode == "floor" else f"{by[mode]['idle_cpu_pct']:.3f}",
+            ]
+        )
     ratio = summary["poll"][99] / max(summary["futex"][99], 1e-9)
     over_floor = {q: summary["futex"][q] / max(summary["floor"][q], 1e-9) for q in (50, 99)}
-    md = "\n\n".join([
-        f"# Store-to-wake{' (quick)' if args.quick else ''}",
-        f"{meta['date']}, {meta['machine']}, commit {meta['commit']}. " + h.load_line(meta),
-        h.md_table(["reader waits by", "wakes", "p50 µs", "p90 µs", "p99 µs", "p99.9 µs",
-                    "max µs", "idle CPU %"], rows),
-        f"p99 store-to-wake: futex {summary['futex'][99]:.1f} µs (target ≤ 50 µs: "
-        f"{'met' if summary['futex'][99] <= 50 else 'MISSED'}), polling "
-        f"{summary['poll'][99]:.1f} µs, {ratio:.0f}x; the machine's floor for one process waking "
-        f"another {summary['floor'][99]:.1f} µs (p50 {summary['floor'][50]:.1f} µs): shmtf is "
-        f"{over_floor[50]:.2f}x the floor at p50, {over_floor[99]:.2f}x at p99. "
-        f"A reader waiting for data that does not "
-        f"come: {summary['futex']['idle_cpu_pct']:.3f} % of a core with the futex (a wake-up "
-        f"per 50 ms), {summary['poll']['idle_cpu_pct']:.2f} % polling.",
-        "The writer stamps each transform with CLOCK_MONOTONIC just before its store call; the "
-        "reader takes CLOCK_MONOTONIC as soon as its wait returns and then looks the newest "
-        "transform up, so the figure is store call + wake + return to Python. Each reader "
-        "ran with its own writer, one pair at a time, with the same store schedule.",
-    ])
-    h.publish("notify-quick" if args.quick else "notify",
-              {"meta": meta, "summary": summary,
-               "stores": n, "idle_s": idle}, md)
+    md = "\n\n".join(
+        [
+            f"# Store-to-wake{' (quick)' if args.quick else ''}",
+            f"{meta['date']}, {meta['machine']}, commit {meta['commit']}. " + h.load_line(meta),
+            h.md_table(
+                [
+                    "reader waits by",
+                    "wakes",
+                    "p50 µs",
+                    "p90 µs",
+                    "p99 µs",
+                    "p99.9 µs",
+                    "max µs",
+                    "idle CPU %",
+                ],
+                rows,
+            ),
+            f"p99 store-to-wake: futex {summary['futex'][99]:.1f} µs (target ≤ 50 µs: "
+            f"{'met' if summary['futex'][99] <= 50 else 'MISSED'}), polling "
+            f"{summary['poll'][99]:.1f} µs, {ratio:.0f}x; the machine's floor for one process waking "
+            f"another {summary['floor'][99]:.1f} µs (p50 {summary['floor'][50]:.1f} µs): shmtf is "
+            f"{over_floor[50]:.2f}x the floor at p50, {over_floor[99]:.2f}x at p99. "
+            f"A reader waiting for data that does not "
+            f"come: {summary['futex']['idle_cpu_pct']:.3f} % of a core with the futex (a wake-up "
+            f"per 50 ms), {summary['poll']['idle_cpu_pct']:.2f} % polling.",
+            "The writer stamps each transform with CLOCK_MONOTONIC just before its store call; the "
+            "reader takes CLOCK_MONOTONIC as soon as its wait returns and then looks the newest "
+            "transform up, so the figure is store call + wake + return to Python. Each reader "
+            "ran with its own writer, one pair at a time, with the same store schedule.",
+        ]
+    )
+    h.publish(
+        "notify-quick" if args.quick else "notify",
+        {"meta": meta, "summary": summary, "stores": n, "idle_s": idle},
+        md,
+    )
     print(json.dumps(summary))
     return 0
 

@@ -189,8 +189,15 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         for i in range(args.readers):
             r = h.child(
                 f"reader{i}",
-                h.py(str(Path(__file__).resolve()), "--role", "reader", "--segment", segment,
-                     "--index", str(i)),
+                h.py(
+                    str(Path(__file__).resolve()),
+                    "--role",
+                    "reader",
+                    "--segment",
+                    segment,
+                    "--index",
+                    str(i),
+                ),
                 env,
                 verbose=args.verbose,
             ).start()
@@ -198,9 +205,23 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             readers.append(r)
         pub = h.child(
             "publisher",
-            h.py("-m", "shmtf.tools.simrobot", "--rate", str(args.rate), "--per-msg",
-                 str(args.per_msg), "--duration", str(args.duration), "--wait-subs", "1",
-                 "--name", f"soak_pub_{os.getpid()}", "--json", "--tick", "5"),
+            h.py(
+                "-m",
+                "shmtf.tools.simrobot",
+                "--rate",
+                str(args.rate),
+                "--per-msg",
+                str(args.per_msg),
+                "--duration",
+                str(args.duration),
+                "--wait-subs",
+                "1",
+                "--name",
+                f"soak_pub_{os.getpid()}",
+                "--json",
+                "--tick",
+                "5",
+            ),
             env,
             verbose=args.verbose,
         ).start()
@@ -228,18 +249,23 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                     ev = r.events.get()
                     if ev["event"] == "tick":
                         last_reader[r.name] = ev
-            samples.append({
-                "t_s": now - t0,
-                "rss_kb": {k: _rss_kb(p) if procs_alive(p) else 0 for k, p in pids.items()},
-                "cpu_pct": {k: (ticks[k] - prev[k]) / procs.CLK_TCK / (now - prev_t) * 100
-                            for k in pids},
-                "stored": int(head["stored"]),
-                "messages": int(head["messages"]),
-                "frame_count": int(head["frame_count"]),
-                "rejected": int(sum(head["rejected"].values())),
-                "load1": os.getloadavg()[0],
-                "steal_pct": (steal[0] - prev_steal[0]) / max(1, steal[1] - prev_steal[1]) * 100,
-            })
+            samples.append(
+                {
+                    "t_s": now - t0,
+                    "rss_kb": {k: _rss_kb(p) if procs_alive(p) else 0 for k, p in pids.items()},
+                    "cpu_pct": {
+                        k: (ticks[k] - prev[k]) / procs.CLK_TCK / (now - prev_t) * 100 for k in pids
+                    },
+                    "stored": int(head["stored"]),
+                    "messages": int(head["messages"]),
+                    "frame_count": int(head["frame_count"]),
+                    "rejected": int(sum(head["rejected"].values())),
+                    "load1": os.getloadavg()[0],
+                    "steal_pct": (steal[0] - prev_steal[0])
+                    / max(1, steal[1] - prev_steal[1])
+                    * 100,
+                }
+            )
             prev, prev_t, prev_steal = ticks, now, steal
             if not pub.alive():
                 break
@@ -263,14 +289,18 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         stats = writer.lines[-5:]
         out.update(
             samples=samples,
-            final_header={k: head[k] for k in ("stored", "messages", "overwritten", "clears",
-                                                "frame_count")} | {"rejected": head["rejected"]},
+            final_header={
+                k: head[k] for k in ("stored", "messages", "overwritten", "clears", "frame_count")
+            }
+            | {"rejected": head["rejected"]},
             publisher=done,
             readers=last_reader,
             writer_log=[ln for ln in writer.lines if "writing /tf" in ln][:1] + stats,
             publisher_node=f"/soak_pub_{os.getpid()}",
-            final_frames=[{"name": f.name, "kind": f.kind, "authority": f.authority,
-                           "inserts": f.inserts} for f in final.frames],
+            final_frames=[
+                {"name": f.name, "kind": f.kind, "authority": f.authority, "inserts": f.inserts}
+                for f in final.frames
+            ],
         )
     return out
 
@@ -326,12 +356,16 @@ def verdicts(res: dict[str, Any]) -> dict[str, Any]:
     v["counters_consistent"] = (
         sum(head["rejected"].values()) == 0
         and all(b >= a for a, b in itertools.pairwise(stored_seq))
-        and (len(counts) <= 1 if frames is None else
-             v["inserts_match_header"] and v["own_frames"] == N_STATIC + 8)
+        and (
+            len(counts) <= 1
+            if frames is None
+            else v["inserts_match_header"] and v["own_frames"] == N_STATIC + 8
+        )
     )
     v["frame_counts_after_warmup"] = sorted(counts)
-    v["all_pass"] = all(v[k] for k in ("nothing_lost", "rss_flat", "no_lookup_fails",
-                                       "counters_consistent"))
+    v["all_pass"] = all(
+        v[k] for k in ("nothing_lost", "rss_flat", "no_lookup_fails", "counters_consistent")
+    )
     return v
 
 
@@ -376,22 +410,36 @@ def markdown(meta: dict[str, Any], res: dict[str, Any], v: dict[str, Any], name:
         h.md_table(
             ["check", "result", "numbers"],
             [
-                ["nothing lost", "PASS" if v["nothing_lost"] else "FAIL",
-                 f"sent {v['sent_transforms']} transforms / stored {v.get('own_stored')} of "
-                 f"the publisher's (header: {v['stored']} stored, {v['messages']} messages for "
-                 f"{v['sent_messages']} sent; foreign: {v.get('foreign_stored', '?')} in "
-                 f"{len(v.get('foreign_frames', {}))} frames)"],
-                ["RSS flat (<= 1 MB after 1 min)", "PASS" if v["rss_flat"] else "FAIL",
-                 ", ".join(f"{k} {g:+d} kB" for k, g in v["rss_growth_kb"].items())],
-                ["no lookup fails", "PASS" if v["no_lookup_fails"] else "FAIL",
-                 ", ".join(f"{k}: {f} failed of {sum(v['lookups'][k].values())}"
-                           for k, f in v["lookup_failures"].items())],
-                ["counters consistent", "PASS" if v["counters_consistent"] else "FAIL",
-                 f"rejected {sum(res['final_header']['rejected'].values())}, per-frame inserts "
-                 f"sum to the header's stored: {v.get('inserts_match_header')}, the "
-                 f"publisher's frames {v.get('own_frames')}, frame counts "
-                 f"{v['frame_counts_after_warmup']}, overwritten "
-                 f"{res['final_header']['overwritten']}"],
+                [
+                    "nothing lost",
+                    "PASS" if v["nothing_lost"] else "FAIL",
+                    f"sent {v['sent_transforms']} transforms / stored {v.get('own_stored')} of "
+                    f"the publisher's (header: {v['stored']} stored, {v['messages']} messages for "
+                    f"{v['sent_messages']} sent; foreign: {v.get('foreign_stored', '?')} in "
+                    f"{len(v.get('foreign_frames', {}))} frames)",
+                ],
+                [
+                    "RSS flat (<= 1 MB after 1 min)",
+                    "PASS" if v["rss_flat"] else "FAIL",
+                    ", ".join(f"{k} {g:+d} kB" for k, g in v["rss_growth_kb"].items()),
+                ],
+                [
+                    "no lookup fails",
+                    "PASS" if v["no_lookup_fails"] else "FAIL",
+                    ", ".join(
+                        f"{k}: {f} failed of {sum(v['lookups'][k].values())}"
+                        for k, f in v["lookup_failures"].items()
+                    ),
+                ],
+                [
+                    "counters consistent",
+                    "PASS" if v["counters_consistent"] else "FAIL",
+                    f"rejected {sum(res['final_header']['rejected'].values())}, per-frame inserts "
+                    f"sum to the header's stored: {v.get('inserts_match_header')}, the "
+                    f"publisher's frames {v.get('own_frames')}, frame counts "
+                    f"{v['frame_counts_after_warmup']}, overwritten "
+                    f"{res['final_header']['overwritten']}",
+                ],
             ],
         ),
         "",
@@ -404,10 +452,16 @@ def markdown(meta: dict[str, Any], res: dict[str, Any], v: dict[str, Any], name:
             "",
             h.md_table(
                 ["process", "CPU mean", "CPU max", "RSS at 1 min", "RSS at end"],
-                [[k, f"{sum(x['cpu_pct'][k] for x in after) / len(after):.1f}",
-                  f"{max(x['cpu_pct'][k] for x in after):.1f}",
-                  f"{after[0]['rss_kb'][k] / 1024:.1f}", f"{after[-1]['rss_kb'][k] / 1024:.1f}"]
-                 for k in keys],
+                [
+                    [
+                        k,
+                        f"{sum(x['cpu_pct'][k] for x in after) / len(after):.1f}",
+                        f"{max(x['cpu_pct'][k] for x in after):.1f}",
+                        f"{after[0]['rss_kb'][k] / 1024:.1f}",
+                        f"{after[-1]['rss_kb'][k] / 1024:.1f}",
+                    ]
+                    for k in keys
+                ],
             ),
             "",
             f"Machine during the run: load average {min(x['load1'] for x in s):.2f}.."
@@ -426,8 +480,12 @@ def main() -> int:
     parser.add_argument("--rate", type=float, default=1000.0)
     parser.add_argument("--per-msg", type=int, default=5)
     parser.add_argument("--readers", type=int, default=4)
-    parser.add_argument("--domain", type=int, default=None,
-                        help="ROS_DOMAIN_ID (default: random in 101..149, apart from the tests')")
+    parser.add_argument(
+        "--domain",
+        type=int,
+        default=None,
+        help="ROS_DOMAIN_ID (default: random in 101..149, apart from the tests')",
+    )
     parser.add_argument("--sample", type=float, default=5.0, help="seconds between samples")
     parser.add_argument("-v", "--verbose", action="store_true")
     parser.add_argument("--role", help=argparse.SUPPRESS)

@@ -23,11 +23,11 @@ from support.clib import (
     hex_floats,
     ros_include_flags,
 )
+from support.paths import GOLDEN, REPO
 from support.store import S, open_store_and_buffer, unique_name
 
 from shmtf import _core
 
-from support.paths import GOLDEN, REPO
 EPOCH = 1_700_000_000 * S
 
 
@@ -58,7 +58,9 @@ def test_c_and_cpp_programs_decode_the_golden_segments(probes, case):
     try:
         for probe in probes[:2]:
             cmds = [f"attach\t{name}"]
-            cmds += [f"lookup\t{q['target']}\t{q['source']}\t{q['time_ns']}" for q in spec["lookups"]]
+            cmds += [
+                f"lookup\t{q['target']}\t{q['source']}\t{q['time_ns']}" for q in spec["lookups"]
+            ]
             replies = ask(probe, [*cmds, "frames"])
             assert replies[0].ok, replies[0].message
             for q, rep in zip(spec["lookups"], replies[1:-1], strict=True):
@@ -100,20 +102,22 @@ def _fill_random_tree(store, rng: random.Random, base: int) -> tuple[list[str], 
         parents = [names[rng.randrange(i)] for _ in range(2)]
         if rng.random() < 0.3:
             t = tuple(rng.uniform(-3, 3) for _ in range(3))
-            store.set_transform(parents[0], names[i], 0, t, _random_quat(rng), static=True,
-                                authority="static")
+            store.set_transform(
+                parents[0], names[i], 0, t, _random_quat(rng), static=True, authority="static"
+            )
             continue
         for k, st in enumerate(rng.sample(stamps, rng.randint(1, len(stamps)))):
             parent = parents[1] if k == 2 and rng.random() < 0.3 else parents[0]  # re-parenting
             t = tuple(rng.uniform(-3, 3) for _ in range(3))
-            store.set_transform(parent, names[i], st, t, _random_quat(rng), authority=f"node{i % 3}")
+            store.set_transform(
+                parent, names[i], st, t, _random_quat(rng), authority=f"node{i % 3}"
+            )
     return names, stamps
 
 
 def _times(rng: random.Random, stamps: list[int]) -> list[int]:
     lo, hi = stamps[0], stamps[-1]
-    return [0, *stamps, lo - 1, hi + 1, lo - S, hi + S,
-            *(rng.randint(lo, hi) for _ in range(4))]
+    return [0, *stamps, lo - 1, hi + 1, lo - S, hi + S, *(rng.randint(lo, hi) for _ in range(4))]
 
 
 def _python_answer(fn) -> tuple:
@@ -148,8 +152,11 @@ def test_c_and_cpp_lookups_are_bit_identical_to_python_on_random_trees(probes, c
                     counts["lookup"] += 1
                 f, t2 = rng.choice(names), rng.choice(_times(rng, stamps))
                 cmds.append(f"full\t{a}\t{t2}\t{b}\t{t}\t{f}")
-                expect.append(_python_answer(
-                    lambda a=a, b=b, t=t, t2=t2, f=f: buf.lookup_full(a, t2, b, t, f)))
+                expect.append(
+                    _python_answer(
+                        lambda a=a, b=b, t=t, t2=t2, f=f: buf.lookup_full(a, t2, b, t, f)
+                    )
+                )
                 counts["full"] += 1
                 cmds.append(f"can\t{a}\t{b}\t{t}")
                 ok, msg = buf.can_transform(a, b, t, return_debug_tuple=True)
@@ -184,8 +191,10 @@ def test_c_and_cpp_lookups_are_bit_identical_to_python_on_random_trees(probes, c
                     exp_rows = [bits(tuple(tr[i]) + tuple(rot[i])) for i in range(k)]
                 except Exception as exc:
                     exp_rows = ("err", type(exc).__name__, str(exc))
-                for rep in (ask(probes[0], [f"attach\t{seg}", line])[1],
-                            ask(probes[1], [f"attach\t{seg}", line])[1]):
+                for rep in (
+                    ask(probes[0], [f"attach\t{seg}", line])[1],
+                    ask(probes[1], [f"attach\t{seg}", line])[1],
+                ):
                     if isinstance(exp_rows, tuple):
                         assert ("err", rep.exception, rep.message) == exp_rows
                     else:
@@ -202,8 +211,12 @@ def test_cpp_buffer_without_ros_headers_gives_the_same_answers(probes):
         store.set_transform("map", "odom", EPOCH, (1.0, 2.0, 3.0), (0.0, 0.0, 0.0, 1.0))
         store.set_transform("map", "odom", EPOCH + S, (2.0, 2.0, 3.0), (0.0, 0.0, 0.6, 0.8))
         seg = store.name
-        cmds = [f"attach\t{seg}", f"lookup\tmap\todom\t{EPOCH + S // 3}", "lookup\tmap\tnope\t0",
-                f"lookup\tmap\todom\t{EPOCH + 2 * S}"]
+        cmds = [
+            f"attach\t{seg}",
+            f"lookup\tmap\todom\t{EPOCH + S // 3}",
+            "lookup\tmap\tnope\t0",
+            f"lookup\tmap\todom\t{EPOCH + 2 * S}",
+        ]
         for line_c, line_plain in zip(ask(probes[1], cmds), ask(probes[2], cmds), strict=True):
             assert line_c == line_plain
 
@@ -229,14 +242,33 @@ def test_the_documented_c_example_builds_and_prints_what_the_doc_says(tmp_path, 
     source = (PROBES / "example.c").read_text()
     assert f"```c\n{source}```" in doc
     exe = tmp_path / "example"
-    _run(["gcc", "-std=c11", "-Wall", "-Werror", str(PROBES / "example.c"),
-          f"-I{clib_prefix / 'include' / 'shmtf'}", f"-L{clib_prefix / 'lib'}", "-lshmtf",
-          f"-Wl,-rpath,{clib_prefix / 'lib'}", *SANITIZE, "-o", str(exe)])
+    _run(
+        [
+            "gcc",
+            "-std=c11",
+            "-Wall",
+            "-Werror",
+            str(PROBES / "example.c"),
+            f"-I{clib_prefix / 'include' / 'shmtf'}",
+            f"-L{clib_prefix / 'lib'}",
+            "-lshmtf",
+            f"-Wl,-rpath,{clib_prefix / 'lib'}",
+            *SANITIZE,
+            "-o",
+            str(exe),
+        ]
+    )
     with open_store_and_buffer() as (store, _buf):
         for i in range(6):  # 1 m/s along x, 100 Hz for 50 ms before t = EPOCH + 5 s
             stamp = EPOCH + 5 * S - (5 - i) * 10_000_000
-            store.set_transform("map", "base_link", stamp, ((stamp - EPOCH) / S, 0.0, 0.0),
-                                (0.0, 0.0, 0.0, 1.0), authority="doc")
+            store.set_transform(
+                "map",
+                "base_link",
+                stamp,
+                ((stamp - EPOCH) / S, 0.0, 0.0),
+                (0.0, 0.0, 0.0, 1.0),
+                authority="doc",
+            )
         import subprocess
 
         out = subprocess.run([str(exe), store.name], capture_output=True, text=True, check=True)
@@ -255,8 +287,13 @@ def test_the_documented_cpp_example_is_in_the_doc_and_runs(tmp_path, clib_prefix
         store.set_transform("map", "base_link", EPOCH, (1.0, 2.0, 0.0), (0.0, 0.0, 0.0, 1.0))
         import subprocess
 
-        out = subprocess.run([str(exe)], capture_output=True, text=True, check=True,
-                             env={**__import__("os").environ, "SHMTF_SEGMENT": store.name})
+        out = subprocess.run(
+            [str(exe)],
+            capture_output=True,
+            text=True,
+            check=True,
+            env={**__import__("os").environ, "SHMTF_SEGMENT": store.name},
+        )
         yaml = buf.all_frames_as_yaml()
     lines = out.stdout.splitlines()
     assert lines[0] == "base_link at (1.000, 2.000) in map"
@@ -287,13 +324,22 @@ def test_cpp_transform_pointcloud_matches_python_transform_points(tmp_path, clib
         for i in range(12):
             stamp = EPOCH + i * 10_000_000
             yaw = 0.05 * i
-            store.set_transform("map", "lidar", stamp, (0.1 * i, 2.0, 0.5),
-                                (0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)))
+            store.set_transform(
+                "map",
+                "lidar",
+                stamp,
+                (0.1 * i, 2.0, 0.5),
+                (0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)),
+            )
         stamp = EPOCH + 5_000_000
-        args = [str(exe), store.name, "map", "lidar", str(stamp), str(n)] + (["1"] if deskew else [])
+        args = [str(exe), store.name, "map", "lidar", str(stamp), str(n)] + (
+            ["1"] if deskew else []
+        )
         out = subprocess.run(args, capture_output=True, text=True, check=True).stdout.splitlines()
-        pts = np.array([[np.float32(0.5 * i), np.float32(-0.25 * i), np.float32(1.0 + i)]
-                        for i in range(n)], dtype=np.float64)
+        pts = np.array(
+            [[np.float32(0.5 * i), np.float32(-0.25 * i), np.float32(1.0 + i)] for i in range(n)],
+            dtype=np.float64,
+        )
         stamps = [stamp + 1_000_000 * i for i in range(n)] if deskew else stamp
         want = buf.transform_points(pts, "map", "lidar", stamps).astype(np.float32)
     assert out[0] == "ok\tmap", out[0]
@@ -313,8 +359,9 @@ def test_c_reader_re_attaches_by_itself_after_a_writer_restart(probes):
     name = unique_name()
     first = TransformStore.create(name=name, max_frames=8, ring_capacity=8, name_capacity=16)
     second = None
-    proc = subprocess.Popen([str(probes[0])], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                            text=True)
+    proc = subprocess.Popen(
+        [str(probes[0])], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True
+    )
 
     def say(line: str) -> str:
         assert proc.stdin is not None and proc.stdout is not None

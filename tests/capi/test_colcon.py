@@ -18,11 +18,11 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import pytest
+from shmtf.writer.config import PARAMETERS
+from support.paths import REPO as ROOT
+from support.paths import TESTS
 from support.store import S, open_store_and_buffer
 
-from shmtf.writer.config import PARAMETERS
-
-from support.paths import REPO as ROOT, TESTS
 VENV = Path(sys.prefix)
 
 
@@ -37,14 +37,29 @@ def _env() -> dict[str, str]:
 @pytest.fixture(scope="module")
 def workspace(tmp_path_factory) -> Path:
     colcon = VENV / "bin" / "colcon"
-    assert colcon.exists(), "colcon is in tools/dev/requirements-test.txt: run tools/dev/bootstrap.sh"
+    assert colcon.exists(), (
+        "colcon is in tools/dev/requirements-test.txt: run tools/dev/bootstrap.sh"
+    )
     ws = tmp_path_factory.mktemp("ws")
     shutil.copytree(TESTS / "capi" / "colcon" / "consumer", ws / "src" / "consumer")
     # --paths: this repository as one package (its .venv holds other package.xml files)
     res = subprocess.run(
-        [str(colcon), "build", "--paths", str(ROOT), str(ws / "src" / "consumer"),
-         "--cmake-args", f"-DPython3_EXECUTABLE={sys.executable}", "-DBUILD_TESTING=OFF"],
-        cwd=ws, env=_env(), capture_output=True, text=True, timeout=900, check=False,
+        [
+            str(colcon),
+            "build",
+            "--paths",
+            str(ROOT),
+            str(ws / "src" / "consumer"),
+            "--cmake-args",
+            f"-DPython3_EXECUTABLE={sys.executable}",
+            "-DBUILD_TESTING=OFF",
+        ],
+        cwd=ws,
+        env=_env(),
+        capture_output=True,
+        text=True,
+        timeout=900,
+        check=False,
     )
     assert res.returncode == 0, res.stdout[-5000:] + res.stderr[-3000:]
     return ws
@@ -52,17 +67,32 @@ def workspace(tmp_path_factory) -> Path:
 
 def _in_workspace(ws: Path, command: str) -> subprocess.CompletedProcess[str]:
     """Run a shell command with the workspace's install/setup.sh sourced, as a user would."""
-    return subprocess.run(["bash", "-c", f". {ws}/install/setup.sh && {command}"], cwd=ws,
-                          env=_env(), capture_output=True, text=True, timeout=120, check=False)
+    return subprocess.run(
+        ["bash", "-c", f". {ws}/install/setup.sh && {command}"],
+        cwd=ws,
+        env=_env(),
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
 
 
 def test_colcon_installs_the_library_headers_config_pkgconfig_and_executables(workspace):
     pre = workspace / "install" / "shmtf"
-    for rel in ("include/shmtf/shmtf.h", "include/shmtf/shmtf/buffer.hpp", "lib/libshmtf.so",
-                "lib/pkgconfig/shmtf.pc", "share/shmtf/cmake/shmtfConfig.cmake",
-                "share/shmtf/package.xml", "share/shmtf/launch/shmtf_writer.launch.xml",
-                "bin/shmtf-writer", "bin/shmtf-dump", "lib/shmtf/shmtf_writer",
-                "lib/shmtf/shmtf_dump"):
+    for rel in (
+        "include/shmtf/shmtf.h",
+        "include/shmtf/shmtf/buffer.hpp",
+        "lib/libshmtf.so",
+        "lib/pkgconfig/shmtf.pc",
+        "share/shmtf/cmake/shmtfConfig.cmake",
+        "share/shmtf/package.xml",
+        "share/shmtf/launch/shmtf_writer.launch.xml",
+        "bin/shmtf-writer",
+        "bin/shmtf-dump",
+        "lib/shmtf/shmtf_writer",
+        "lib/shmtf/shmtf_dump",
+    ):
         assert (pre / rel).exists(), rel
     assert list((pre / "lib").glob("python3.*/site-packages/shmtf/_core.*.so"))
     if (VENV / "include" / "rcl" / "rcl" / "rcl.h").exists():  # rcl there: the C take loop too
@@ -72,13 +102,18 @@ def test_colcon_installs_the_library_headers_config_pkgconfig_and_executables(wo
 
 
 def test_the_python_package_and_the_executables_run_from_the_install(workspace):
-    res = _in_workspace(workspace, "python -c 'import shmtf; print(shmtf.__file__, shmtf.__version__)'")
+    res = _in_workspace(
+        workspace, "python -c 'import shmtf; print(shmtf.__file__, shmtf.__version__)'"
+    )
     assert res.returncode == 0, res.stderr
     where, version = res.stdout.split()
     assert where.startswith(str(workspace / "install" / "shmtf")) and version == shmtf_version()
     if (VENV / "include" / "rcl" / "rcl" / "rcl.h").exists():  # the C take loop loads and runs
-        res = _in_workspace(workspace, "python -c 'from shmtf.ingest.rclloop import unavailable; "
-                                       "import shmtf._rclloop as m; print(m.__file__, unavailable())'")
+        res = _in_workspace(
+            workspace,
+            "python -c 'from shmtf.ingest.rclloop import unavailable; "
+            "import shmtf._rclloop as m; print(m.__file__, unavailable())'",
+        )
         assert res.returncode == 0, res.stderr
         where, why = res.stdout.split(maxsplit=1)
         assert where.startswith(str(workspace / "install" / "shmtf")) and why.strip() == "None"
@@ -93,8 +128,14 @@ def shmtf_version() -> str:
 
 def test_an_ament_cmake_consumer_looks_up_what_the_python_store_wrote(workspace):
     with open_store_and_buffer() as (store, buf):
-        store.set_transform("map", "odom", 1_700_000_000 * S + 250_000_000, (1.5, -2.0, 0.25),
-                            (0.0, 0.0, 0.0, 1.0), authority="test")
+        store.set_transform(
+            "map",
+            "odom",
+            1_700_000_000 * S + 250_000_000,
+            (1.5, -2.0, 0.25),
+            (0.0, 0.0, 0.0, 1.0),
+            authority="test",
+        )
         exe = workspace / "install" / "shmtf_consumer" / "lib" / "shmtf_consumer" / "lookup"
         res = _in_workspace(workspace, f"{exe} {store.name}")
         assert res.returncode == 0, res.stdout + res.stderr
@@ -106,7 +147,9 @@ def test_an_ament_cmake_consumer_looks_up_what_the_python_store_wrote(workspace)
 
 
 def test_the_launch_file_starts_installed_executables_with_the_writers_parameters(workspace):
-    path = workspace / "install" / "shmtf" / "share" / "shmtf" / "launch" / "shmtf_writer.launch.xml"
+    path = (
+        workspace / "install" / "shmtf" / "share" / "shmtf" / "launch" / "shmtf_writer.launch.xml"
+    )
     root = ET.parse(path).getroot()
     assert root.tag == "launch"
     args = {a.get("name"): a.get("default") for a in root.findall("arg")}

@@ -15,9 +15,9 @@ from pathlib import Path
 
 import pytest
 from support.clib import compile_cpp
+from support.paths import C_PROGRAMS, SUPPORT
 from support.store import unique_name
 
-from support.paths import C_PROGRAMS, SUPPORT
 SECONDS = float(os.environ.get("SHMTF_STRESS_SECONDS", "4"))
 
 
@@ -30,16 +30,29 @@ def torn_reader(tmp_path_factory, clib_prefix):
 def _run(torn_reader: Path, seconds: float, readers: int, skew: str = "1") -> list[dict]:
     name = unique_name()
     writer = subprocess.Popen(
-        [sys.executable, str(SUPPORT / "seqlock_stress.py"), "writer", "--name", name,
-         "--seconds", str(seconds + 2.0)],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        [
+            sys.executable,
+            str(SUPPORT / "seqlock_stress.py"),
+            "writer",
+            "--name",
+            name,
+            "--seconds",
+            str(seconds + 2.0),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
     )
     try:
         assert writer.stdout is not None
         assert writer.stdout.readline().strip() == "ready"
         procs = [
-            subprocess.Popen([str(torn_reader), name, str(seconds), str(i), skew],
-                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            subprocess.Popen(
+                [str(torn_reader), name, str(seconds), str(i), skew],
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+                text=True,
+            )
             for i in range(readers)
         ]
         reports = []

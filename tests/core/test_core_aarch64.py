@@ -5,16 +5,16 @@ from __future__ import annotations
 import re
 import shutil
 import subprocess
-from pathlib import Path
 
 import pytest
-
 from support.paths import DEV_TOOLS
 
 SCRIPT = DEV_TOOLS / "check-aarch64.sh"
 
 
-@pytest.mark.skipif(shutil.which("aarch64-linux-gnu-gcc") is None, reason="no aarch64 cross compiler")
+@pytest.mark.skipif(
+    shutil.which("aarch64-linux-gnu-gcc") is None, reason="no aarch64 cross compiler"
+)
 def test_core_cross_compiles_for_aarch64_with_acquire_and_release_instructions():
     out = subprocess.run(["bash", str(SCRIPT)], capture_output=True, text=True, check=True).stdout
     lookup = re.search(r"lookup\.o: (.*)", out).group(1)

@@ -13,17 +13,16 @@ import math
 import mmap
 import subprocess
 import sys
-from pathlib import Path
 
-import support.format_decoder as fd
 import numpy as np
 import pytest
+import support.format_decoder as fd
 from numpy.testing import assert_allclose
+from support.paths import GOLDEN
 
 import shmtf
 from shmtf import _core
 
-from support.paths import GOLDEN
 CASES = ("empty", "tree", "wrapped", "same_stamp")
 ATOL = 1e-12
 

@@ -11,11 +11,10 @@ from __future__ import annotations
 
 import os
 import subprocess
-from pathlib import Path
 
 import pytest
+from support.paths import DEV_TOOLS
 
-from support.paths import DEV_TOOLS, REPO
 SECONDS = os.environ.get("SHMTF_SANITIZE_SECONDS", "3")
 
 

@@ -20,12 +20,11 @@ import textwrap
 import time
 from pathlib import Path
 
-import support.format_decoder as fd
 import pytest
+import support.format_decoder as fd
 from support.fuzz import run_fuzz_child
-from support.store import unique_name
-
 from support.paths import GOLDEN, SUPPORT, TESTS
+from support.store import unique_name
 
 CHILD = SUPPORT / "fuzz_segment_child.py"
 GOLDEN_TREE = (GOLDEN / "tree.bin").read_bytes()

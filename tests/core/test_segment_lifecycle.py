@@ -21,14 +21,13 @@ import posix_ipc
 import pytest
 from shmtf.reader import WriterStatus, snapshot
 from shmtf.writer import TransformStore
+from support.paths import SUPPORT
 from support.store import S, unique_name
 
 import shmtf
 from shmtf import _core
 from shmtf.naming import default_segment_name
 from shmtf.segment import open_segment
-
-from support.paths import SUPPORT
 
 PROCS = SUPPORT / "lifecycle_procs.py"
 CAPS = {"max_frames": 8, "ring_capacity": 8, "name_capacity": 16}

@@ -16,6 +16,8 @@ import termios
 import time
 
 import pytest
+from shmtf.tools.dump.errors import ExitCode
+from shmtf.tools.dump.term import cell_width
 from support.dump import (
     IDENTITY,
     OFF_VERSION,
@@ -31,8 +33,6 @@ from support.dump import (
     store,
     unique_name,
 )
-from shmtf.tools.dump.errors import ExitCode
-from shmtf.tools.dump.term import cell_width
 
 # ---------------------------------------------------------------------- exit codes
 
@@ -47,8 +47,13 @@ def test_exit_0_with_a_live_writer():
 
 def test_exit_3_when_the_segment_is_missing_says_how_to_start_the_writer():
     name = unique_name()
-    procs = run_many({"text": ["--segment", name], "json": ["--segment", name, "--json"],
-                      "tree": ["--segment", name, "tree"]})
+    procs = run_many(
+        {
+            "text": ["--segment", name],
+            "json": ["--segment", name, "--json"],
+            "tree": ["--segment", name, "tree"],
+        }
+    )
     for proc in procs.values():
         assert proc.returncode == ExitCode.NOT_FOUND == 3
         assert "shmtf-writer" in proc.stderr and f"/{name}" in proc.stderr
@@ -69,8 +74,13 @@ def test_exit_4_when_the_writer_is_stale():
     with store() as st:
         fill_robot(st)
         make_stale(st.name, 5.0)
-        procs = run_many({"text": ["--segment", st.name], "yaml": ["--segment", st.name, "--yaml"],
-                          "json": ["--segment", st.name, "--json"]})
+        procs = run_many(
+            {
+                "text": ["--segment", st.name],
+                "yaml": ["--segment", st.name, "--yaml"],
+                "json": ["--segment", st.name, "--json"],
+            }
+        )
         stale = re.compile(r"stale: no heartbeat for \d+\.\d s")
         for proc in procs.values():
             assert proc.returncode == ExitCode.STALE == 4
@@ -83,6 +93,7 @@ def test_exit_4_when_the_writer_is_stale():
 
 def test_exit_5_when_the_writer_stopped_cleanly():
     import shmtf.writer as writer
+
     st = writer.TransformStore.create(unique_name(), heartbeat_hz=0, max_frames=8, ring_capacity=4)
     try:
         st.set_transform("map", "odom", 1 * S, (0, 0, 0), IDENTITY)
@@ -106,6 +117,7 @@ def test_exit_6_when_the_segment_is_corrupt():
 def test_exit_4_for_a_segment_left_half_created():
     """An object of size 0 is a segment its writer has not sized yet; one that stays so is dead."""
     import posix_ipc
+
     name = "/" + unique_name()
     shm = posix_ipc.SharedMemory(name, flags=posix_ipc.O_CREX, size=0)
     try:
@@ -180,11 +192,16 @@ def test_no_view_writes_to_the_segment():
         fill_robot(st)
         before = segment_bytes(st.name)
         args = pinned(st)
-        runs = {"table": [], "tree": ["tree"], "json": ["--json"], "yaml": ["--yaml"],
-                "dot": ["--dot"],
-                "echo": ["echo", "odom", "laser", "--rate", "100", "--count", "3"],
-                "watch": ["--watch", "--count", "3", "--interval", "0.01"],
-                "tree_json": ["tree", "--json"]}
+        runs = {
+            "table": [],
+            "tree": ["tree"],
+            "json": ["--json"],
+            "yaml": ["--yaml"],
+            "dot": ["--dot"],
+            "echo": ["echo", "odom", "laser", "--rate", "100", "--count", "3"],
+            "watch": ["--watch", "--count", "3", "--interval", "0.01"],
+            "tree_json": ["tree", "--json"],
+        }
         procs = run_many({k: [*args, *v] for k, v in runs.items()})
         assert {k: p.returncode for k, p in procs.items()} == dict.fromkeys(runs, 0)
         assert segment_bytes(st.name) == before
@@ -209,13 +226,26 @@ def test_the_mapping_and_descriptor_are_read_only_and_ctrl_c_ends_watch():
     with store() as st:
         fill_robot(st)
         proc = subprocess.Popen(
-            [sys.executable, "-m", "shmtf.tools.dump", *pinned(st), "--watch",
-             "--interval", "0.05"],
-            stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=clean_env())
+            [
+                sys.executable,
+                "-m",
+                "shmtf.tools.dump",
+                *pinned(st),
+                "--watch",
+                "--interval",
+                "0.05",
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            env=clean_env(),
+        )
         try:
             _wait_output(proc)
-            maps = [line for line in _read(f"/proc/{proc.pid}/maps").splitlines()
-                    if st.name.lstrip("/") in line]
+            maps = [
+                line
+                for line in _read(f"/proc/{proc.pid}/maps").splitlines()
+                if st.name.lstrip("/") in line
+            ]
             # between refreshes the segment may be unmapped; what is mapped is never writable
             assert all(line.split()[1].startswith("r-") for line in maps), maps
             proc.send_signal(signal.SIGINT)
@@ -232,13 +262,29 @@ def test_echo_opens_the_segment_read_only():
     with store() as st:
         fill_robot(st)
         proc = subprocess.Popen(
-            [sys.executable, "-m", "shmtf.tools.dump", *pinned(st), "echo", "odom", "laser",
-             "--rate", "20"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=clean_env())
+            [
+                sys.executable,
+                "-m",
+                "shmtf.tools.dump",
+                *pinned(st),
+                "echo",
+                "odom",
+                "laser",
+                "--rate",
+                "20",
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            env=clean_env(),
+        )
         try:
             _wait_output(proc)
             shm = f"/dev/shm/{st.name.lstrip('/')}"
-            fds = [fd for fd in os.listdir(f"/proc/{proc.pid}/fd")
-                   if os.path.realpath(f"/proc/{proc.pid}/fd/{fd}") == shm]
+            fds = [
+                fd
+                for fd in os.listdir(f"/proc/{proc.pid}/fd")
+                if os.path.realpath(f"/proc/{proc.pid}/fd/{fd}") == shm
+            ]
             assert fds, "echo keeps the segment open while it repeats"
             for fd in fds:
                 flags = _read(f"/proc/{proc.pid}/fdinfo/{fd}").split("flags:")[1].split()[0]
@@ -262,24 +308,38 @@ def test_colour_follows_no_color_force_color_and_the_flag():
         fill_robot(st)
         make_stale(st.name)  # so that there is something red to draw
         args = ["--segment", st.name]
-        results = run_many({
-            "pipe": (args, clean_env()),
-            "force": (args, clean_env(FORCE_COLOR="1")),
-            "force0": (args, clean_env(FORCE_COLOR="0")),
-            "no_color_wins": (args, clean_env(FORCE_COLOR="1", NO_COLOR="1")),
-            "flag_wins": ([*args, "--color", "always"], clean_env(NO_COLOR="1")),
-            "flag_never": ([*args, "--color", "never"], clean_env(FORCE_COLOR="1")),
-        })
+        results = run_many(
+            {
+                "pipe": (args, clean_env()),
+                "force": (args, clean_env(FORCE_COLOR="1")),
+                "force0": (args, clean_env(FORCE_COLOR="0")),
+                "no_color_wins": (args, clean_env(FORCE_COLOR="1", NO_COLOR="1")),
+                "flag_wins": ([*args, "--color", "always"], clean_env(NO_COLOR="1")),
+                "flag_never": ([*args, "--color", "never"], clean_env(FORCE_COLOR="1")),
+            }
+        )
         coloured = {k: "\x1b[" in p.stdout + p.stderr for k, p in results.items()}
-        assert coloured == {"pipe": False, "force": True, "force0": False,
-                            "no_color_wins": False, "flag_wins": True, "flag_never": False}
+        assert coloured == {
+            "pipe": False,
+            "force": True,
+            "force0": False,
+            "no_color_wins": False,
+            "flag_wins": True,
+            "flag_never": False,
+        }
 
 
 def test_columns_sets_the_width():
     with store(name_capacity=128) as st:
         fill_robot(st)
-        st.set_transform("laser", "a_frame_name_long_enough_to_need_eliding_at_sixty_columns", 0,
-                         (0, 0, 0), IDENTITY, static=True)
+        st.set_transform(
+            "laser",
+            "a_frame_name_long_enough_to_need_eliding_at_sixty_columns",
+            0,
+            (0, 0, 0),
+            IDENTITY,
+            static=True,
+        )
         proc = run_dump(*pinned(st), env=clean_env(COLUMNS="60"))
         assert proc.returncode == 0
         assert all(cell_width(line) <= 60 for line in proc.stdout.splitlines()), proc.stdout
@@ -293,7 +353,10 @@ def test_on_a_terminal_colour_is_on_and_the_width_is_the_terminals():
         try:
             proc = subprocess.Popen(
                 [sys.executable, "-m", "shmtf.tools.dump", *pinned(st)],
-                stdout=slave, stderr=subprocess.PIPE, env=clean_env(COLUMNS=""))
+                stdout=slave,
+                stderr=subprocess.PIPE,
+                env=clean_env(COLUMNS=""),
+            )
             os.close(slave)
             chunks = []
             while True:
@@ -329,9 +392,20 @@ def test_help_reads_well():
     procs = run_many({"main": ["--help"], "echo": ["echo", "--help"], "tree": ["tree", "--help"]})
     assert all(p.returncode == 0 for p in procs.values())
     main = procs["main"].stdout
-    for needle in ("shmtf-dump [OPTIONS] [table]", "tree", "echo TARGET SOURCE", "exit codes:",
-                   "3  no segment", "NO_COLOR", "--watch", "--json", "--yaml", "--dot", "--render",
-                   "--segment"):
+    for needle in (
+        "shmtf-dump [OPTIONS] [table]",
+        "tree",
+        "echo TARGET SOURCE",
+        "exit codes:",
+        "3  no segment",
+        "NO_COLOR",
+        "--watch",
+        "--json",
+        "--yaml",
+        "--dot",
+        "--render",
+        "--segment",
+    ):
         assert needle in main, needle
     assert "--now-mono" not in main  # a test hook, hidden
     assert "--time T" in procs["echo"].stdout and "--rate HZ" in procs["echo"].stdout
@@ -344,6 +418,7 @@ def test_console_script_is_installed():
     script = os.path.join(os.path.dirname(sys.executable), "shmtf-dump")
     if not os.path.exists(script):
         pytest.skip("shmtf-dump is not installed in this environment")
-    proc = subprocess.run([script, "--help"], capture_output=True, text=True, timeout=30,
-                          check=False)
+    proc = subprocess.run(
+        [script, "--help"], capture_output=True, text=True, timeout=30, check=False
+    )
     assert proc.returncode == 0 and "exit codes:" in proc.stdout

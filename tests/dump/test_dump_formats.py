@@ -7,6 +7,7 @@ import re
 import shutil
 
 import pytest
+from shmtf.tools.tf2check.reference import ReferenceBufferCore
 from support.dump import (
     IDENTITY,
     S,
@@ -19,7 +20,6 @@ from support.dump import (
     store,
     yaw,
 )
-from shmtf.tools.tf2check.reference import ReferenceBufferCore
 
 RUNS = {
     "table": ["--json"],
@@ -48,8 +48,11 @@ def validate():
 
 
 def _docs(proc) -> list[dict]:
-    return [json.loads(line) for line in proc.stdout.splitlines() if line.strip()] \
-        if proc.stdout.startswith("{\"") else [json.loads(proc.stdout)]
+    return (
+        [json.loads(line) for line in proc.stdout.splitlines() if line.strip()]
+        if proc.stdout.startswith('{"')
+        else [json.loads(proc.stdout)]
+    )
 
 
 @pytest.mark.parametrize("run", ["table", "tree", "echo", "echo_error", "echo_rate", "watch"])
@@ -102,12 +105,20 @@ def test_json_echo_error_carries_tf2s_message(robot):
 
 def test_schema_rejects_what_it_should(validate):
     """The checker is not vacuous: wrong documents fail it."""
-    good = {"schema_version": 1, "view": "error", "exit_code": 3,
-            "error": {"kind": "not_found", "message": "m", "segment": "/x"}}
+    good = {
+        "schema_version": 1,
+        "view": "error",
+        "exit_code": 3,
+        "error": {"kind": "not_found", "message": "m", "segment": "/x"},
+    }
     assert validate(good) == []
-    for bad in ({**good, "exit_code": 42}, {**good, "view": "nope"}, {**good, "extra": 1},
-                {**good, "error": {"kind": "not_found", "message": "m"}},
-                {**good, "schema_version": 2}):
+    for bad in (
+        {**good, "exit_code": 42},
+        {**good, "view": "nope"},
+        {**good, "extra": 1},
+        {**good, "error": {"kind": "not_found", "message": "m"}},
+        {**good, "schema_version": 2},
+    ):
         assert validate(bad), bad
 
 
@@ -196,8 +207,15 @@ def test_dot_is_a_view_frames_graph(robot):
 
 def test_dot_escapes_quotes_in_names():
     with store() as st:
-        st.set_transform('we"ird', "back\\slash", 0, (0, 0, 0), IDENTITY, static=True,
-                         authority='a "quoted" node')
+        st.set_transform(
+            'we"ird',
+            "back\\slash",
+            0,
+            (0, 0, 0),
+            IDENTITY,
+            static=True,
+            authority='a "quoted" node',
+        )
         st.set_clock(1 * S)
         text = run_many({"dot": [*pinned(st), "--dot"]})["dot"].stdout
         assert '"we\\"ird" -> "back\\\\slash"' in text

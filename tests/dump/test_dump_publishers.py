@@ -9,12 +9,12 @@ warnings and both JSON documents (against docs/dump-json-schema.json).
 
 from __future__ import annotations
 
-from support.dump import schema_validator
 from shmtf.reader.health import FrameInfo, SegmentSnapshot, snapshot
 from shmtf.tools.dump import formats, views
 from shmtf.tools.dump.model import build_tree, frame_rows, usage
 from shmtf.tools.dump.term import Terminal
 from shmtf.writer import TransformStore
+from support.dump import schema_validator
 from support.store import unique_name
 
 S = 1_000_000_000
@@ -23,16 +23,28 @@ S = 1_000_000_000
 def _snapshot() -> SegmentSnapshot:
     """A real segment's header, with frames as a v2 segment would report them."""
     name = unique_name()
-    store = TransformStore.create(name, max_frames=8, ring_capacity=8, name_capacity=16,
-                                  heartbeat_hz=0)
+    store = TransformStore.create(
+        name, max_frames=8, ring_capacity=8, name_capacity=16, heartbeat_hz=0
+    )
     try:
         header = snapshot(name).header
     finally:
         store.close()
         store.unlink()
     frames = [
-        FrameInfo("odom", "map", "dynamic", 3, 9 * S, 8 * S, "/ekf_node", 3, 499 * S,
-                  other_authority="/amcl", authority_changes=2),
+        FrameInfo(
+            "odom",
+            "map",
+            "dynamic",
+            3,
+            9 * S,
+            8 * S,
+            "/ekf_node",
+            3,
+            499 * S,
+            other_authority="/amcl",
+            authority_changes=2,
+        ),
         FrameInfo("map", None, "none", 0, 0, 0, "", 0, 0),
         FrameInfo("base_link", "odom", "dynamic", 2, 9 * S, 8 * S, "/ekf_node", 2, 499 * S),
     ]
@@ -67,13 +79,26 @@ def test_the_json_documents_carry_the_publishers_and_follow_the_schema():
     snap = _snapshot()
     rows = frame_rows(snap)
     validate = schema_validator()
-    table = formats.table_doc(snap, usage(snap), rows, exit_code=0,  # type: ignore[arg-type]
-                              warnings=views.publisher_warnings(rows))
+    table = formats.table_doc(
+        snap,
+        usage(snap),
+        rows,
+        exit_code=0,  # type: ignore[arg-type]
+        warnings=views.publisher_warnings(rows),
+    )
     odom = next(f for f in table["frames"] if f["name"] == "odom")
     assert (odom["authority"], odom["other_authority"], odom["authority_changes"]) == (
-        "/ekf_node", "/amcl", 2)
-    tree = formats.tree_doc(snap, usage(snap), build_tree(snap.frames), exit_code=0,  # type: ignore[arg-type]
-                            warnings=[])
+        "/ekf_node",
+        "/amcl",
+        2,
+    )
+    tree = formats.tree_doc(
+        snap,
+        usage(snap),
+        build_tree(snap.frames),
+        exit_code=0,  # type: ignore[arg-type]
+        warnings=[],
+    )
     pubs = {f["name"]: f["publishers"] for f in tree["frames"]}
     assert pubs == {"map": [], "odom": ["/ekf_node", "/amcl"], "base_link": ["/ekf_node"]}
     assert validate(table) == [] and validate(tree) == []

@@ -19,18 +19,21 @@ S = 1_000_000_000
 # ---------------------------------------------------------------------- terminal conventions
 
 
-@pytest.mark.parametrize(("mode", "tty", "env", "expected"), [
-    ("auto", True, {}, True),
-    ("auto", False, {}, False),
-    ("auto", True, {"NO_COLOR": "1"}, False),
-    ("auto", True, {"NO_COLOR": ""}, True),  # set but empty: no effect (no-color.org)
-    ("auto", False, {"FORCE_COLOR": "1"}, True),
-    ("auto", False, {"FORCE_COLOR": "0"}, False),
-    ("auto", False, {"FORCE_COLOR": "1", "NO_COLOR": "1"}, False),
-    ("auto", True, {"TERM": "dumb"}, False),
-    ("always", False, {"NO_COLOR": "1"}, True),
-    ("never", True, {"FORCE_COLOR": "1"}, False),
-])
+@pytest.mark.parametrize(
+    ("mode", "tty", "env", "expected"),
+    [
+        ("auto", True, {}, True),
+        ("auto", False, {}, False),
+        ("auto", True, {"NO_COLOR": "1"}, False),
+        ("auto", True, {"NO_COLOR": ""}, True),  # set but empty: no effect (no-color.org)
+        ("auto", False, {"FORCE_COLOR": "1"}, True),
+        ("auto", False, {"FORCE_COLOR": "0"}, False),
+        ("auto", False, {"FORCE_COLOR": "1", "NO_COLOR": "1"}, False),
+        ("auto", True, {"TERM": "dumb"}, False),
+        ("always", False, {"NO_COLOR": "1"}, True),
+        ("never", True, {"FORCE_COLOR": "1"}, False),
+    ],
+)
 def test_colour_rules(mode, tty, env, expected):
     assert wants_colour(mode, tty, env) is expected
 
@@ -67,8 +70,14 @@ def test_printable_escapes_control_characters():
 
 
 def _matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
-    cr, sr, cp, sp, cy, sy = (math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch),
-                              math.cos(yaw), math.sin(yaw))
+    cr, sr, cp, sp, cy, sy = (
+        math.cos(roll),
+        math.sin(roll),
+        math.cos(pitch),
+        math.sin(pitch),
+        math.cos(yaw),
+        math.sin(yaw),
+    )
     rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
     ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
     rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
@@ -77,8 +86,12 @@ def _matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
 
 def _quaternion(m: np.ndarray) -> tuple[float, float, float, float]:
     w = math.sqrt(max(0.0, 1 + m[0, 0] + m[1, 1] + m[2, 2])) / 2
-    return ((m[2, 1] - m[1, 2]) / (4 * w), (m[0, 2] - m[2, 0]) / (4 * w),
-            (m[1, 0] - m[0, 1]) / (4 * w), w)
+    return (
+        (m[2, 1] - m[1, 2]) / (4 * w),
+        (m[0, 2] - m[2, 0]) / (4 * w),
+        (m[1, 0] - m[0, 1]) / (4 * w),
+        w,
+    )
 
 
 @pytest.mark.parametrize("angles", [(0.3, -0.2, 1.1), (-1.2, 0.7, -2.9), (0.0, 0.0, math.pi / 2)])
@@ -108,26 +121,52 @@ def test_parse_time_is_exact_decimal_seconds():
 # ---------------------------------------------------------------------- the tree
 
 
-def frame(name: str, parent: str | None, kind: str = "static", count: int = 1,
-          newest: int = 0, oldest: int = 0, inserts: int = 1, last: int = 0) -> FrameInfo:
+def frame(
+    name: str,
+    parent: str | None,
+    kind: str = "static",
+    count: int = 1,
+    newest: int = 0,
+    oldest: int = 0,
+    inserts: int = 1,
+    last: int = 0,
+) -> FrameInfo:
     return FrameInfo(name, parent, kind, count, newest, oldest, "", inserts, last)
 
 
 def test_tree_roots_children_and_depth_first_order():
-    frames = [frame("odom", "map"), frame("map", None, "none", 0), frame("base", "odom"),
-              frame("laser", "base"), frame("cam", "base"), frame("sun", "world"),
-              frame("world", None, "none", 0)]
+    frames = [
+        frame("odom", "map"),
+        frame("map", None, "none", 0),
+        frame("base", "odom"),
+        frame("laser", "base"),
+        frame("cam", "base"),
+        frame("sun", "world"),
+        frame("world", None, "none", 0),
+    ]
     tree = build_tree(frames)
     assert tree.roots == ["map", "world"] and tree.loops == []
     assert [(line.name, line.depth) for line in tree.lines] == [
-        ("map", 0), ("odom", 1), ("base", 2), ("laser", 3), ("cam", 3), ("world", 0), ("sun", 1)]
+        ("map", 0),
+        ("odom", 1),
+        ("base", 2),
+        ("laser", 3),
+        ("cam", 3),
+        ("world", 0),
+        ("sun", 1),
+    ]
     assert [line.last for line in tree.lines if line.depth == 3] == [False, True]
     assert tree.depth == 3
 
 
 def test_tree_finds_loops_and_what_hangs_under_them():
-    frames = [frame("a", "c"), frame("b", "a"), frame("c", "b"), frame("leaf", "b"),
-              frame("x", None, "none", 0)]
+    frames = [
+        frame("a", "c"),
+        frame("b", "a"),
+        frame("c", "b"),
+        frame("leaf", "b"),
+        frame("x", None, "none", 0),
+    ]
     tree = build_tree(frames)
     assert tree.roots == ["x"]
     assert tree.loops == [("a", "c", "b")]  # from the lowest id, in parent order
@@ -144,8 +183,12 @@ def test_a_chain_of_1000_frames_needs_no_recursion():
 # ---------------------------------------------------------------------- table layout
 
 
-COLS = (Column("NAME", elastic=True), Column("A", ">"), Column("B", ">", drop=1),
-        Column("C", ">", drop=2))
+COLS = (
+    Column("NAME", elastic=True),
+    Column("A", ">"),
+    Column("B", ">", drop=1),
+    Column("C", ">", drop=2),
+)
 
 
 def _rows(name: str) -> list[list[tuple[str, tuple[str, ...]]]]:
@@ -171,10 +214,25 @@ def test_table_drops_optional_columns_in_order_then_elides():
 
 
 def _snap(inserts: int, incarnation: int = 7) -> SegmentSnapshot:
-    header = {"writer_time_ns": 10 * S, "heartbeat_mono_ns": 500 * S, "incarnation": incarnation,
-              "state": 1, "clock_kind": 0}
-    frames = [frame("base", "odom", "dynamic", 10, newest=9 * S + 900_000_000,
-                    oldest=9 * S, inserts=inserts, last=500 * S - 50_000_000)]
+    header = {
+        "writer_time_ns": 10 * S,
+        "heartbeat_mono_ns": 500 * S,
+        "incarnation": incarnation,
+        "state": 1,
+        "clock_kind": 0,
+    }
+    frames = [
+        frame(
+            "base",
+            "odom",
+            "dynamic",
+            10,
+            newest=9 * S + 900_000_000,
+            oldest=9 * S,
+            inserts=inserts,
+            last=500 * S - 50_000_000,
+        )
+    ]
     return SegmentSnapshot("/x", 4096, header, frames, 500 * S)
 
 

@@ -9,6 +9,7 @@ creation time) masked and the heartbeat's age pinned with ``--now-mono``.
 from __future__ import annotations
 
 import pytest
+from shmtf.tools.dump.term import cell_width
 from support.dump import (
     IDENTITY,
     S,
@@ -22,7 +23,6 @@ from support.dump import (
     transcript,
     yaw,
 )
-from shmtf.tools.dump.term import cell_width
 
 #: The runs on the robot segment, by golden name: they are started together (see robot_runs).
 ROBOT_RUNS = {
@@ -62,9 +62,18 @@ def test_default_view_shows_summary_then_one_row_per_frame(robot):
     text = robot["table"]
     check_golden("table.txt", text)
     assert "exit: 0" in text
-    for needle in ("format version 2", "pid <PID>", "alive, heartbeat 0.250 s ago", "<INCARNATION>",
-                   "6 of 16", "8 of 8 samples", "4 overwritten", "TF_SELF_TRANSFORM 1",
-                   "TF_NAN_INPUT 1", "TF_OLD_DATA 1"):
+    for needle in (
+        "format version 2",
+        "pid <PID>",
+        "alive, heartbeat 0.250 s ago",
+        "<INCARNATION>",
+        "6 of 16",
+        "8 of 8 samples",
+        "4 overwritten",
+        "TF_SELF_TRANSFORM 1",
+        "TF_NAN_INPUT 1",
+        "TF_OLD_DATA 1",
+    ):
         assert needle in text, needle
 
 

@@ -31,9 +31,12 @@ class Child:
     """shmtf-dump running in the background, its output read line by line as it comes."""
 
     def __init__(self, *args: str) -> None:
-        self.proc = subprocess.Popen([sys.executable, "-m", "shmtf.tools.dump", *args],
-                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                     env=clean_env())
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "shmtf.tools.dump", *args],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            env=clean_env(),
+        )
         self._buf = {"out": b"", "err": b""}
 
     def line(self, stream: str = "out", within: float = WITHIN_S) -> str:
@@ -45,12 +48,16 @@ class Child:
             left = deadline - time.monotonic()
             ready, _, _ = select.select([pipe], [], [], max(0.0, left))
             if not ready:
-                raise AssertionError(f"shmtf-dump printed no line on std{stream} within "
-                                     f"{within:g} s; stderr so far: {self._buf['err']!r}")
+                raise AssertionError(
+                    f"shmtf-dump printed no line on std{stream} within "
+                    f"{within:g} s; stderr so far: {self._buf['err']!r}"
+                )
             data = os.read(pipe.fileno(), 65536)
             if not data:
-                raise AssertionError(f"shmtf-dump ended (code {self.proc.wait()}) on std{stream}"
-                                     f"; stderr: {self._buf['err']!r}")
+                raise AssertionError(
+                    f"shmtf-dump ended (code {self.proc.wait()}) on std{stream}"
+                    f"; stderr: {self._buf['err']!r}"
+                )
             self._buf[stream] += data
         text, _, self._buf[stream] = self._buf[stream].partition(b"\n")
         return text.decode()
@@ -69,8 +76,11 @@ class Child:
     def finish(self, within: float = WITHIN_S) -> tuple[int, str, str]:
         """Wait for the child to end by itself; its exit code and the rest of its output."""
         out, err = self.proc.communicate(timeout=within)
-        return (self.proc.returncode, (self._buf["out"] + out).decode(),
-                (self._buf["err"] + err).decode())
+        return (
+            self.proc.returncode,
+            (self._buf["out"] + out).decode(),
+            (self._buf["err"] + err).decode(),
+        )
 
     def stop(self) -> None:
         if self.proc.poll() is None:
@@ -164,8 +174,9 @@ def test_a_busy_segment_is_redrawn_once_per_interval_not_on_every_store(child):
             k = 0
             while not stop.is_set():
                 k += 1
-                st.set_transform("odom", "base_link", 104 * S + k * 1_000_000, (k * 1e-3, 0, 0),
-                                 IDENTITY)
+                st.set_transform(
+                    "odom", "base_link", 104 * S + k * 1_000_000, (k * 1e-3, 0, 0), IDENTITY
+                )
                 time.sleep(0.005)
 
         writer = threading.Thread(target=publish)
@@ -181,14 +192,14 @@ def test_a_busy_segment_is_redrawn_once_per_interval_not_on_every_store(child):
             writer.join()
     # 3 s at 1 s per refresh: 4 or 5 documents; a redraw per store (or per 20 ms burst) is 100s
     assert len(docs) <= 6, f"{len(docs)} refreshes in 3 s with --interval 1"
-    hz = [next(f["observed_hz"] for f in d["frames"] if f["name"] == "base_link")
-          for d in docs[1:]]
+    hz = [next(f["observed_hz"] for f in d["frames"] if f["name"] == "base_link") for d in docs[1:]]
     assert all(h is not None and h > 20 for h in hz), hz
 
 
 def test_watch_shows_each_event_at_once_a_writer_stopping_its_successor_and_a_new_frame(child):
     """One event at a time on a quiet segment: each is shown at once, not an interval later."""
     import shmtf.writer as writer
+
     name = unique_name()
     caps = {"heartbeat_hz": 0, "max_frames": 8, "ring_capacity": 4}
     old = writer.TransformStore.create(name, **caps)
@@ -216,6 +227,7 @@ def test_watch_shows_each_event_at_once_a_writer_stopping_its_successor_and_a_ne
 def test_watch_started_before_the_writer_shows_its_segment_once_it_is_created(child):
     """No segment, no word to sleep on: a timed retry finds it, long before the interval."""
     import shmtf.writer as writer
+
     name = unique_name()
     watch = child("--segment", name, "--watch", "--json", "--interval", str(LONG_S))
     first = json.loads(watch.line())
@@ -263,8 +275,7 @@ def test_echo_rate_waits_for_its_first_transform_like_tf2_echo_then_repeats(chil
     """No --timeout: tf2_echo waits until the transform is there; so does echo --rate."""
     with store() as st:
         fill_robot(st)
-        echo = child(*pinned(st), "echo", "map", "late", "--rate", "20", "--count", "3",
-                     "--json")
+        echo = child(*pinned(st), "echo", "map", "late", "--rate", "20", "--count", "3", "--json")
         assert "(Ctrl-C to stop)" in echo.line("err")
         echo.asleep()
         _, ticks0 = _wakeups(echo.proc.pid)
@@ -282,8 +293,7 @@ def test_echo_rate_waits_for_its_first_transform_like_tf2_echo_then_repeats(chil
 def test_echo_rate_sleeps_between_its_lookups(child):
     with store() as st:
         fill_robot(st)
-        echo = child(*pinned(st), "echo", "odom", "laser", "--rate", "4", "--count", "6",
-                     "--json")
+        echo = child(*pinned(st), "echo", "odom", "laser", "--rate", "4", "--count", "6", "--json")
         assert json.loads(echo.line())["transform"] is not None
         _, ticks0 = _wakeups(echo.proc.pid)
         for _ in range(4):  # a second of the schedule
@@ -297,6 +307,7 @@ def test_echo_rate_sleeps_between_its_lookups(child):
 def test_echo_waits_for_a_writer_that_is_not_running_yet(child):
     """No segment yet: echo retries on a timer until the writer creates it, then waits on it."""
     import shmtf.writer as writer
+
     name = unique_name()
     echo = child("--segment", name, "echo", "map", "odom", "--timeout", str(LONG_S))
     note = echo.line("err")

@@ -15,11 +15,11 @@ import tarfile
 import uuid
 import xml.etree.ElementTree as ET
 import zipfile
-from pathlib import Path
+
+from support.paths import REPO as ROOT
 
 import shmtf
 
-from support.paths import REPO as ROOT
 PIP_ENV = {**os.environ, "PIP_DISABLE_PIP_VERSION_CHECK": "1", "PYTHONNOUSERSITE": "1"}
 
 
@@ -34,21 +34,35 @@ def test_the_version_has_one_source():
     assert re.fullmatch(r"\d+\.\d+\.\d+", version)
     assert shmtf.__version__ == version
     assert ET.parse(ROOT / "package.xml").getroot().findtext("version") == version
-    assert 'file(READ "${CMAKE_CURRENT_SOURCE_DIR}/VERSION"' in (ROOT / "CMakeLists.txt").read_text()
-    assert "version =" not in (ROOT / "pyproject.toml").read_text().split("[tool.setuptools.dynamic]")[0]
+    assert (
+        'file(READ "${CMAKE_CURRENT_SOURCE_DIR}/VERSION"' in (ROOT / "CMakeLists.txt").read_text()
+    )
+    assert (
+        "version ="
+        not in (ROOT / "pyproject.toml").read_text().split("[tool.setuptools.dynamic]")[0]
+    )
 
 
 def _setup_py_extension() -> tuple[list[str], list[str]]:
     """The shmtf._core Extension's sources and flags (a flags name is read from setup.py)."""
     tree = ast.parse((ROOT / "setup.py").read_text())
-    call = next(n for n in ast.walk(tree) if isinstance(n, ast.Call)
-                and getattr(n.func, "id", "") == "Extension"
-                and n.args and ast.literal_eval(n.args[0]) == "shmtf._core")
+    call = next(
+        n
+        for n in ast.walk(tree)
+        if isinstance(n, ast.Call)
+        and getattr(n.func, "id", "") == "Extension"
+        and n.args
+        and ast.literal_eval(n.args[0]) == "shmtf._core"
+    )
     kw = {k.arg: k.value for k in call.keywords}
     flags = kw["extra_compile_args"]
     if isinstance(flags, ast.Name):
-        flags = next(n.value for n in tree.body if isinstance(n, ast.Assign)
-                     and any(getattr(t, "id", "") == flags.id for t in n.targets))
+        flags = next(
+            n.value
+            for n in tree.body
+            if isinstance(n, ast.Assign)
+            and any(getattr(t, "id", "") == flags.id for t in n.targets)
+        )
     return ast.literal_eval(kw["sources"]), ast.literal_eval(flags)
 
 
@@ -63,7 +77,8 @@ def test_setup_py_and_cmake_build_the_core_from_the_same_sources_and_flags():
     ext = re.search(r"Python3_add_library\(shmtf_core MODULE WITH_SOABI(.*?)\)", cmake, re.S)
     ext_sources = ext.group(1).split()
     cmake_ext = sorted(
-        s.replace("${CORE}", "shmtf/core") for part in ext_sources
+        s.replace("${CORE}", "shmtf/core")
+        for part in ext_sources
         for s in (reader if part == "${SHMTF_READER_SOURCES}" else [part])
     )
     assert cmake_ext == sorted(sources)
@@ -75,18 +90,50 @@ def test_an_sdist_builds_a_wheel_that_installs_into_a_clean_venv_and_looks_up(tm
     py = build_env / "bin" / "python"
     _run([str(py), "-m", "pip", "install", "-q", "setuptools>=77", "wheel", "numpy>=2.0"])
     dist = tmp_path / "dist"
-    sdist = _run([str(py), "-c", f"from setuptools import build_meta as b; print(b.build_sdist({str(dist)!r}))"],
-                 cwd=ROOT).strip().splitlines()[-1]
+    sdist = (
+        _run(
+            [
+                str(py),
+                "-c",
+                f"from setuptools import build_meta as b; print(b.build_sdist({str(dist)!r}))",
+            ],
+            cwd=ROOT,
+        )
+        .strip()
+        .splitlines()[-1]
+    )
     with tarfile.open(dist / sdist) as tar:
         names = tar.getnames()
     top = sdist.removesuffix(".tar.gz")
-    for needed in ("shmtf/core/batch.h", "shmtf/core/segment.h", "shmtf/include/shmtf.h",
-                   "shmtf/include/shmtf/buffer.hpp", "VERSION", "LICENSE", "CHANGELOG.md",
-                   "CMakeLists.txt", "package.xml", "launch/shmtf_writer.launch.xml"):
+    for needed in (
+        "shmtf/core/batch.h",
+        "shmtf/core/segment.h",
+        "shmtf/include/shmtf.h",
+        "shmtf/include/shmtf/buffer.hpp",
+        "VERSION",
+        "LICENSE",
+        "CHANGELOG.md",
+        "CMakeLists.txt",
+        "package.xml",
+        "launch/shmtf_writer.launch.xml",
+    ):
         assert f"{top}/{needed}" in names, needed
     wheels = tmp_path / "wheels"
-    _run([str(py), "-m", "pip", "wheel", "-q", "--no-build-isolation", "--no-deps", "-w",
-          str(wheels), str(dist / sdist)], cwd=tmp_path)
+    _run(
+        [
+            str(py),
+            "-m",
+            "pip",
+            "wheel",
+            "-q",
+            "--no-build-isolation",
+            "--no-deps",
+            "-w",
+            str(wheels),
+            str(dist / sdist),
+        ],
+        cwd=tmp_path,
+    )
     (wheel,) = wheels.glob("shmtf-*.whl")
     contents = zipfile.ZipFile(wheel).namelist()
     assert any(n.startswith("shmtf/_core.") and n.endswith(".so") for n in contents)

@@ -4,10 +4,8 @@ from __future__ import annotations
 
 import importlib.util
 import subprocess
-from pathlib import Path
 
 import pytest
-
 from support.paths import DEV_TOOLS
 
 CHECK = DEV_TOOLS / "check.sh"

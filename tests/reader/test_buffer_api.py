@@ -11,8 +11,8 @@ import time
 import numpy as np
 import pytest
 import shmtf.tools.tf2check.reference as ref
-from support.store import S, open_store_and_buffer
 from numpy.testing import assert_allclose
+from support.store import S, open_store_and_buffer
 
 ATOL = 1e-9
 

@@ -14,6 +14,9 @@ from typing import Any
 
 import numpy as np
 import pytest
+from rclpy.duration import Duration
+from rclpy.time import Time
+from shmtf.writer import TransformStore
 from support.buffer_core_scenario import (
     EXPECTED,
     FIXPOINTS,
@@ -22,9 +25,6 @@ from support.buffer_core_scenario import (
     run,
     static_edges,
 )
-from rclpy.duration import Duration
-from rclpy.time import Time
-from shmtf.writer import TransformStore
 from support.store import DEFAULT_STORE, unique_name
 
 import shmtf

@@ -38,8 +38,9 @@ def test_repeated_latest_lookups_follow_a_new_common_time_and_a_changed_bracket(
     with open_store_and_buffer() as (store, buf):
 
         def put(parent: str, child: str, stamp: int, x: float, angle: float) -> None:
-            assert store.set_transform(parent, child, stamp, (x, 0.1 * x, 0.0), yaw(angle),
-                                       authority="test")
+            assert store.set_transform(
+                parent, child, stamp, (x, 0.1 * x, 0.0), yaw(angle), authority="test"
+            )
 
         # map -> odom at 0, 1 and 2 s; odom -> base at 0 and 1.5 s: the latest common time is
         # 1.5 s, where odom is interpolated between its samples at 1 and 2 s
@@ -70,12 +71,14 @@ def test_latest_lookups_of_two_chains_sharing_a_frame_do_not_mix():
     """The same frame interpolated at two latest common times, one per pair, alternately."""
     with open_store_and_buffer() as (store, buf):
         for k, stamp in enumerate((0, S, 2 * S)):
-            assert store.set_transform("map", "odom", stamp, (k, 0.0, 0.0), yaw(0.2 * k),
-                                       authority="test")
+            assert store.set_transform(
+                "map", "odom", stamp, (k, 0.0, 0.0), yaw(0.2 * k), authority="test"
+            )
         for child, newest in (("a", S // 4), ("b", 3 * S // 4)):
             for stamp in (0, newest):
-                assert store.set_transform("odom", child, stamp, (0.0, 1.0, 0.0),
-                                           yaw(0.1 + stamp / S), authority="test")
+                assert store.set_transform(
+                    "odom", child, stamp, (0.0, 1.0, 0.0), yaw(0.1 + stamp / S), authority="test"
+                )
         expected = {c: checked_answer(buf, "map", c) for c in ("a", "b")}
         assert expected["a"][2] == S // 4 and expected["b"][2] == 3 * S // 4
         for _ in range(3):

@@ -13,17 +13,15 @@ import subprocess
 import sys
 import threading
 import time
-from pathlib import Path
 
 import numpy as np
 import posix_ipc
 import pytest
 from geometry_msgs.msg import TransformStamped
+from support.paths import SUPPORT
 from support.store import S, unique_name
 
 import shmtf
-
-from support.paths import SUPPORT
 
 PROCS = SUPPORT / "lifecycle_procs.py"
 

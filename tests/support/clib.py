@@ -23,8 +23,16 @@ PROBES = C_PROGRAMS
 
 #: SHMTF_CLIB_SANITIZE=1 builds libshmtf and the programs with AddressSanitizer and
 #: UndefinedBehaviorSanitizer (any report ends the program with an error, failing its test).
-SANITIZE = ["-fsanitize=address,undefined", "-fno-sanitize-recover=undefined",
-            "-fno-omit-frame-pointer", "-g"] if os.environ.get("SHMTF_CLIB_SANITIZE") else []
+SANITIZE = (
+    [
+        "-fsanitize=address,undefined",
+        "-fno-sanitize-recover=undefined",
+        "-fno-omit-frame-pointer",
+        "-g",
+    ]
+    if os.environ.get("SHMTF_CLIB_SANITIZE")
+    else []
+)
 
 
 def _run(cmd: list[str], cwd: Path | None = None) -> None:
@@ -36,12 +44,23 @@ def _run(cmd: list[str], cwd: Path | None = None) -> None:
 def build_library(work: Path, *, python: bool = False, extra: list[str] | None = None) -> Path:
     """Configure, build and install this repository with CMake; returns the install prefix."""
     build, prefix = work / "build", work / "install"
-    cmd = ["cmake", "-S", str(ROOT), "-B", str(build), f"-DCMAKE_INSTALL_PREFIX={prefix}",
-           f"-DSHMTF_BUILD_PYTHON={'ON' if python else 'OFF'}", f"-DPython3_EXECUTABLE={sys.executable}"]
+    cmd = [
+        "cmake",
+        "-S",
+        str(ROOT),
+        "-B",
+        str(build),
+        f"-DCMAKE_INSTALL_PREFIX={prefix}",
+        f"-DSHMTF_BUILD_PYTHON={'ON' if python else 'OFF'}",
+        f"-DPython3_EXECUTABLE={sys.executable}",
+    ]
     if SANITIZE:
         flags = " ".join(SANITIZE)
-        cmd += [f"-DCMAKE_C_FLAGS={flags}", f"-DCMAKE_CXX_FLAGS={flags}",
-                f"-DCMAKE_SHARED_LINKER_FLAGS={flags}"]
+        cmd += [
+            f"-DCMAKE_C_FLAGS={flags}",
+            f"-DCMAKE_CXX_FLAGS={flags}",
+            f"-DCMAKE_SHARED_LINKER_FLAGS={flags}",
+        ]
     _run(cmd + (extra or []))
     _run(["cmake", "--build", str(build), "-j2"])
     _run(["cmake", "--install", str(build)])
@@ -61,8 +80,16 @@ def compile_probe(prefix: Path, out: Path, lang: str, flags: list[str] | None = 
         cmd = ["gcc", "-std=c11", "-O2", "-Wall", "-Werror", str(PROBES / "probe.c")]
     else:
         cmd = ["g++", "-std=c++17", "-O2", "-Wall", "-Wextra", "-Werror", str(PROBES / "probe.cpp")]
-    cmd += [f"-I{inc}", *(flags or []), *SANITIZE, f"-L{lib}", "-lshmtf", f"-Wl,-rpath,{lib}",
-            "-o", str(out)]
+    cmd += [
+        f"-I{inc}",
+        *(flags or []),
+        *SANITIZE,
+        f"-L{lib}",
+        "-lshmtf",
+        f"-Wl,-rpath,{lib}",
+        "-o",
+        str(out),
+    ]
     _run(cmd)
     return out
 
@@ -104,8 +131,14 @@ def unescape(s: str) -> str:
 def ask(probe: Path, commands: list[str], env: dict[str, str] | None = None) -> list[Reply]:
     """Send commands (tab-separated fields) to a probe; parse one Reply per command."""
     data = ("\n".join(commands) + "\n").encode()
-    res = subprocess.run([str(probe)], input=data, capture_output=True, check=True, timeout=600,
-                         env={**os.environ, **(env or {})})
+    res = subprocess.run(
+        [str(probe)],
+        input=data,
+        capture_output=True,
+        check=True,
+        timeout=600,
+        env={**os.environ, **(env or {})},
+    )
     out = res.stdout
     replies, pos = [], 0
     for cmd in commands:
@@ -126,7 +159,7 @@ def ask(probe: Path, commands: list[str], env: dict[str, str] | None = None) -> 
                 pos = end + 1
         elif name in ("yaml", "string"):
             n = int(parts[1])
-            rep.text = out[pos:pos + n].decode()
+            rep.text = out[pos : pos + n].decode()
             pos += n + 1
         elif name == "frames":
             for _ in range(int(parts[1])):
@@ -149,7 +182,25 @@ def hex_floats(fields: list[str]) -> list[float]:
 def compile_cpp(prefix: Path, source: Path, out: Path, flags: list[str] | None = None) -> Path:
     """Compile a C++17 program against the installed library (and the ROS headers if found)."""
     inc, lib = prefix / "include" / "shmtf", prefix / "lib"
-    _run(["g++", "-std=c++17", "-O2", "-Wall", "-Wextra", "-Werror", str(source), f"-I{inc}",
-          *ros_include_flags(), *(flags or []), *SANITIZE, f"-L{lib}", "-lshmtf", f"-Wl,-rpath,{lib}",
-          "-pthread", "-o", str(out)])
+    _run(
+        [
+            "g++",
+            "-std=c++17",
+            "-O2",
+            "-Wall",
+            "-Wextra",
+            "-Werror",
+            str(source),
+            f"-I{inc}",
+            *ros_include_flags(),
+            *(flags or []),
+            *SANITIZE,
+            f"-L{lib}",
+            "-lshmtf",
+            f"-Wl,-rpath,{lib}",
+            "-pthread",
+            "-o",
+            str(out),
+        ]
+    )
     return out

@@ -23,7 +23,6 @@ import sys
 import uuid
 from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
-from pathlib import Path
 from typing import Any
 
 from support.paths import GOLDEN as GOLDEN_DIR
@@ -54,6 +53,7 @@ def unique_name() -> str:
 def store(heartbeat_hz: float = 0.0, **caps: int) -> Iterator[Any]:
     """A TransformStore on a fresh segment, closed and unlinked afterwards."""
     import shmtf.writer as writer
+
     params = {"max_frames": 16, "ring_capacity": 8, "name_capacity": 64, "cache_time_ns": 10 * S}
     params.update(caps)
     st = writer.TransformStore.create(unique_name(), heartbeat_hz=heartbeat_hz, **params)
@@ -71,17 +71,45 @@ def fill_robot(st: Any) -> None:
     data older than the cache. The writer's clock ends at 103.25 s.
     """
     for k in range(3):
-        st.set_transform("map", "odom", (100 + k) * S, (0.5 * k, 0.0, 0.0), yaw(0),
-                         authority="amcl")
+        st.set_transform(
+            "map", "odom", (100 + k) * S, (0.5 * k, 0.0, 0.0), yaw(0), authority="amcl"
+        )
     for k in range(12):
-        st.set_transform("odom", "base_link", 102 * S + k * S // 10, (1.0 + 0.1 * k, 2.0, 0.0),
-                         yaw(90), authority="ekf_node")
-    st.set_transform("base_link", "laser", 0, (0.2, 0.0, 0.3), IDENTITY, static=True,
-                     authority="robot_state_publisher")
-    st.set_transform("base_link", "camera_link", 0, (0.1, 0.0, 0.5), IDENTITY, static=True,
-                     authority="robot_state_publisher")
-    st.set_transform("camera_link", "camera_optical_frame", 0, (0.0, 0.0, 0.0),
-                     (-0.5, 0.5, -0.5, 0.5), static=True, authority="robot_state_publisher")
+        st.set_transform(
+            "odom",
+            "base_link",
+            102 * S + k * S // 10,
+            (1.0 + 0.1 * k, 2.0, 0.0),
+            yaw(90),
+            authority="ekf_node",
+        )
+    st.set_transform(
+        "base_link",
+        "laser",
+        0,
+        (0.2, 0.0, 0.3),
+        IDENTITY,
+        static=True,
+        authority="robot_state_publisher",
+    )
+    st.set_transform(
+        "base_link",
+        "camera_link",
+        0,
+        (0.1, 0.0, 0.5),
+        IDENTITY,
+        static=True,
+        authority="robot_state_publisher",
+    )
+    st.set_transform(
+        "camera_link",
+        "camera_optical_frame",
+        0,
+        (0.0, 0.0, 0.0),
+        (-0.5, 0.5, -0.5, 0.5),
+        static=True,
+        authority="robot_state_publisher",
+    )
     st.set_transform("odom", "odom", 102 * S, (0, 0, 0), IDENTITY)  # TF_SELF_TRANSFORM
     st.set_transform("odom", "base_link", 102 * S, (math.nan, 0, 0), IDENTITY)  # TF_NAN_INPUT
     st.set_transform("odom", "base_link", 80 * S, (0, 0, 0), IDENTITY)  # TF_OLD_DATA
@@ -99,7 +127,7 @@ def poke(name: str, offset: int, data: bytes) -> None:
     fd = os.open(f"/dev/shm/{name.lstrip('/')}", os.O_RDWR)
     try:
         with mmap.mmap(fd, 4096) as m:
-            m[offset:offset + len(data)] = data
+            m[offset : offset + len(data)] = data
     finally:
         os.close(fd)
 
@@ -118,28 +146,39 @@ def segment_bytes(name: str) -> bytes:
 
 def clean_env(**extra: str) -> dict[str, str]:
     """The environment for a reproducible run: no colour variables, 100 columns."""
-    env = {k: v for k, v in os.environ.items()
-           if k not in ("NO_COLOR", "FORCE_COLOR", "COLUMNS", "LINES", "TERM", "SHMTF_SEGMENT")}
+    env = {
+        k: v
+        for k, v in os.environ.items()
+        if k not in ("NO_COLOR", "FORCE_COLOR", "COLUMNS", "LINES", "TERM", "SHMTF_SEGMENT")
+    }
     env["COLUMNS"] = "100"
     env["PYTHONIOENCODING"] = "utf-8"
     env.update(extra)
     return {k: v for k, v in env.items() if v != ""}
 
 
-def run_dump(*args: str, env: dict[str, str] | None = None,
-             timeout: float = 30.0) -> subprocess.CompletedProcess[str]:
+def run_dump(
+    *args: str, env: dict[str, str] | None = None, timeout: float = 30.0
+) -> subprocess.CompletedProcess[str]:
     """Run ``python -m shmtf.tools.dump ARGS`` as a real subprocess, pipes for stdout and stderr."""
-    return subprocess.run([sys.executable, "-m", "shmtf.tools.dump", *args],
-                          capture_output=True, text=True, env=clean_env() if env is None else env,
-                          timeout=timeout, check=False)
+    return subprocess.run(
+        [sys.executable, "-m", "shmtf.tools.dump", *args],
+        capture_output=True,
+        text=True,
+        env=clean_env() if env is None else env,
+        timeout=timeout,
+        check=False,
+    )
 
 
-def run_many(runs: dict[str, Any], env: dict[str, str] | None = None,
-             workers: int = 4) -> dict[str, subprocess.CompletedProcess[str]]:
+def run_many(
+    runs: dict[str, Any], env: dict[str, str] | None = None, workers: int = 4
+) -> dict[str, subprocess.CompletedProcess[str]]:
     """Run several shmtf-dump command lines at once (each is a process that mostly imports numpy).
 
     A run is a list of arguments (run with ``env``) or a pair (arguments, its own env).
     """
+
     def start(run: Any) -> subprocess.CompletedProcess[str]:
         args, own_env = run if isinstance(run, tuple) else (run, env)
         return run_dump(*args, env=own_env)
@@ -151,8 +190,11 @@ def run_many(runs: dict[str, Any], env: dict[str, str] | None = None,
 
 def transcript(proc: subprocess.CompletedProcess[str], st: Any, shown: str) -> str:
     """A run as a golden holds it: command, exit code, stdout, stderr; run-to-run values masked."""
-    return mask(f"$ shmtf-dump {shown}\nexit: {proc.returncode}\n--- stdout\n{proc.stdout}"
-                f"--- stderr\n{proc.stderr}", st)
+    return mask(
+        f"$ shmtf-dump {shown}\nexit: {proc.returncode}\n--- stdout\n{proc.stdout}"
+        f"--- stderr\n{proc.stderr}",
+        st,
+    )
 
 
 def pinned(st: Any, heartbeat_age_s: float = 0.25) -> list[str]:
@@ -207,8 +249,9 @@ _TYPES: dict[str, Callable[[Any], bool]] = {
 }
 
 
-def mini_validate(node: dict[str, Any], value: Any, root: dict[str, Any],
-                  path: str = "$") -> list[str]:
+def mini_validate(
+    node: dict[str, Any], value: Any, root: dict[str, Any], path: str = "$"
+) -> list[str]:
     """The subset of JSON Schema that docs/dump-json-schema.json uses, when jsonschema is absent.
 
     Keywords: $ref, type, const, enum, minimum, pattern, properties, required,

@@ -18,6 +18,7 @@ from typing import Any
 import pytest
 
 from support.paths import TESTS
+
 #: ``SHMTF_FUZZ_SECONDS``: how long each fuzz child runs.
 FUZZ_SECONDS = float(os.environ.get("SHMTF_FUZZ_SECONDS", "12"))
 

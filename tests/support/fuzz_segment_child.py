@@ -40,12 +40,12 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/, for `support`
 
-import support.format_decoder as fd  # noqa: E402
-from support.paths import GOLDEN  # noqa: E402
-import numpy as np  # noqa: E402
+import numpy as np
 
-from shmtf import _core  # noqa: E402
-from shmtf.errors import SegmentError, TransformException  # noqa: E402
+import support.format_decoder as fd
+from shmtf import _core
+from shmtf.errors import SegmentError, TransformException
+from support.paths import GOLDEN
 
 ALLOWED = (SegmentError, TransformException)
 # what a builtin_interfaces/Time carries (the fallbacks let this replay against older builds)
@@ -56,29 +56,33 @@ _LAYOUTS: dict[str, Any] = {}
 KINDS = ("header", "frames", "live", "truncated", "foreign")
 
 # (offset, struct code) of every header field (docs/format.md §3) and frame field (§4).
-HEADER_FIELDS = [
-    (8, "I"),
-    (12, "I"),
-    (16, "Q"),
-    (24, "I"),
-    (28, "I"),
-    (32, "I"),
-    (36, "I"),
-    (40, "Q"),
-    (48, "q"),
-    (56, "Q"),
-    (64, "I"),
-    (68, "I"),
-    (72, "Q"),
-    (80, "Q"),
-    (88, "q"),
-    (96, "I"),
-    (100, "I"),
-    (104, "Q"),
-    (112, "Q"),
-    (120, "Q"),
-    (128, "Q"),
-] + [(136 + 8 * i, "Q") for i in range(16)] + [(264, "I"), (272, "Q")]
+HEADER_FIELDS = (
+    [
+        (8, "I"),
+        (12, "I"),
+        (16, "Q"),
+        (24, "I"),
+        (28, "I"),
+        (32, "I"),
+        (36, "I"),
+        (40, "Q"),
+        (48, "q"),
+        (56, "Q"),
+        (64, "I"),
+        (68, "I"),
+        (72, "Q"),
+        (80, "Q"),
+        (88, "q"),
+        (96, "I"),
+        (100, "I"),
+        (104, "Q"),
+        (112, "Q"),
+        (120, "Q"),
+        (128, "Q"),
+    ]
+    + [(136 + 8 * i, "Q") for i in range(16)]
+    + [(264, "I"), (272, "Q")]
+)
 FRAME_FIELDS = [
     (8, "I"),
     (12, "I"),
@@ -108,8 +112,12 @@ class Layout:
         # (parent, child, first stamp, last stamp) of each frame with two samples or more:
         # a sweep over that span is what the batch kernel answers
         self.spans = [
-            (frames[f["samples"][0]["parent"] - 1]["name"], f["name"],
-             f["samples"][0]["stamp_ns"], f["samples"][-1]["stamp_ns"])
+            (
+                frames[f["samples"][0]["parent"] - 1]["name"],
+                f["name"],
+                f["samples"][0]["stamp_ns"],
+                f["samples"][-1]["stamp_ns"],
+            )
             for f in frames
             if len(f["samples"]) >= 2 and 0 < f["samples"][0]["parent"] <= len(frames)
         ]
@@ -150,8 +158,14 @@ def interesting_int(rng: random.Random, code: str, lay: Layout) -> int:
     ]
     if bits == 64:
         pool += [2**63 - 1, 2**63, 2**64 - 1, *lay.stamps[:3]]
-        pool += [STAMP_MAX, STAMP_MAX + 1, STAMP_MIN % 2**64,
-                 (STAMP_MIN - 1) % 2**64, 2**62 + 1, (-(2**62) - 1) % 2**64]
+        pool += [
+            STAMP_MAX,
+            STAMP_MAX + 1,
+            STAMP_MIN % 2**64,
+            (STAMP_MIN - 1) % 2**64,
+            2**62 + 1,
+            (-(2**62) - 1) % 2**64,
+        ]
     choice = rng.random()
     if choice < 0.6:
         v = rng.choice(pool)
@@ -293,9 +307,19 @@ def exercise(run: Run, reader: Any, rng: random.Random, lay: Layout) -> None:
         run.call(f"samples({name!r})", reader.samples, name)
     pool = [*names, "", "/map", "nope"]
     # the whole int64 range, extremes and the ends of a ROS stamp's range included
-    times = [0, 1, -1, 2**63 - 1, -(2**63), rng.getrandbits(64) - 2**63, STAMP_MAX,
-             STAMP_MAX + 1, STAMP_MIN, STAMP_MIN - 1,
-             *rng.sample(lay.stamps, min(4, len(lay.stamps)))]
+    times = [
+        0,
+        1,
+        -1,
+        2**63 - 1,
+        -(2**63),
+        rng.getrandbits(64) - 2**63,
+        STAMP_MAX,
+        STAMP_MAX + 1,
+        STAMP_MIN,
+        STAMP_MIN - 1,
+        *rng.sample(lay.stamps, min(4, len(lay.stamps))),
+    ]
     if len(lay.stamps) >= 2:
         times.append(rng.randrange(lay.stamps[0], lay.stamps[-1]))
     for _ in range(8):

@@ -36,10 +36,9 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/, for `support`
 
-import support.fuzz_segment_child as fz  # noqa: E402
-
-from shmtf import _core  # noqa: E402
-from shmtf.errors import MalformedMessageError, SegmentError  # noqa: E402
+import support.fuzz_segment_child as fz
+from shmtf import _core
+from shmtf.errors import MalformedMessageError, SegmentError
 
 # BufferError: a second __init__ on a read-only buffer (bytes) is refused by the buffer protocol
 WRITER_ALLOWED = (SegmentError, MalformedMessageError, ValueError, TypeError, BufferError)

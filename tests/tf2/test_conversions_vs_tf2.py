@@ -16,7 +16,6 @@ import sys
 from pathlib import Path
 
 import pytest
-
 from support.paths import SUPPORT
 
 PREFIX = os.environ.get("SHMTF_TF2_PREFIX", "")

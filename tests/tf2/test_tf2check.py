@@ -13,13 +13,11 @@ import os
 import subprocess
 import sys
 import textwrap
-from pathlib import Path
 
 import shmtf.tools.tf2check.reference as reference_tf2
 from shmtf.tools.tf2check import compare, scenario, sides, standin
 from shmtf.tools.tf2check.runtests import parse_junit
 
-from support.paths import REPO
 OK = ("ok", (1.0, 2.0, 3.0), (0.0, 0.0, 0.6, 0.8), 5, "a", "b")
 
 

@@ -36,7 +36,10 @@ def test_demo_looks_transforms_up_and_leaves_nothing_running():
     segment = f"/shmtf_test_demo_{os.getpid()}"
     done = subprocess.run(
         [sys.executable, "-m", "shmtf.tools.demo", "--duration", "5", "--segment", segment],
-        capture_output=True, text=True, timeout=120, check=False,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
     )
     out = done.stdout
     assert done.returncode == 0, out + done.stderr

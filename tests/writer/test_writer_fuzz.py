@@ -9,10 +9,8 @@ loop ran (tools/dev/sanitize.sh lowers it).
 from __future__ import annotations
 
 import os
-from pathlib import Path
 
 from support.fuzz import run_fuzz_child
-
 from support.paths import SUPPORT
 
 CHILD = SUPPORT / "fuzz_writer_child.py"

@@ -79,6 +79,7 @@ def test_the_ingest_thread_feeds_the_store_without_an_executor_and_a_stall_stops
     import threading
 
     import rclpy
+
     from shmtf.ingest.rclloop import CTakeLoop, unavailable
 
     if path.startswith("c") and unavailable() is not None:
@@ -87,8 +88,9 @@ def test_the_ingest_thread_feeds_the_store_without_an_executor_and_a_stall_stops
         monkeypatch.setenv("SHMTF_TAKE_LOOP", "python")
     if path == "c-wait":  # the C loop's own thread waits on the subscriptions
         monkeypatch.setenv("SHMTF_TAKE_LOOP", "wait")
-    from shmtf.ingest.listener import StoreListener, tf_qos, tf_static_qos
     from tf2_msgs.msg import TFMessage
+
+    from shmtf.ingest.listener import StoreListener, tf_qos, tf_static_qos
 
     node = rclpy.create_node("shmtf_test_ingest", context=ros_context)
     pub_node = rclpy.create_node("shmtf_test_ingest_pub", context=ros_context)
@@ -162,6 +164,7 @@ def test_the_c_loop_beats_on_system_time_only_while_the_python_timer_checks_in(
     """The C loop writes the heartbeat itself, so the executor need not wake at its rate; but a
     Python side that stops checking in (a hung executor) stops the beat, as it did before."""
     import rclpy
+
     from shmtf import _core
     from shmtf.ingest import listener as listener_module
     from shmtf.ingest.rclloop import CTakeLoop, unavailable

@@ -18,7 +18,6 @@ from collections.abc import Iterator
 import pytest
 from shmtf.reader import WriterStatus
 from shmtf.writer import TransformStore
-from shmtf.ingest.clock import BackwardJumpDetector
 from shmtf.writer.config import WriterConfig
 from shmtf.writer.logbridge import RclpyLogHandler, route_to_rclpy
 from shmtf.writer.main import ExitCode, main
@@ -27,6 +26,7 @@ from support.writer import S, needs_ros
 import shmtf
 from shmtf import _core
 from shmtf.errors import SegmentNotFoundError, WriterConfigError, WriterRunningError
+from shmtf.ingest.clock import BackwardJumpDetector
 
 
 def unique() -> str:
@@ -380,6 +380,7 @@ def test_listener_clears_on_a_backward_jump_of_ros_time_only(ros_context, store)
     from rclpy.parameter import Parameter
     from rclpy.serialization import serialize_message
     from rclpy.time import Time
+
     from shmtf.ingest.listener import StoreListener
 
     node = rclpy.create_node(
