@@ -41,6 +41,7 @@ from shmtf.errors import (
 from shmtf.messages import to_transform_stamped
 from shmtf.naming import normalize_segment_name
 from shmtf.stamps import duration_to_seconds, stamp_to_ns
+from shmtf.visibility import not_running_note
 
 if TYPE_CHECKING:
     from types import TracebackType
@@ -311,10 +312,7 @@ class Buffer(TransformMixin, BufferCoreMixin, _core.BufferBase):
 
     def _not_running_note(self) -> str:
         """Added to tf2's message about an unknown frame while no segment is attached."""
-        return (
-            f"(the shmtf writer is not running: no segment {self._name!r} yet; start it with "
-            "`shmtf-writer`, or `systemctl start shmtf-writer`)"
-        )
+        return not_running_note(self._name)
 
     def _call(self, fn: Callable[[_core.Reader], T]) -> T:
         try:

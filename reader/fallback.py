@@ -35,6 +35,7 @@ from shmtf.reader.health import STALE_AFTER_S
 from shmtf import _core
 from shmtf.errors import SegmentError
 from shmtf.segment import open_segment, unlink_segment
+from shmtf.visibility import FALLBACK_PREFIX
 
 if TYPE_CHECKING:
     from shmtf.ingest.listener import StoreListener
@@ -114,7 +115,7 @@ class Fallback:
 
         self.node = node
         self.shared_name = shared_name
-        self.private_name = f"/shmtf_fallback_{os.getpid()}_{secrets.token_hex(6)}"
+        self.private_name = f"{FALLBACK_PREFIX}{os.getpid()}_{secrets.token_hex(6)}"
         self._on_writer_alive = on_writer_alive
         self._known_frames = known_frames
         self._settle_ns = int(settle_s * 1e9)

@@ -15,6 +15,7 @@ from typing import Any
 
 from shmtf import _core
 from shmtf.segment import open_segment
+from shmtf.visibility import describe_writer_pid, lock_holder_pid
 
 __all__ = [
     "STALE_AFTER_S",
@@ -106,6 +107,9 @@ class SegmentSnapshot:
     header: dict[str, Any]
     frames: list[FrameInfo] = field(default_factory=list)
     taken_mono_ns: int = 0
+    #: The pid of the process holding the writer's lock, in this process's pid namespace: 0
+    #: when none visible here does, None when unknown (shmtf.visibility.lock_holder_pid).
+    writer_pid_here: int | None = None
 
     @property
     def heartbeat_age_s(self) -> float:
@@ -116,6 +120,12 @@ class SegmentSnapshot:
     def status(self) -> WriterStatus:
         """The writer's health as the header tells it."""
         return writer_status(int(self.header["state"]), self.heartbeat_age_s)
+
+    @property
+    def writer_pid_text(self) -> str:
+        """The writer's pid as it holds in this process's pid namespace, for a person."""
+        alive = self.status is WriterStatus.ALIVE
+        return describe_writer_pid(int(self.header["writer_pid"]), self.writer_pid_here, alive)
 
     @property
     def writer_time_ns(self) -> int:
@@ -162,7 +172,8 @@ def snapshot(name: str | None = None) -> SegmentSnapshot:
             taken = time.monotonic_ns()
         finally:
             reader.release()
-        return SegmentSnapshot(mapping.name, len(mapping.map), header, frames, taken)
+        holder = lock_holder_pid(mapping.fd)
+        return SegmentSnapshot(mapping.name, len(mapping.map), header, frames, taken, holder)
     finally:
         mapping.close()
 

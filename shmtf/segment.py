@@ -31,6 +31,7 @@ from shmtf.errors import (
     WriterRunningError,
 )
 from shmtf.naming import normalize_segment_name
+from shmtf.visibility import not_found_message
 
 __all__ = [
     "Capacities",
@@ -128,10 +129,7 @@ def open_segment(name: str | None = None) -> Mapping:
     try:
         fd = _open_fd(full, 0, read_only=True)
     except posix_ipc.ExistentialError:
-        raise SegmentNotFoundError(
-            f"no shmtf segment {full!r}: the shmtf writer is not running "
-            f"(start it with `shmtf-writer`, or `systemctl start shmtf-writer`)"
-        ) from None
+        raise SegmentNotFoundError(not_found_message(full)) from None
     try:
         size = os.fstat(fd).st_size
         if size == 0:

@@ -365,7 +365,7 @@ def _health_warnings(snap: SegmentSnapshot) -> list[str]:
     """A warning when the writer is not alive: every view still shows the data."""
     if snap.status is WriterStatus.ALIVE:
         return []
-    return [f"writer pid {snap.header['writer_pid']}: {health_text(snap)}"]
+    return [f"writer {snap.writer_pid_text}: {health_text(snap)}"]
 
 
 def _show_table(args: argparse.Namespace, snap: SegmentSnapshot, out: _Out) -> ExitCode:

@@ -64,6 +64,10 @@ def segment_doc(snap: SegmentSnapshot, use: Usage) -> dict[str, Any]:
     """The header as JSON: identity, writer health, capacities and their use, counters."""
     h = snap.header
     rejected = {k: int(v) for k, v in h["rejected"].items()}
+    writer: dict[str, Any] = {"pid": int(h["writer_pid"])}
+    here = snap.writer_pid_here
+    if here is not None and here != writer["pid"]:  # another pid namespace than the writer's
+        writer["pid_here"] = here or None
     return {
         "name": snap.name,
         "format_version": int(h["format_version"]),
@@ -72,7 +76,7 @@ def segment_doc(snap: SegmentSnapshot, use: Usage) -> dict[str, Any]:
         "incarnation": f"{int(h['incarnation']):#018x}",
         "created_realtime_ns": int(h["created_realtime_ns"]),
         "writer": {
-            "pid": int(h["writer_pid"]),
+            **writer,
             "state": _STATES.get(int(h["state"]), str(h["state"])),
             "status": snap.status.value,
             "heartbeat_age_s": snap.heartbeat_age_s,

@@ -235,7 +235,7 @@ def summary_lines(snap: SegmentSnapshot, use: Usage, term: Terminal) -> list[str
     pairs: list[tuple[str, str, tuple[str, ...]]] = [
         ("segment", f"{printable(snap.name)}  format version {h['format_version']}, "
                     f"{fmt_bytes(size)}{mapped}", ()),
-        ("writer", f"pid {h['writer_pid']}  {health_text(snap)}", _status_style(snap.status)),
+        ("writer", f"{snap.writer_pid_text}  {health_text(snap)}", _status_style(snap.status)),
         ("incarnation", f"{int(h['incarnation']):#018x}  created "
                         f"{_iso(int(h['created_realtime_ns']))}", ()),
         ("clock", f"{clock}, writer time {fmt_stamp(snap.writer_time_ns)}", ()),
@@ -361,7 +361,7 @@ def watch_lines(snap: SegmentSnapshot, rows: Sequence[FrameRow], refresh: int, i
     do not fit are counted instead of drawn.
     """
     status = term.style(health_text(snap), *_status_style(snap.status))
-    head = [f"{printable(snap.name)}  writer pid {snap.header['writer_pid']} {status}",
+    head = [f"{printable(snap.name)}  writer {snap.writer_pid_text} {status}",
             f"refresh {refresh}, every {interval:g} s, writer time {fmt_stamp(snap.writer_time_ns)}"
             "  (Ctrl-C to stop)", ""]
     if not rows:
