@@ -219,7 +219,7 @@ def _explain(full: str) -> tuple[str, str, str]:
             "the shmtf writer is not running, or its segment is not visible here",
             f"this process runs in a container ({', '.join(evidence)}) and sees no shmtf "
             "segment in its /dev/shm",
-            f"{SHARE_HINT}; or {START_HINT} in this container",
+            f"{SHARE_HINT}; or start a writer in this container (`shmtf-writer`)",
         )
     return "the shmtf writer is not running", "", START_HINT
 
