@@ -1,0 +1,138 @@
+"""shmtf.visibility: the segments a process sees, its container evidence, the writer's pid here.
+
+The namespaces themselves are exercised in tests/writer/test_containers.py; these pin the rules
+on directories and files made for the purpose.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import os
+import threading
+from pathlib import Path
+
+import pytest
+from support.paths import GOLDEN
+from support.store import unique_name
+
+from shmtf import visibility
+from shmtf.visibility import (
+    FALLBACK_PREFIX,
+    container_evidence,
+    describe_writer_pid,
+    lock_holder_pid,
+    visible_segments,
+)
+
+
+def _within(seconds: float, fn):
+    """Run ``fn`` on a thread; fail (not hang) if it has not returned within ``seconds``."""
+    out: list = []
+    thread = threading.Thread(target=lambda: out.append(fn()), daemon=True)
+    thread.start()
+    thread.join(seconds)
+    assert not thread.is_alive(), f"{fn} blocked"
+    return out[0]
+
+
+def test_only_regular_files_with_the_magic_are_listed_and_a_fifo_does_not_block(tmp_path):
+    golden = (GOLDEN / "tree.bin").read_bytes()
+    (tmp_path / "robot").write_bytes(golden)
+    (tmp_path / "other_robot").write_bytes(golden)
+    (tmp_path / "robot.creating-12-ab").write_bytes(golden)  # a writer's half-made incarnation
+    (tmp_path / (FALLBACK_PREFIX.lstrip("/") + "12_ab")).write_bytes(golden)  # a Buffer's own
+    (tmp_path / "fastrtps_port7411").write_bytes(b"\0" * 64)  # Fast DDS, not ours
+    (tmp_path / "short").write_bytes(b"SHM")
+    os.mkfifo(tmp_path / "a_fifo")  # opening it for reading without O_NONBLOCK would block
+    (tmp_path / "link").symlink_to(tmp_path / "robot")
+    (tmp_path / "a_dir").mkdir()
+    names = _within(5.0, lambda: visible_segments(str(tmp_path)))
+    assert names == ["/other_robot", "/robot"]
+
+
+def test_a_missing_directory_lists_nothing():
+    assert visible_segments("/nonexistent/shm") == []
+
+
+def _fake_root(tmp_path: Path, pid_ns: int, ipc_ns: int, user_ns: int) -> Path:
+    ns = tmp_path / "proc" / "self" / "ns"
+    ns.mkdir(parents=True)
+    for kind, inode in (("pid", pid_ns), ("ipc", ipc_ns), ("user", user_ns)):
+        (ns / kind).symlink_to(f"{kind}:[{inode}]")  # what readlink shows for a namespace
+    (tmp_path / "proc" / "self" / "cgroup").write_text("0::/user.slice\n")
+    return tmp_path
+
+
+HOST = (4026531836, 4026531839, 4026531837)  # the kernel's initial pid, IPC, user namespaces
+
+
+def test_the_hosts_namespaces_and_no_marker_are_no_evidence_of_a_container(tmp_path):
+    assert container_evidence(str(_fake_root(tmp_path, *HOST)), {}) == ()
+
+
+def test_namespaces_markers_environment_and_cgroups_are_evidence(tmp_path):
+    root = _fake_root(tmp_path, 4026532177, HOST[1], 4026532180)
+    (root / ".dockerenv").touch()
+    (root / "proc" / "self" / "cgroup").write_text("0::/kubepods/burstable/pod1/abc\n")
+    assert container_evidence(str(root), {"container": "podman"}) == (
+        "its own pid namespace",
+        "a user namespace",
+        "Docker's /.dockerenv",
+        "$container=podman",
+        "a kubepods cgroup",
+    )
+
+
+def test_the_writers_flock_is_found_and_named_by_this_pid_namespaces_pid():
+    path = Path("/dev/shm", unique_name().lstrip("/"))
+    fd = os.open(path, os.O_CREAT | os.O_RDWR, 0o600)
+    try:
+        assert lock_holder_pid(fd) == 0
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        assert lock_holder_pid(fd) == os.getpid()
+        fcntl.lockf(fd, fcntl.LOCK_EX, 1, 0)  # a POSIX lock (a contender's) is not the writer's
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        assert lock_holder_pid(fd) == 0
+    finally:
+        os.close(fd)
+        path.unlink()
+
+
+def test_an_unreadable_proc_locks_is_unknown_not_absent(tmp_path):
+    fd = os.open(tmp_path, os.O_RDONLY)
+    try:
+        assert lock_holder_pid(fd, proc=str(tmp_path)) is None
+    finally:
+        os.close(fd)
+
+
+@pytest.mark.parametrize(
+    ("holder", "alive", "text"),
+    [
+        (None, True, "pid 77"),  # /proc/locks unreadable: the header's pid, as before
+        (77, True, "pid 77"),  # the same pid namespace
+        (
+            81234,
+            True,
+            "pid 81234 (77 in its own pid namespace)",
+        ),  # a contained writer, seen from outside
+        (0, True, "in another pid namespace (pid 77 there)"),  # a writer outside, seen from inside
+        (0, False, "pid 77 (in its own pid namespace; not seen here)"),  # gone
+    ],
+)
+def test_the_writers_pid_is_described_as_it_holds_here(holder, alive, text):
+    assert describe_writer_pid(77, holder, alive) == text
+
+
+def test_the_not_found_message_keeps_saying_the_writer_is_not_running(monkeypatch):
+    """Outside a container, with nothing else visible: the message of before."""
+    monkeypatch.setattr(visibility, "_recent_segments", list)
+    monkeypatch.setattr(visibility, "container_evidence", tuple)
+    assert visibility.not_found_message("/x") == (
+        "no shmtf segment '/x': the shmtf writer is not running "
+        "(start it with `shmtf-writer`, or `systemctl start shmtf-writer`)"
+    )
+    assert visibility.not_running_note("/x") == (
+        "(the shmtf writer is not running: no segment '/x' yet; "
+        "start it with `shmtf-writer`, or `systemctl start shmtf-writer`)"
+    )
