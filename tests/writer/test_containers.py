@@ -26,6 +26,7 @@ from pathlib import Path
 import pytest
 import yaml
 from shmtf.reader import WriterStatus, snapshot
+from support.dump import schema_validator
 from support.paths import REPO, SUPPORT
 from support.writer import S, needs_ros, wait_alive, wait_until
 
@@ -232,6 +233,7 @@ def test_dump_in_a_container_shows_the_writers_health_without_a_misleading_pid(p
     doc = json.loads(run(contained(dump_cmd(segment, "--json")), procs.env).stdout)
     assert doc["segment"]["writer"]["pid"] == writer.pid
     assert doc["segment"]["writer"]["pid_here"] is None
+    assert schema_validator()(doc) == []
     host = run(dump_cmd(segment), procs.env)
     assert f"writer       pid {writer.pid}  alive" in host.stdout, host.stdout
 
@@ -252,6 +254,10 @@ def test_dump_on_the_host_names_a_contained_writer_by_its_host_pid(procs, segmen
     assert inner != writer.pid and snap.writer_pid_here not in (None, 0, inner)
     host = run(dump_cmd(segment), procs.env)
     assert f"pid {snap.writer_pid_here} ({inner} in its own pid namespace)  alive" in host.stdout
+    doc = json.loads(run(dump_cmd(segment, "--json"), procs.env).stdout)
+    assert doc["segment"]["writer"]["pid"] == inner
+    assert doc["segment"]["writer"]["pid_here"] == snap.writer_pid_here
+    assert schema_validator()(doc) == []
 
 
 @in_namespaces
