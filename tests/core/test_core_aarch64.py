@@ -21,8 +21,8 @@ import subprocess
 from pathlib import Path
 
 import pytest
-from support.clib import compile_probe, ros_include_flags
-from support.paths import DEV_TOOLS, GOLDEN, REPO
+from support.clib import compile_cpp, compile_probe, ros_include_flags
+from support.paths import C_PROGRAMS, DEV_TOOLS, GOLDEN, REPO
 from support.store import unique_name
 
 SCRIPT = DEV_TOOLS / "check-aarch64.sh"
@@ -82,7 +82,7 @@ def arm(tmp_path_factory) -> Path:
     )
     log = out / "cmake.log"
     assert res.returncode == 0, res.stderr + (log.read_text()[-3000:] if log.exists() else "")
-    assert res.stdout.count("ARM aarch64") == 3, res.stdout
+    assert res.stdout.count("ARM aarch64") == 4, res.stdout
     return out / "bin"
 
 
@@ -93,6 +93,7 @@ def native(tmp_path_factory, clib_prefix) -> dict[str, Path]:
     return {
         "c": compile_probe(clib_prefix, work / "probe_c", "c"),
         "cpp": compile_probe(clib_prefix, work / "probe_cpp", "c++", ros_include_flags()),
+        "cloud": compile_cpp(clib_prefix, C_PROGRAMS / "cloud.cpp", work / "cloud"),
     }
 
 
@@ -202,6 +203,30 @@ def test_aarch64_probes_answer_live_random_trees_as_x86_does(arm, native, seed):
                 store.set_transform(parent, frames[i], st, t, _random_quat(rng))
         c_cmds, cpp_cmds = _questions(name, frames, stamps, rng)
         _compare(arm, native, c_cmds, cpp_cmds)
+    finally:
+        store.close()
+        store.unlink()
+
+
+@needs_qemu
+@pytest.mark.parametrize("deskew", [False, True])
+def test_aarch64_cpp_transforms_a_pointcloud_as_x86_does(arm, native, deskew):
+    """shmtf::Buffer::transformPointcloud (float32 xyz, other fields copied), one stamp or one per
+    point: the aarch64 build's points are the x86 build's, bit for bit."""
+    from shmtf.ingest.store import TransformStore
+
+    name = unique_name()
+    store = TransformStore.create(name, max_frames=8, ring_capacity=16, name_capacity=16)
+    try:
+        base = 1_700_000_000 * S
+        for i in range(12):
+            yaw = 0.05 * i
+            q = (0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2))
+            store.set_transform("map", "lidar", base + i * 10_000_000, (0.1 * i, 2.0, 0.5), q)
+        args = [name, "map", "lidar", str(base + 5_000_000), "40"] + (["1"] if deskew else [])
+        want = _answers([str(native["cloud"]), *args], [])
+        assert want.startswith("ok\tmap") and len(want.splitlines()) == 41, want[:200]
+        assert _answers([*_qemu(arm / "cloud"), *args], []) == want
     finally:
         store.close()
         store.unlink()

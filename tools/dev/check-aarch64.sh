@@ -6,9 +6,10 @@
 #                                acquire/release instructions the seqlock compiles to (ldar, stlr,
 #                                dmb): what qemu cannot show (docs/platforms.md)
 #   check-aarch64.sh build OUT   cross-build libshmtf with CMakeLists.txt, the probe programs of
-#                                the C API tests against it, and the threaded seqlock stress, into
-#                                OUT/bin (run them with qemu-aarch64 -L /usr/aarch64-linux-gnu);
-#                                extra C++ flags for probe.cpp in $PROBE_CXXFLAGS
+#                                the C API tests (probe.c, probe.cpp, cloud.cpp) against it, and
+#                                the threaded seqlock stress, into OUT/bin (run them with
+#                                qemu-aarch64 -L /usr/aarch64-linux-gnu); extra C++ flags for the
+#                                C++ programs in $PROBE_CXXFLAGS (cloud.cpp needs sensor_msgs')
 #
 # tests/core/test_core_aarch64.py runs both, and the programs under qemu-user.
 set -euo pipefail
@@ -53,11 +54,16 @@ build() {
     "$CXX" -std=c++17 -O2 -Wall -Wextra -Werror "$c/probe.cpp" -I"$inc" ${PROBE_CXXFLAGS:-} \
         "${link[@]}" -o "$out/bin/probe_cpp" &
     local cpp_probe=$!
+    # shellcheck disable=SC2086
+    "$CXX" -std=c++17 -O2 -Wall -Wextra -Werror "$c/cloud.cpp" -I"$inc" ${PROBE_CXXFLAGS:-} \
+        "${link[@]}" -o "$out/bin/cloud" &
+    local cloud=$!
     "$CC" -std=c11 "${CORE_FLAGS[@]}" -Werror -pthread -I"$CORE" -I"$REPO/shmtf/include" \
         "$REPO/tests/core/c/seqlock_threads.c" "$CORE"/{store,names,text,segment,lookup,query,batch,api}.c \
         -lm -o "$out/bin/seqlock_threads"
     wait "$c_probe"
     wait "$cpp_probe"
+    wait "$cloud"
     file "$out"/bin/* | sed 's/, BuildID.*//'
 }
 
