@@ -79,7 +79,9 @@ class SegmentError(Exception):
 
 
 class SegmentNotFoundError(SegmentError, TransformException):
-    """No segment of that name exists: the writer is not running.
+    """No segment of that name exists here: the writer is not running, or, in a container that
+    does not share the host's /dev/shm, its segment is not visible (the message says which it
+    can tell: ``shmtf.visibility``).
 
     A TransformException too: a lookup meets it when the writer that was replaced went away.
     """

@@ -73,7 +73,8 @@ exit codes:
   0  the segment is valid and its writer alive (and echo found the transform)
   1  another error (e.g. --render without Graphviz)
   2  bad command line
-  3  no segment of that name: the writer is not running (start it: shmtf-writer)
+  3  no segment of that name: the writer is not running (start it: shmtf-writer),
+     or this container does not share the host's /dev/shm (docs/containers.md)
   4  the writer is stale: no heartbeat for over 1 s, or it died creating the segment
   5  the writer stopped cleanly; the data shown is its last
   6  the segment is corrupt, or not an shmtf segment

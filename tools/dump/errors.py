@@ -18,7 +18,7 @@ class ExitCode(enum.IntEnum):
     OK = 0  #: the segment is valid and its writer alive (and ``echo`` found the transform)
     ERROR = 1  #: anything else went wrong (e.g. ``--render`` without Graphviz)
     USAGE = 2  #: bad command line (argparse's own convention)
-    NOT_FOUND = 3  #: no segment of that name: the writer is not running
+    NOT_FOUND = 3  #: no segment of that name: the writer is not running, or it is not visible
     STALE = 4  #: the writer's heartbeat stopped (crashed or hung), or it died creating the segment
     CLOSED = 5  #: the writer stopped cleanly; what is shown is its last data
     CORRUPT = 6  #: the object is not a usable shmtf segment
