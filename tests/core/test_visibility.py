@@ -136,3 +136,23 @@ def test_the_not_found_message_keeps_saying_the_writer_is_not_running(monkeypatc
         "(the shmtf writer is not running: no segment '/x' yet; "
         "start it with `shmtf-writer`, or `systemctl start shmtf-writer`)"
     )
+
+
+def test_a_snapshot_finds_the_lock_the_writer_holds_on_its_segment():
+    """The lock /proc/locks is searched for is the one shmtf.segment takes: a writer in this
+    process is named by this process's pid (were the writer's lock another kind, the dump would
+    place a writer of this very namespace in another one)."""
+    from shmtf.reader import snapshot
+
+    from shmtf.ingest.store import TransformStore
+
+    store = TransformStore.create(unique_name(), max_frames=4, ring_capacity=4, name_capacity=16)
+    try:
+        snap = snapshot(store.name)
+        assert snap.writer_pid_here == os.getpid() == snap.header["writer_pid"]
+        assert snap.writer_pid_text == f"pid {os.getpid()}"
+        store.close()
+        assert snapshot(store.name).writer_pid_here == 0  # closed: its lock is gone with it
+    finally:
+        store.close()
+        store.unlink()
