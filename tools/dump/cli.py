@@ -73,7 +73,8 @@ exit codes:
   0  the segment is valid and its writer alive (and echo found the transform)
   1  another error (e.g. --render without Graphviz)
   2  bad command line
-  3  no segment of that name: the writer is not running (start it: shmtf-writer)
+  3  no segment of that name: the writer is not running (start it: shmtf-writer),
+     or this container does not share the host's /dev/shm (docs/containers.md)
   4  the writer is stale: no heartbeat for over 1 s, or it died creating the segment
   5  the writer stopped cleanly; the data shown is its last
   6  the segment is corrupt, or not an shmtf segment
@@ -365,7 +366,7 @@ def _health_warnings(snap: SegmentSnapshot) -> list[str]:
     """A warning when the writer is not alive: every view still shows the data."""
     if snap.status is WriterStatus.ALIVE:
         return []
-    return [f"writer pid {snap.header['writer_pid']}: {health_text(snap)}"]
+    return [f"writer {snap.writer_pid_text}: {health_text(snap)}"]
 
 
 def _show_table(args: argparse.Namespace, snap: SegmentSnapshot, out: _Out) -> ExitCode:
