@@ -11,10 +11,12 @@ closed, readers keep its last data), creates
 single-threaded executor until a signal. The executor runs the heartbeat timer,
 ``/clock`` and the parameter services; /tf and /tf_static are taken by the
 node's ingest thread, which the shutdown stops and joins before the segment is
-marked closed. An exception escaping a callback, or from one message on the
-ingest thread (a message that rclpy cannot deserialize on the generated-message
-path, say), is logged, rate-limited, and the writer goes on: one bad publisher
-must not take every node's transforms away. If the ingest thread itself ends
+marked closed. Under systemd (``Type=notify``) it sends ``READY=1`` once the node exists (the
+segment created, both subscriptions made) and ``STOPPING=1`` on its way out; the node sends the
+``STATUS=`` lines and ``WATCHDOG=1`` (:mod:`shmtf.writer.sdnotify`). An exception escaping a
+callback, or from one message on the ingest thread (a message that rclpy cannot deserialize
+on the generated-message path, say), is logged, rate-limited, and the writer goes on: one bad
+publisher must not take every node's transforms away. If the ingest thread itself ends
 with an error, the writer shuts down cleanly and exits with code 1, so that
 systemd restarts it.
 
@@ -41,6 +43,8 @@ from collections.abc import Iterator, Sequence
 from types import FrameType
 from typing import TYPE_CHECKING, Any
 
+from shmtf.writer import testhooks
+
 from shmtf.errors import RosDependencyError, WriterConfigError, WriterRunningError
 from shmtf.ingest.throttle import ReportThrottle
 
@@ -54,6 +58,7 @@ PROG = "shmtf-writer"
 # signal wakes it at once (see _signal_wakeup).
 _SPIN_TIMEOUT_S = 1.0
 _ERROR_REPORT_PERIOD_S = 5.0
+_STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
 class ExitCode(enum.IntEnum):
@@ -166,7 +171,11 @@ def _run(argv: list[str]) -> None:
     from shmtf.writer.node import WriterNode
 
     stop = _Stop()
-    previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    previous = {sig: signal.signal(sig, stop) for sig in _STOP_SIGNALS}
+    if testhooks.hang_store_seconds() is not None:  # a Python handler, so that it is relayed
+        previous[testhooks.HANG_STORE_SIGNAL] = signal.signal(
+            testhooks.HANG_STORE_SIGNAL, lambda signum, frame: None
+        )
     try:
         try:
             rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
@@ -174,6 +183,7 @@ def _run(argv: list[str]) -> None:
             raise _Exit(ExitCode.USAGE, f"invalid ROS arguments: {exc}") from None
         try:
             node = _start(WriterNode)
+            node.notify_ready()
             try:
                 _spin(node, stop)
             finally:
@@ -207,16 +217,23 @@ def _signal_wakeup(node: WriterNode, stop: _Stop) -> Iterator[None]:
     thread sits in ``spin_once``; so the C-level handler's wake-up byte (``set_wakeup_fd``) is
     read by a small thread, which records the signal and triggers a guard condition the
     executor waits on. The spin loop then needs no short timeout to notice a signal, and an
-    idle writer's executor wakes about once a second instead of ten times.
+    idle writer's executor wakes about once a second instead of ten times. The test hook's
+    signal (:mod:`shmtf.writer.testhooks`) is relayed too, to hang the store.
     """
     read_fd, write_fd = os.pipe()
     os.set_blocking(write_fd, False)
     guard = node.create_guard_condition(lambda: None)
 
+    hang_s = testhooks.hang_store_seconds()
+
     def relay() -> None:
         while data := os.read(read_fd, 64):
-            stop.signal = data[-1]
-            guard.trigger()
+            for signum in data:
+                if signum in _STOP_SIGNALS:
+                    stop.signal = signum
+                    guard.trigger()
+                elif hang_s is not None and signum == testhooks.HANG_STORE_SIGNAL:
+                    testhooks.hang_store(node.store, hang_s)
 
     previous = signal.set_wakeup_fd(write_fd, warn_on_full_buffer=False)
     thread = threading.Thread(target=relay, name="shmtf-signal-wakeup", daemon=True)
@@ -283,6 +300,7 @@ def _shutdown(node: WriterNode, stop: _Stop) -> None:
         why = "the /tf ingest thread failed"
     else:
         why = "ROS shutdown"
+    node.notifier.stopping(f"stopping ({why})")
     node.close()
     node.get_logger().info(
         f"{why}: segment {name} marked closed after {counters.get('messages', 0)} messages, "

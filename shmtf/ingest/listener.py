@@ -42,6 +42,7 @@ imports it.
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 from rclpy.clock import Clock, ClockChange, JumpThreshold, TimeJump
@@ -143,6 +144,9 @@ class StoreListener:
         heartbeat_hz: rate at which the node's ROS time is written into the header.
         authority: recorded as each sample's publisher (the "broadcaster" of allFramesAsYAML).
         jump_threshold_ns: clear the dynamic history when ROS time jumps back by more.
+        on_beat: called by every tick that found the ingest healthy and beat (or checked in
+            with the C loop's beat): the writer's systemd watchdog keep-alive hangs off it.
+        slow_tick_s: the tick's period while the C take loop beats (at most 1 s).
     """
 
     def __init__(
@@ -155,6 +159,8 @@ class StoreListener:
         heartbeat_hz: float = DEFAULT_HEARTBEAT_HZ,
         authority: str = AUTHORITY,
         jump_threshold_ns: int = DEFAULT_JUMP_THRESHOLD_NS,
+        on_beat: Callable[[], None] | None = None,
+        slow_tick_s: float = _SLOW_TICK_S,
     ) -> None:
         if heartbeat_hz <= 0:
             raise ValueError(f"heartbeat_hz must be positive, got {heartbeat_hz}")
@@ -203,6 +209,8 @@ class StoreListener:
                 ),
             ]
         self._heartbeat_hz = heartbeat_hz
+        self._on_beat = on_beat
+        self._slow_tick_s = min(slow_tick_s, _SLOW_TICK_S)
         #: Whether the C take loop writes the heartbeat (system time), not this node's timer.
         self.c_beats = False
         try:
@@ -318,7 +326,7 @@ class StoreListener:
         self.c_beats = c_beats
         self.ingest.set_beat(1.0 / self._heartbeat_hz if c_beats else 0.0, _WATCHDOG_S)
         self.node.destroy_timer(self._timer)
-        self._timer = self._make_timer(_SLOW_TICK_S if c_beats else 1.0 / self._heartbeat_hz)
+        self._timer = self._make_timer(self._slow_tick_s if c_beats else 1.0 / self._heartbeat_hz)
 
     def tick(self) -> None:
         """Write the node's ROS time and a heartbeat into the header; notice backward jumps.
@@ -350,6 +358,9 @@ class StoreListener:
         except ValueError:
             if not self._closed:
                 raise
+            return
+        if self._on_beat is not None:
+            self._on_beat()
 
     def _on_jump(self, jump: TimeJump) -> None:
         """rclpy's clock jump callback: runs inside the /clock callback that moved time."""
