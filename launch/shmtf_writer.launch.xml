@@ -16,6 +16,7 @@
   <arg name="cache_time" default="10.0" description="seconds of history a dynamic frame keeps (tf2's cache time)"/>
   <arg name="raw" default="true" description="parse serialized TFMessage CDR in C"/>
   <arg name="heartbeat_hz" default="20.0" description="rate of the header's clock and heartbeat"/>
+  <arg name="diagnostics_hz" default="1.0" description="rate of the writer's DiagnosticArray on /diagnostics (0: off)"/>
   <arg name="use_sim_time" default="false" description="follow /clock"/>
   <arg name="output" default="screen" description="where the writer's log goes"/>
   <arg name="respawn" default="true" description="restart the writer if it dies (readers re-attach by themselves)"/>
@@ -28,6 +29,7 @@
     <param name="cache_time" value="$(var cache_time)"/>
     <param name="raw" value="$(var raw)"/>
     <param name="heartbeat_hz" value="$(var heartbeat_hz)"/>
+    <param name="diagnostics_hz" value="$(var diagnostics_hz)"/>
     <param name="use_sim_time" value="$(var use_sim_time)"/>
   </node>
 </launch>
