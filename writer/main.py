@@ -25,7 +25,7 @@ Exit codes (also in docs/writer.md; systemd's ``RestartPreventExitStatus`` uses 
 == ==============================================================================
 0  stopped by SIGINT or SIGTERM; the segment was marked closed
 1  unexpected error (see the log)
-2  bad command line or parameter value
+2  bad command line, unknown parameter (named with the nearest real one) or bad value
 3  another writer owns the segment; the message names its pid; that writer is untouched
 4  a ROS dependency does not import (rclpy, tf2_msgs): run tools/dev/bootstrap.sh
 == ==============================================================================
