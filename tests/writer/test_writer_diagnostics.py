@@ -7,7 +7,6 @@ monitor would show. The subscriber is an rclpy node of the test's own, spun on a
 
 from __future__ import annotations
 
-import signal
 import sys
 import threading
 import time
@@ -223,11 +222,13 @@ def test_loop_reports_the_take_mode_and_errors_while_a_take_is_stuck_in_the_stor
 
     if unavailable() is not None:
         pytest.skip(f"the C take loop is unavailable: {unavailable()}")
-    writer = start(procs, segment, env={"SHMTF_TEST_HANG_STORE_S": "4.0"})
+    from shmtf.writer.testhooks import HANG_STORE_ENV, HANG_STORE_SIGNAL
+
+    writer = start(procs, segment, env={HANG_STORE_ENV: "4.0"})
     pub = publisher(procs, "shmtf_test_diag_loop")
     ok = monitor.wait_level("loop", OK, "events")
     assert values(ok)["take mode"] == "events" and "oldest running take [s]" in values(ok)
-    writer.signal(signal.SIGUSR2)  # the store's lock held for 4 s: the next take sticks in it
+    writer.signal(HANG_STORE_SIGNAL)  # the store's lock held for 4 s: the next take sticks in it
     pub.call("tf", transforms=[tf("map", "odom", 1 * S)])
     error = monitor.wait_level("loop", ERROR, "has not come round", timeout=10.0)
     assert float(values(error)["oldest running take [s]"]) > 0.5

@@ -23,6 +23,7 @@ from pathlib import Path
 
 import pytest
 from shmtf.writer.sdnotify import Notifier, watchdog_period_s
+from shmtf.writer.testhooks import HANG_STORE_ENV, HANG_STORE_SIGNAL
 from support.paths import REPO
 from support.writer import needs_ros, wait_until
 
@@ -232,14 +233,14 @@ def test_a_writer_whose_store_hangs_stops_sending_watchdog_within_the_period(
         env = {
             "NOTIFY_SOCKET": fake.address,
             "WATCHDOG_USEC": str(int(period_s * 1e6)),
-            "SHMTF_TEST_HANG_STORE_S": str(hang_s),
+            HANG_STORE_ENV: str(hang_s),
         }
         writer = _writer(procs, segment, env)
         fake.wait_for("READY=1")
         fake.wait_for("WATCHDOG=1")
         fake.poll(1.0)
         hung_at = time.monotonic()
-        writer.signal(signal.SIGUSR2)  # the store's lock is held for hang_s from now on
+        writer.signal(HANG_STORE_SIGNAL)  # the store's lock is held for hang_s from now on
         fake.poll(hang_s - 0.5)
         beats = [at - hung_at for at, text in fake.poll() if text == "WATCHDOG=1"]
         late = [b for b in beats if b > period_s]
