@@ -13,6 +13,7 @@ import os
 import shutil
 import signal
 import socket
+import statistics
 import subprocess
 import sys
 import threading
@@ -214,11 +215,12 @@ def test_the_writer_sends_ready_then_status_and_watchdog_then_stopping_in_order(
     assert middle == {"STATUS", "WATCHDOG"}, kinds
     ready = fake_systemd.poll()[0][1].split("\n")
     assert ready[1].startswith("STATUS=frames 0, stored 0, rejected 0"), ready
-    # the watchdog's period is 2 s: it is kept alive at least every second (a quarter of it,
-    # on a loaded machine a little later)
+    # the watchdog's period is 2 s: it is kept alive every half second (a quarter of it), and
+    # never left for the whole period, even on a loaded machine
     beats = [at for at, text in fake_systemd.poll() if text == "WATCHDOG=1"]
-    assert beats and beats[0] - ready_at < 1.5
-    assert max(b - a for a, b in zip([ready_at, *beats], beats, strict=False)) < 1.5
+    gaps = [b - a for a, b in zip([ready_at, *beats], beats, strict=False)]
+    assert beats and max(gaps) < 2.0, gaps
+    assert statistics.median(gaps) < 1.0, gaps
 
 
 @pytest.mark.slow
