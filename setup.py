@@ -83,6 +83,12 @@ setup(
             sources=["shmtf/core/msgkernels.c"],
             extra_compile_args=["-std=c11", "-O3", "-Wall", "-Wextra", "-ffp-contract=off"],
         ),
+        Extension(
+            "shmtf._bagscan",  # the first pass over a recording (shmtf.bag)
+            sources=["shmtf/core/bagscan.c", "shmtf/core/cdr.c"],
+            include_dirs=["shmtf/core"],
+            extra_compile_args=CFLAGS,
+        ),
         *_rclloop(),
     ],
 )

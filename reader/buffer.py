@@ -146,6 +146,16 @@ class Buffer(TransformMixin, BufferCoreMixin, _core.BufferBase):
         if self._att is not None:
             self._current()  # publishes the reader to the C fast path
 
+    @classmethod
+    def from_bag(cls, path: Any, **options: Any) -> Buffer:
+        """A Buffer over a whole recording's ``/tf`` and ``/tf_static`` (needs ``shmtf[bag]``).
+
+        Delegates to :func:`shmtf.bag.buffer_from_bag`, which documents the options.
+        """
+        from shmtf.bag import buffer_from_bag
+
+        return buffer_from_bag(path, **options)
+
     # ------------------------------------------------------------------ fallback
 
     def _start_fallback(self, cache_time: Any, waited_s: float) -> None:

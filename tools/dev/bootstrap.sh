@@ -54,7 +54,7 @@ inputs_hash() {
     {
         printf '%s\n' "$VENV"
         "$PY" -c 'import sys; print(sys.version)'
-        for f in tools/dev/bootstrap.sh tools/dev/requirements-ros.txt tools/dev/build_tf2_msgs.py \
+        for f in tools/dev/bootstrap.sh tools/dev/requirements-ros.txt tools/dev/requirements-bag.txt tools/dev/build_tf2_msgs.py \
                  pyproject.toml setup.py setup.cfg; do
             [[ -f "$REPO/$f" ]] && { printf '%s\n' "$f"; cat "$REPO/$f"; }
         done
@@ -155,8 +155,8 @@ fi
 
 # 4. The project itself, editable, last: a failure to build it leaves the ROS side usable.
 if [[ -f "$REPO/pyproject.toml" ]]; then
-    extras="ros,test"
-    [[ $system_ros -eq 1 ]] && extras="test"
+    extras="ros,test,bag"
+    [[ $system_ros -eq 1 ]] && extras="test,bag"
     say "installing shmtf editable with extras [$extras]"
     pip_retry install -q -e "${REPO}[$extras]"
 else
