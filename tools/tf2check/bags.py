@@ -15,7 +15,9 @@ from typing import Any
 __all__ = ["STORAGES", "Record", "TransformTuple", "bag_path", "serialize", "write_bag"]
 
 TransformTuple = tuple[str, str, int, Sequence[float], Sequence[float]]
-Record = tuple[str, int, Sequence[TransformTuple]]
+#: ``(topic, bag_time_ns, transforms)``; ``transforms`` as bytes is written as it is (a damaged
+#: message, for tests).
+Record = tuple[str, int, "Sequence[TransformTuple] | bytes"]
 
 STORAGES = ("mcap", "sqlite3", "ros1")
 _TF = "tf2_msgs/msg/TFMessage"
@@ -93,7 +95,10 @@ def write_bag(
         for topic, bag_time, transforms in records:
             if topic not in conns:
                 conns[topic] = writer.add_connection(topic, _TF, typestore=store)
-            writer.write(conns[topic], int(bag_time), serialize(store, transforms, ros1))
+            raw = (
+                transforms if isinstance(transforms, bytes) else serialize(store, transforms, ros1)
+            )
+            writer.write(conns[topic], int(bag_time), raw)
         if chatter is not None:
             text = store.types["std_msgs/msg/String"](data="hello")
             raw = (
