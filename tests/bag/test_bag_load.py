@@ -172,3 +172,30 @@ def test_a_kept_segment_is_read_by_another_buffer_by_name(tmp_path):
     finally:
         buf.close()
         unlink_segment(name)
+
+
+@pytest.mark.parametrize(
+    ("view", "expect"),
+    [
+        ([], "odom       map2"),
+        (["tree"], "lidar  (static, from bag)"),
+        (["echo", "odom", "lidar", "--time", "105.5"], "Translation: [5.500, 0.000, 1.000]"),
+        (["--yaml"], "broadcaster: 'bag'"),
+        (["--json"], '"name": "base_link"'),
+        (["--dot"], '"base_link" -> "lidar"'),
+    ],
+)
+def test_dump_shows_a_bag_with_no_writer(tmp_path, view, expect):
+    import io
+
+    from shmtf.tools.dump import cli
+
+    path = write_bag(tmp_path / "d", _drive(200))
+    parser = cli.build_parser()
+    args = parser.parse_args(["--bag", str(path), *view])
+    args.explicit = False
+    cli._validate(parser, args)
+    out, err = io.StringIO(), io.StringIO()
+    assert cli.run(args, out, err) == 0, err.getvalue()
+    assert expect in out.getvalue()
+    assert "401 of 401 transforms stored" in err.getvalue()

@@ -161,6 +161,15 @@ def _add_common(p: argparse.ArgumentParser, top: bool, view: str = "table") -> N
     g.add_argument("--segment", metavar="NAME", default=d(None),
                    help="segment to read "
                         "(default: $SHMTF_SEGMENT, else /shmtf_domain_$ROS_DOMAIN_ID)")
+    # --- recordings (shmtf.bag): the views on a bag's /tf and /tf_static, with no writer ---
+    g.add_argument("--bag", metavar="FILE", default=d(None),
+                   help="read a recording (rosbag2 directory, sqlite3 or mcap; ROS 1 .bag) "
+                        "instead of the segment: loaded whole into a private one (docs/bags.md)")
+    g.add_argument("--tf-topic", metavar="TOPIC", default=d("/tf"),
+                   help="with --bag: the topic of dynamic transforms (/tf)")
+    g.add_argument("--static-topic", metavar="TOPIC", default=d("/tf_static"),
+                   help="with --bag: the topic of static transforms (/tf_static)")
+    # --- end of the recording options ---
     g.add_argument("--json", action="store_true", default=d(False),
                    help="machine-readable JSON (schema: docs/dump-json-schema.json); "
                         "one line per refresh with --watch or echo --rate")
@@ -268,6 +277,8 @@ def _validate(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None
         args.segment = normalize_segment_name(args.segment)
     except ValueError as exc:
         parser.error(str(exc))
+    if args.bag is not None and args.watch:  # (recordings) a loaded bag does not change
+        parser.error("--watch follows a live writer; a --bag is loaded whole and does not change")
 
 
 # ---------------------------------------------------------------------- the snapshot
@@ -363,9 +374,14 @@ class _Out:
 
 def _health_warnings(snap: SegmentSnapshot) -> list[str]:
     """A warning when the writer is not alive: every view still shows the data."""
-    if snap.status is WriterStatus.ALIVE:
+    if snap.status is WriterStatus.ALIVE or _is_bag(snap):
         return []
     return [f"writer pid {snap.header['writer_pid']}: {health_text(snap)}"]
+
+
+def _is_bag(snap: SegmentSnapshot) -> bool:
+    """(recordings) Whether the snapshot is of a segment ``--bag`` loaded (not a live writer's)."""
+    return snap.name.startswith("/shmtf_dump_bag_")
 
 
 def _show_table(args: argparse.Namespace, snap: SegmentSnapshot, out: _Out) -> ExitCode:
@@ -608,6 +624,45 @@ _VIEWS: dict[str, Callable[[argparse.Namespace, SegmentSnapshot, _Out], ExitCode
 def run(args: argparse.Namespace, stdout: TextIO, stderr: TextIO) -> ExitCode:
     """Run the view ``args`` asks for; return the exit code (failures print their message)."""
     out = _Out(stdout, stderr, detect(stdout, color=args.color), detect(stderr, color=args.color))
+    if args.bag is not None:
+        return _run_on_bag(args, out)
+    return _run_view(args, out)
+
+
+# --- recordings (shmtf.bag): --bag loads the recording into a segment of its own, shows it ---
+def _run_on_bag(args: argparse.Namespace, out: _Out) -> ExitCode:
+    """Load ``--bag`` whole into a private segment, run the view on it, remove the segment.
+
+    The segment's writer (the load) has stopped cleanly, which is what a recording is: a view
+    whose only complaint is that gives 0, and the health line is replaced by the load's summary.
+    """
+    import secrets
+
+    from shmtf.bag import BagError, load_bag
+    from shmtf.segment import unlink_segment
+
+    name = f"/shmtf_dump_bag_{os.getpid()}_{secrets.token_hex(4)}"
+    try:
+        loaded = load_bag(args.bag, segment=name, tf_topic=args.tf_topic,
+                          static_topic=args.static_topic)
+    except (BagError, ImportError) as exc:
+        if args.json:
+            out.lines([formats.dumps(formats.error_doc(ExitCode.ERROR, str(exc), args.bag))])
+        out.error(printable(str(exc)))
+        return ExitCode.ERROR
+    try:
+        out.note(printable(loaded.report.summary()))  # stderr: stdout is the view's
+        for line in loaded.report.problems:
+            out.warn(printable(line))
+        args.segment, args.explicit = name, True
+        code = _run_view(args, out)
+        return ExitCode.OK if code is ExitCode.CLOSED else code
+    finally:
+        unlink_segment(name)
+# --- end of the recording part ---
+
+
+def _run_view(args: argparse.Namespace, out: _Out) -> ExitCode:
     args.started_mono = time.monotonic()  # echo's --timeout counts from here
     try:
         if args.watch:
