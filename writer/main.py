@@ -124,6 +124,10 @@ class _Exit(Exception):
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the writer until SIGINT or SIGTERM; return the exit code (see the module docstring)."""
     argv = list(sys.argv if argv is None else argv)
+    if "--bag" in argv[1:]:  # a recording instead of DDS: writer/replay.py
+        from shmtf.writer.replay import main as replay_main
+
+        return replay_main(argv[1:])
     try:
         user = _user_args(argv)
         if any(a in ("-h", "--help") for a in user):
