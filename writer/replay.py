@@ -51,10 +51,11 @@ class _ClockPublisher:
 
     def __init__(self) -> None:
         import rclpy
+        from rclpy.utilities import try_shutdown
         from rosgraph_msgs.msg import Clock
 
         rclpy.init()
-        self._rclpy = rclpy
+        self._shutdown = try_shutdown
         self._msg = Clock
         self.node = rclpy.create_node("shmtf_bag_clock")
         self.pub = self.node.create_publisher(Clock, "/clock", 10)
@@ -66,7 +67,7 @@ class _ClockPublisher:
 
     def close(self) -> None:
         self.node.destroy_node()
-        self._rclpy.try_shutdown()
+        self._shutdown()
 
 
 def replay(

@@ -18,7 +18,7 @@ from pathlib import Path
 
 from shmtf import _bagscan, _core
 from shmtf.bag.sizing import size_for
-from shmtf.bag.source import DEFAULT_STATIC_TOPIC, DEFAULT_TF_TOPIC, BagSource, TfRecord
+from shmtf.bag.source import DEFAULT_STATIC_TOPIC, DEFAULT_TF_TOPIC, BagSource
 from shmtf.ingest.store import TransformStore
 from shmtf.naming import normalize_segment_name
 from shmtf.segment import Capacities, unlink_segment
@@ -180,7 +180,9 @@ def _first_pass(src: BagSource) -> tuple[dict[str, object], list[str]]:
     problems: list[str] = []
     refused = 0
     for rec in src.records():
-        why = _why_refused(rec) or scan.add(rec.cdr, rec.static)
+        why = (
+            rec.why or "not converted to CDR" if rec.cdr is None else scan.add(rec.cdr, rec.static)
+        )
         if isinstance(why, str):
             refused += 1
             if refused <= _MAX_LISTED:
@@ -192,13 +194,6 @@ def _first_pass(src: BagSource) -> tuple[dict[str, object], list[str]]:
     if refused > _MAX_LISTED:
         problems.append(f"{refused - _MAX_LISTED} more messages refused (TF_MALFORMED_MESSAGE)")
     return scan.result(), problems
-
-
-def _why_refused(rec: TfRecord) -> str | None:
-    """Why a record is refused before parsing (a ROS 1 message that did not convert), or None."""
-    if rec.cdr is None:
-        return rec.why or "not converted to CDR"
-    return None
 
 
 def _second_pass(src: BagSource, store: TransformStore, authority: str) -> int:

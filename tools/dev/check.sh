@@ -16,7 +16,7 @@ ln -s "$REPO/tools" "$view/shmtf/tools"
 status=0
 "$PY" -m ruff check "$REPO/shmtf" "$REPO/writer" "$REPO/reader" "$REPO/tools" || status=1
 cd "$view" && "$PY" -m mypy --strict --config-file "$REPO/pyproject.toml" --follow-imports=silent --ignore-missing-imports \
-    -p shmtf.reader -p shmtf.writer -p shmtf.ingest -p shmtf.tools.dump -p shmtf.tools.tf2check -m shmtf -m shmtf.errors -m shmtf.segment -m shmtf.naming \
+    -p shmtf.reader -p shmtf.writer -p shmtf.ingest -p shmtf.bag -p shmtf.tools.dump -p shmtf.tools.tf2check -m shmtf -m shmtf.errors -m shmtf.segment -m shmtf.naming \
     -m shmtf.stamps -m shmtf.messages -m shmtf.registration -m shmtf.tf2_geometry_msgs \
     -m shmtf.tf2_sensor_msgs -m shmtf._msgfast -m shmtf._rotation || status=1
 exit $status

@@ -98,6 +98,7 @@ def records_of(scenario: Scenario, rng: random.Random) -> list[Record]:
 
 def _feed(side: Side, records: list[Record], authority: str) -> None:
     for topic, _t, transforms in records:
+        assert not isinstance(transforms, bytes)  # records_of writes transforms, never raw bytes
         for parent, child, stamp, xyz, q in transforms:
             side.apply(("set", parent, child, stamp, xyz, q, topic == "/tf_static", authority))
 
@@ -216,16 +217,21 @@ def main(argv: list[str] | None = None) -> int:
         oracle, others, oracle_name = Tf2Side, [ref], "real tf2"
     logging.getLogger("shmtf").addHandler(logging.NullHandler())
     logging.getLogger("shmtf").propagate = False
+    from shmtf.tools.tf2check.differential import _stderr_to
+
     start = time.monotonic()
-    tally = run(
-        args.seed,
-        args.queries,
-        oracle,
-        others,
-        tuple(args.storage or STORAGES),
-        args.profile,
-        args.show,
-    )
+    log = Path(tempfile.mkstemp(prefix="tf2check-bags-", suffix=".log")[1])
+    with _stderr_to(log):  # tf2 logs every refusal on stderr, as the store does: not the output
+        tally = run(
+            args.seed,
+            args.queries,
+            oracle,
+            others,
+            tuple(args.storage or STORAGES),
+            args.profile,
+            args.show,
+        )
+    log.unlink()
     print(summary(tally, oracle_name, time.monotonic() - start))
     for text in tally.shown:
         print(text)
