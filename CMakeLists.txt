@@ -85,6 +85,13 @@ if(SHMTF_BUILD_PYTHON)
   target_compile_options(shmtf_msgkernels PRIVATE -O3 -Wall -Wextra -ffp-contract=off)
   install(TARGETS shmtf_msgkernels LIBRARY DESTINATION ${PYDIR}/shmtf)
 
+  # the first pass over a recording (shmtf.bag): setup.py's shmtf._bagscan
+  Python3_add_library(shmtf_bagscan MODULE WITH_SOABI ${CORE}/bagscan.c ${CORE}/cdr.c)
+  set_target_properties(shmtf_bagscan PROPERTIES OUTPUT_NAME _bagscan C_STANDARD 11 C_EXTENSIONS OFF)
+  target_include_directories(shmtf_bagscan PRIVATE ${CORE})
+  target_compile_options(shmtf_bagscan PRIVATE ${SHMTF_CORE_FLAGS})
+  install(TARGETS shmtf_bagscan LIBRARY DESTINATION ${PYDIR}/shmtf)
+
   # the writer's C take loop (setup.py's optional shmtf._rclloop): built where rcl's headers and
   # librcl are found on the prefix path (a sourced ROS 2 install, or the venv of the ROS wheels,
   # which carry no CMake configs, hence the plain search); without them the writer takes /tf in

@@ -128,7 +128,7 @@ def tf2_anchor(path: Path, seconds: int, rng: random.Random, lookups: int) -> di
     gc.collect()
     rss0 = _rss()
     n = 0
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     with AnyReader([path], default_typestore=ts) as reader:
         for conn, _t, raw in reader.messages(stop=stop):
             msg = reader.deserialize(raw, conn.msgtype)
@@ -145,7 +145,7 @@ def tf2_anchor(path: Path, seconds: int, rng: random.Random, lookups: int) -> di
                 m.transform.rotation.z, m.transform.rotation.w = q.z, q.w
                 core.set_transform(m, "bag")
                 n += 1
-    load_s = time.perf_counter() - t0
+    load_s, load_cpu = time.perf_counter() - t0, time.process_time() - c0
     gc.collect()
     rss_growth = _rss() - rss0
     hi = T0 + seconds * S - S // HZ
@@ -163,6 +163,8 @@ def tf2_anchor(path: Path, seconds: int, rng: random.Random, lookups: int) -> di
         "transforms": n,
         "load_s": load_s,
         "transforms_per_s": n / load_s,
+        "load_cpu_s": load_cpu,
+        "transforms_per_cpu_s": n / load_cpu,
         "rss_growth_bytes": rss_growth,
         "bytes_per_sample": rss_growth / n,
         "lookup_us": per_lookup * 1e6,
@@ -176,10 +178,18 @@ def shmtf_side(path: Path, seconds: int, rng: random.Random, lookups: int) -> di
     from shmtf.segment import unlink_segment
 
     name = f"/shmtf_bench_bag_{os.getpid()}"
+    from shmtf.bag import BagSource
+
     gc.collect()
-    t0 = time.perf_counter()
+    with BagSource.open(path) as src:  # what one rosbags pass over the bag costs, alone
+        t0 = time.perf_counter()
+        for _rec in src.records():
+            pass
+        read_s = time.perf_counter() - t0
+    gc.collect()
+    t0, c0 = time.perf_counter(), time.process_time()
     buf = shmtf.Buffer.from_bag(path, segment=name)
-    load_s = time.perf_counter() - t0
+    load_s, load_cpu = time.perf_counter() - t0, time.process_time() - c0
     try:
         rep = buf.report  # type: ignore[attr-defined]
         st = os.stat("/dev/shm" + name)
@@ -206,7 +216,12 @@ def shmtf_side(path: Path, seconds: int, rng: random.Random, lookups: int) -> di
             "overwritten": rep.overwritten,
             "refused": rep.refused,
             "load_s": load_s,
+            "load_cpu_s": load_cpu,
+            "first_pass_s": rep.first_pass_s,
+            "second_pass_s": rep.second_pass_s,
+            "rosbags_read_s": read_s,
             "transforms_per_s": rep.stored / load_s,
+            "transforms_per_cpu_s": rep.stored / load_cpu,
             "segment_bytes": seg_bytes,
             "segment_size": rep.capacities.segment_size(),
             "bytes_per_sample": seg_bytes / rep.stored,
@@ -259,6 +274,13 @@ def main(argv: list[str] | None = None) -> int:
             ">= 3 M/s, >= 50x",
         ],
         [
+            "load, per CPU second of this process",
+            f"{sh['transforms_per_cpu_s'] / 1e6:.2f} M/CPU-s",
+            f"{tf['transforms_per_cpu_s'] / 1e3:.1f} k/CPU-s",
+            f"{sh['transforms_per_cpu_s'] / tf['transforms_per_cpu_s']:.0f}x",
+            "(less sensitive to the load)",
+        ],
+        [
             "memory per stored sample",
             f"{sh['bytes_per_sample']:.1f} B",
             f"{tf['bytes_per_sample']:.1f} B",
@@ -292,6 +314,11 @@ def main(argv: list[str] | None = None) -> int:
             f"{sh['segment_bytes'] / 1e6:.0f} MB held of {sh['segment_size'] / 1e6:.0f} MB of "
             f"address space; {sh['overwritten']} overwritten, refused: {sh['refused'] or 'none'}.",
             h.md_table(["figure", "shmtf", "tf2 (anchor)", "ratio", "target"], rows),
+            f"Where shmtf's load goes: first pass (rosbags read + C count) "
+            f"{sh['first_pass_s']:.2f} s, second pass (rosbags read + C ingest) "
+            f"{sh['second_pass_s']:.2f} s; one rosbags read of the bag alone takes "
+            f"{sh['rosbags_read_s']:.2f} s. Wall times are from a shared machine (load average "
+            "above).",
         ]
     )
     name = "bag" if args.seconds >= 3600 else f"bag-{args.seconds}s"

@@ -54,6 +54,8 @@ class LoadReport:
     last_stamp_ns: int = 0
     last_bag_time_ns: int = 0
     seconds: float = 0.0
+    first_pass_s: float = 0.0
+    second_pass_s: float = 0.0
 
     def summary(self) -> str:
         """One line: messages per topic, transforms stored, refusals by reason."""
@@ -138,6 +140,7 @@ def load_bag(
     started = time.perf_counter()
     with BagSource.open(path, tf_topic=tf_topic, static_topic=static_topic) as src:
         scan, problems = _first_pass(src)
+        first_pass_s = time.perf_counter() - started
         sizing = size_for(scan, cache_time_ns)
         kept = segment is not None
         name = (
@@ -159,7 +162,10 @@ def load_bag(
             report.problems.extend(src.skipped)
             report.problems.extend(sizing.notes)
             report.problems.extend(problems)
+            second_started = time.perf_counter()
             last_bag_time = _second_pass(src, store, authority)
+            report.second_pass_s = time.perf_counter() - second_started
+            report.first_pass_s = first_pass_s
             if src.read_error:
                 report.problems.append(src.read_error)
             _finish(report, store, scan, last_bag_time)
