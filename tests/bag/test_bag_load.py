@@ -199,3 +199,38 @@ def test_dump_shows_a_bag_with_no_writer(tmp_path, view, expect):
     assert cli.run(args, out, err) == 0, err.getvalue()
     assert expect in out.getvalue()
     assert "401 of 401 transforms stored" in err.getvalue()
+
+
+@pytest.mark.parametrize("storage", ["mcap", "ros1"])
+def test_damage_in_the_middle_keeps_what_precedes_it_and_says_so(tmp_path, storage):
+    recs = [
+        ("/tf", 10 + i, [("map", "odom", (i + 1) * S, (0.0, 0.0, 0.0), ID)]) for i in range(20000)
+    ]
+    path = write_bag(bag_path(tmp_path, "mid", storage), recs, storage)
+    f = path if path.is_file() else next(p for p in path.iterdir() if p.suffix == ".mcap")
+    with open(f, "r+b") as fh:
+        fh.seek(f.stat().st_size // 2)
+        fh.write(b"\xff" * 64)
+    buf = shmtf.Buffer.from_bag(path)
+    try:
+        rep = buf.report
+        assert 0 < rep.stored < 20000 or rep.refused == {"TF_MALFORMED_MESSAGE": 1}
+        assert len(rep.problems) == 1
+        assert (
+            "bag ends early after" in rep.problems[0] or "TF_MALFORMED_MESSAGE" in rep.problems[0]
+        )
+        assert buf.lookup("map", "odom", 5 * S).stamp_ns == 5 * S  # the part before the damage
+    finally:
+        buf.close()
+
+
+def test_a_kept_segment_is_a_shared_memory_name_not_a_file_elsewhere(tmp_path):
+    path = write_bag(tmp_path / "k", _drive(5))
+    with pytest.raises(ValueError, match="shared-memory name"):
+        load_bag(path, segment=str(tmp_path / "seg.bin"))
+    name = unique_name()
+    loaded = load_bag(path, segment=f"/dev/shm/{name}")
+    try:
+        assert loaded.name == "/" + name and os.path.exists(f"/dev/shm/{name}")
+    finally:
+        unlink_segment(loaded.name)

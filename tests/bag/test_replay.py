@@ -84,3 +84,17 @@ def test_replay_paces_and_loops_until_stopped(tmp_path):
     finally:
         proc.kill()
         unlink_segment(name)
+
+
+def test_replay_starts_where_asked(tmp_path):
+    name = "/" + unique_name()
+    proc = _writer("--bag", str(_bag(tmp_path)), "--rate", "0", "--start", "3", "--segment", name)
+    try:
+        _out, err = proc.communicate(timeout=60)
+        assert proc.returncode == 0, err
+        with shmtf.Buffer(name=name, require_writer=True) as buf:
+            oldest = min(s[0] for s in buf._current().samples("base"))
+            assert oldest == 103 * S  # 3 s into the bag
+    finally:
+        proc.kill()
+        unlink_segment(name)
