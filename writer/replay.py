@@ -34,7 +34,7 @@ _MAX_SLEEP_S = 0.25  # the longest sleep between checks for a stop request
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog=f"{PROG} --bag", description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
     p.add_argument("--bag", required=True, metavar="FILE", help="the recording to replay")
     p.add_argument("--rate", type=float, default=1.0, help="playback rate (1.0; 0: no pacing)")
     p.add_argument("--loop", action="store_true", help="start over at the end")

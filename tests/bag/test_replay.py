@@ -98,3 +98,51 @@ def test_replay_starts_where_asked(tmp_path):
     finally:
         proc.kill()
         unlink_segment(name)
+
+
+_CLOCK_LISTENER = """
+import sys, rclpy
+from rosgraph_msgs.msg import Clock
+rclpy.init()
+node = rclpy.create_node("bag_clock_probe")
+got = []
+node.create_subscription(Clock, "/clock", lambda m: got.append(m.clock.sec), 10)
+print("ready", flush=True)
+while rclpy.ok() and len(got) < 3:
+    rclpy.spin_once(node, timeout_sec=0.1)
+print("clock", got[-1], flush=True)
+"""
+
+
+def test_clock_is_published_only_with_clock(tmp_path):
+    import os
+
+    from support.writer import module_domain
+
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    env["ROS_DOMAIN_ID"] = str(module_domain(__name__))
+    env.pop("_ROS_WHEELS_BOOTSTRAP_COMPLETE", None)
+    listener = subprocess.Popen(
+        [sys.executable, "-c", _CLOCK_LISTENER], stdout=subprocess.PIPE, text=True, env=env
+    )
+    name = "/" + unique_name()
+    bag = str(_bag(tmp_path, 200))  # 20 s of bag
+    writer = None
+    try:
+        assert listener.stdout.readline().strip() == "ready"
+        code = "import sys; from shmtf.writer.main import main; sys.exit(main(sys.argv))"
+        writer = subprocess.Popen(
+            [sys.executable, "-c", code, "--bag", bag, "--rate", "4", "--clock", "--segment", name],
+            stderr=subprocess.PIPE,
+            text=True,
+            env=env,
+        )
+        line = listener.stdout.readline().split()
+        assert line[0] == "clock" and 100 <= int(line[1]) <= 120  # the bag's time, not now
+    finally:
+        listener.kill()
+        if writer is not None:
+            writer.send_signal(signal.SIGTERM)
+            _out, err = writer.communicate(timeout=30)
+            assert "published on /clock" in err
+        unlink_segment(name)
