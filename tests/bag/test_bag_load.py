@@ -234,3 +234,14 @@ def test_a_kept_segment_is_a_shared_memory_name_not_a_file_elsewhere(tmp_path):
         assert loaded.name == "/" + name and os.path.exists(f"/dev/shm/{name}")
     finally:
         unlink_segment(loaded.name)
+
+
+def test_a_cache_time_given_prunes_as_tf2_does(tmp_path):
+    buf = shmtf.Buffer.from_bag(write_bag(tmp_path / "c", _drive(3000)), cache_time_ns=10 * S)
+    try:
+        assert buf.report.capacities.cache_time_ns == 10 * S
+        with pytest.raises(shmtf.ExtrapolationException, match="extrapolation into the past"):
+            buf.lookup("odom", "lidar", 100 * S)
+        buf.lookup("odom", "lidar", 395 * S)  # the last 10 s are there
+    finally:
+        buf.close()
