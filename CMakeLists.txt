@@ -28,7 +28,8 @@ set(CMAKE_INSTALL_LIBDIR lib)  # ROS 2 installs libraries in lib/, not lib/<mult
 set(CORE ${CMAKE_CURRENT_SOURCE_DIR}/shmtf/core)
 # The reading core: what libshmtf and the Python extension share (setup.py lists the same).
 set(SHMTF_READER_SOURCES
-  ${CORE}/text.c ${CORE}/names.c ${CORE}/query.c ${CORE}/segment.c ${CORE}/lookup.c ${CORE}/batch.c)
+  ${CORE}/text.c ${CORE}/names.c ${CORE}/query.c ${CORE}/segment.c ${CORE}/lookup.c ${CORE}/batch.c
+  ${CORE}/trust.c)
 # The core's flags: the same as setup.py's (docs/c-api.md says why each is there).
 set(SHMTF_CORE_FLAGS -O3 -Wall -Wextra -Wno-missing-field-initializers
   -fno-math-errno -fno-trapping-math -ffp-contract=off)
@@ -71,7 +72,8 @@ if(SHMTF_BUILD_PYTHON)
   set(PYDIR lib/python${Python3_VERSION_MAJOR}.${Python3_VERSION_MINOR}/site-packages)
 
   Python3_add_library(shmtf_core MODULE WITH_SOABI
-    ${CORE}/module.c ${SHMTF_READER_SOURCES} ${CORE}/store.c ${CORE}/cdr.c ${CORE}/ingest.c)
+    ${CORE}/module.c ${SHMTF_READER_SOURCES} ${CORE}/store.c ${CORE}/cdr.c ${CORE}/ingest.c
+    ${CORE}/py_trust.c)
   set_target_properties(shmtf_core PROPERTIES OUTPUT_NAME _core C_STANDARD 11 C_EXTENSIONS OFF)
   target_include_directories(shmtf_core PRIVATE ${CORE} shmtf/include ${SHMTF_NUMPY_INCLUDE})
   target_compile_options(shmtf_core PRIVATE ${SHMTF_CORE_FLAGS})

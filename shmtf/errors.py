@@ -22,12 +22,14 @@ __all__ = [
     "LookupException",
     "MalformedMessageError",
     "RosDependencyError",
+    "SegmentAccessError",
     "SegmentContendedError",
     "SegmentCorruptError",
     "SegmentError",
     "SegmentNotFoundError",
     "SegmentStartingError",
     "SegmentSupersededError",
+    "SegmentUntrustedError",
     "SegmentVersionError",
     "TimeoutException",
     "TransformException",
@@ -93,6 +95,27 @@ class SegmentCorruptError(SegmentError, TransformException):
     """The segment is not an shmtf segment, is truncated, or holds out-of-range values.
 
     A TransformException too: the C core validates every read, so a lookup can meet it.
+    """
+
+
+class SegmentUntrustedError(SegmentCorruptError):
+    """The file at the segment's name is not one to read or to replace: the message says why.
+
+    Readers accept only a regular file owned by the writer's account (root, their own uid, or
+    the uid or user ``SHMTF_WRITER_USER`` names) that nobody else can write; the writer only
+    touches files of its own account. Anything else (another user's copy, a file made
+    world-writable, a FIFO, a directory, a symbolic link) is refused, naming its owner, its
+    mode or its type (docs/format.md, "Trust model"). A SegmentCorruptError, so the C API's
+    ``SHMTF_E_CORRUPT`` and Python agree, and a TransformException at lookup time.
+    """
+
+
+class SegmentAccessError(SegmentError, TransformException):
+    """The segment exists but cannot be opened, sized or mapped here (the message says why).
+
+    No permission to read it, no room left in /dev/shm for the writer to reserve it, or no
+    address space to map it (``ulimit -v``): the message names the size needed. A
+    TransformException too, since a lookup that re-attaches can meet it.
     """
 
 

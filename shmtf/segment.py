@@ -3,10 +3,17 @@
 The binary layout inside is the C core's business (docs/format.md); this module
 only deals with names, file descriptors, locks and mappings:
 
-* the writer creates a fresh segment for every incarnation and holds an
-  exclusive ``flock`` on it for as long as it runs, which is how a second
-  writer learns that the first is alive (a lock dies with its process, so a
-  crashed writer never blocks its successor);
+* every file at a segment's name is opened through the C core's trust check
+  (``_core.trust_open``: no blocking, no following links, then ``fstat``): readers accept
+  only a regular file of the writer's account that nobody else can write, the writer only
+  files of its own account (docs/format.md, "Trust model");
+* the one-writer rule is a write lock on the name's lock file (``.<name>.lock`` in
+  /dev/shm, mode 0600: only the writer's account can open it, so no reader can take or hold
+  it), an open-file-description lock, which dies with its process, is not inherited by a
+  forked child (the child closes its copy), and is not dropped by closing another descriptor;
+* the writer creates a fresh segment for every incarnation, reserves its memory
+  (``posix_fallocate``: a /dev/shm too small fails at once, not with SIGBUS later), and
+  renames it over a predecessor of its own account;
 * readers map the segment ``PROT_READ``, so a buggy node cannot damage what
   other nodes read.
 """
@@ -14,20 +21,24 @@ only deals with names, file descriptors, locks and mappings:
 from __future__ import annotations
 
 import contextlib
+import errno
 import fcntl
+import logging
 import mmap
 import os
 import secrets
+import socket
+import struct
 import time
 from dataclasses import dataclass
 
-import posix_ipc
-
 from shmtf import _core
 from shmtf.errors import (
+    SegmentAccessError,
     SegmentCorruptError,
     SegmentNotFoundError,
     SegmentStartingError,
+    SegmentUntrustedError,
     WriterRunningError,
 )
 from shmtf.naming import normalize_segment_name
@@ -36,13 +47,19 @@ __all__ = [
     "Capacities",
     "Mapping",
     "create_segment",
+    "name_identity",
     "open_segment",
     "segment_exists",
     "unlink_segment",
 ]
 
+log = logging.getLogger("shmtf.writer")
+
 HEADER_MAGIC = b"SHMTFSEG"
-_PID_OFFSET = 64
+_SHM_DIR: str = _core.SHM_DIR
+_CREATING = ".creating-"  # a new incarnation's name until it is complete and renamed into place
+_SEGMENT_MODE = 0o644  # readable by every account, writable by the writer's only
+_LOCK_MODE = 0o600  # the lock file: the writer's account alone may open it
 
 
 @dataclass(frozen=True)
@@ -83,60 +100,157 @@ class Capacities:
 
 @dataclass
 class Mapping:
-    """An open segment: its name, descriptor and memory map."""
+    """An open segment: its name, descriptor and memory map (and a writer's lock).
+
+    ``ino`` and ``dev`` identify the file mapped, so that a name now pointing at another file
+    can be told (:meth:`name_taken`).
+    """
 
     name: str
     fd: int
     map: mmap.mmap
     writable: bool
+    ino: int = 0
+    dev: int = 0
+    lock: _WriterLock | None = None
+
+    def name_taken(self) -> str | None:
+        """None while the segment's name still points at this mapping's file; else what it
+        points at now (a sentence)."""
+        try:
+            st = os.lstat(_shm_path(self.name))
+        except FileNotFoundError:
+            return f"segment name {self.name!r} was removed: new readers cannot find this writer"
+        except OSError as exc:
+            return f"segment name {self.name!r} cannot be looked at: {exc.strerror}"
+        if (st.st_ino, st.st_dev) == (self.ino, self.dev):
+            return None
+        return (
+            f"segment name {self.name!r} now points at another file (inode {st.st_ino}, owned "
+            f"by {_core.describe_uid(st.st_uid)}): new readers attach to that, not to this writer"
+        )
 
     def close(self) -> None:
-        """Unmap and close the descriptor (also drops a writer's lock)."""
+        """Unmap and close the descriptor (and release a writer's lock)."""
         with contextlib.suppress(BufferError, ValueError):
             self.map.close()
         with contextlib.suppress(OSError):
             os.close(self.fd)
+        if self.lock is not None:
+            self.lock.release(remove=True)  # a clean close: see _take_writer_lock
+            self.lock = None
 
 
-def _open_fd(name: str, flags: int, size: int = 0, read_only: bool = False) -> int:
-    shm = posix_ipc.SharedMemory(name, flags=flags, mode=0o644, size=size, read_only=read_only)
-    return int(shm.fd)  # the descriptor outlives the SharedMemory object: it is ours now
+def _shm_path(name: str) -> str:
+    return os.path.join(_SHM_DIR, name.lstrip("/"))
+
+
+def _lock_name(full: str) -> str:
+    """The name's lock file: hidden, so that no listing of ``<name>*`` takes it for a segment."""
+    return f"/.{full.lstrip('/')}.lock"
+
+
+def _open_checked(
+    name: str, *, writable: bool = False, owners: int = _core.TRUST_WRITER_ACCOUNT
+) -> tuple[int, int, int, int]:
+    """``(fd, size, ino, dev)`` of the file at ``name`` that passed the trust check.
+
+    Raises:
+        FileNotFoundError: nothing has that name.
+        SegmentUntrustedError: a file that is not to be trusted (its owner, mode or type).
+        SegmentAccessError: it cannot be opened (permission, say).
+    """
+    try:
+        fd, size, ino, dev, _uid = _core.trust_open(name, writable=writable, owners=owners)
+    except (FileNotFoundError, SegmentUntrustedError):
+        raise
+    except OSError as exc:
+        raise SegmentAccessError(str(exc.strerror or exc)) from None
+    return int(fd), int(size), int(ino), int(dev)
+
+
+def _not_running(full: str) -> SegmentNotFoundError:
+    return SegmentNotFoundError(
+        f"no shmtf segment {full!r}: the shmtf writer is not running "
+        f"(start it with `shmtf-writer`, or `systemctl start shmtf-writer`)"
+    )
+
+
+def _map(fd: int, size: int, full: str, *, writable: bool) -> mmap.mmap:
+    """Map ``size`` bytes of the segment; an address-space failure says how much was asked."""
+    prot = mmap.PROT_READ | (mmap.PROT_WRITE if writable else 0)
+    try:
+        return mmap.mmap(fd, size, flags=mmap.MAP_SHARED, prot=prot)
+    except OSError as exc:
+        hint = " (is the address space limited, `ulimit -v`?)" if exc.errno == errno.ENOMEM else ""
+        raise SegmentAccessError(
+            f"cannot map segment {full!r} ({size} bytes, {size / 1e6:.1f} MB of address space): "
+            f"{exc.strerror}{hint}"
+        ) from None
 
 
 def segment_exists(name: str | None = None) -> bool:
-    """Whether a segment of that name exists (it may be stale)."""
+    """Whether something has that segment name (it may be stale, or not a segment at all)."""
+    return os.path.lexists(_shm_path(normalize_segment_name(name)))
+
+
+def name_identity(name: str | None = None) -> tuple[int, int] | None:
+    """``(inode, device)`` of the file the segment name points at now, or None if none.
+
+    A reader compares it with its :class:`Mapping`'s ``ino`` and ``dev`` to learn whether
+    the name was given to another file since it attached (it does not follow a link).
+    """
     try:
-        fd = _open_fd(normalize_segment_name(name), 0, read_only=True)
-    except posix_ipc.ExistentialError:
-        return False
-    os.close(fd)
-    return True
+        st = os.lstat(_shm_path(normalize_segment_name(name)))
+    except FileNotFoundError:
+        return None
+    return st.st_ino, st.st_dev
 
 
 def unlink_segment(name: str | None = None) -> bool:
-    """Remove the name of a segment; mappings that exist stay valid. Returns whether it existed."""
+    """Remove the name of a segment; mappings that exist stay valid. Returns whether it existed.
+
+    Only a file of this process's account is removed (root too leaves other accounts' files
+    alone: SegmentUntrustedError says whose it is). The name's lock file goes with it when no
+    writer holds it.
+    """
+    full = normalize_segment_name(name)
+    path = _shm_path(full)
     try:
-        posix_ipc.unlink_shared_memory(normalize_segment_name(name))
-    except posix_ipc.ExistentialError:
+        st = os.lstat(path)
+    except FileNotFoundError:
         return False
+    if st.st_uid != os.geteuid():
+        raise SegmentUntrustedError(
+            f"not removing {path}: it is owned by {_core.describe_uid(st.st_uid)}, "
+            f"not by this process's uid {os.geteuid()}"
+        )
+    try:
+        os.unlink(path)
+    except FileNotFoundError:
+        return False
+    _remove_unheld_lock(full)
     return True
 
 
 def open_segment(name: str | None = None) -> Mapping:
-    """Map an existing segment read-only. Raises SegmentNotFoundError if it does not exist."""
+    """Map an existing segment read-only.
+
+    Raises:
+        SegmentNotFoundError: it does not exist (SegmentStartingError: not yet complete).
+        SegmentUntrustedError: the file is not the writer's (owner, mode or type).
+        SegmentAccessError: it cannot be opened or mapped here.
+        SegmentCorruptError: it is not an shmtf segment.
+    """
     full = normalize_segment_name(name)
     try:
-        fd = _open_fd(full, 0, read_only=True)
-    except posix_ipc.ExistentialError:
-        raise SegmentNotFoundError(
-            f"no shmtf segment {full!r}: the shmtf writer is not running "
-            f"(start it with `shmtf-writer`, or `systemctl start shmtf-writer`)"
-        ) from None
+        fd, size, ino, dev = _open_checked(full)
+    except FileNotFoundError:
+        raise _not_running(full) from None
     try:
-        size = os.fstat(fd).st_size
         if size == 0:
             raise SegmentStartingError(f"segment {full!r} is being created by its writer (size 0)")
-        mem = mmap.mmap(fd, size, flags=mmap.MAP_SHARED, prot=mmap.PROT_READ)
+        mem = _map(fd, size, full, writable=False)
         if mem[:8] != HEADER_MAGIC:
             blank = not any(mem[:4096])
             mem.close()
@@ -149,86 +263,271 @@ def open_segment(name: str | None = None) -> Mapping:
     except BaseException:
         os.close(fd)
         raise
-    return Mapping(full, fd, mem, writable=False)
+    return Mapping(full, fd, mem, writable=False, ino=ino, dev=dev)
 
 
-def _holder_pid(fd: int) -> int:
-    with contextlib.suppress(OSError, ValueError):
-        head = os.pread(fd, 72, 0)
-        if head[:8] == HEADER_MAGIC:
-            return int.from_bytes(head[_PID_OFFSET : _PID_OFFSET + 4], "little")
-    return 0
+# ------------------------------------------------------------------------------ the writer's lock
+
+# struct flock for F_OFD_SETLK (Linux, x86-64 and aarch64 alike): l_type, l_whence, then
+# l_start, l_len (off_t), l_pid (0 for open-file-description locks), padded to 32 bytes.
+_FLOCK = "hhqqi4x"
+_OFD_GETLK: int = getattr(fcntl, "F_OFD_GETLK", 36)
+_OFD_SETLK: int = getattr(fcntl, "F_OFD_SETLK", 37)
+_held_locks: set[int] = set()  # lock descriptors of this process, closed in a forked child
 
 
-_SHM_DIR = "/dev/shm"  # where Linux (glibc) keeps POSIX shared-memory objects
-_CREATING = ".creating-"  # a new incarnation's name until it is complete, locked and linked
-_ABANDONED_AFTER_S = 5.0
+def _drop_locks_in_child() -> None:
+    """A forked child must not keep its parent's writer lock alive (nor hold it after it)."""
+    for fd in list(_held_locks):
+        with contextlib.suppress(OSError):
+            os.close(fd)
+    _held_locks.clear()
 
 
-def _shm_path(name: str) -> str:
-    return os.path.join(_SHM_DIR, name.lstrip("/"))
+os.register_at_fork(after_in_child=_drop_locks_in_child)
 
 
-def _running_error(full: str, fd: int) -> WriterRunningError:
-    pid = _holder_pid(fd)
-    return WriterRunningError(
-        f"another shmtf writer (pid {pid or 'unknown'}) owns segment {full!r}; "
-        "one writer per segment: stop it first, or pick another segment name"
-    )
+_LIVE = 0  # the lock file's byte 0: the one-writer lock, held for the writer's whole life
+_NAMED = 1  # its byte 1: locked once the holder has written who it is into the file
+
+
+def _ofd_lock(fd: int, kind: int, byte: int) -> bool:
+    """Take (F_WRLCK) or drop (F_UNLCK) the OFD lock of one byte without waiting; whether it
+    did."""
+    try:
+        fcntl.fcntl(fd, _OFD_SETLK, struct.pack(_FLOCK, kind, os.SEEK_SET, byte, 1, 0))
+    except OSError as exc:
+        if exc.errno in (errno.EAGAIN, errno.EACCES):
+            return False
+        raise
+    return True
+
+
+def _ofd_locked_by_other(fd: int, byte: int) -> bool:
+    """Whether another open file description holds a lock on that byte."""
+    got = fcntl.fcntl(fd, _OFD_GETLK, struct.pack(_FLOCK, fcntl.F_WRLCK, os.SEEK_SET, byte, 1, 0))
+    return int(struct.unpack(_FLOCK, got)[0]) != fcntl.F_UNLCK
+
+
+def _read_holder(fd: int) -> str:
+    """The holder's lock file text, once it has written it (its byte-1 lock says so)."""
+    for _ in range(200):
+        with contextlib.suppress(OSError):
+            if _ofd_locked_by_other(fd, _NAMED):
+                break
+        time.sleep(0.001)
+    return os.pread(fd, 4096, 0).decode("utf-8", "replace")
+
+
+def _pid_namespace() -> str:
+    try:
+        return os.readlink("/proc/self/ns/pid")
+    except OSError:
+        return "?"
+
+
+def _boot_id() -> str:
+    try:
+        with open("/proc/sys/kernel/random/boot_id", encoding="ascii") as f:
+            return f.read().strip()
+    except OSError:
+        return "?"
+
+
+def _identity() -> str:
+    """What the lock file says of its holder: enough to find it from any namespace."""
+    fields = {
+        "pid": str(os.getpid()),
+        "pidns": _pid_namespace(),
+        "uid": str(os.geteuid()),
+        "host": socket.gethostname(),
+        "boot": _boot_id(),
+    }
+    return "".join(f"{k}={v}\n" for k, v in fields.items())
+
+
+def _describe_holder(text: str) -> str:
+    """The lock holder, from its lock file's text, as seen from this process's namespaces."""
+    got = dict(line.split("=", 1) for line in text.splitlines() if "=" in line)
+    pid = got.get("pid", "unknown")
+    where, here = "", _pid_namespace()
+    if got.get("pidns", here) != here:
+        where = f" of pid namespace {got.get('pidns')} (another container; this is {here})"
+    who = _core.describe_uid(int(got["uid"])) if got.get("uid", "").isdigit() else "uid unknown"
+    host = f", host {got['host']}" if "host" in got else ""
+    return f"pid {pid}{where}, {who}{host}"
+
+
+@dataclass
+class _WriterLock:
+    """The write lock on a segment name's lock file, held for a writer's whole life."""
+
+    name: str
+    fd: int
+
+    def release(self, *, remove: bool = False) -> None:
+        """Let go of the lock; ``remove``: unlink the lock file first (a clean exit)."""
+        if self.fd < 0:
+            return
+        if remove:
+            with contextlib.suppress(OSError):
+                st, mine = os.lstat(_shm_path(self.name)), os.fstat(self.fd)
+                if (st.st_ino, st.st_dev) == (mine.st_ino, mine.st_dev):
+                    os.unlink(_shm_path(self.name))  # under the lock: see _take_writer_lock
+        _held_locks.discard(self.fd)
+        with contextlib.suppress(OSError):
+            os.close(self.fd)
+        self.fd = -1
+
+
+def _take_writer_lock(full: str) -> _WriterLock:
+    """Hold the one-writer lock of segment ``full``, or raise naming who has it.
+
+    The lock file is created ``O_EXCL`` with mode 0600 or opened through the trust check (it
+    must be this account's and private). After locking, the name must still point at the file
+    locked: a lock file is only ever removed by a process holding its lock, so a file locked
+    after it lost its name is let go and the name looked up again.
+
+    Raises:
+        WriterRunningError: a live writer holds it (the message names it, across namespaces).
+        SegmentUntrustedError: the lock file is another account's, or open to others.
+    """
+    lock_name = _lock_name(full)
+    path = _shm_path(lock_name)
+    for _attempt in range(1000):
+        try:
+            fd = _open_checked(lock_name, writable=True, owners=_core.TRUST_OWN_PRIVATE)[0]
+        except FileNotFoundError:
+            flags = os.O_RDWR | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC
+            try:
+                fd = os.open(path, flags | os.O_NONBLOCK, _LOCK_MODE)
+            except FileExistsError:
+                continue
+            os.fchmod(fd, _LOCK_MODE)
+        except SegmentUntrustedError as exc:
+            raise SegmentUntrustedError(f"{exc}; it is segment {full!r}'s writer lock") from None
+        except SegmentAccessError as exc:
+            raise SegmentUntrustedError(f"{exc}; it is segment {full!r}'s writer lock") from None
+        try:
+            if not _ofd_lock(fd, fcntl.F_WRLCK, _LIVE):
+                holder = _read_holder(fd)
+                raise WriterRunningError(
+                    f"another shmtf writer ({_describe_holder(holder)}) owns segment {full!r}; "
+                    "one writer per segment: stop it first, or pick another segment name"
+                )
+            try:
+                st, mine = os.lstat(path), os.fstat(fd)
+                same = (st.st_ino, st.st_dev) == (mine.st_ino, mine.st_dev)
+            except FileNotFoundError:
+                same = False
+            if not same:
+                os.close(fd)
+                continue
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, _identity().encode(), 0)
+            _ofd_lock(fd, fcntl.F_WRLCK, _NAMED)
+        except BaseException:
+            with contextlib.suppress(OSError):
+                os.close(fd)
+            raise
+        _held_locks.add(fd)
+        return _WriterLock(lock_name, fd)
+    raise WriterRunningError(f"could not lock segment {full!r}: its lock file keeps changing")
+
+
+def _remove_unheld_lock(full: str) -> None:
+    """Unlink the name's lock file if it is this account's and no writer holds it."""
+    lock_name = _lock_name(full)
+    try:
+        fd = _open_checked(lock_name, writable=True, owners=_core.TRUST_OWN_PRIVATE)[0]
+    except (OSError, SegmentUntrustedError, SegmentAccessError):
+        return
+    try:
+        if _ofd_lock(fd, fcntl.F_WRLCK, _LIVE):
+            _WriterLock(lock_name, fd).release(remove=True)
+            return
+    except OSError:
+        pass
+    os.close(fd)
+
+
+# ------------------------------------------------------------------------------ creating
 
 
 def _remove_abandoned(full: str) -> None:
-    """Unlink half-made incarnations of ``full`` whose creator died (their lock is free).
+    """Unlink half-made incarnations of ``full`` (``<name>.creating-*``) of this account.
 
-    Only names older than a few seconds: a creator locks its file right after creating it, and
-    a file seen in between must not be taken for an abandoned one.
+    Called holding the name's writer lock, so their creator is dead. Nothing is opened: a
+    FIFO planted there cannot block the writer, and another account's file is left alone, and
+    logged with its owner.
     """
     prefix = full.lstrip("/") + _CREATING
     with contextlib.suppress(OSError):
         for entry in os.listdir(_SHM_DIR):
             if not entry.startswith(prefix):
                 continue
+            path = os.path.join(_SHM_DIR, entry)
             try:
-                fd = os.open(os.path.join(_SHM_DIR, entry), os.O_RDONLY | os.O_NOFOLLOW)
+                st = os.lstat(path)
             except OSError:
                 continue
-            try:
-                if time.time() - os.fstat(fd).st_ctime < _ABANDONED_AFTER_S:
-                    continue
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                continue  # its creator is still making it
-            finally:
-                os.close(fd)  # (drops the lock we may have taken)
+            refusal = _core.trust_refusal(entry, st.st_mode, st.st_uid, _core.TRUST_OWN_ACCOUNT)
+            if refusal is not None:
+                log.warning("leaving a half-made segment alone: %s", refusal)
+                continue
             with contextlib.suppress(OSError):
-                os.unlink(os.path.join(_SHM_DIR, entry))
+                os.unlink(path)
+
+
+def _reserve(fd: int, size: int, full: str) -> None:
+    """Give the segment all its memory now, so that a /dev/shm too small fails here, at once,
+    saying how much is needed, instead of killing the writer with SIGBUS when a page is first
+    written."""
+    try:
+        os.posix_fallocate(fd, 0, size)
+    except OSError as exc:
+        room = "unknown"
+        with contextlib.suppress(OSError):
+            vfs = os.statvfs(_SHM_DIR)
+            room = f"{vfs.f_bavail * vfs.f_frsize / 1e6:.1f} MB"
+        if exc.errno in (errno.ENOSPC, errno.EFBIG, errno.ENOMEM):
+            raise SegmentAccessError(
+                f"no room for segment {full!r} in {_SHM_DIR}: it needs {size} bytes "
+                f"({size / 1e6:.1f} MB), {room} is left; make {_SHM_DIR} larger or the "
+                "capacities (max_frames, ring_capacity, name_capacity) smaller"
+            ) from None
+        raise SegmentAccessError(
+            f"cannot reserve {size / 1e6:.1f} MB for segment {full!r}: {exc.strerror}"
+        ) from None
 
 
 def create_segment(name: str | None, caps: Capacities) -> tuple[Mapping, _core.Writer]:
     """Create a new incarnation of the segment and return it formatted, locked and open.
 
-    If a segment of that name exists and its writer is alive (it holds the
-    lock), raise WriterRunningError naming that writer's pid and touch nothing.
-
-    The new incarnation is made under a private name (``<name>.creating-<pid>-<random>``),
-    locked *before* it is sized, formatted, and only then linked to the segment's name with
-    ``link(2)``, which fails if the name exists (or renamed over a dead predecessor). So the
-    name only ever points at a complete, locked segment: two writers started at once cannot
-    both take it, the loser always finds the winner's lock (and its pid in the header), and
-    nothing is ever unlinked or replaced by a process that does not hold its lock. A dead
-    predecessor is replaced only while holding its locks, after checking the name still
-    points at it (``_link_into_place``); the
-    predecessor is then marked superseded so that its readers re-open the name.
+    First the name's writer lock (:func:`_take_writer_lock`): if a live writer holds it, raise
+    WriterRunningError naming that writer and touch nothing. Holding it, the new incarnation
+    is made under a private name (``<name>.creating-<pid>-<random>``, ``O_EXCL``), its memory
+    reserved, formatted, and only then given the segment's name: ``link(2)`` when the name is
+    free, else ``rename(2)`` over a predecessor of this account, which is then marked
+    superseded so that its readers re-open the name. So the name only ever points at a
+    complete segment, readers never find it missing, and a file of another account at the
+    name is never replaced (SegmentUntrustedError says whose it is).
     """
     full = normalize_segment_name(name)
     size = caps.segment_size()
-    _remove_abandoned(full)
-    tmp = f"{full}{_CREATING}{os.getpid()}-{secrets.token_hex(4)}"
-    fd = _open_fd(tmp, posix_ipc.O_CREX, size=0)
+    lock = _take_writer_lock(full)
     try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)  # nobody else knows this name yet
-        os.ftruncate(fd, size)
-        mem = mmap.mmap(fd, size, flags=mmap.MAP_SHARED, prot=mmap.PROT_READ | mmap.PROT_WRITE)
+        _remove_abandoned(full)
+        tmp = f"{full}{_CREATING}{os.getpid()}-{secrets.token_hex(4)}"
+        flags = os.O_RDWR | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC | os.O_NONBLOCK
+        fd = os.open(_shm_path(tmp), flags, _SEGMENT_MODE)
+    except BaseException:
+        lock.release()
+        raise
+    try:
+        os.fchmod(fd, _SEGMENT_MODE)  # whatever the umask: every account may read it
+        _reserve(fd, size, full)
+        mem = _map(fd, size, full, writable=True)
         try:
             _core.format(
                 mem,
@@ -241,7 +540,7 @@ def create_segment(name: str | None, caps: Capacities) -> tuple[Mapping, _core.W
                 created_ns=time.time_ns(),
             )
             writer = _core.Writer(mem)
-            _link_into_place(full, tmp, fd)
+            _put_in_place(full, tmp)
         except BaseException:
             with contextlib.suppress(BufferError):
                 mem.close()
@@ -250,57 +549,51 @@ def create_segment(name: str | None, caps: Capacities) -> tuple[Mapping, _core.W
         with contextlib.suppress(OSError):
             os.unlink(_shm_path(tmp))
         os.close(fd)
+        lock.release()
         raise
-    with contextlib.suppress(FileNotFoundError):  # (gone already when it replaced a dead one)
+    with contextlib.suppress(FileNotFoundError):  # (gone already when it was renamed)
         os.unlink(_shm_path(tmp))
-    return Mapping(full, fd, mem, writable=True), writer
+    st = os.fstat(fd)
+    return Mapping(full, fd, mem, writable=True, ino=st.st_ino, dev=st.st_dev, lock=lock), writer
 
 
-def _link_into_place(full: str, tmp: str, fd: int) -> None:
-    """Give the locked, formatted segment ``tmp`` (open as ``fd``) the name ``full``.
+def _put_in_place(full: str, tmp: str) -> None:
+    """Give the formatted segment ``tmp`` the name ``full`` (holding the name's writer lock).
 
-    Two locks on an existing segment: its writer's ``flock`` (held for the writer's life: the
-    liveness lock) and a POSIX record lock on its first byte (the right to replace it, held
-    only by a new writer while it checks the liveness lock and, if the old writer is dead,
-    renames itself over it). So a contender that fails the liveness lock knows it was the old
-    writer's, never another contender's, and the name is replaced (an atomic ``rename``) only
-    by the one contender that holds both locks of the segment the name still points at.
+    A predecessor at the name is replaced only if it is a regular file of this account; it is
+    looked at with ``lstat`` and opened through the trust check, never followed or blocked on.
     """
     target, source = _shm_path(full), _shm_path(tmp)
-    for _attempt in range(2000):
+    for _attempt in range(100):
         try:
             os.link(source, target)  # fails if the name exists
             return
         except FileExistsError:
             pass
         try:
-            old_fd = _open_fd(full, 0)
-        except posix_ipc.ExistentialError:
-            continue  # gone meanwhile: link again
+            st = os.lstat(target)
+        except FileNotFoundError:
+            continue
+        refusal = _core.trust_refusal(full, st.st_mode, st.st_uid, _core.TRUST_OWN_ACCOUNT)
+        if refusal is not None:
+            raise SegmentUntrustedError(
+                f"{refusal}; not replacing it: remove it as its owner or as root"
+            )
         try:
-            try:
-                fcntl.lockf(old_fd, fcntl.LOCK_EX | fcntl.LOCK_NB, 1, 0)
-            except OSError:  # another new writer is checking or replacing it: look again
-                time.sleep(0.001)
-                continue
-            try:
-                fcntl.flock(old_fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                raise _running_error(full, old_fd) from None
-            # Its writer is dead and we hold both locks: replace it if the name still points
-            # at it (rename: readers never find the name missing).
-            try:
-                same = os.stat(target).st_ino == os.fstat(old_fd).st_ino
-            except FileNotFoundError:
-                same = False
-            if not same:
-                continue
-            os.rename(source, target)
+            old_fd = _open_checked(full, writable=True, owners=_core.TRUST_OWN_ACCOUNT)[0]
+        except FileNotFoundError:
+            continue
+        except SegmentUntrustedError as exc:  # (changed between the lstat and the open)
+            raise SegmentUntrustedError(f"{exc}; not replacing it") from None
+        try:
+            if os.fstat(old_fd).st_ino != st.st_ino:
+                continue  # replaced meanwhile: look again
+            os.rename(source, target)  # atomic: readers never find the name missing
             _mark_superseded(old_fd)
             return
         finally:
-            os.close(old_fd)  # drops both locks
-    raise WriterRunningError(f"could not create segment {full!r}: another writer keeps creating it")
+            os.close(old_fd)
+    raise WriterRunningError(f"could not create segment {full!r}: its name keeps changing")
 
 
 def _mark_superseded(fd: int) -> None:

@@ -19,6 +19,7 @@
 #include "query.h"
 #include "timerange.h"
 #include "text.h"
+#include "trust.h"
 
 #ifndef SHMTF_VERSION_STRING
 #define SHMTF_VERSION_STRING "0.0.0"
@@ -170,20 +171,18 @@ SHMTF_API int shmtf_default_segment_name(char *buf, size_t size) {
 /* ---------------------------------------------------------------- attaching */
 
 static int map_segment(const char *full, uint8_t **map_out, size_t *size_out, seg_t *seg) {
-    int fd = shm_open(full, O_RDONLY, 0);
-    if (fd < 0) {
-        if (errno == ENOENT)
-            return fail(SHMTF_E_NOT_FOUND,
-                        "no shmtf segment '%s': the shmtf writer is not running (start it with "
-                        "`shmtf-writer`, or `systemctl start shmtf-writer`)",
-                        full);
-        return fail(SHMTF_E_SYSTEM, "cannot open segment '%s': %s", full, strerror(errno));
-    }
+    int fd, err;
     struct stat st;
-    if (fstat(fd, &st) < 0) {
-        int e = errno;
-        close(fd);
-        return fail(SHMTF_E_SYSTEM, "cannot stat segment '%s': %s", full, strerror(e));
+    char refusal[1024];
+    switch (trust_open(full, 0, TRUST_WRITER_ACCOUNT, &fd, &st, refusal, sizeof refusal, &err)) { /* trust.c */
+    case TRUST_OK: break;
+    case TRUST_ABSENT:
+        return fail(SHMTF_E_NOT_FOUND,
+                    "no shmtf segment '%s': the shmtf writer is not running (start it with "
+                    "`shmtf-writer`, or `systemctl start shmtf-writer`)",
+                    full);
+    case TRUST_REFUSED: return fail(SHMTF_E_CORRUPT, "%s", refusal);
+    default: return fail(SHMTF_E_SYSTEM, "%s", refusal);
     }
     if (st.st_size == 0) {
         close(fd);
@@ -193,7 +192,10 @@ static int map_segment(const char *full, uint8_t **map_out, size_t *size_out, se
     void *m = mmap(NULL, size, PROT_READ, MAP_SHARED, fd, 0);
     int e = errno;
     close(fd); /* the mapping keeps the segment */
-    if (m == MAP_FAILED) return fail(SHMTF_E_SYSTEM, "cannot map segment '%s': %s", full, strerror(e));
+    if (m == MAP_FAILED)
+        return fail(SHMTF_E_SYSTEM, "cannot map segment '%s' (%zu bytes, %.1f MB of address space): %s%s", full, size,
+                    (double)size / 1e6, strerror(e),
+                    e == ENOMEM ? " (is the address space limited, `ulimit -v`?)" : "");
     uint8_t *base = m;
     if (size < SHMTF_HEADER_SIZE || memcmp(base, SHMTF_MAGIC, SHMTF_MAGIC_LEN) != 0) {
         int blank = 1;

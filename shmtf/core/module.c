@@ -27,6 +27,7 @@
 #include "tfmath.h"
 #include "timerange.h"
 #include "writer_api.h"
+#include "py_trust.h"
 
 static PyObject *E_Lookup, *E_Connectivity, *E_Extrapolation, *E_InvalidArgument, *E_Corrupt,
     *E_Contended, *E_Superseded, *E_Version, *E_Malformed;
@@ -2512,6 +2513,7 @@ PyMODINIT_FUNC PyInit__core(void) {
         return NULL;
     }
     PyModule_AddObjectRef(m, "BufferBase", (PyObject *)&BufferBaseType);
+    if (py_trust_init(m) < 0) return NULL; /* py_trust.c: the file-trust check */
 #ifndef SHMTF_VERSION_STRING
 #define SHMTF_VERSION_STRING "0.0.0"
 #endif
