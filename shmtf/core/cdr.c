@@ -4,7 +4,6 @@
  * Python message per transform. Every length and offset is checked against
  * the buffer; a malformed message is refused whole, as a deserializer would.
  */
-#define _POSIX_C_SOURCE 200809L /* strnlen */
 #include <stdlib.h>
 #include <string.h>
 
@@ -70,7 +69,7 @@ static int string(cdr_t *c, const char **s, size_t *n) {
         return 0;
     }
     *s = str;
-    *n = strnlen(str, len - 1);
+    *n = len - 1; /* all of it: an embedded NUL stays in the name, and store_set refuses it */
     c->pos += len;
     return 1;
 }

@@ -300,7 +300,8 @@ int store_set(store_t *st, const tf_in_t *in_raw, int is_static, const char *aut
         store_count(st, R_NAME_TOO_LONG);
         return R_NAME_TOO_LONG;
     }
-    if (!shmtf_utf8_valid(in.child, in.child_len) || !shmtf_utf8_valid(in.parent, in.parent_len)) {
+    if (!shmtf_utf8_valid(in.child, in.child_len) || !shmtf_utf8_valid(in.parent, in.parent_len) ||
+        memchr(in.child, 0, in.child_len) || memchr(in.parent, 0, in.parent_len)) { /* one rule, both paths */
         store_count(st, R_INVALID_NAME);
         return R_INVALID_NAME;
     }
