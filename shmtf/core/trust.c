@@ -95,12 +95,14 @@ static const char *bare(const char *name) {
 
 int trust_check(const char *name, const struct stat *st, trust_owners_t owners, char *why, size_t why_size) {
     name = bare(name);
+    char owner[256];
     if (!S_ISREG(st->st_mode)) {
-        snprintf(why, why_size, "refusing %s/%s: it is %s, not a regular file (not a segment any shmtf writer made)",
-                 SHMTF_SHM_DIR, name, type_name(st->st_mode));
+        trust_describe_uid((unsigned)st->st_uid, owner, sizeof owner);
+        snprintf(why, why_size,
+                 "refusing %s/%s: it is %s, not a regular file (owner %s; no shmtf writer makes one)",
+                 SHMTF_SHM_DIR, name, type_name(st->st_mode), owner);
         return TRUST_REFUSED;
     }
-    char owner[256];
     unsigned me = (unsigned)geteuid(), uid = (unsigned)st->st_uid;
     int trusted;
     const char *expected;

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import os
 import threading
 import time
 from collections.abc import Iterable, Sequence
@@ -40,6 +41,7 @@ _QUIET = {"TF_DUPLICATE", "TF_RING_FULL"}  # counted, but normal enough to log o
 DEFAULT_HEARTBEAT_HZ = 20.0
 
 _REPORT_PERIOD_S = 5.0  # at most one log line per rejection reason this often
+_NAME_CHECK_PERIOD_S = 1.0  # how often a heartbeat looks whether the name still points here
 
 
 class TransformStore:
@@ -62,6 +64,8 @@ class TransformStore:
         self._clock_kind = _core.CLOCK_SYSTEM
         self._stop = threading.Event()
         self._beat: threading.Thread | None = None
+        self._name_checked = 0.0
+        self._name_lost: str | None = None
 
     @classmethod
     def create(
@@ -320,6 +324,21 @@ class TransformStore:
         with self._lock:
             if not self._closed:
                 self._writer.heartbeat(now, self._clock_kind)
+        self._watch_name()
+
+    def _watch_name(self) -> None:
+        """Say so when the segment's name is taken from this writer (removed, or given to
+        another file: another writer's, say), and when it is back; at most once a second."""
+        mono = time.monotonic()
+        if self._closed or mono - self._name_checked < _NAME_CHECK_PERIOD_S:
+            return
+        self._name_checked = mono
+        lost = self._mapping.name_taken()
+        if lost is not None and lost != self._name_lost:
+            log.error("%s; this writer (pid %d) keeps writing its own segment", lost, os.getpid())
+        elif lost is None and self._name_lost is not None:
+            log.info("segment name %s points at this writer's segment again", self._mapping.name)
+        self._name_lost = lost
 
     def _beat_loop(self, period: float) -> None:
         while not self._stop.wait(period):
