@@ -22,6 +22,8 @@ import time
 from collections.abc import Iterator
 
 import pytest
+from shmtf.reader.health import snapshot
+from shmtf.writer import TransformStore
 from support.store import unique_name
 
 import shmtf
@@ -32,8 +34,6 @@ from shmtf.errors import (
     TransformException,
     WriterRunningError,
 )
-from shmtf.reader.health import snapshot
-from shmtf.writer import TransformStore
 
 OTHER = 4242  # an account with no passwd entry: setpriv needs none
 S = 1_000_000_000
