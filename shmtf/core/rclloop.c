@@ -136,7 +136,7 @@ typedef struct LoopObject {
     /* rejections, drained by Python under `mu` */
     reject_rec_t rejects[REJECT_RING];
     int rj_head, rj_count;
-    uint64_t rj_dropped;
+    uint64_t rj_dropped[SHMTF_N_REASONS]; /* by reason: records not kept (Python counts them) */
 } LoopObject;
 
 static uint64_t now_mono(void) {
@@ -251,12 +251,36 @@ static void keep_name(char *out, const char *s, size_t n) {
     out[k] = '\0';
 }
 
-static reject_rec_t *reject_slot(LoopObject *L) {
+/* A slot for a refusal of `reason`, with `mu` held; NULL (mutex released, the refusal counted in
+ * rj_dropped) when the ring is full and already holds one of that reason. A full ring makes room
+ * for a reason it does not hold by dropping the oldest record of a reason it holds twice or more
+ * (there are far fewer reasons than slots), so that every reason that occurred reaches the log
+ * with one record in detail and the count of the others. */
+static reject_rec_t *reject_slot(LoopObject *L, int reason) {
     pthread_mutex_lock(&L->mu);
-    if (L->rj_count == REJECT_RING) { /* drop the oldest; Python is told how many */
-        L->rj_head = (L->rj_head + 1) % REJECT_RING;
+    int r_ok = reason >= 0 && reason < SHMTF_N_REASONS;
+    if (L->rj_count == REJECT_RING) {
+        int seen[SHMTF_N_REASONS] = {0};
+        for (int i = 0; i < L->rj_count; i++) {
+            int k = L->rejects[(L->rj_head + i) % REJECT_RING].reason;
+            if (k >= 0 && k < SHMTF_N_REASONS) seen[k]++;
+        }
+        int victim = -1;
+        if (r_ok && !seen[reason])
+            for (int i = 0; i < L->rj_count && victim < 0; i++) {
+                int k = L->rejects[(L->rj_head + i) % REJECT_RING].reason;
+                if (k < 0 || k >= SHMTF_N_REASONS || seen[k] > 1) victim = i;
+            }
+        if (victim < 0) {
+            if (r_ok) L->rj_dropped[reason]++;
+            pthread_mutex_unlock(&L->mu);
+            return NULL;
+        }
+        int k = L->rejects[(L->rj_head + victim) % REJECT_RING].reason;
+        if (k >= 0 && k < SHMTF_N_REASONS) L->rj_dropped[k]++;
+        for (int i = victim; i + 1 < L->rj_count; i++) /* close the gap, oldest first */
+            L->rejects[(L->rj_head + i) % REJECT_RING] = L->rejects[(L->rj_head + i + 1) % REJECT_RING];
         L->rj_count--;
-        L->rj_dropped++;
     }
     reject_rec_t *r = &L->rejects[(L->rj_head + L->rj_count) % REJECT_RING];
     L->rj_count++;
@@ -266,7 +290,8 @@ static reject_rec_t *reject_slot(LoopObject *L) {
 
 static void on_reject(void *ctx, int reason, uint32_t all, const tf_in_t *t) {
     LoopObject *L = ctx;
-    reject_rec_t *r = reject_slot(L);
+    reject_rec_t *r = reject_slot(L, reason);
+    if (!r) return;
     r->reason = reason;
     r->all = all;
     keep_name(r->child, t->child, t->child_len);
@@ -277,7 +302,8 @@ static void on_reject(void *ctx, int reason, uint32_t all, const tf_in_t *t) {
 }
 
 static void on_malformed(LoopObject *L, size_t len, const char *why) {
-    reject_rec_t *r = reject_slot(L);
+    reject_rec_t *r = reject_slot(L, R_MALFORMED_MESSAGE);
+    if (!r) return;
     r->reason = R_MALFORMED_MESSAGE;
     snprintf(r->why, sizeof r->why, "malformed TFMessage (%zu bytes): %s", len, why ? why : "?");
     pthread_mutex_unlock(&L->mu);
@@ -656,19 +682,19 @@ static PyObject *loop_checkin(LoopObject *L, PyObject *unused) {
     Py_RETURN_NONE;
 }
 
-/* take_rejections() -> (list of (reason, child, parent, all, why), dropped) */
+/* take_rejections() -> (list of (reason, child, parent, all, why), records not kept, by reason) */
 static PyObject *loop_take_rejections(LoopObject *L, PyObject *unused) {
     (void)unused;
     reject_rec_t copy[REJECT_RING];
     int n;
-    uint64_t dropped;
+    uint64_t dropped[SHMTF_N_REASONS];
     pthread_mutex_lock(&L->mu);
     n = L->rj_count;
     for (int i = 0; i < n; i++) copy[i] = L->rejects[(L->rj_head + i) % REJECT_RING];
     L->rj_count = 0;
     L->rj_head = 0;
-    dropped = L->rj_dropped;
-    L->rj_dropped = 0;
+    memcpy(dropped, L->rj_dropped, sizeof dropped);
+    memset(L->rj_dropped, 0, sizeof L->rj_dropped);
     pthread_mutex_unlock(&L->mu);
     PyObject *list = PyList_New(0);
     if (!list) return NULL;
@@ -682,7 +708,14 @@ static PyObject *loop_take_rejections(LoopObject *L, PyObject *unused) {
         }
         Py_DECREF(t);
     }
-    return Py_BuildValue("(NK)", list, (unsigned long long)dropped);
+    PyObject *by_reason = PyTuple_New(SHMTF_N_REASONS);
+    for (int i = 0; by_reason && i < SHMTF_N_REASONS; i++)
+        PyTuple_SET_ITEM(by_reason, i, PyLong_FromUnsignedLongLong(dropped[i]));
+    if (!by_reason) {
+        Py_DECREF(list);
+        return NULL;
+    }
+    return Py_BuildValue("(NN)", list, by_reason);
 }
 
 /* publishers() -> {gid bytes: node name}: the loop's current table (tests, diagnostics). */
@@ -719,7 +752,7 @@ static PyMethodDef loop_methods[] = {
      "set_beat(period_ns, watchdog_ns): the thread writes the heartbeat (0: it does not)"},
     {"checkin", (PyCFunction)loop_checkin, METH_NOARGS, "checkin(): Python's timer is alive"},
     {"take_rejections", (PyCFunction)loop_take_rejections, METH_NOARGS,
-     "take_rejections() -> ([(reason, child, parent, all_reasons, why)], dropped)"},
+     "take_rejections() -> ([(reason, child, parent, all_reasons, why)], (not kept, by reason))"},
     {"publishers", (PyCFunction)loop_publishers, METH_NOARGS, "publishers() -> {gid: node}"},
     {NULL}};
 

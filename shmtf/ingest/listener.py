@@ -181,6 +181,7 @@ class StoreListener:
                 [("/tf", tf_qos(), False), ("/tf_static", tf_static_qos(), True)],
                 store.core_writer,
                 store.report_refusal,
+                on_unlisted=store.report_unlisted,
             )
         elif thread:
             self.ingest = IngestLoop(
@@ -331,6 +332,7 @@ class StoreListener:
             return
         if isinstance(self.ingest, CTakeLoop):
             self.ingest.report_rejections()
+        self.store.periodic_reports()
         problem = self.ingest_problem()
         if problem is not None:
             if self._withheld_report.admit() is not None:

@@ -102,6 +102,9 @@ class CTakeLoop:
             the writer's own mutex).
         on_rejection: ``on_rejection(reason, child, parent, all_reasons, why)`` for every
             refused transform, called from :meth:`report_rejections` (a Python thread).
+        on_unlisted: ``on_unlisted(reason, count)``: refusals of that reason the C thread's report
+            ring had no room to list (it keeps at least one of every reason), so that the log can
+            still give their count.
 
     Call :meth:`start`, and :meth:`close` to stop the thread, join it and destroy the
     subscriptions (before the node is destroyed).
@@ -124,6 +127,7 @@ class CTakeLoop:
         writer: Any,
         on_rejection: Callable[[int, bytes, bytes, int, str], None],
         *,
+        on_unlisted: Callable[[int, int], None] | None = None,
         wait_s: float = WAIT_S,
         stall_s: float = STALL_S,
         take_limit: int = TAKE_LIMIT,
@@ -136,6 +140,7 @@ class CTakeLoop:
         self._context = context
         self._node_handle: Any = node.handle
         self._on_rejection = on_rejection
+        self._on_unlisted = on_unlisted
         self._stall_ns = int(stall_s * 1e9)
         self._closed = False
         self._hold = contextlib.ExitStack()
@@ -217,11 +222,16 @@ class CTakeLoop:
 
     def report_rejections(self) -> None:
         """Hand the refusals the C thread collected to ``on_rejection`` (then they are logged)."""
-        rejects, dropped = self._loop.take_rejections()
+        rejects, unlisted = self._loop.take_rejections()
         for reason, child, parent, every, why in rejects:
             self._on_rejection(int(reason), bytes(child), bytes(parent), int(every), str(why))
-        if dropped:
-            log.debug("%d refused transforms were not reported (the report ring was full)", dropped)
+        for reason, count in enumerate(unlisted):  # the ring kept one of each reason, not all
+            if count and self._on_unlisted is not None:
+                self._on_unlisted(reason, int(count))
+            elif count:
+                log.warning(
+                    "%d refused transforms (reason %d) were not reported in detail", count, reason
+                )
 
     def set_beat(self, period_s: float, watchdog_s: float) -> None:
         """Have the C thread write the heartbeat (system time) every ``period_s`` (0: never),

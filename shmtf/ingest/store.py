@@ -298,6 +298,21 @@ class TransformStore:
         name = lambda b: b.decode("utf-8", "backslashreplace")  # noqa: E731
         self._report(reason, every, name(child), name(parent), None, "")
 
+    def report_unlisted(self, reason: int, count: int) -> None:
+        """Count refusals the C take loop could not list one by one (its report ring was full):
+        the next report of that reason, or :meth:`periodic_reports`, gives their number."""
+        if 0 < reason < len(REJECTION_REASONS):
+            self._throttle.hold(REJECTION_REASONS[reason], count)
+
+    def periodic_reports(self) -> None:
+        """Log every reason with refusals held back once its period is over (with their count),
+        and say so when the segment's name was taken from this writer. The writer's timer calls
+        this at its heartbeat rate."""
+        for reason, held in self._throttle.due():
+            level = logging.DEBUG if reason in _QUIET else logging.ERROR
+            log.log(level, "%s: %d more refused transforms since the last report", reason, held)
+        self._watch_name()
+
     def _log(self, level: int, reason: str, message: str) -> None:
         """Log ``message`` at most once per reason per period, with the count held back."""
         extra = self._throttle.admit(reason)

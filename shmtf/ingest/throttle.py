@@ -32,3 +32,24 @@ class ReportThrottle:
         held = self._held.pop(key, 0)
         self._last[key] = now
         return f" ({held} more since the last report)" if held else ""
+
+    def hold(self, key: Hashable, count: int) -> None:
+        """Count ``count`` reports of ``key`` as held back without offering them (reports lost
+        before they reached the throttle, whose number is known)."""
+        if count > 0:
+            self._held[key] = self._held.get(key, 0) + count
+
+    def due(self) -> list[tuple[Hashable, int]]:
+        """Keys with reports held back whose period is over, and how many; each is then
+        counted as reported now. So every key that occurred reaches the log at least once
+        per period with its count, even when no later report of it comes to carry the count."""
+        now = time.monotonic()
+        out = [
+            (key, held)
+            for key, held in self._held.items()
+            if held and now - self._last.get(key, -math.inf) >= self.period_s
+        ]
+        for key, _ in out:
+            del self._held[key]
+            self._last[key] = now
+        return out
