@@ -68,8 +68,8 @@ class Capacities:
 
     The defaults suit a robot the size of Autoware: 512 frames, 1024 samples
     per dynamic frame (10 s at 100 Hz, tf2's default cache time), frame names
-    of up to 128 bytes. They make a segment of 37.9 MB of address space; pages
-    are only backed by memory once written.
+    of up to 128 bytes. They make a segment of 37.9 MB, which the writer reserves in
+    /dev/shm when it creates it.
     """
 
     max_frames: int = 512
