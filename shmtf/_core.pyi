@@ -169,3 +169,16 @@ def time_text(ns: int, /) -> str:
 
 def frames_yaml(frames: Sequence[Mapping[str, Any]], /) -> str:
     """tf2's allFramesAsYAML of frame mappings with Reader.frames()' fields."""
+
+# the file-trust check (core/trust.c, core/py_trust.c)
+SHM_DIR: str
+WRITER_USER_ENV: str
+TRUST_WRITER_ACCOUNT: int
+TRUST_OWN_ACCOUNT: int
+TRUST_OWN_PRIVATE: int
+
+def trust_open(
+    name: str, writable: bool = False, owners: int = ...
+) -> tuple[int, int, int, int, int]: ...
+def trust_refusal(name: str, st_mode: int, st_uid: int, owners: int, /) -> str | None: ...
+def describe_uid(uid: int, /) -> str: ...
