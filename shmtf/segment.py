@@ -273,14 +273,15 @@ def open_segment(name: str | None = None) -> Mapping:
 _FLOCK = "hhqqi4x"
 _OFD_GETLK: int = getattr(fcntl, "F_OFD_GETLK", 36)
 _OFD_SETLK: int = getattr(fcntl, "F_OFD_SETLK", 37)
-_held_locks: set[int] = set()  # lock descriptors of this process, closed in a forked child
+_held_locks: set[_WriterLock] = set()  # this process's writer locks, closed in a forked child
 
 
 def _drop_locks_in_child() -> None:
     """A forked child must not keep its parent's writer lock alive (nor hold it after it)."""
-    for fd in list(_held_locks):
+    for lock in list(_held_locks):
         with contextlib.suppress(OSError):
-            os.close(fd)
+            os.close(lock.fd)
+        lock.fd = -1  # (its number may be reused in the child: never close it again)
     _held_locks.clear()
 
 
@@ -358,7 +359,7 @@ def _describe_holder(text: str) -> str:
     return f"pid {pid}{where}, {who}{host}"
 
 
-@dataclass
+@dataclass(eq=False)
 class _WriterLock:
     """The write lock on a segment name's lock file, held for a writer's whole life."""
 
@@ -374,7 +375,7 @@ class _WriterLock:
                 st, mine = os.lstat(_shm_path(self.name)), os.fstat(self.fd)
                 if (st.st_ino, st.st_dev) == (mine.st_ino, mine.st_dev):
                     os.unlink(_shm_path(self.name))  # under the lock: see _take_writer_lock
-        _held_locks.discard(self.fd)
+        _held_locks.discard(self)
         with contextlib.suppress(OSError):
             os.close(self.fd)
         self.fd = -1
@@ -430,8 +431,9 @@ def _take_writer_lock(full: str) -> _WriterLock:
             with contextlib.suppress(OSError):
                 os.close(fd)
             raise
-        _held_locks.add(fd)
-        return _WriterLock(lock_name, fd)
+        lock = _WriterLock(lock_name, fd)
+        _held_locks.add(lock)
+        return lock
     raise WriterRunningError(f"could not lock segment {full!r}: its lock file keeps changing")
 
 

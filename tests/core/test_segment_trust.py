@@ -426,3 +426,35 @@ def test_the_writer_reserves_the_whole_segment_at_creation(name):
 def test_segment_errors_are_exported_from_shmtf_errors():
     assert issubclass(SegmentAccessError, TransformException)
     assert issubclass(SegmentUntrustedError, shmtf.SegmentCorruptError)
+
+
+def test_a_second_writer_names_a_writer_in_another_pid_namespace_by_that_namespace(name):
+    if shutil.which("unshare") is None:
+        pytest.skip("needs unshare")
+    code = textwrap.dedent(
+        f"""
+        import os, sys, time
+        from shmtf.writer import TransformStore
+        store = TransformStore.create({name!r}, max_frames=8, ring_capacity=4, name_capacity=32,
+                                      heartbeat_hz=0)
+        print(os.getpid(), os.readlink("/proc/self/ns/pid"), flush=True)
+        sys.stdin.read()
+        """
+    )
+    holder = subprocess.Popen(
+        ["unshare", "--pid", "--fork", "--mount", "--mount-proc", sys.executable, "-c", code],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert holder.stdout is not None
+        pid, pidns = holder.stdout.readline().split()
+        assert pid == "1" and pidns != os.readlink("/proc/self/ns/pid")
+        with pytest.raises(WriterRunningError) as err:
+            TransformStore.create(name, **CAPS)
+        assert f"pid 1 of pid namespace {pidns} (another container" in str(err.value)
+        assert "uid 0 (root)" in str(err.value)
+    finally:
+        holder.kill()
+        holder.wait()
