@@ -137,7 +137,7 @@ class Mapping:
         with contextlib.suppress(OSError):
             os.close(self.fd)
         if self.lock is not None:
-            self.lock.release(remove=True)  # a clean close: see _take_writer_lock
+            self.lock.release()  # the file stays: no other account can plant one at its name
             self.lock = None
 
 

@@ -27,7 +27,7 @@ from shmtf.writer import TransformStore
 from support.store import unique_name
 
 import shmtf
-from shmtf import _core
+from shmtf import _core, segment
 from shmtf.errors import (
     SegmentAccessError,
     SegmentUntrustedError,
@@ -291,11 +291,10 @@ def test_a_forked_child_of_the_writer_does_not_keep_its_successor_out(name):
         code = 0
         try:
             TransformStore.create(name, **CAPS)
-            grandchild = os.fork()
-            if grandchild == 0:
+            if os.fork() == 0:  # the long-lived child: says it runs (past fork), then lives on
+                os.write(w, f"{os.getpid()}\n".encode())
                 time.sleep(30)
                 os._exit(0)
-            os.write(w, f"{grandchild}\n".encode())
         except BaseException:
             code = 1
         os._exit(code)
@@ -312,14 +311,17 @@ def test_a_forked_child_of_the_writer_does_not_keep_its_successor_out(name):
             os.kill(grandchild, signal.SIGKILL)
 
 
-def test_a_second_writer_names_the_first_and_a_forged_pid_in_its_lock_is_not_believed(name):
+def test_a_second_writer_names_the_first_and_its_lock_file_outlives_it(name):
     first = TransformStore.create(name, **CAPS)
     try:
         with pytest.raises(WriterRunningError, match=rf"pid {os.getpid()}, uid 0 \(root\)"):
             TransformStore.create(name, **CAPS)
     finally:
         first.close()
-    assert not os.path.exists(os.path.join(SHM, f".{name}.lock"))  # a clean close removes it
+    lock = os.stat(os.path.join(SHM, f".{name}.lock"))  # kept, so that nobody else makes one
+    assert (lock.st_uid, lock.st_mode & 0o777) == (0, 0o600)
+    assert segment.unlink_segment(name)  # tools and tests remove it with the segment
+    assert not os.path.exists(os.path.join(SHM, f".{name}.lock"))
 
 
 def test_the_writer_says_so_when_its_name_is_taken_from_it(name, caplog):
