@@ -91,3 +91,22 @@ def test_c_attach_refuses_a_world_writable_segment_a_fifo_and_a_symlink(probe, s
     os.symlink(path, path + ".link")
     status, text = attach(probe, name + ".link")
     assert status == "E_CORRUPT" and "a symbolic link" in text
+
+
+def test_c_attach_under_an_address_space_limit_names_the_size(probe):
+    name = unique_name()
+    store = TransformStore.create(name, heartbeat_hz=0)  # 37.9 MB
+    try:
+        out = subprocess.run(
+            ["sh", "-c", f'ulimit -v 30000 && exec "{probe}"'],  # 30 MB for the whole program
+            input=f"attach\t{name}\n",
+            capture_output=True,
+            text=True,
+            timeout=60,
+            check=False,
+        )
+        assert "E_SYSTEM" in out.stdout, out.stdout + out.stderr
+        assert "37.9 MB of address space" in out.stdout and "ulimit -v" in out.stdout
+    finally:
+        store.close()
+        store.unlink()
