@@ -137,7 +137,7 @@ class Mapping:
         with contextlib.suppress(OSError):
             os.close(self.fd)
         if self.lock is not None:
-            self.lock.release()  # the file stays: no other account can plant one at its name
+            self.lock.release(remove=True)  # a clean close leaves no lock file behind
             self.lock = None
 
 

@@ -311,14 +311,16 @@ def test_a_forked_child_of_the_writer_does_not_keep_its_successor_out(name):
             os.kill(grandchild, signal.SIGKILL)
 
 
-def test_a_second_writer_names_the_first_and_its_lock_file_outlives_it(name):
+def test_a_second_writer_names_the_first_and_no_lock_file_outlives_a_clean_close(name):
     first = TransformStore.create(name, **CAPS)
     try:
         with pytest.raises(WriterRunningError, match=rf"pid {os.getpid()}, uid 0 \(root\)"):
             TransformStore.create(name, **CAPS)
     finally:
         first.close()
-    lock = os.stat(os.path.join(SHM, f".{name}.lock"))  # kept, so that nobody else makes one
+    assert not os.path.exists(os.path.join(SHM, f".{name}.lock"))  # a clean close removes it
+    _writer_that_dies(name)
+    lock = os.stat(os.path.join(SHM, f".{name}.lock"))  # a dead writer's stays, the writer's
     assert (lock.st_uid, lock.st_mode & 0o777) == (0, 0o600)
     assert segment.unlink_segment(name)  # tools and tests remove it with the segment
     assert not os.path.exists(os.path.join(SHM, f".{name}.lock"))
