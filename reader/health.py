@@ -14,8 +14,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from shmtf import _core
-from shmtf.segment import open_segment
-from shmtf.visibility import describe_writer_pid, lock_holder_pid
+from shmtf.segment import open_segment, writer_pid_here
+from shmtf.visibility import describe_writer_pid
 
 __all__ = [
     "STALE_AFTER_S",
@@ -108,7 +108,7 @@ class SegmentSnapshot:
     frames: list[FrameInfo] = field(default_factory=list)
     taken_mono_ns: int = 0
     #: The pid of the process holding the writer's lock, in this process's pid namespace: 0
-    #: when none visible here does, None when unknown (shmtf.visibility.lock_holder_pid).
+    #: when none visible here does, None when unknown (shmtf.segment.writer_pid_here).
     writer_pid_here: int | None = None
 
     @property
@@ -172,7 +172,7 @@ def snapshot(name: str | None = None) -> SegmentSnapshot:
             taken = time.monotonic_ns()
         finally:
             reader.release()
-        holder = lock_holder_pid(mapping.fd)
+        holder = writer_pid_here(mapping.name)
         return SegmentSnapshot(mapping.name, len(mapping.map), header, frames, taken, holder)
     finally:
         mapping.close()

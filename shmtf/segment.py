@@ -28,6 +28,7 @@ import mmap
 import os
 import secrets
 import socket
+import stat
 import struct
 import time
 from dataclasses import dataclass
@@ -351,6 +352,66 @@ def _describe_holder(text: str) -> str:
     who = _core.describe_uid(int(got["uid"])) if got.get("uid", "").isdigit() else "uid unknown"
     host = f", host {got['host']}" if "host" in got else ""
     return f"pid {pid}{where}, {who}{host}"
+
+
+def writer_pid_here(name: str | None = None, proc: str = "/proc") -> int | None:
+    """The running writer's pid as this process's pid namespace numbers it.
+
+    The writer's lock file names it by its pid and pid namespace (:func:`_identity`). In this
+    process's namespace that pid is the answer; from an ancestor namespace (a host looking at a
+    writer in a container) the writer is the process under ``proc`` in that namespace whose
+    innermost ``NSpid`` is that pid. Returns 0 when no writer holds the lock (or there is no lock
+    file), or when its process is not visible here (a container looking at the host's writer);
+    None when the lock file cannot be read (another account's), so nothing is known.
+    """
+    got = _held_lock_identity(_shm_path(_lock_name(normalize_segment_name(name))))
+    if got is None or not got:
+        return None if got is None else 0
+    if not got.get("pid", "").isdigit():
+        return None
+    pid, pidns = int(got["pid"]), got.get("pidns", "")
+    if pidns == _pid_namespace():
+        return pid
+    return _pid_in_ancestor_namespace(pid, pidns, proc)
+
+
+def _held_lock_identity(path: str) -> dict[str, str] | None:
+    """The lock file's fields while a writer holds it; {} when none does; None when unreadable."""
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC)
+    except FileNotFoundError:
+        return {}
+    except OSError:
+        return None
+    try:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            return None
+        if not _ofd_locked_by_other(fd, _LIVE):
+            return {}
+        return dict(line.split("=", 1) for line in _read_holder(fd).splitlines() if "=" in line)
+    except OSError:
+        return None
+    finally:
+        os.close(fd)
+
+
+def _pid_in_ancestor_namespace(pid: int, pidns: str, proc: str) -> int:
+    """The pid here of the process that is ``pid`` in pid namespace ``pidns``, or 0."""
+    try:
+        entries = [e for e in os.listdir(proc) if e.isdigit()]
+    except OSError:
+        return 0
+    for entry in entries:
+        try:
+            if os.readlink(os.path.join(proc, entry, "ns", "pid")) != pidns:
+                continue
+            with open(os.path.join(proc, entry, "status"), encoding="ascii", errors="replace") as f:
+                for line in f:
+                    if line.startswith("NSpid:") and line.split()[-1] == str(pid):
+                        return int(entry)
+        except (OSError, ValueError):
+            continue
+    return 0
 
 
 @dataclass(eq=False)

@@ -13,9 +13,8 @@ This module owns the texts that say so, and the few facts behind them:
   share it; other segments that are visible are listed (a ``ROS_DOMAIN_ID`` that differs);
 * :func:`container_evidence` is why this process seems to run in a container (namespaces other
   than the host's, the marker files of Docker and Podman, ``$container``);
-* :func:`lock_holder_pid` is the writer's pid as this process's pid namespace numbers it: the
-  holder of the writer's ``flock``, from ``/proc/locks``, which the kernel translates into the
-  reader's pid namespace and hides when the holder is not visible there.
+* :func:`describe_writer_pid` is the writer's pid for a person, true in this process's pid
+  namespace (:func:`shmtf.segment.writer_pid_here` finds it from the writer's lock file).
 
 Nothing here writes, waits or follows a symlink out of ``/dev/shm``: a FIFO or a device named
 like a segment is skipped, not opened for reading.
@@ -35,7 +34,6 @@ __all__ = [
     "SHARE_HINT",
     "container_evidence",
     "describe_writer_pid",
-    "lock_holder_pid",
     "not_found_message",
     "not_running_note",
     "visible_segments",
@@ -239,37 +237,11 @@ def not_running_note(full: str) -> str:
 # ---------------------------------------------------------------- the writer's pid
 
 
-def lock_holder_pid(fd: int, proc: str = "/proc") -> int | None:
-    """The pid, in this process's pid namespace, of whoever holds an ``flock`` on ``fd``'s file.
-
-    The writer holds one on its segment for as long as it runs. ``/proc/locks`` names the holder
-    by its pid in the namespace of the reading ``/proc``, and leaves out holders that namespace
-    does not see. Returns 0 when no visible process holds one (none does, or the holder is in
-    a pid namespace not visible here), None when ``/proc/locks`` cannot be read.
-    """
-    try:
-        st = os.fstat(fd)
-        with open(os.path.join(proc, "locks"), encoding="ascii", errors="replace") as f:
-            text = f.read(1 << 22)
-    except OSError:
-        return None
-    want = f"{os.major(st.st_dev):02x}:{os.minor(st.st_dev):02x}:{st.st_ino}"
-    for line in text.splitlines():
-        fields = line.split()
-        # "1: FLOCK  ADVISORY  WRITE 25933 00:1c:6622 0 EOF"; waiters have "->" after the number
-        if len(fields) >= 6 and fields[1] == "FLOCK" and fields[3] == "WRITE" and fields[5] == want:
-            try:
-                return int(fields[4])
-            except ValueError:
-                return None
-    return 0
-
-
 def describe_writer_pid(header_pid: int, holder: int | None, alive: bool) -> str:
     """The writer's pid for a person, true in this process's pid namespace.
 
     ``header_pid`` is what the writer wrote (its pid in its own pid namespace), ``holder`` what
-    :func:`lock_holder_pid` found, ``alive`` whether its heartbeat is fresh.
+    :func:`shmtf.segment.writer_pid_here` found, ``alive`` whether its heartbeat is fresh.
     """
     if holder is None or holder == header_pid:
         return f"pid {header_pid}"

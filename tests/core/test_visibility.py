@@ -6,7 +6,6 @@ on directories and files made for the purpose.
 
 from __future__ import annotations
 
-import fcntl
 import os
 import threading
 from pathlib import Path
@@ -16,11 +15,11 @@ from support.paths import GOLDEN
 from support.store import unique_name
 
 from shmtf import visibility
+from shmtf.segment import unlink_segment
 from shmtf.visibility import (
     FALLBACK_PREFIX,
     container_evidence,
     describe_writer_pid,
-    lock_holder_pid,
     visible_segments,
 )
 
@@ -83,33 +82,30 @@ def test_namespaces_markers_environment_and_cgroups_are_evidence(tmp_path):
     )
 
 
-def test_the_writers_flock_is_found_and_named_by_this_pid_namespaces_pid():
-    path = Path("/dev/shm", unique_name().lstrip("/"))
-    fd = os.open(path, os.O_CREAT | os.O_RDWR, 0o600)
+def test_the_writers_pid_is_read_from_its_lock_file_while_it_holds_the_lock():
+    from shmtf.segment import Capacities, create_segment, writer_pid_here
+
+    name = unique_name()
+    assert writer_pid_here(name) == 0  # no lock file: no writer
+    mapping, _writer = create_segment(name, Capacities(max_frames=4, ring_capacity=4))
     try:
-        assert lock_holder_pid(fd) == 0
-        fcntl.flock(fd, fcntl.LOCK_EX)
-        assert lock_holder_pid(fd) == os.getpid()
-        fcntl.lockf(fd, fcntl.LOCK_EX, 1, 0)  # a POSIX lock (a contender's) is not the writer's
-        fcntl.flock(fd, fcntl.LOCK_UN)
-        assert lock_holder_pid(fd) == 0
+        assert writer_pid_here(name) == os.getpid()
     finally:
-        os.close(fd)
-        path.unlink()
+        mapping.close()
+        unlink_segment(name)
+    assert writer_pid_here(name) == 0
 
 
-def test_an_unreadable_proc_locks_is_unknown_not_absent(tmp_path):
-    fd = os.open(tmp_path, os.O_RDONLY)
-    try:
-        assert lock_holder_pid(fd, proc=str(tmp_path)) is None
-    finally:
-        os.close(fd)
+def test_a_writer_in_a_pid_namespace_not_visible_here_is_not_found_in_proc(tmp_path):
+    from shmtf.segment import _pid_in_ancestor_namespace
+
+    assert _pid_in_ancestor_namespace(1, "pid:[1]", str(tmp_path)) == 0
 
 
 @pytest.mark.parametrize(
     ("holder", "alive", "text"),
     [
-        (None, True, "pid 77"),  # /proc/locks unreadable: the header's pid, as before
+        (None, True, "pid 77"),  # the lock file unreadable: the header's pid, as before
         (77, True, "pid 77"),  # the same pid namespace
         (
             81234,
@@ -139,9 +135,9 @@ def test_the_not_found_message_keeps_saying_the_writer_is_not_running(monkeypatc
 
 
 def test_a_snapshot_finds_the_lock_the_writer_holds_on_its_segment():
-    """The lock /proc/locks is searched for is the one shmtf.segment takes: a writer in this
-    process is named by this process's pid (were the writer's lock another kind, the dump would
-    place a writer of this very namespace in another one)."""
+    """The dump finds a writer of this process through the lock file shmtf.segment writes: it is
+    named by this process's pid (were the lock file's identity misread, the dump would place a
+    writer of this very namespace in another one)."""
     from shmtf.reader import snapshot
 
     from shmtf.ingest.store import TransformStore

@@ -272,7 +272,6 @@ def test_a_second_writer_in_another_pid_namespace_is_refused_with_exit_3(procs, 
 
 
 @in_namespaces
-@pytest.mark.xfail(strict=False, reason="needs the trust branch")
 def test_a_second_writer_in_another_pid_namespace_names_the_owner_as_it_holds_there(procs, segment):
     """The refusal names the first writer so that it holds in the second one's pid namespace.
 
