@@ -23,8 +23,8 @@ hold for them too). Its reader is linked to the shared segment's reader
   first named it (``Reader.note_frames``), local frames named before the current
   segment was linked come first.
 
-Refused transforms are logged (rate-limited) with tf2's reason tags, as tf2
-logs them; ``set_transform`` returns None either way, as tf2_py's does.
+Refused transforms are logged with tf2's lines (``shmtf/refusals.py``: the writer's text and
+throttle too); ``set_transform`` returns None either way, as tf2_py's does.
 
 Unlike tf2's list, a frame's history is a ring of ``LOCAL_RING_CAPACITY``
 samples (1024: 10 s at 100 Hz, tf2's default cache time): at a higher rate the
@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import contextlib
 import logging
-import math
 import mmap
 import os
 import threading
@@ -43,6 +42,7 @@ import time
 from typing import Any
 
 from shmtf import _core
+from shmtf.refusals import REASONS, RefusalReporter
 from shmtf.stamps import stamp_to_ns
 
 __all__ = ["LocalStore", "empty_reader"]
@@ -54,10 +54,7 @@ log = logging.getLogger("shmtf.buffer")
 LOCAL_MAX_FRAMES = 1024
 LOCAL_RING_CAPACITY = 1024
 LOCAL_NAME_CAPACITY = 256
-_LOG_PERIOD_S = 5.0
-_REASONS: tuple[str, ...] = tuple(str(r) for r in _core.REASONS)
-_STORED, _DUPLICATE = 0, _REASONS.index("TF_DUPLICATE")
-_RING_FULL = _REASONS.index("TF_RING_FULL")
+_STORED, _DUPLICATE = 0, REASONS.index("TF_DUPLICATE")
 
 
 class LocalStore:
@@ -88,7 +85,7 @@ class LocalStore:
         self._lock = threading.Lock()
         self._live: set[str] = set()  # child frames known to hold data (no rebuild needed)
         self._static: set[str] = set()
-        self._last_log: dict[int, float] = {}
+        self._refusals = RefusalReporter(log)
 
     # ------------------------------------------------------------------ writing
 
@@ -115,7 +112,16 @@ class LocalStore:
                 self._static.discard(stripped)
         if reason in (_STORED, _DUPLICATE):
             return True
-        self._report(int(reason), int(every), parent, child, stamp, str(authority))
+        self._refusals.refused(
+            int(reason),
+            int(every),
+            parent=parent,
+            child=child,
+            authority=str(authority),
+            stamp_ns=stamp,
+            translation=(tx, ty, tz),
+            rotation=(qx, qy, qz, qw),
+        )
         return False
 
     def clear(self) -> None:
@@ -129,27 +135,6 @@ class LocalStore:
         """Answer lookups on :attr:`reader` together with ``shared`` (None: alone)."""
         if self.reader.shared is not shared:
             self.reader.set_shared(shared)
-
-    def _report(
-        self, reason: int, every: int, parent: str, child: str, stamp: int, authority: str
-    ) -> None:
-        if reason == _RING_FULL:
-            return  # the oldest sample of a full ring: history is bounded, as documented
-        now = time.monotonic()
-        if now - self._last_log.get(reason, -math.inf) < _LOG_PERIOD_S:
-            return
-        self._last_log[reason] = now
-        tags = [_REASONS[r] for r in range(1, len(_REASONS)) if every & (1 << r)] or [
-            _REASONS[reason]
-        ]
-        log.error(
-            "%s: ignoring transform from %r to %r at time %.6f (authority %r)",
-            ", ".join(tags),
-            parent,
-            child,
-            stamp / 1e9,
-            authority,
-        )
 
     # ------------------------------------------------------------------ reading
 

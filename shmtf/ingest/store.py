@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any
 
 from shmtf import _core
 from shmtf.errors import MalformedMessageError
-from shmtf.ingest.throttle import ReportThrottle
+from shmtf.refusals import REASONS, RefusalReporter
 from shmtf.segment import Capacities, Mapping, create_segment, unlink_segment
 from shmtf.stamps import stamp_to_ns
 
@@ -29,17 +29,14 @@ __all__ = ["DEFAULT_HEARTBEAT_HZ", "REJECTION_REASONS", "TransformStore"]
 
 log = logging.getLogger("shmtf.writer")
 
-#: Reason names as counted in the header; index 0 means "stored".
-REJECTION_REASONS: tuple[str, ...] = tuple(str(r) for r in _core.REASONS)
+#: Reason names as counted in the header; index 0 means "stored" (owned by shmtf.refusals).
+REJECTION_REASONS: tuple[str, ...] = REASONS
 _STORED = 0
 _DUPLICATE = REJECTION_REASONS.index("TF_DUPLICATE")
 _MALFORMED = REJECTION_REASONS.index("TF_MALFORMED_MESSAGE")
-_QUIET = {"TF_DUPLICATE", "TF_RING_FULL"}  # counted, but normal enough to log only at debug level
 
 #: Header clock and heartbeat rate; readers call a writer stale after 1 s without one.
 DEFAULT_HEARTBEAT_HZ = 20.0
-
-_REPORT_PERIOD_S = 5.0  # at most one log line per rejection reason this often
 
 
 class TransformStore:
@@ -55,7 +52,7 @@ class TransformStore:
         self._mapping = mapping
         self._writer = writer
         self.capacities = caps
-        self._throttle = ReportThrottle(_REPORT_PERIOD_S)
+        self._refusals = RefusalReporter(log)
         self._lock = threading.Lock()
         self._closed = False
         self._clock_ns: int | None = None
@@ -180,8 +177,9 @@ class TransformStore:
             with self._lock:
                 self._check_open()
                 self._writer.reject(_MALFORMED)
-            child, parent = str(msg.child_frame_id), str(msg.header.frame_id)
-            self._report(_MALFORMED, 0, child, parent, stamp, authority)
+            self._refusals.malformed(
+                f"stamp {stamp} ns of child_frame_id {str(msg.child_frame_id)!r} is out of range"
+            )
             return False
         return self._store(
             msg.header.frame_id,
@@ -222,7 +220,16 @@ class TransformStore:
             return True
         if reason == _DUPLICATE:  # tf2 drops it silently and reports success
             return True
-        self._report(reason, every, child, parent, stamp, authority)
+        self._refusals.refused(
+            reason,
+            every,
+            parent=parent,
+            child=child,
+            authority=authority,
+            stamp_ns=stamp,
+            translation=(tx, ty, tz),
+            rotation=(qx, qy, qz, qw),
+        )
         return False
 
     def set_transforms(
@@ -252,29 +259,13 @@ class TransformStore:
                 self._check_open()
                 stored = int(self._writer.ingest_cdr(data, static, authority, rejects))
         except MalformedMessageError as exc:
-            self._log(
-                logging.ERROR, "TF_MALFORMED_MESSAGE", f"TF_MALFORMED_MESSAGE: dropped: {exc}"
-            )
+            self._refusals.malformed(str(exc))
             return 0
         for reason, child, parent, every in rejects:
-            self._report(reason, every, str(child), str(parent), None, authority)
+            self._refusals.refused(
+                reason, every, parent=str(parent), child=str(child), authority=authority
+            )
         return stored
-
-    def _report(
-        self, reason: int, every: int, child: str, parent: str, stamp: int | None, authority: str
-    ) -> None:
-        name = REJECTION_REASONS[reason]
-        tags = [
-            REJECTION_REASONS[r] for r in range(1, len(REJECTION_REASONS)) if every & (1 << r)
-        ] or [name]
-        when = f" at time {_core.time_text(stamp)}" if stamp is not None else ""
-        level = logging.DEBUG if name in _QUIET else logging.ERROR
-        self._log(
-            level,
-            name,
-            f"{', '.join(tags)}: ignoring transform from {parent!r} to {child!r}"
-            f"{when} (authority {authority!r})",
-        )
 
     @property
     def core_writer(self) -> _core.Writer:
@@ -287,18 +278,10 @@ class TransformStore:
     ) -> None:
         """Log a refusal made outside Python (the C take loop): rate-limited, as any other."""
         if reason == _MALFORMED:
-            self._log(
-                logging.ERROR, "TF_MALFORMED_MESSAGE", f"TF_MALFORMED_MESSAGE: dropped: {why}"
-            )
+            self._refusals.malformed(why)
             return
         name = lambda b: b.decode("utf-8", "backslashreplace")  # noqa: E731
-        self._report(reason, every, name(child), name(parent), None, "")
-
-    def _log(self, level: int, reason: str, message: str) -> None:
-        """Log ``message`` at most once per reason per period, with the count held back."""
-        extra = self._throttle.admit(reason)
-        if extra is not None:
-            log.log(level, "%s%s", message, extra)
+        self._refusals.refused(reason, every, parent=name(parent), child=name(child), authority="")
 
     # ------------------------------------------------------------------ housekeeping
 

@@ -1,34 +1,10 @@
-"""ReportThrottle: say a repeated error at most once per period, counting the ones held back.
+"""ReportThrottle's old home: it lives in :mod:`shmtf.throttle` (the reader's refusals use it too).
 
-The writer keeps running through bad messages; what it logs about them must not flood the
-journal when a publisher sends garbage a thousand times a second. One throttle serves every
-rate-limited report of the writer: each report has a key (a rejection reason, say), and each
-key gets its own period and its own count of reports held back.
+Re-exported here so that the writer's imports stay as they are.
 """
 
 from __future__ import annotations
 
-import math
-import time
-from collections.abc import Hashable
+from shmtf.throttle import ReportThrottle
 
 __all__ = ["ReportThrottle"]
-
-
-class ReportThrottle:
-    """One report per key per ``period_s``; the others are counted and named in the next one."""
-
-    def __init__(self, period_s: float = 5.0) -> None:
-        self.period_s = period_s
-        self._last: dict[Hashable, float] = {}
-        self._held: dict[Hashable, int] = {}
-
-    def admit(self, key: Hashable = None) -> str | None:
-        """None if this report is held back; else the suffix for it (the count held back)."""
-        now = time.monotonic()
-        if now - self._last.get(key, -math.inf) < self.period_s:
-            self._held[key] = self._held.get(key, 0) + 1
-            return None
-        held = self._held.pop(key, 0)
-        self._last[key] = now
-        return f" ({held} more since the last report)" if held else ""

@@ -255,7 +255,7 @@ def test_local_cache_time_follows_the_buffers_cache_time(seg, caplog):
     buf = shmtf.Buffer(Duration(seconds=1), name=unique_name())
     try:
         buf.set_transform(msg("a", "b", 5 * S, (5.0, 0, 0)), "node")
-        with caplog.at_level("ERROR", logger="shmtf.buffer"):
+        with caplog.at_level("WARNING", logger="shmtf.buffer"):
             buf.set_transform(msg("a", "b", 3 * S, (3.0, 0, 0)), "node")  # older than 1 s
         assert "TF_OLD_DATA" in caplog.text
         with pytest.raises(shmtf.ExtrapolationException):
