@@ -9,9 +9,14 @@ A writer (``TransformStore``) stores one transform ``map -> base`` at random int
 3 ms), stamping each with ``CLOCK_MONOTONIC`` just before the store call; a reader of the same
 segment (a read-only mapping) loops "wait for the segment to change, take the time, look the
 newest transform up". Store-to-wake is the reader's wake time minus the stamp of the newest
-transform it then finds. Three readers, each with the writer in a run of its own, in turns
+transform it then finds. Four readers, each with the writer in a run of its own, in turns
 (so that none competes with another for this machine's two cores), all in one invocation:
 
+- ``lookup``: what a node does, ``Buffer.lookup(map, base, t, timeout=1 s)`` for the stamp
+  ``t`` the writer stores next (the writer stores stamps 1 ms apart and puts its
+  ``CLOCK_MONOTONIC`` just before the store call in the translation's x): store-to-answer,
+  the whole waiting path of a lookup (a call that finds its stamp already stored did not wait
+  and is left out, counted as ``late``);
 - ``futex``: ``_core.Reader.wait_notify`` (FUTEX_WAIT on the header's notify word, what Buffer
   waits do);
 - ``poll``: polling the word every millisecond (what they did before);
@@ -28,6 +33,7 @@ change that does not come is measured (futex and poll).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import multiprocessing as mp
 import os
@@ -136,6 +142,54 @@ def _writer(name: str, n: int, ready: Any, go: Any, done: Any) -> None:
     time.sleep(3600)  # hold the segment until terminated
 
 
+STEP_NS = 1_000_000  # the lookup writer's stamps: one step per store
+
+
+def _lookup_writer(name: str, n: int, ready: Any, go: Any, done: Any) -> None:
+    from shmtf.writer import TransformStore
+
+    store = TransformStore.create(
+        name, max_frames=4, ring_capacity=64, name_capacity=16, heartbeat_hz=20
+    )
+    store.set_transform("map", "base", STEP_NS, (0.0, 0.0, 0.0), IDENTITY)
+    ready.set()
+    go.wait()
+    rng = random.Random(1)
+    for i in range(n):
+        time.sleep(rng.uniform(0.001, 0.003))
+        stamp = (i + 2) * STEP_NS
+        store.set_transform("map", "base", stamp, (float(time.monotonic_ns()), 0.0, 0.0), IDENTITY)
+    done.set()
+    time.sleep(3600)
+
+
+def _lookup_reader(name: str, n: int, idle_s: float, out: Any, started: Any) -> None:
+    """Buffer.lookup of the next stamp with a timeout, as a node waits for a transform."""
+    import shmtf
+
+    buf = shmtf.Buffer(name=name, timeout=5.0, require_writer=True)
+    lat: list[int] = []
+    late = 0
+    stamp = 2 * STEP_NS
+    started.set()
+    while len(lat) + late < n:
+        called = time.monotonic_ns()
+        t = buf.lookup("map", "base", stamp, 1.0)
+        answered = time.monotonic_ns()
+        stored = int(t.translation[0])
+        if stored < called:
+            late += 1  # stored before the call: nothing to wait for
+        else:
+            lat.append(answered - stored)
+        stamp += STEP_NS
+    cpu0, t0 = time.process_time(), time.monotonic()
+    with contextlib.suppress(shmtf.TransformException):  # a transform that does not come
+        buf.lookup("map", "base", stamp + 10**12, idle_s)
+    idle_cpu = (time.process_time() - cpu0) / (time.monotonic() - t0) * 100
+    out.put({"mode": "lookup", "latencies_ns": lat, "idle_cpu_pct": idle_cpu, "late": late})
+    buf.close()
+
+
 def _reader(name: str, mode: str, n: int, idle_s: float, out: Any, started: Any) -> None:
     from shmtf import _core
     from shmtf.segment import open_segment
@@ -183,20 +237,20 @@ def _run_pair(ctx: Any, mode: str, n: int, idle: float) -> dict[str, Any]:
     name = f"/shmtf_notify_{os.getpid()}_{mode}"
     ready, go, done = ctx.Event(), ctx.Event(), ctx.Event()
     out = ctx.Queue()
-    writer = _floor_writer if mode == "floor" else _writer
+    writer = {"floor": _floor_writer, "lookup": _lookup_writer}.get(mode, _writer)
     w = ctx.Process(target=writer, args=(name, n, ready, go, done), daemon=True)
     w.start()
     try:
         ready.wait(60)
         started = ctx.Event()
-        args = (
-            (name, n - 50, out, started)
-            if mode == "floor"
-            else (name, mode, n - 50, idle, out, started)
-        )
-        r = ctx.Process(
-            target=_floor_reader if mode == "floor" else _reader, args=args, daemon=True
-        )
+        target: Any
+        if mode == "floor":
+            target, args = _floor_reader, (name, n - 50, out, started)
+        elif mode == "lookup":
+            target, args = _lookup_reader, (name, n - 50, idle, out, started)
+        else:
+            target, args = _reader, (name, mode, n - 50, idle, out, started)
+        r = ctx.Process(target=target, args=args, daemon=True)
         r.start()
         started.wait(60)
         go.set()
@@ -216,40 +270,71 @@ def _run_pair(ctx: Any, mode: str, n: int, idle: float) -> dict[str, Any]:
     return res
 
 
+MODES = ("lookup", "floor", "futex", "poll")
+LABELS = {
+    "lookup": "shmtf: Buffer.lookup(timeout=) of the next stamp (store to answer)",
+    "futex": "shmtf: FUTEX_WAIT on the notify word",
+    "poll": "shmtf: poll every 1 ms",
+    "floor": "floor: bare FUTEX_WAKE -> FUTEX_WAIT, no shmtf",
+}
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--stores", type=int, default=None, help="default 10000 (quick 2000)")
     parser.add_argument("--idle", type=float, default=None, help="seconds (default 10, quick 4)")
+    parser.add_argument(
+        "--modes", default=",".join(MODES), help=f"comma-separated subset of {','.join(MODES)}"
+    )
     args = parser.parse_args()
     n = args.stores or (2000 if args.quick else 10000)
     idle = args.idle or (4.0 if args.quick else 10.0)
+    modes = [m for m in MODES if m in args.modes.split(",")]
     meta = h.metadata(sys.argv)
     ctx = mp.get_context("spawn")
-    res = [_run_pair(ctx, mode, n, idle) for mode in ("futex", "floor", "poll")]
+    by = {mode: _run_pair(ctx, mode, n, idle) for mode in modes}
     h.finish(meta)
-    by = {r["mode"]: r for r in res}
     rows, summary = [], {}
-    for mode in ("futex", "floor", "poll"):
+    for mode in modes:
         lat = by[mode]["latencies_ns"]
         summary[mode] = {q: _pct(lat, q) for q in (50, 90, 99, 99.9)}
         summary[mode]["max"] = max(lat) / 1e3
         summary[mode]["idle_cpu_pct"] = by[mode]["idle_cpu_pct"]
         rows.append(
             [
-                {
-                    "futex": "shmtf: FUTEX_WAIT on the notify word",
-                    "poll": "shmtf: poll every 1 ms",
-                    "floor": "floor: bare FUTEX_WAKE -> FUTEX_WAIT, no shmtf",
-                }[mode],
+                LABELS[mode],
                 len(lat),
                 *(f"{summary[mode][q]:.1f}" for q in (50, 90, 99, 99.9)),
                 f"{summary[mode]['max']:.0f}",
                 "-" if mode == "floor" else f"{by[mode]['idle_cpu_pct']:.3f}",
             ]
         )
-    ratio = summary["poll"][99] / max(summary["futex"][99], 1e-9)
-    over_floor = {q: summary["futex"][q] / max(summary["floor"][q], 1e-9) for q in (50, 99)}
+    notes = []
+    if "lookup" in summary and "floor" in summary:
+        lk, fl = summary["lookup"], summary["floor"]
+        p99_ratio, p50_over = lk[99] / max(fl[99], 1e-9), lk[50] - fl[50]
+        summary["lookup_vs_floor"] = {"p99_ratio": p99_ratio, "p50_over_us": p50_over}
+        ok = lambda met: "met" if met else "MISSED"  # noqa: E731
+        notes.append(
+            f"A lookup waiting for a future stamp, against the floor in the same run: p99 "
+            f"{lk[99]:.1f} µs = {p99_ratio:.2f}x the floor's {fl[99]:.1f} µs (target ≤ 1.5x: "
+            f"{ok(p99_ratio <= 1.5)}); p50 {lk[50]:.1f} µs = floor {fl[50]:.1f} µs "
+            f"{p50_over:+.1f} µs (target ≤ +25 µs: {ok(p50_over <= 25)}); waiting for a "
+            f"transform that does not come: {lk['idle_cpu_pct']:.3f} % of a core (target ≤ 1 %: "
+            f"{ok(lk['idle_cpu_pct'] <= 1.0)}). {by['lookup']['late']} calls found their stamp "
+            "already stored (not counted)."
+        )
+    if "futex" in summary and "poll" in summary and "floor" in summary:
+        ratio = summary["poll"][99] / max(summary["futex"][99], 1e-9)
+        over = {q: summary["futex"][q] / max(summary["floor"][q], 1e-9) for q in (50, 99)}
+        notes.append(
+            f"Bare wait on the notify word: p99 {summary['futex'][99]:.1f} µs, polling "
+            f"{summary['poll'][99]:.1f} µs ({ratio:.0f}x); {over[50]:.2f}x the floor at p50, "
+            f"{over[99]:.2f}x at p99. A reader waiting for data that does not come: "
+            f"{summary['futex']['idle_cpu_pct']:.3f} % of a core with the futex (a wake-up per "
+            f"50 ms), {summary['poll']['idle_cpu_pct']:.2f} % polling."
+        )
     md = "\n\n".join(
         [
             f"# Store-to-wake{' (quick)' if args.quick else ''}",
@@ -267,23 +352,18 @@ def main() -> int:
                 ],
                 rows,
             ),
-            f"p99 store-to-wake: futex {summary['futex'][99]:.1f} µs (target ≤ 50 µs: "
-            f"{'met' if summary['futex'][99] <= 50 else 'MISSED'}), polling "
-            f"{summary['poll'][99]:.1f} µs, {ratio:.0f}x; the machine's floor for one process waking "
-            f"another {summary['floor'][99]:.1f} µs (p50 {summary['floor'][50]:.1f} µs): shmtf is "
-            f"{over_floor[50]:.2f}x the floor at p50, {over_floor[99]:.2f}x at p99. "
-            f"A reader waiting for data that does not "
-            f"come: {summary['futex']['idle_cpu_pct']:.3f} % of a core with the futex (a wake-up "
-            f"per 50 ms), {summary['poll']['idle_cpu_pct']:.2f} % polling.",
+            *notes,
             "The writer stamps each transform with CLOCK_MONOTONIC just before its store call; the "
-            "reader takes CLOCK_MONOTONIC as soon as its wait returns and then looks the newest "
-            "transform up, so the figure is store call + wake + return to Python. Each reader "
-            "ran with its own writer, one pair at a time, with the same store schedule.",
+            "futex and poll readers take CLOCK_MONOTONIC as soon as their wait returns, the lookup "
+            "reader as soon as its lookup returns. Each reader ran with its own writer, one pair "
+            "at a time, with the same store schedule; the floor's pair drives the futex from "
+            "Python through ctypes, as the shmtf pairs are driven from Python.",
         ]
     )
+    full = len(modes) == len(MODES)
     h.publish(
-        "notify-quick" if args.quick else "notify",
-        {"meta": meta, "summary": summary, "stores": n, "idle_s": idle},
+        ("notify-quick" if args.quick else "notify") + ("" if full else "-partial"),
+        {"meta": meta, "summary": summary, "stores": n, "idle_s": idle, "modes": modes},
         md,
     )
     print(json.dumps(summary))
