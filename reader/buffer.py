@@ -12,32 +12,29 @@ The fast path (:meth:`Buffer.lookup`, :meth:`Buffer.lookup_many`,
 
 Every transform returned maps points given in the *source* frame into the
 *target* frame; quaternions are (x, y, z, w) as in ROS.
+
+This module is the tf2_ros surface only. Where lookups are answered from (the writer's
+segment, the fallback, the Buffer's own transforms, and when that changes) is
+``reader/connection.py``; timeouts on the writer's clock are ``reader/deadline.py``; the
+BufferCore and ``transform()`` methods are mixins (``buffer_core.py``,
+``transform_objects.py``) typed against ``reader/host.py``.
 """
 
 from __future__ import annotations
 
-import threading
 import time as _time
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
-from shmtf.reader.attach import Attachment, attach, detach
 from shmtf.reader.buffer_core import BufferCoreMixin
-from shmtf.reader.fallback import Fallback, WriterProbe, probe_writer
-from shmtf.reader.health import STALE_AFTER_S, WriterStatus, writer_status
-from shmtf.reader.local import LocalStore, empty_reader
+from shmtf.reader.connection import Connection
+from shmtf.reader.deadline import Deadline
 from shmtf.reader.transform_objects import TransformMixin
 from shmtf.reader.waiter import Check, TransformWaiter, notify_word, wait_for_change
 
 from shmtf import _core
-from shmtf.errors import (
-    LookupException,
-    SegmentError,
-    SegmentNotFoundError,
-    SegmentSupersededError,
-    TransformException,
-)
+from shmtf.errors import LookupException, SegmentSupersededError, TransformException
 from shmtf.messages import to_transform_stamped
 from shmtf.naming import normalize_segment_name
 from shmtf.stamps import duration_to_seconds, stamp_to_ns
@@ -46,6 +43,8 @@ if TYPE_CHECKING:
     from types import TracebackType
 
     import numpy.typing as npt
+    from shmtf.reader.attach import Attachment
+    from shmtf.reader.health import WriterStatus
 
 __all__ = ["Buffer"]
 
@@ -55,7 +54,6 @@ T = TypeVar("T")
 #: made before the writer starts answers from its local transforms and attaches by itself.
 DEFAULT_ATTACH_TIMEOUT = 0.0
 _POLL_S = 0.001
-_STALE_NS = int(STALE_AFTER_S * 1e9)
 _DEFAULT_CACHE_NS = 10_000_000_000
 _UNKNOWN = "does not exist"  # in tf2's messages about a frame it has not seen
 
@@ -116,96 +114,31 @@ class Buffer(TransformMixin, BufferCoreMixin, _core.BufferBase):
                 "Buffer's first argument is cache_time (tf2_ros order); pass name= as a keyword"
             )
         self.node = node
-        self._closed = False
-        self._local: LocalStore | None = None
         cache_s = duration_to_seconds(cache_time, "cache_time") if cache_time is not None else 0.0
-        self._cache_ns = int(cache_s * 1e9) if cache_s > 0 else _DEFAULT_CACHE_NS
-        self._att: Attachment | None = None
-        self._fallback: Fallback | None = None
-        self._retired: Attachment | None = None  # the fallback's mapping, kept until close()
-        self._swap = threading.Lock()
+        cache_ns = int(cache_s * 1e9) if cache_s > 0 else _DEFAULT_CACHE_NS
         self._waiter: TransformWaiter | None = None
-        self._name = normalize_segment_name(name)
-        self._fallback_mode = fallback
+        self._reader = None
+        self._conn = Connection(normalize_segment_name(name), cache_ns, self._publish)
         seconds = duration_to_seconds(timeout)
         if not fallback:
-            try:
-                self._att = attach(self._name, seconds)
-            except SegmentNotFoundError:  # absent, or still being created
-                if require_writer:
-                    raise
+            self._conn.start(seconds, require_writer=require_writer)
         else:
             if node is None:
                 raise ValueError(
                     "fallback=True needs node=: the fallback listener subscribes on it"
                 )
-            self._att = _attach_alive(self._name, seconds)
-            if self._att is None:
-                self._start_fallback(cache_time, seconds)
-        self._reader = None
-        if self._att is not None:
-            self._current()  # publishes the reader to the C fast path
+            self._conn.start_with_fallback(node, seconds)
 
-    # ------------------------------------------------------------------ fallback
-
-    def _start_fallback(self, cache_time: Any, waited_s: float) -> None:
-        cache_s = duration_to_seconds(cache_time, "cache_time") if cache_time is not None else 0.0
-        cache_ns = int(cache_s * 1e9) if cache_s > 0 else _DEFAULT_CACHE_NS
-        fb = Fallback(
-            self.node,
-            self._name,
-            self._leave_fallback,
-            self._fallback_frames,
-            cache_time_ns=cache_ns,
-        )
-        try:
-            self._att = attach(fb.private_name, 1.0)
-        except BaseException:
-            fb.close()
-            raise
-        fb.forget_name()
-        self._fallback = fb
-        self.node.get_logger().warning(
-            f"no live shmtf writer on {self._name} after {waited_s:g} s: answering lookups from an "
-            "in-process /tf listener on this node until one starts (`shmtf-writer`, or "
-            "`systemctl start shmtf-writer`)"
-        )
-
-    def _fallback_frames(self) -> list[str]:
-        att = self._att
-        reader = att.reader if att is not None else None
-        return list(reader.frame_names()) if reader is not None else []
-
-    def _leave_fallback(self, probe: WriterProbe) -> bool:
-        """Fallback's timer callback: read the shared segment from now on; whether it did."""
-        try:
-            att = attach(self._name, 0.0)
-        except SegmentError:
-            return False  # gone again, or still being created: the next probe tries again
-        with self._swap:
-            if self._fallback is None:  # closed meanwhile
-                detach(att)
-                return False
-            self._retired, self._att = self._att, att
-            self._reader = None  # the next call links the new reader (and the local store)
-            self._fallback = None
-        self.node.get_logger().info(
-            f"shmtf writer (pid {probe.pid}) is up on {self._name}: lookups read the shared "
-            "segment again; the in-process listener is gone"
-        )
-        return True
+    def _publish(self, reader: _core.Reader | None) -> None:
+        """Hand the reader to BufferBase's C fast path (None: every call goes through Python)."""
+        self._reader = reader
 
     @property
     def fallback_active(self) -> bool:
         """Whether lookups are answered by the in-process listener (no shmtf writer yet)."""
-        return self._fallback is not None
+        return self._conn.fallback is not None
 
     # ------------------------------------------------------------ the writer's clock and health
-
-    def _clock(self) -> tuple[int, int, int]:
-        """``(heartbeat_mono_ns, writer_time_ns, clock_kind)`` from the header."""
-        hb, wt, kind = self._call(lambda r: (r.shared or r).clock())  # the writer's, not ours
-        return int(hb), int(wt), int(kind)
 
     def now_ns(self) -> int:
         """The writer's ROS time, integer nanoseconds: tf2_ros's ``node.get_clock().now()``.
@@ -214,8 +147,10 @@ class Buffer(TransformMixin, BufferCoreMixin, _core.BufferBase):
         its heartbeat rate, 20 Hz by default); on system time it is the system
         clock, which is what the writer uses then.
         """
-        _hb, wt, kind = self._clock()
-        return wt if kind == _core.CLOCK_SIM else _time.time_ns()
+        clock = self._conn.writer_clock()
+        if clock is not None and clock.clock_kind == _core.CLOCK_SIM:
+            return clock.writer_time_ns
+        return _time.time_ns()
 
     def writer_status(self) -> WriterStatus:
         """The health of the writer of the segment this Buffer reads (the fallback's: ALIVE).
@@ -223,127 +158,79 @@ class Buffer(TransformMixin, BufferCoreMixin, _core.BufferBase):
         Raises:
             SegmentNotFoundError: no writer has created the segment yet.
         """
-        current = self._current()
-        if self._att is None:
-            raise SegmentNotFoundError(self._not_running_note().strip("()"))
-        reader = current.shared or current  # the segment's reader, not the local store's
-        heartbeat_age_s = (_time.monotonic_ns() - int(reader.clock()[0])) / 1e9
-        return writer_status(int(reader.state() or 0), heartbeat_age_s)
+        return self._conn.writer_status()
 
     # ------------------------------------------------------------------ plumbing
-
-    def _current(self) -> _core.Reader:
-        """The reader lookups go to, attaching or re-attaching first as needed.
-
-        That is the shared segment's reader, or, once transforms were set on this Buffer,
-        the local store's reader linked to it; before the writer is up, the local one alone.
-        """
-        if self._closed:
-            raise ValueError("Buffer is closed")
-        att = self._att
-        if att is None and not self._fallback_mode:
-            att = self._try_attach()
-        base: _core.Reader | None = None
-        if att is not None:
-            base = att.reader
-            if base is None:
-                raise ValueError("Buffer is closed")
-            if base.state() == _core.STATE_SUPERSEDED:
-                base = att.reconnect()
-        local = self._local
-        if local is not None:
-            local.link(base)
-            reader = local.reader
-        elif base is not None:
-            reader = base
-        else:
-            reader = empty_reader()  # nothing shared, nothing set: tf2's errors
-        with self._swap:
-            if att is self._att:  # not switched to or from the fallback meanwhile
-                self._reader = reader if base is not None else None
-        return reader
-
-    def _notify_reader(self) -> _core.Reader | None:
-        """The reader whose notify word moves on new data: the attached segment's (the writer's,
-        or the fallback's private one); None before any (waits then poll)."""
-        att = self._att
-        return att.reader if att is not None else None
-
-    def _wait_bound(self, deadline: _Deadline) -> float:
-        """How long one wait for new data may sleep: what is left of the timeout, or a
-        millisecond once this Buffer holds transforms of its own (another thread's
-        ``set_transform`` does not move the shared segment's notify word)."""
-        left = deadline.left_s()
-        return min(left, _POLL_S) if self._local is not None else left
-
-    def _try_attach(self) -> Attachment | None:
-        """Map the shared segment if the writer has created it by now (no waiting)."""
-        try:
-            att = attach(self._name, 0.0)
-        except SegmentNotFoundError:
-            return None
-        with self._swap:
-            if self._closed or self._att is not None:
-                detach(att)
-                return self._att
-            self._att = att
-        return att
-
-    def _local_store(self) -> LocalStore:
-        """This Buffer's own transforms (created on first use: until then lookups stay as fast).
-
-        A new store is linked to the segment at once (when one is attached), so that the frames
-        it names from the start take their place after the segment's frames in the frame order.
-        """
-        with self._swap:
-            local = self._local
-            if local is None:
-                local = self._local = LocalStore(self._cache_ns)
-                self._reader = None  # the next call links it
-        if local.reader.shared is None and self._att is not None:
-            self._current()
-        return local
 
     @property
     def attached(self) -> bool:
         """Whether the Buffer reads a segment (the writer's, or the fallback's)."""
-        return self._att is not None
+        return self._conn.att is not None
 
-    def _not_running_note(self) -> str:
-        """Added to tf2's message about an unknown frame while no segment is attached."""
-        return (
-            f"(the shmtf writer is not running: no segment {self._name!r} yet; start it with "
-            "`shmtf-writer`, or `systemctl start shmtf-writer`)"
-        )
+    @property
+    def _att(self) -> Attachment | None:
+        """The attachment read (the writer's segment or the fallback's), for tests and tools."""
+        return self._conn.att
+
+    def _current(self) -> _core.Reader:
+        """The reader lookups go to, attaching or re-attaching first (``reader/connection.py``)."""
+        return self._conn.current()
+
+    def _wait_bound(self, deadline: Deadline) -> float:
+        """How long one wait for new data may sleep: what is left of the timeout, or a
+        millisecond once this Buffer holds transforms of its own (another thread's
+        ``set_transform`` does not move the shared segment's notify word)."""
+        left = deadline.left_s()
+        return min(left, _POLL_S) if self._conn.local is not None else left
 
     def _call(self, fn: Callable[[_core.Reader], T]) -> T:
+        """``fn`` on the reader lookups go to now; tf2's "does not exist" gets the note that
+        the writer is not running while the Buffer waits for its segment."""
         try:
             try:
-                return fn(self._current())
-            except SegmentSupersededError:  # replaced under us: _current links the new one
-                return fn(self._current())
+                return fn(self._conn.current())
+            except SegmentSupersededError:  # replaced under us: current() links the new one
+                return fn(self._conn.current())
         except LookupException as exc:
-            text = str(exc)
-            if self._att is not None or self._fallback_mode or _UNKNOWN not in text:
-                raise
-            sep = "" if text.endswith(" ") else " "
-            raise LookupException(f"{text}{sep}{self._not_running_note()}") from None
+            raise self._noted(exc) from None
+
+    def _noted(self, exc: TransformException) -> TransformException:
+        """``exc``, or a LookupException with the writer-not-running note when that applies."""
+        text = str(exc)
+        if not isinstance(exc, LookupException) or not self._conn.waiting_for_writer():
+            return exc
+        if _UNKNOWN not in text:
+            return exc
+        sep = "" if text.endswith(" ") else " "
+        return LookupException(f"{text}{sep}{self._conn.not_running_note()}")
 
     def _wait(self, fn: Callable[[_core.Reader], T], timeout: Any) -> T:
-        """Call ``fn`` until it stops raising a TransformException or ``timeout`` seconds pass."""
+        """Call ``fn`` until it stops raising a TransformException or ``timeout`` seconds pass.
+
+        The waiting path, kept lean: one attempt per change of the notify word (the word a
+        wait returns is the one the next wait compares with: a store after it was read
+        wakes that wait), the reader resolved once per attempt, and the writer's clock read
+        only after a failed attempt, before sleeping.
+        """
         seconds = duration_to_seconds(timeout)
         if seconds <= 0:
             return self._call(fn)
-        deadline = _Deadline(seconds)
+        conn = self._conn
+        deadline = Deadline(seconds)
+        waited_on = conn.notify_reader()
+        last = notify_word(waited_on)  # before the first attempt: a store after it wakes us
         while True:
-            reader = self._notify_reader()
-            last = notify_word(reader)  # before the try: a store after it wakes the wait
             try:
-                return self._call(fn)
-            except TransformException:
-                if deadline.expired(self._clock()):
-                    raise
-            wait_for_change(reader, last, self._wait_bound(deadline))
+                return fn(conn.current())
+            except SegmentSupersededError:
+                pass  # replaced under us: the next attempt reads the new segment at once
+            except TransformException as exc:
+                if deadline.expired(conn.writer_clock()):
+                    raise self._noted(exc) from None
+                last = wait_for_change(waited_on, last, self._wait_bound(deadline))
+            reader = conn.notify_reader()
+            if reader is not waited_on:  # attached, re-attached or left the fallback
+                waited_on, last = reader, notify_word(reader)
 
     # ------------------------------------------------------------------ fast path (no ROS types)
 
@@ -507,16 +394,20 @@ class Buffer(TransformMixin, BufferCoreMixin, _core.BufferBase):
     ) -> bool | tuple[bool, str]:
         """Repeat a ``can_transform*`` check until true or ``timeout`` (writer's clock) ends."""
         seconds = duration_to_seconds(timeout)
-        deadline = _Deadline(seconds)
+        conn = self._conn
+        deadline = Deadline(seconds)
+        waited_on = conn.notify_reader()
+        last = notify_word(waited_on)
         while True:
-            reader = self._notify_reader()
-            last = notify_word(reader)
             ok, msg = self._call(check)
-            if ok or seconds <= 0 or deadline.expired(self._clock()):
-                if not ok and self._att is None and not self._fallback_mode and _UNKNOWN in msg:
-                    msg = f"{msg} {self._not_running_note()}"
+            if ok or seconds <= 0 or deadline.expired(conn.writer_clock()):
+                if not ok and conn.waiting_for_writer() and _UNKNOWN in msg:
+                    msg = f"{msg} {conn.not_running_note()}"
                 return (bool(ok), str(msg)) if return_debug_tuple else bool(ok)
-            wait_for_change(reader, last, self._wait_bound(deadline))
+            last = wait_for_change(waited_on, last, self._wait_bound(deadline))
+            reader = conn.notify_reader()
+            if reader is not waited_on:
+                waited_on, last = reader, notify_word(reader)
 
     def wait_for_transform_async(self, target_frame: str, source_frame: str, time: Any) -> Any:
         """tf2_ros ``wait_for_transform_async``: an ``rclpy.task.Future`` that resolves, once the
@@ -566,7 +457,7 @@ class Buffer(TransformMixin, BufferCoreMixin, _core.BufferBase):
             future.set_result(result)
             return future
         if self._waiter is None:
-            self._waiter = TransformWaiter(self._notify_reader)
+            self._waiter = TransformWaiter(self._conn.notify_reader)
         self._waiter.add(future, check)
         return future
 
@@ -634,20 +525,9 @@ class Buffer(TransformMixin, BufferCoreMixin, _core.BufferBase):
         if waiter is not None:
             waiter.close()
             self._waiter = None
-        with self._swap:
-            self._closed = True
-            fb, self._fallback = self._fallback, None
-            att, self._att = self._att, None
-            retired, self._retired = self._retired, None
-            local, self._local = self._local, None
-            self._reader = None
-        if fb is not None:
-            fb.close()
-        if local is not None:
-            local.close()
-        for a in (att, retired):
-            if a is not None:
-                detach(a)
+        conn = getattr(self, "_conn", None)
+        if conn is not None:
+            conn.close()
 
     def __enter__(self) -> Buffer:
         return self
@@ -662,58 +542,11 @@ class Buffer(TransformMixin, BufferCoreMixin, _core.BufferBase):
 
     def __del__(self) -> None:
         try:
-            if not getattr(self, "_closed", True):
+            conn = getattr(self, "_conn", None)
+            if conn is not None and not conn.closed:
                 self.close()
         except Exception:
             pass
-
-
-class _Deadline:
-    """A timeout measured on the writer's ROS time: sim time when the writer follows /clock.
-
-    Time is accumulated poll by poll in whichever base applies at that poll:
-    the writer's sim clock while it is on sim time and alive (a paused
-    simulation pauses the timeout, as in tf2_ros; a clock that jumps back does
-    not extend it beyond what passed), ``CLOCK_MONOTONIC`` otherwise.
-    """
-
-    def __init__(self, seconds: float) -> None:
-        self.timeout_ns = int(seconds * 1e9)
-        self.elapsed_ns = 0
-        self._mono = _time.monotonic_ns()
-        self._sim: int | None = None
-
-    def expired(self, clock: tuple[int, int, int]) -> bool:
-        """Account for the time since the last call; whether the timeout has passed."""
-        heartbeat_ns, writer_ns, kind = clock
-        mono = _time.monotonic_ns()
-        if kind == _core.CLOCK_SIM and mono - heartbeat_ns <= _STALE_NS:
-            if self._sim is not None and writer_ns > self._sim:
-                self.elapsed_ns += writer_ns - self._sim
-            self._sim = writer_ns
-        else:
-            self.elapsed_ns += mono - self._mono
-            self._sim = None
-        self._mono = mono
-        return self.elapsed_ns >= self.timeout_ns
-
-    def left_s(self) -> float:
-        """Seconds of the timeout not yet accounted for (a sleep bound, not a deadline)."""
-        return max(0.0, (self.timeout_ns - self.elapsed_ns) / 1e9)
-
-
-def _attach_alive(name: str, timeout_s: float) -> Attachment | None:
-    """Attach to ``name`` once its writer is alive, waiting ``timeout_s``; None if never."""
-    deadline = _time.monotonic() + timeout_s
-    while True:
-        if probe_writer(name).alive:
-            try:
-                return attach(name, 0.0)
-            except SegmentNotFoundError:
-                pass  # replaced between the probe and the attach: look again
-        if _time.monotonic() >= deadline:
-            return None
-        _time.sleep(0.05)
 
 
 def _stamps_array(stamps_ns: Any) -> npt.NDArray[np.int64]:

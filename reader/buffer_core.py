@@ -12,22 +12,19 @@ answer them together with the shared segment.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
-from typing import TYPE_CHECKING, Any, TypeVar
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from shmtf import _core
 from shmtf.messages import to_transform_stamped
 from shmtf.stamps import stamp_to_ns
 
 if TYPE_CHECKING:
     import numpy.typing as npt
-    from shmtf.reader.local import LocalStore
+    from shmtf.reader.host import BufferHost
 
 __all__ = ["BufferCoreMixin"]
-
-T = TypeVar("T")
 
 Vec3 = tuple[float, float, float]
 
@@ -47,64 +44,66 @@ def interval_to_ns(interval: Any, what: str = "averaging_interval") -> int:
     )
 
 
+def _velocity(
+    host: BufferHost,
+    tracking_frame: str,
+    observation_frame: str,
+    reference_frame: str,
+    reference_point: Sequence[float],
+    reference_point_frame: str,
+    time: Any,
+    averaging_interval: Any,
+) -> tuple[Vec3, Vec3, int]:
+    """tf2's ``lookupVelocity`` on ``host``: ``(linear, angular, stamp_ns)``."""
+    stamp = stamp_to_ns(time)
+    interval = interval_to_ns(averaging_interval)
+    px, py, pz = (float(v) for v in reference_point)
+    args = (
+        tracking_frame,
+        observation_frame,
+        reference_frame,
+        (px, py, pz),
+        reference_point_frame,
+        stamp,
+        interval,
+    )
+    lin, ang, at = host._call(lambda r: r.velocity(*args))
+    return lin, ang, int(at)
+
+
 class BufferCoreMixin:
-    """tf2_py ``BufferCore``'s surface; the Buffer supplies the plumbing."""
+    """tf2_py ``BufferCore``'s surface; the Buffer supplies the plumbing (``reader/host.py``)."""
 
-    _local: LocalStore | None
-
-    if TYPE_CHECKING:
-
-        def _call(self, fn: Callable[[_core.Reader], T]) -> T: ...
-        def _local_store(self) -> LocalStore: ...
-        def _new_data(self) -> None: ...
-        def frames(self) -> list[str]: ...
-        def can_transform(
-            self,
-            target_frame: str,
-            source_frame: str,
-            time: Any,
-            timeout: Any = None,
-            return_debug_tuple: bool = False,
-        ) -> bool | tuple[bool, str]: ...
-        def can_transform_full(
-            self,
-            target_frame: str,
-            target_time: Any,
-            source_frame: str,
-            source_time: Any,
-            fixed_frame: str,
-            timeout: Any = None,
-            return_debug_tuple: bool = False,
-        ) -> bool | tuple[bool, str]: ...
+    __slots__ = ()
 
     # ------------------------------------------------------------------ local transforms
 
-    def set_transform(self, transform: Any, authority: str) -> None:
+    def set_transform(self: BufferHost, transform: Any, authority: str) -> None:
         """tf2 ``setTransform``: store a ``TransformStamped`` in this Buffer (not shared).
 
         A transform tf2 refuses is logged with tf2's reason, and dropped; as tf2_py this
         returns None either way.
         """
-        self._local_store().store(transform, authority, False)
+        self._conn.local_store().store(transform, authority, False)
         self._new_data()
 
-    def set_transform_static(self, transform: Any, authority: str) -> None:
+    def set_transform_static(self: BufferHost, transform: Any, authority: str) -> None:
         """tf2 ``setTransform(..., is_static=true)``: a static transform of this Buffer's."""
-        self._local_store().store(transform, authority, True)
+        self._conn.local_store().store(transform, authority, True)
         self._new_data()
 
-    def clear(self) -> None:
+    def clear(self: BufferHost) -> None:
         """tf2 ``clear``: drop this Buffer's dynamic history (its static transforms stay).
 
         The shared segment is not touched: it is the writer's, and other processes read it.
         """
-        local = self._local
+        local = self._conn.local
         if local is not None:
             local.clear()
 
     # ------------------------------------------------------------------ lookups without waiting
 
-    def get_latest_common_time(self, target_frame: str, source_frame: str) -> Any:
+    def get_latest_common_time(self: BufferHost, target_frame: str, source_frame: str) -> Any:
         """tf2 ``getLatestCommonTime``: the latest time both frames' chains are known at,
         as an ``rclpy.time.Time``; tf2's exceptions (a failed walk: ``TransformException``)."""
         ns = int(self._call(lambda r: r.latest_common_time(target_frame, source_frame)))
@@ -113,7 +112,9 @@ class BufferCoreMixin:
         sec = -(-ns // 1_000_000_000) if ns < 0 else ns // 1_000_000_000  # towards zero, as tf2
         return Time(seconds=sec, nanoseconds=ns - sec * 1_000_000_000)
 
-    def lookup_transform_core(self, target_frame: str, source_frame: str, time: Any) -> Any:
+    def lookup_transform_core(
+        self: BufferHost, target_frame: str, source_frame: str, time: Any
+    ) -> Any:
         """tf2_py ``lookup_transform_core``: the ``TransformStamped`` now, without waiting."""
         stamp = stamp_to_ns(time)
         return to_transform_stamped(
@@ -121,7 +122,7 @@ class BufferCoreMixin:
         )
 
     def lookup_transform_full_core(
-        self,
+        self: BufferHost,
         target_frame: str,
         target_time: Any,
         source_frame: str,
@@ -135,7 +136,7 @@ class BufferCoreMixin:
         )
 
     def can_transform_core(
-        self, target_frame: str, source_frame: str, time: Any
+        self: BufferHost, target_frame: str, source_frame: str, time: Any
     ) -> tuple[bool, str]:
         """tf2_py ``can_transform_core``: ``(ok, tf2's error message or "")``."""
         result = self.can_transform(target_frame, source_frame, time, None, True)
@@ -143,7 +144,7 @@ class BufferCoreMixin:
         return result
 
     def can_transform_full_core(
-        self,
+        self: BufferHost,
         target_frame: str,
         target_time: Any,
         source_frame: str,
@@ -159,38 +160,18 @@ class BufferCoreMixin:
 
     # ------------------------------------------------------------------ velocity
 
-    def _velocity(
-        self,
+    def lookupVelocityCore(  # noqa: N802 (tf2_py's name)
+        self: BufferHost,
         tracking_frame: str,
         observation_frame: str,
-        reference_frame: str,
-        reference_point: Sequence[float],
-        reference_point_frame: str,
         time: Any,
         averaging_interval: Any,
-    ) -> tuple[Vec3, Vec3, int]:
-        stamp = stamp_to_ns(time)
-        interval = interval_to_ns(averaging_interval)
-        px, py, pz = (float(v) for v in reference_point)
-        args = (
-            tracking_frame,
-            observation_frame,
-            reference_frame,
-            (px, py, pz),
-            reference_point_frame,
-            stamp,
-            interval,
-        )
-        lin, ang, at = self._call(lambda r: r.velocity(*args))
-        return lin, ang, int(at)
-
-    def lookupVelocityCore(  # noqa: N802 (tf2_py's name)
-        self, tracking_frame: str, observation_frame: str, time: Any, averaging_interval: Any
     ) -> tuple[Vec3, Vec3]:
         """tf2 ``lookupVelocity``: the twist of ``tracking_frame`` seen from
         ``observation_frame``, averaged over ``averaging_interval`` around ``time``:
         ``((vx, vy, vz), (wx, wy, wz))``, tf2's arithmetic."""
-        lin, ang, _ = self._velocity(
+        lin, ang, _ = _velocity(
+            self,
             tracking_frame,
             observation_frame,
             observation_frame,
@@ -202,7 +183,7 @@ class BufferCoreMixin:
         return lin, ang
 
     def lookupVelocityFullCore(  # noqa: N802 (tf2_py's name)
-        self,
+        self: BufferHost,
         tracking_frame: str,
         observation_frame: str,
         reference_frame: str,
@@ -213,7 +194,8 @@ class BufferCoreMixin:
     ) -> tuple[Vec3, Vec3]:
         """tf2 ``lookupVelocity`` with a reference frame and a reference point (given in
         ``reference_point_frame``): ``((vx, vy, vz), (wx, wy, wz))`` in ``reference_frame``."""
-        lin, ang, _ = self._velocity(
+        lin, ang, _ = _velocity(
+            self,
             tracking_frame,
             observation_frame,
             reference_frame,
@@ -225,7 +207,7 @@ class BufferCoreMixin:
         return lin, ang
 
     def lookup_velocity(
-        self,
+        self: BufferHost,
         tracking_frame: str,
         observation_frame: str,
         time: Any = 0,
@@ -245,7 +227,8 @@ class BufferCoreMixin:
         Returns:
             ``(linear, angular)``: (3,) float64 each, m/s and rad/s.
         """
-        lin, ang, _ = self._velocity(
+        lin, ang, _ = _velocity(
+            self,
             tracking_frame,
             observation_frame,
             reference_frame if reference_frame is not None else observation_frame,
@@ -258,10 +241,10 @@ class BufferCoreMixin:
 
     # ------------------------------------------------------------------ tf2_py's helpers
 
-    def _frameExists(self, frame_id: str) -> bool:  # noqa: N802 (tf2_py's name)
+    def _frameExists(self: BufferHost, frame_id: str) -> bool:  # noqa: N802 (tf2_py's name)
         """tf2_py ``_frameExists``: whether this Buffer knows ``frame_id``."""
         return frame_id in self.frames()
 
-    def _getFrameStrings(self) -> list[str]:  # noqa: N802 (tf2_py's name)
+    def _getFrameStrings(self: BufferHost) -> list[str]:  # noqa: N802 (tf2_py's name)
         """tf2_py ``_getFrameStrings``: the names of every known frame."""
         return self.frames()

@@ -30,7 +30,7 @@ import time
 from collections.abc import Callable, Iterable
 from typing import TYPE_CHECKING, Any
 
-from shmtf.reader.health import STALE_AFTER_S
+from shmtf.reader.health import WriterStatus, writer_status
 
 from shmtf import _core
 from shmtf.errors import SegmentError
@@ -58,7 +58,7 @@ class WriterProbe:
 
 
 def probe_writer(name: str) -> WriterProbe:
-    """Map segment ``name`` briefly: is its writer alive (state open, heartbeat fresh)?"""
+    """Map segment ``name`` briefly: is its writer alive (``health.writer_status`` says so)?"""
     try:
         mapping = open_segment(name)
     except SegmentError:
@@ -68,9 +68,8 @@ def probe_writer(name: str) -> WriterProbe:
             return WriterProbe(False)
         reader = _core.Reader(mapping.map)
         try:
-            heartbeat_ns = int(reader.clock()[0])
-            fresh = time.monotonic_ns() - heartbeat_ns <= STALE_AFTER_S * 1e9
-            if reader.state() != _core.STATE_OPEN or not fresh:
+            age_s = (time.monotonic_ns() - int(reader.clock()[0])) / 1e9
+            if writer_status(int(reader.state() or 0), age_s) is not WriterStatus.ALIVE:
                 return WriterProbe(False)
             head = reader.header()
             return WriterProbe(True, int(head["writer_pid"]), frozenset(reader.frame_names()))

@@ -18,13 +18,13 @@ Everything these raise is a ``TransformException``: the lookup's tf2 errors,
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import TYPE_CHECKING, Any
 
 from shmtf.registration import convert, lookup_conversion
 from shmtf.stamps import stamp_to_ns
 
 if TYPE_CHECKING:
-    from shmtf import _core
+    from shmtf.reader.host import BufferHost
 
 __all__ = ["TransformMixin"]
 
@@ -39,45 +39,13 @@ def _header_ns(stamp: Any) -> int:
         return stamp_to_ns(stamp, "header.stamp")
 
 
-class _Lookups(Protocol):
-    """What the mixin needs from the Buffer it is mixed into."""
-
-    def lookup(
-        self, target_frame: str, source_frame: str, time: Any = 0, timeout: Any = 0.0
-    ) -> _core.Transform: ...
-
-    def lookup_full(
-        self,
-        target_frame: str,
-        target_time: Any,
-        source_frame: str,
-        source_time: Any,
-        fixed_frame: str,
-        timeout: Any = 0.0,
-    ) -> _core.Transform: ...
-
-    def lookup_transform(
-        self, target_frame: str, source_frame: str, time: Any, timeout: Any = None
-    ) -> Any: ...
-
-    def lookup_transform_full(
-        self,
-        target_frame: str,
-        target_time: Any,
-        source_frame: str,
-        source_time: Any,
-        fixed_frame: str,
-        timeout: Any = None,
-    ) -> Any: ...
-
-
 class TransformMixin:
     """tf2_ros ``BufferInterface.transform`` and ``transform_full`` for :class:`shmtf.Buffer`."""
 
     __slots__ = ()
 
     def transform(
-        self: _Lookups,
+        self: BufferHost,
         object_stamped: Any,
         target_frame: str,
         timeout: Any = 0.0,
@@ -118,7 +86,7 @@ class TransformMixin:
         return res if new_type is None else convert(res, new_type)
 
     def transform_full(
-        self: _Lookups,
+        self: BufferHost,
         object_stamped: Any,
         target_frame: str,
         target_time: Any,
