@@ -153,11 +153,8 @@ class Buffer(TransformMixin, BufferCoreMixin, _core.BufferBase):
         return _time.time_ns()
 
     def writer_status(self) -> WriterStatus:
-        """The health of the writer of the segment this Buffer reads (the fallback's: ALIVE).
-
-        Raises:
-            SegmentNotFoundError: no writer has created the segment yet.
-        """
+        """The health of the writer of the segment this Buffer reads (the fallback's while it
+        runs); ``WriterStatus.NO_SEGMENT`` while no writer has created the segment yet."""
         return self._conn.writer_status()
 
     # ------------------------------------------------------------------ plumbing

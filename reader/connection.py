@@ -212,10 +212,10 @@ class Connection:
         return WriterClock(int(hb), int(wt), int(kind), int(base.state() or 0))
 
     def writer_status(self) -> WriterStatus:
-        """The health of the writer of the segment read (SegmentNotFoundError before one)."""
+        """The health of the writer of the segment read; ``NO_SEGMENT`` before there is one."""
         clock = self.writer_clock()
         if clock is None:
-            raise SegmentNotFoundError(self.not_running_note().strip("()"))
+            return WriterStatus.NO_SEGMENT
         age_s = (time.monotonic_ns() - clock.heartbeat_mono_ns) / 1e9
         return writer_status(clock.state, age_s)
 

@@ -38,6 +38,7 @@ class WriterStatus(str, enum.Enum):
     CLOSED = "closed"  # shut down cleanly; the data is its last
     SUPERSEDED = "superseded"  # a newer writer replaced this segment
     STARTING = "starting"  # still formatting the segment
+    NO_SEGMENT = "no segment"  # no writer has created the segment yet (Buffer.writer_status)
 
 
 def writer_status(state: int, heartbeat_age_s: float) -> WriterStatus:

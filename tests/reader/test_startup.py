@@ -177,8 +177,7 @@ def test_a_writer_restart_keeps_the_local_transforms(name, writers, end):
 def test_a_future_awaited_before_the_writer_starts_resolves_once_it_is_up(name, writers):
     buf = shmtf.Buffer(name=name)
     try:
-        with pytest.raises(shmtf.SegmentNotFoundError, match="shmtf-writer"):
-            buf.writer_status()
+        assert buf.writer_status() is shmtf.reader.WriterStatus.NO_SEGMENT  # a status, no raise
         future = buf.wait_for_transform_async("map", "base", S)
         assert not future.done()
         writers.append(w := WriterProc(name))
