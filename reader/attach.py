@@ -3,16 +3,18 @@
 An ``Attachment`` is what Buffers hold. When the writer restarts it creates a
 new incarnation of the segment and marks the old one superseded; the next
 lookup that notices swaps the attachment's reader for one on the new segment,
-for every Buffer at once.
+for every Buffer at once. A name removed and created again by a new writer
+leaves the old file unmarked: :meth:`Attachment.follow_name` compares files.
 """
 
 from __future__ import annotations
 
+import os
 import threading
 import time
 
 from shmtf import _core
-from shmtf.errors import SegmentNotFoundError, SegmentStartingError
+from shmtf.errors import SegmentError, SegmentNotFoundError, SegmentStartingError
 from shmtf.naming import normalize_segment_name
 from shmtf.segment import Mapping, open_segment
 
@@ -69,6 +71,40 @@ class Attachment:
         """Re-attach after the writer restarted (the current segment is superseded)."""
         return self.connect(timeout)
 
+    def follow_name(self) -> _core.Reader:
+        """Re-attach if the name now points at another segment than the one mapped.
+
+        A writer's restart marks its old segment superseded, which readers notice; but when
+        the name was removed (``rm``) and a new writer then created it again, the old file is
+        never marked: only its inode differs from the name's. The caller asks this once it
+        finds its writer not alive. Returns the reader to use (the current one when the name
+        is gone, is being created, or still names the mapped file).
+        """
+        with self._lock:
+            current, mapping = self.reader, self._mapping
+            if current is None or mapping is None:
+                raise ValueError("Buffer is closed")
+            try:
+                fresh = open_segment(self.name)
+            except SegmentError:  # gone, or not ready: keep reading the last data
+                return current
+            if _same_file(fresh.fd, mapping.fd):
+                fresh.close()
+                return current
+            try:
+                reader = _core.Reader(fresh.map)
+            except BaseException:
+                fresh.close()
+                raise
+            if reader.state() == _core.STATE_SUPERSEDED:  # replaced again already: later
+                reader.release()
+                fresh.close()
+                return current
+            self.reader, self._mapping = reader, fresh
+        current.release()
+        mapping.close()
+        return reader
+
     def close(self) -> None:
         """Unmap (once the last Buffer using it is closed)."""
         with self._lock:
@@ -77,6 +113,11 @@ class Attachment:
             if self._mapping is not None:
                 self._mapping.close()
             self.reader, self._mapping = None, None
+
+
+def _same_file(fd_a: int, fd_b: int) -> bool:
+    a, b = os.fstat(fd_a), os.fstat(fd_b)
+    return (a.st_dev, a.st_ino) == (b.st_dev, b.st_ino)
 
 
 _registry: dict[str, Attachment] = {}

@@ -15,9 +15,19 @@ state          lookups are answered from                   what moves it on
                store linked over it)                       settled: ``attached``; ``close()``
 ``attached``   the writer's segment (with the local store  the segment is superseded (a writer
                linked over it)                             restarted): re-attach, still
-                                                           ``attached``; ``close()``
+                                                           ``attached``; the writer is not
+                                                           alive and the name now points at
+                                                           another file (removed, and a new
+                                                           writer started): re-attach, the same;
+                                                           ``close()``
 ``closed``     nothing: every call raises ValueError       (final)
 =============  ==========================================  ====================================
+
+The writer-not-alive check runs on calls that go through Python (``writer_status()``, a
+lookup or ``can_transform`` with a timeout, the frame listings, ...), at most once a second.
+BufferBase's C fast path (a lookup with no timeout) hands a call over to Python only when the
+segment is superseded, so a Buffer that makes nothing but such calls keeps reading the old file
+until it makes another.
 
 ``Buffer(fallback=False)`` starts ``waiting`` or ``attached``; ``Buffer(fallback=True)`` starts
 ``attached`` (a live writer was found within the timeout) or ``fallback``. The local store is
@@ -36,13 +46,16 @@ from typing import Any
 from shmtf.reader.attach import Attachment, attach, detach
 from shmtf.reader.deadline import WriterClock
 from shmtf.reader.fallback import Fallback, WriterProbe, probe_writer
-from shmtf.reader.health import WriterStatus, writer_status
+from shmtf.reader.health import STALE_AFTER_S, WriterStatus, writer_status
 from shmtf.reader.local import LocalStore, empty_reader
 
 from shmtf import _core
 from shmtf.errors import SegmentError, SegmentNotFoundError
 
 __all__ = ["Connection", "attach_alive"]
+
+#: How often a Buffer whose writer is not alive looks whether the name points at a new segment.
+NAME_CHECK_PERIOD_NS = int(STALE_AFTER_S * 1e9)
 
 
 class Connection:
@@ -66,6 +79,7 @@ class Connection:
         self.local: LocalStore | None = None
         self._retired: Attachment | None = None  # the fallback's mapping, kept until close()
         self._swap = threading.Lock()
+        self._next_name_check = 0
 
     # ------------------------------------------------------------------ starting
 
@@ -153,6 +167,8 @@ class Connection:
                 raise ValueError("Buffer is closed")
             if base.state() == _core.STATE_SUPERSEDED:
                 base = att.reconnect()
+            elif self.fallback is None:
+                base = self._follow_name(att, base)
         local = self.local
         if local is not None:
             local.link(base)
@@ -165,6 +181,19 @@ class Connection:
             if att is self.att:  # not switched to or from the fallback meanwhile
                 self._publish(reader if base is not None else None)
         return reader
+
+    def _follow_name(self, att: Attachment, base: _core.Reader) -> _core.Reader:
+        """The writer's reader, re-attached if its writer is not alive and the segment's name
+        now points at another file (the name was removed and a new writer created it again:
+        nothing marks the old file superseded then). Looked at once per
+        :data:`NAME_CHECK_PERIOD_NS` at most; a live writer costs one clock read."""
+        now = time.monotonic_ns()
+        if now < self._next_name_check:
+            return base
+        self._next_name_check = now + NAME_CHECK_PERIOD_NS
+        if _status(base) is WriterStatus.ALIVE:
+            return base
+        return att.follow_name()
 
     def _try_attach(self) -> Attachment | None:
         """``waiting`` -> ``attached`` if the writer has created the segment by now."""
@@ -248,6 +277,11 @@ class Connection:
         for a in (att, retired):
             if a is not None:
                 detach(a)
+
+
+def _status(reader: _core.Reader) -> WriterStatus:
+    hb, _wt, _kind = reader.clock()
+    return writer_status(int(reader.state() or 0), (time.monotonic_ns() - int(hb)) / 1e9)
 
 
 def _weak(fn: Callable[[Any], None]) -> Callable[[Any], None]:
