@@ -18,8 +18,11 @@ Everything these raise is a ``TransformException``: the lookup's tf2 errors,
 
 from __future__ import annotations
 
+import sys
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
+from shmtf.errors import TypeException
 from shmtf.registration import convert, lookup_conversion
 from shmtf.stamps import stamp_to_ns
 
@@ -29,6 +32,35 @@ if TYPE_CHECKING:
 __all__ = ["TransformMixin"]
 
 _NS = 1_000_000_000
+
+#: The shmtf module that registers the conversions of a message package's types, named in the
+#: TypeException of an unregistered type of that package while it is not imported yet.
+REGISTERING_MODULE = {
+    "geometry_msgs": "shmtf.tf2_geometry_msgs",
+    "sensor_msgs": "shmtf.tf2_sensor_msgs",
+}
+
+
+def _conversion(
+    obj_type: type,
+) -> tuple[Callable[[Any, Any], Any], Callable[[Any, Any], Any] | None]:
+    """The registered conversion of ``obj_type`` (see ``lookup_conversion``).
+
+    Raises:
+        TypeException: nothing is registered: tf2_ros's message, followed by the module to
+            import when ``obj_type`` is of a package shmtf converts and that module is not
+            imported yet.
+    """
+    try:
+        return lookup_conversion(obj_type)
+    except TypeException as exc:
+        package = getattr(obj_type, "__module__", "").partition(".")[0]
+        module = REGISTERING_MODULE.get(package)
+        if module is None or module in sys.modules:
+            raise
+        raise TypeException(
+            f"{exc} (import {module} to register the conversions of {package} types)"
+        ) from None
 
 
 def _header_ns(stamp: Any) -> int:
@@ -68,7 +100,7 @@ class TransformMixin:
             TransformException: the lookup failed (its tf2 subclass), or TypeException
                 for a type nothing is registered for.
         """
-        do_transform, fast = lookup_conversion(type(object_stamped))
+        do_transform, fast = _conversion(type(object_stamped))
         header = object_stamped.header
         if fast is not None:
             stamp = header.stamp
@@ -101,7 +133,7 @@ class TransformMixin:
         Returns:
             The object in ``target_frame``, stamped ``target_time``.
         """
-        do_transform, fast = lookup_conversion(type(object_stamped))
+        do_transform, fast = _conversion(type(object_stamped))
         header = object_stamped.header
         if fast is not None:
             t = self.lookup_full(
