@@ -204,10 +204,14 @@ class Buffer(TransformMixin, BufferCoreMixin, _core.BufferBase):
     def _wait(self, fn: Callable[[_core.Reader], T], timeout: Any) -> T:
         """Call ``fn`` until it stops raising a TransformException or ``timeout`` seconds pass.
 
-        The waiting path, kept lean: one attempt per change of the notify word (the word a
-        wait returns is the one the next wait compares with: a store after it was read
-        wakes that wait), the reader resolved once per attempt, and the writer's clock read
-        only after a failed attempt, before sleeping.
+        The waiting path, kept lean between a store and the answer: a wake on a new notify
+        word retries ``fn`` at once on the reader already resolved (a segment replaced
+        meanwhile raises SegmentSupersededError, and the reader is resolved again); the
+        word the wait returned is the one the next wait compares with (a store after it was
+        read wakes that wait). A wait that ends with no change (the 50 ms cap, or the
+        millisecond of a Buffer with transforms of its own) does not retry the lookup unless
+        where the Buffer reads from changed or it holds transforms of its own: it checks the
+        deadline and waits again.
         """
         seconds = duration_to_seconds(timeout)
         if seconds <= 0:
@@ -216,18 +220,39 @@ class Buffer(TransformMixin, BufferCoreMixin, _core.BufferBase):
         deadline = Deadline(seconds)
         waited_on = conn.notify_reader()
         last = notify_word(waited_on)  # before the first attempt: a store after it wakes us
+        reader = conn.current()
+        fresh = True  # reader resolved just now, not carried over a wait
         while True:
             try:
-                return fn(conn.current())
-            except SegmentSupersededError:
-                pass  # replaced under us: the next attempt reads the new segment at once
+                return fn(reader)
+            except SegmentSupersededError:  # replaced under us: read the new segment at once
+                reader, fresh = conn.current(), True
+                continue
+            except ValueError:  # released meanwhile (another Buffer re-attached): resolve again
+                if fresh:
+                    raise
+                reader, fresh = conn.current(), True
+                continue
             except TransformException as exc:
+                failed = exc
+            if deadline.expired(conn.writer_clock()):
+                raise self._noted(failed) from None
+            if conn.notify_reader() is not waited_on:  # attached, re-attached, fallback left
+                waited_on = conn.notify_reader()
+                last = notify_word(waited_on)
+                reader, fresh = conn.current(), True
+                continue
+            while True:  # until something may answer differently
+                word = wait_for_change(waited_on, last, self._wait_bound(deadline))
+                if word != last:
+                    last, fresh = word, False
+                    break
                 if deadline.expired(conn.writer_clock()):
-                    raise self._noted(exc) from None
-                last = wait_for_change(waited_on, last, self._wait_bound(deadline))
-            reader = conn.notify_reader()
-            if reader is not waited_on:  # attached, re-attached or left the fallback
-                waited_on, last = reader, notify_word(reader)
+                    raise self._noted(failed) from None
+                now = conn.current()  # re-attaches when the writer was replaced
+                if now is not reader or conn.local is not None:
+                    reader, fresh = now, True
+                    break
 
     # ------------------------------------------------------------------ fast path (no ROS types)
 
