@@ -71,7 +71,8 @@ class Connection:
     def __init__(self, name: str, cache_ns: int, publish: Callable[[Any], None]) -> None:
         self.name = name
         self.cache_ns = cache_ns
-        self._publish = _weak(publish)
+        self._publish_to = _weak(publish)
+        self._published: _core.Reader | None = None  # what the fast path has now
         self.closed = False
         self.att: Attachment | None = None
         self.fallback: Fallback | None = None
@@ -147,6 +148,11 @@ class Connection:
         )
         return True
 
+    def _publish(self, reader: _core.Reader | None) -> None:
+        """Hand ``reader`` to the C fast path (None: the next call goes through Python)."""
+        self._published = reader
+        self._publish_to(reader)
+
     # ------------------------------------------------------------------ the reader to ask
 
     def current(self) -> _core.Reader:
@@ -177,9 +183,11 @@ class Connection:
             reader = base
         else:
             reader = empty_reader()  # nothing shared, nothing set: tf2's errors
-        with self._swap:
-            if att is self.att:  # not switched to or from the fallback meanwhile
-                self._publish(reader if base is not None else None)
+        published = reader if base is not None else None
+        if published is not self._published:
+            with self._swap:
+                if att is self.att:  # not switched to or from the fallback meanwhile
+                    self._publish(published)
         return reader
 
     def _follow_name(self, att: Attachment, base: _core.Reader) -> _core.Reader:
