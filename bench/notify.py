@@ -98,7 +98,7 @@ def _floor_writer(name: str, n: int, ready: Any, go: Any, done: Any) -> None:
     time.sleep(3600)
 
 
-def _floor_reader(name: str, n: int, out: Any, started: Any) -> None:
+def _floor_reader(name: str, n: int, done: Any, out: Any, started: Any) -> None:
     import ctypes
 
     page = _Page(name, create=False)
@@ -117,6 +117,8 @@ def _floor_reader(name: str, n: int, out: Any, started: Any) -> None:
         )
         word = page.word.value
         if word == last:
+            if done.is_set():
+                break  # the writer has stopped: the stores this reader missed are not coming
             continue
         woke = time.monotonic_ns()
         last = word
@@ -163,7 +165,7 @@ def _lookup_writer(name: str, n: int, ready: Any, go: Any, done: Any) -> None:
     time.sleep(3600)
 
 
-def _lookup_reader(name: str, n: int, idle_s: float, out: Any, started: Any) -> None:
+def _lookup_reader(name: str, n: int, idle_s: float, done: Any, out: Any, started: Any) -> None:
     """Buffer.lookup of the next stamp with a timeout, as a node waits for a transform."""
     import shmtf
 
@@ -174,7 +176,12 @@ def _lookup_reader(name: str, n: int, idle_s: float, out: Any, started: Any) -> 
     started.set()
     while len(lat) + late < n:
         called = time.monotonic_ns()
-        t = buf.lookup("map", "base", stamp, 1.0)
+        try:
+            t = buf.lookup("map", "base", stamp, 1.0)
+        except shmtf.TransformException:
+            if done.is_set():
+                break  # the writer has stopped
+            raise
         answered = time.monotonic_ns()
         stored = int(t.translation[0])
         if stored < called:
@@ -190,7 +197,7 @@ def _lookup_reader(name: str, n: int, idle_s: float, out: Any, started: Any) -> 
     buf.close()
 
 
-def _reader(name: str, mode: str, n: int, idle_s: float, out: Any, started: Any) -> None:
+def _reader(name: str, mode: str, n: int, idle_s: float, done: Any, out: Any, started: Any) -> None:
     from shmtf import _core
     from shmtf.segment import open_segment
 
@@ -206,6 +213,8 @@ def _reader(name: str, mode: str, n: int, idle_s: float, out: Any, started: Any)
             time.sleep(0.001)
             word = reader.notify_word()
         if word == last:
+            if done.is_set():
+                break  # the writer has stopped: a poller that missed stores waits no longer
             continue
         woke = time.monotonic_ns()
         last = word
@@ -245,11 +254,11 @@ def _run_pair(ctx: Any, mode: str, n: int, idle: float) -> dict[str, Any]:
         started = ctx.Event()
         target: Any
         if mode == "floor":
-            target, args = _floor_reader, (name, n - 50, out, started)
+            target, args = _floor_reader, (name, n - 50, done, out, started)
         elif mode == "lookup":
-            target, args = _lookup_reader, (name, n - 50, idle, out, started)
+            target, args = _lookup_reader, (name, n - 50, idle, done, out, started)
         else:
-            target, args = _reader, (name, mode, n - 50, idle, out, started)
+            target, args = _reader, (name, mode, n - 50, idle, done, out, started)
         r = ctx.Process(target=target, args=args, daemon=True)
         r.start()
         started.wait(60)
