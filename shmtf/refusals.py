@@ -29,7 +29,7 @@ from collections.abc import Sequence
 from shmtf import _core
 from shmtf.throttle import ReportThrottle
 
-__all__ = ["REASONS", "REPORT_PERIOD_S", "RefusalReporter", "refusal_lines"]
+__all__ = ["QUIET_REASONS", "REASONS", "REPORT_PERIOD_S", "RefusalReporter", "refusal_lines"]
 
 #: Reason names as counted in the segment header; index 0 means "stored".
 REASONS: tuple[str, ...] = tuple(str(r) for r in _core.REASONS)
@@ -38,8 +38,9 @@ REPORT_PERIOD_S = 5.0
 
 _OLD_DATA = REASONS.index("TF_OLD_DATA")
 _MALFORMED = REASONS.index("TF_MALFORMED_MESSAGE")
-#: Counted, but normal enough to log at debug level only.
-_QUIET = frozenset({REASONS.index("TF_DUPLICATE"), REASONS.index("TF_RING_FULL")})
+#: Counted, but normal enough to log at debug level only (and no sign of trouble).
+QUIET_REASONS: frozenset[str] = frozenset({"TF_DUPLICATE", "TF_RING_FULL"})
+_QUIET = frozenset(REASONS.index(r) for r in QUIET_REASONS)
 _TF2_ERRORS_URL = "http://wiki.ros.org/tf/Errors%20explained"
 
 

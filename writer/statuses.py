@@ -29,7 +29,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from shmtf.ingest.store import _QUIET as QUIET_REASONS
+from shmtf.refusals import QUIET_REASONS
 from shmtf.segment import Capacities
 
 __all__ = [

@@ -37,6 +37,13 @@ def stores():
         s.close()
 
 
+def _crash(store: TransformStore) -> None:
+    """What a killed writer leaves: its segment as it was, its one-writer lock released (the
+    kernel drops a dead process's locks). A live writer keeps the lock, and a second writer on
+    its name is refused, even after ``rm`` of the segment's name."""
+    store._mapping.lock.release()
+
+
 def _stale_by_now(since: float) -> None:
     """Sleep until a heartbeat last written at ``since`` (monotonic) is stale, and a bit."""
     time.sleep(max(0.0, since + STALE_AFTER_S * 1.5 - time.monotonic()))
@@ -49,7 +56,8 @@ def test_a_buffer_follows_a_new_writer_after_the_name_was_removed_under_a_dead_o
     first.set_transform("map", "base", S, (1.0, 0.0, 0.0), IDENTITY)
     with shmtf.Buffer(name=name, timeout=1.0) as buf:
         assert buf.lookup("map", "base", 0).translation[0] == 1.0
-        first.unlink()  # rm, under the writer
+        _crash(first)
+        first.unlink()  # rm, under the dead writer
         second = stores(name)  # creates the name afresh, beside the old file
         second.set_transform("map", "base", 5 * S, (5.0, 0.0, 0.0), IDENTITY)
         _stale_by_now(born)
@@ -65,6 +73,7 @@ def test_a_waiting_lookup_is_answered_by_the_writer_that_replaced_the_name(store
     first = stores(name, heartbeat_hz=0)
     first.set_transform("map", "base", S, (1.0, 0.0, 0.0), IDENTITY)
     with shmtf.Buffer(name=name, timeout=1.0) as buf:
+        _crash(first)
         first.unlink()
         second = stores(name)
         second.set_transform("map", "base", 7 * S, (7.0, 0.0, 0.0), IDENTITY)
@@ -84,13 +93,13 @@ def test_a_removed_name_not_created_again_leaves_the_last_data_readable(stores):
         assert buf.lookup("map", "base", 0).translation[0] == 2.0
 
 
-def test_a_live_writer_whose_name_was_removed_is_still_read(stores):
+def test_a_live_writer_whose_name_was_removed_keeps_its_readers_and_a_second_writer_out(stores):
     name = unique_name()
     first = stores(name)  # alive: its heartbeat stays fresh
     with shmtf.Buffer(name=name, timeout=1.0) as buf:
         first.unlink()
-        other = stores(name)
-        other.set_transform("map", "base", 9 * S, (9.0, 0.0, 0.0), IDENTITY)
+        with pytest.raises(shmtf.WriterRunningError, match="owns segment"):
+            stores(name)  # the name's lock is still the first writer's: no two writers
         first.set_transform("map", "base", 3 * S, (3.0, 0.0, 0.0), IDENTITY)
         _stale_by_now(time.monotonic())
         assert buf.writer_status() is WriterStatus.ALIVE

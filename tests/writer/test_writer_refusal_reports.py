@@ -68,7 +68,7 @@ def test_a_flood_of_one_refusal_does_not_hide_the_rarer_ones_and_every_count_is_
         pub = pub_node.create_publisher(TFMessage, "/tf", tf_qos())
         listener = StoreListener(node, store, raw=True, thread=True)
         assert isinstance(listener.ingest, CTakeLoop)
-        store._throttle.period_s = 0.3  # (5 s in the writer)
+        store._refusals._throttle.period_s = 0.3  # (5 s in the writer)
         wait_until(lambda: pub.get_subscription_count() >= 1, 15.0, "/tf matched")
         # the rare ones first, then the flood, all before the ring is drained
         pub.publish(_message([("map", "x" * 200)]))  # TF_NAME_TOO_LONG
@@ -85,7 +85,7 @@ def test_a_flood_of_one_refusal_does_not_hide_the_rarer_ones_and_every_count_is_
             time.sleep(0.4)  # past the period
             listener.tick()
         assert "TF_NAME_TOO_LONG" in first and "TF_MALFORMED_MESSAGE" in first, first
-        assert "TF_SELF_TRANSFORM: ignoring transform from 'odom' to 'odom'" in first
+        assert 'TF_SELF_TRANSFORM: Ignoring transform from authority ""' in first
         assert f"TF_SELF_TRANSFORM: {FLOOD - 1} more refused transforms" in caplog.text
         assert "not reported" not in caplog.text
     finally:
