@@ -11,6 +11,8 @@ import os
 from collections.abc import Iterator
 
 import pytest
+from support.children import Children
+from support.lifecycle import WriterProc
 from support.store import open_store_and_buffer
 
 
@@ -19,6 +21,30 @@ def shm() -> Iterator[tuple[object, object]]:
     """(store, buffer) on a fresh segment with the default parameters of these tests."""
     with open_store_and_buffer() as pair:
         yield pair
+
+
+@pytest.fixture
+def writers() -> Iterator[list[WriterProc]]:
+    """Store writer processes a test starts (``writers.append(WriterProc(name))``).
+
+    Each is closed cleanly afterwards if it still runs, and killed and reaped whatever happens.
+    """
+    started: list[WriterProc] = []
+    try:
+        yield started
+    finally:
+        for w in started:
+            w.close()
+
+
+@pytest.fixture
+def children() -> Iterator[Children]:
+    """Children a test starts (``children.start(cmd)``), all stopped and reaped afterwards."""
+    started = Children()
+    try:
+        yield started
+    finally:
+        started.kill_all()
 
 
 @pytest.fixture
@@ -51,7 +77,7 @@ settings.load_profile(os.environ.get("SHMTF_HYPOTHESIS_PROFILE", "shmtf_default"
 
 @pytest.fixture(scope="session")
 def clib_prefix(tmp_path_factory):
-    """libshmtf built by CMakeLists.txt with the system compiler and installed in a scratch prefix."""
+    """libshmtf built by CMakeLists.txt with the system compiler, installed in a scratch prefix."""
     from support.clib import build_library
 
     return build_library(tmp_path_factory.mktemp("clib"))

@@ -1,7 +1,7 @@
 """The segment's life (docs/format.md §2): one writer, crashes, restarts, names, mappings.
 
-Writers run in their own processes (tests/lifecycle_procs.py) so that a SIGKILL is a real crash:
-the kernel drops the writer's flock and leaves the segment as it was.
+Writers run in their own processes (support/lifecycle.py's WriterProc) so that a SIGKILL is a
+real crash: the kernel drops the writer's flock and leaves the segment as it was.
 """
 
 from __future__ import annotations
@@ -9,8 +9,6 @@ from __future__ import annotations
 import contextlib
 import json
 import os
-import signal
-import subprocess
 import sys
 import threading
 import time
@@ -21,7 +19,8 @@ import posix_ipc
 import pytest
 from shmtf.reader import WriterStatus, snapshot
 from shmtf.writer import TransformStore
-from support.paths import SUPPORT
+from support.children import run_child
+from support.lifecycle import WriterProc, run_create
 from support.store import S, unique_name
 
 import shmtf
@@ -29,58 +28,12 @@ from shmtf import _core
 from shmtf.naming import default_segment_name
 from shmtf.segment import open_segment
 
-PROCS = SUPPORT / "lifecycle_procs.py"
 CAPS = {"max_frames": 8, "ring_capacity": 8, "name_capacity": 16}
-
-
-class WriterProc:
-    """A writer process: ``write(stamp, x)`` stores map -> base; ``kill()`` crashes it."""
-
-    def __init__(self, name: str | None, env: dict[str, str] | None = None) -> None:
-        self.proc = subprocess.Popen(
-            [sys.executable, str(PROCS), "writer", name or "-"],
-            stdin=subprocess.PIPE,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-            env=env,
-        )
-        line = self.proc.stdout.readline()
-        if not line:
-            raise RuntimeError(f"writer did not start: {self.proc.stderr.read()}")
-        info = json.loads(line)
-        self.pid, self.incarnation, self.name = info["pid"], info["incarnation"], info["name"]
-
-    def write(self, stamp: int, x: float) -> None:
-        self.proc.stdin.write(f"write {stamp} {x}\n")
-        self.proc.stdin.flush()
-        assert self.proc.stdout.readline().strip() == "ok"
-
-    def kill(self) -> None:
-        self.proc.send_signal(signal.SIGKILL)
-        self.proc.wait(timeout=10)
-
-    def close(self) -> None:
-        if self.proc.poll() is None:
-            with contextlib.suppress(BrokenPipeError):
-                self.proc.stdin.write("close\n")
-                self.proc.stdin.flush()
-            try:
-                self.proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                self.kill()
 
 
 def run_json(args: list[str], env: dict[str, str] | None = None) -> dict:
     """Run a Python child to the end and parse the JSON it prints."""
-    out = subprocess.run(
-        [sys.executable, *args], capture_output=True, text=True, timeout=60, env=env, check=True
-    )
-    return json.loads(out.stdout)
-
-
-def run_create(name: str | None, env: dict[str, str] | None = None) -> dict:
-    return run_json([str(PROCS), "create", name or "-"], env)
+    return json.loads(run_child([sys.executable, *args], env=env, check=True).stdout)
 
 
 def unlink(name: str) -> None:
@@ -93,15 +46,6 @@ def name():
     seg = unique_name()
     yield seg
     unlink(seg)
-
-
-@pytest.fixture
-def writers():
-    """Writer processes started by a test; closed (or already dead) afterwards."""
-    started: list[WriterProc] = []
-    yield started
-    for w in started:
-        w.close()
 
 
 def shm_maps(name: str) -> list[str]:

@@ -1,16 +1,12 @@
 """Start-up order does not matter: a Buffer made before the writer answers once it is up.
 
-The writer is a real process (tests/lifecycle_procs.py: it stores map -> base at the stamps and
-x it is told); the Buffer is in this process, mapping the segment read-only.
+The writer is a real process (support/lifecycle.py's WriterProc: it stores map -> base at the
+stamps and x it is told); the Buffer is in this process, mapping the segment read-only.
 """
 
 from __future__ import annotations
 
 import contextlib
-import json
-import signal
-import subprocess
-import sys
 import threading
 import time
 
@@ -18,48 +14,10 @@ import numpy as np
 import posix_ipc
 import pytest
 from geometry_msgs.msg import TransformStamped
-from support.paths import SUPPORT
+from support.lifecycle import WriterProc
 from support.store import S, unique_name
 
 import shmtf
-
-PROCS = SUPPORT / "lifecycle_procs.py"
-
-
-class WriterProc:
-    """A writer process; ``write(stamp, x)`` stores map -> base with translation (x, 0, 0)."""
-
-    def __init__(self, name: str) -> None:
-        self.proc = subprocess.Popen(
-            [sys.executable, str(PROCS), "writer", name],
-            stdin=subprocess.PIPE,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-        )
-        line = self.proc.stdout.readline()
-        if not line:
-            raise RuntimeError(f"writer did not start: {self.proc.stderr.read()}")
-        self.incarnation = json.loads(line)["incarnation"]
-
-    def write(self, stamp: int, x: float) -> None:
-        self.proc.stdin.write(f"write {stamp} {x}\n")
-        self.proc.stdin.flush()
-        assert self.proc.stdout.readline().strip() == "ok"
-
-    def kill(self) -> None:
-        self.proc.send_signal(signal.SIGKILL)
-        self.proc.wait(timeout=10)
-
-    def close(self) -> None:
-        if self.proc.poll() is None:
-            with contextlib.suppress(BrokenPipeError):
-                self.proc.stdin.write("close\n")
-                self.proc.stdin.flush()
-            try:
-                self.proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                self.kill()
 
 
 @pytest.fixture
@@ -68,14 +26,6 @@ def name():
     yield seg
     with contextlib.suppress(posix_ipc.ExistentialError):
         posix_ipc.unlink_shared_memory("/" + seg)
-
-
-@pytest.fixture
-def writers():
-    started: list[WriterProc] = []
-    yield started
-    for w in started:
-        w.close()
 
 
 def camera_on_base() -> TransformStamped:

@@ -1,7 +1,11 @@
-"""Processes for tests/test_segment_lifecycle.py: a writer that takes orders, a one-shot create.
+"""Children of the segment-life and start-up tests: a store writer that obeys, a one-shot create.
 
-    python tests/lifecycle_procs.py writer NAME   # prints {"pid", "incarnation"}, obeys stdin
-    python tests/lifecycle_procs.py create NAME   # prints the outcome of one create, exits
+The parent's side is ``support/lifecycle.py``.
+
+    python tests/support/lifecycle_procs.py writer NAME   # {"event": "ready", "pid", ...}
+    python tests/support/lifecycle_procs.py create NAME   # the outcome of one create, then exits
+
+The writer's first line is ``{"event": "ready", "pid": ..., "incarnation": ..., "name": ...}``.
 
 NAME ``-`` means the default name (from ``SHMTF_SEGMENT`` / ``ROS_DOMAIN_ID``). Writer commands,
 one a line: ``write STAMP_NS X`` stores map -> base at STAMP_NS with translation (X, 0, 0) and
@@ -26,7 +30,14 @@ def writer(name: str | None) -> int:
     store = TransformStore.create(name, **CAPS)
     head = store.header()
     print(
-        json.dumps({"pid": os.getpid(), "incarnation": head["incarnation"], "name": store.name}),
+        json.dumps(
+            {
+                "event": "ready",
+                "pid": os.getpid(),
+                "incarnation": head["incarnation"],
+                "name": store.name,
+            }
+        ),
         flush=True,
     )
     for line in sys.stdin:

@@ -1,10 +1,10 @@
 """Fixtures for the writer tests: a ROS domain per module, child processes that always die.
 
-Every process a test starts goes through the ``procs`` fixture, which kills what is still
-running (SIGKILL to its process group, then reaps) in a finally, whatever the test did.
-Segments get unique names and are unlinked afterwards. Tests that start ROS processes are
-marked ``slow`` and ``ros``; ``-m "not slow"`` leaves the in-process ones. Helpers live in
-``writer_helpers.py``.
+Every process a test starts goes through the ``procs`` fixture (``support.writer.Procs``, made
+of ``support.children``), which stops what is still running (politely, then SIGKILL to its
+process group) and reaps it in a finally, whatever the test did. Segments get unique names and
+are unlinked afterwards. Tests that start ROS processes are marked ``slow`` and ``ros``;
+``-m "not slow"`` leaves the in-process ones. Helpers live in ``support/writer.py``.
 """
 
 from __future__ import annotations
@@ -14,6 +14,7 @@ import uuid
 from collections.abc import Iterator
 
 import pytest
+from shmtf.tools.procs import ros_env as ros_env_for
 from support.writer import Procs, module_domain
 
 
@@ -24,13 +25,10 @@ def pytest_configure(config: pytest.Config) -> None:
 
 @pytest.fixture(scope="module")
 def ros_env(request: pytest.FixtureRequest) -> dict[str, str]:
-    env = dict(os.environ)
+    """This environment on the module's ROS domain (``shmtf.tools.procs.ros_env``), as a shell's."""
+    env = ros_env_for(module_domain(request.module.__name__))
     env.pop("_ROS_WHEELS_BOOTSTRAP_COMPLETE", None)  # children start as from a shell
     env.pop("SHMTF_SEGMENT", None)
-    env["ROS_DOMAIN_ID"] = str(module_domain(request.module.__name__))
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    env.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
-    env["PYTHONUNBUFFERED"] = "1"
     return env
 
 

@@ -11,7 +11,6 @@ these children had open or mapped, not on the whole directory.
 from __future__ import annotations
 
 import os
-import signal
 
 import pytest
 from support.writer import needs_ros, wait_alive
@@ -50,8 +49,7 @@ def test_children_killed_mid_run_leave_nothing_in_dev_shm(procs, segment):
     used.add(segment.lstrip("/"))  # (the writer's maps name it by its creation-time name)
     assert any(f.startswith("fastrtps_") for f in used), used  # Fast DDS used its SHM transport
     for child in (writer, pub):
-        os.killpg(child.pid, signal.SIGKILL)
-        child.proc.wait(5.0)
+        child.kill()  # SIGKILL to its process group, reaped
     unlink_segment(segment)  # what the harness does with a crashed writer's segment
     remove_unused(min_age_s=0.0)
     left = {f for f in used if os.path.exists("/dev/shm/" + f)}

@@ -14,6 +14,7 @@ import uuid
 
 import pytest
 from shmtf.reader import WriterStatus, snapshot
+from shmtf.tools.procs import writer_command
 from support.writer import S, needs_ros, wait_alive, wait_until
 
 import shmtf
@@ -599,10 +600,8 @@ def start_line(writer) -> str:
 
 def test_the_log_says_which_take_path_runs_and_the_python_path_still_stores(procs, segment):
     """The C take loop by default; SHMTF_TAKE_LOOP=python (or no _rclloop) the Python thread."""
-    import sys
-
-    cmd = [sys.executable, "-m", "shmtf.writer.main", "--ros-args", "-p", f"segment:={segment}"]
-    writer = procs.start("writer:python", cmd, {**procs.env, "SHMTF_TAKE_LOOP": "python"})
+    cmd = writer_command(segment)
+    writer = procs.start(cmd, name="writer:python", env={**procs.env, "SHMTF_TAKE_LOOP": "python"})
     procs.segments.append(segment)
     wait_alive(segment, writer)
     pub = procs.role("pub", "shmtf_test_path_pub")
