@@ -7,22 +7,21 @@ import json
 import os
 import pty
 import re
-import select
 import signal
 import struct
-import subprocess
 import sys
 import termios
-import time
 
 import pytest
 from shmtf.tools.dump.errors import ExitCode
 from shmtf.tools.dump.term import cell_width
+from support.children import Child, python_module, run_child
 from support.dump import (
     IDENTITY,
     OFF_VERSION,
     S,
     clean_env,
+    dump_child,
     fill_robot,
     make_stale,
     pinned,
@@ -212,35 +211,11 @@ def _read(path: str) -> str:
         return f.read()
 
 
-def _wait_output(proc: subprocess.Popen, timeout: float = 20.0) -> bytes:
-    assert proc.stdout is not None
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        ready, _, _ = select.select([proc.stdout], [], [], 0.1)
-        if ready:
-            return os.read(proc.stdout.fileno(), 65536)
-    raise AssertionError("shmtf-dump printed nothing")
-
-
 def test_the_mapping_and_descriptor_are_read_only_and_ctrl_c_ends_watch():
     with store() as st:
         fill_robot(st)
-        proc = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "shmtf.tools.dump",
-                *pinned(st),
-                "--watch",
-                "--interval",
-                "0.05",
-            ],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            env=clean_env(),
-        )
-        try:
-            _wait_output(proc)
+        with dump_child(*pinned(st), "--watch", "--interval", "0.05") as proc:
+            proc.next_line()
             maps = [
                 line
                 for line in _read(f"/proc/{proc.pid}/maps").splitlines()
@@ -248,37 +223,18 @@ def test_the_mapping_and_descriptor_are_read_only_and_ctrl_c_ends_watch():
             ]
             # between refreshes the segment may be unmapped; what is mapped is never writable
             assert all(line.split()[1].startswith("r-") for line in maps), maps
-            proc.send_signal(signal.SIGINT)
-            _, err = proc.communicate(timeout=20)
-        finally:
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait()
-        assert proc.returncode == 0, err
-        assert b"Traceback" not in err
+            proc.signal(signal.SIGINT)
+            code = proc.wait_exit(20.0)
+        err = "\n".join(proc.err)
+        assert code == 0, err
+        assert "Traceback" not in err
 
 
 def test_echo_opens_the_segment_read_only():
     with store() as st:
         fill_robot(st)
-        proc = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "shmtf.tools.dump",
-                *pinned(st),
-                "echo",
-                "odom",
-                "laser",
-                "--rate",
-                "20",
-            ],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            env=clean_env(),
-        )
-        try:
-            _wait_output(proc)
+        with dump_child(*pinned(st), "echo", "odom", "laser", "--rate", "20") as proc:
+            proc.next_line()
             shm = f"/dev/shm/{st.name.lstrip('/')}"
             fds = [
                 fd
@@ -291,13 +247,9 @@ def test_echo_opens_the_segment_read_only():
                 assert int(flags, 8) & os.O_ACCMODE == os.O_RDONLY
             maps = [line for line in _read(f"/proc/{proc.pid}/maps").splitlines() if shm in line]
             assert maps and all(line.split()[1] == "r--s" for line in maps), maps
-            proc.send_signal(signal.SIGINT)
-            proc.communicate(timeout=20)
-        finally:
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait()
-        assert proc.returncode == 0
+            proc.signal(signal.SIGINT)
+            code = proc.wait_exit(20.0)
+        assert code == 0, proc.output()
 
 
 # ---------------------------------------------------------------------- terminals and colour
@@ -350,13 +302,10 @@ def test_on_a_terminal_colour_is_on_and_the_width_is_the_terminals():
         fill_robot(st)
         master, slave = pty.openpty()
         fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 40, 70, 0, 0))
+        proc = Child(
+            python_module("shmtf.tools.dump", *pinned(st)), stdout=slave, env=clean_env(COLUMNS="")
+        )
         try:
-            proc = subprocess.Popen(
-                [sys.executable, "-m", "shmtf.tools.dump", *pinned(st)],
-                stdout=slave,
-                stderr=subprocess.PIPE,
-                env=clean_env(COLUMNS=""),
-            )
             os.close(slave)
             chunks = []
             while True:
@@ -367,11 +316,12 @@ def test_on_a_terminal_colour_is_on_and_the_width_is_the_terminals():
                 if not data:
                     break
                 chunks.append(data)
-            proc.wait(timeout=20)
+            code = proc.wait_exit(20.0)
         finally:
             os.close(master)
+            proc.kill()
         text = b"".join(chunks).decode()
-        assert proc.returncode == 0
+        assert code == 0, proc.output()
         assert "\x1b[" in text
         plain = [line for line in text.replace("\r", "").splitlines() if "\x1b" not in line]
         assert plain and all(cell_width(line) <= 70 for line in plain)
@@ -418,7 +368,5 @@ def test_console_script_is_installed():
     script = os.path.join(os.path.dirname(sys.executable), "shmtf-dump")
     if not os.path.exists(script):
         pytest.skip("shmtf-dump is not installed in this environment")
-    proc = subprocess.run(
-        [script, "--help"], capture_output=True, text=True, timeout=30, check=False
-    )
+    proc = run_child([script, "--help"], timeout=30)
     assert proc.returncode == 0 and "exit codes:" in proc.stdout

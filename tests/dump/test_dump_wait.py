@@ -11,99 +11,66 @@ from __future__ import annotations
 
 import json
 import os
-import select
 import signal
-import subprocess
-import sys
 import threading
 import time
 from collections.abc import Iterator
 from typing import Any
 
 import pytest
+from support.children import Child, python_module
 from support.dump import IDENTITY, S, clean_env, fill_robot, pinned, store, unique_name
 
 LONG_S = 30.0  # an interval or timeout no test waits out
 WITHIN_S = 10.0  # what a wake-up must produce by (a third of LONG_S)
 
 
-class Child:
-    """shmtf-dump running in the background, its output read line by line as it comes."""
+class DumpChild(Child):
+    """shmtf-dump running in the background (a ``support.children.Child``), read by line."""
 
     def __init__(self, *args: str) -> None:
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "shmtf.tools.dump", *args],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
+        super().__init__(
+            python_module("shmtf.tools.dump", *args),
+            name="shmtf-dump",
             env=clean_env(),
+            events=False,
         )
-        self._buf = {"out": b"", "err": b""}
 
     def line(self, stream: str = "out", within: float = WITHIN_S) -> str:
         """The next line on stdout (or stderr), waiting up to ``within`` seconds for it."""
-        pipe = self.proc.stdout if stream == "out" else self.proc.stderr
-        assert pipe is not None
-        deadline = time.monotonic() + within
-        while b"\n" not in self._buf[stream]:
-            left = deadline - time.monotonic()
-            ready, _, _ = select.select([pipe], [], [], max(0.0, left))
-            if not ready:
-                raise AssertionError(
-                    f"shmtf-dump printed no line on std{stream} within "
-                    f"{within:g} s; stderr so far: {self._buf['err']!r}"
-                )
-            data = os.read(pipe.fileno(), 65536)
-            if not data:
-                raise AssertionError(
-                    f"shmtf-dump ended (code {self.proc.wait()}) on std{stream}"
-                    f"; stderr: {self._buf['err']!r}"
-                )
-            self._buf[stream] += data
-        text, _, self._buf[stream] = self._buf[stream].partition(b"\n")
-        return text.decode()
+        return self.next_line(stream, within)
 
     def asleep(self) -> None:
         """Wait until the child's (only Python) thread sleeps: it is in its wait by then."""
         deadline = time.monotonic() + WITHIN_S
         while time.monotonic() < deadline:
-            if _task_stat(self.proc.pid, self.proc.pid)[0] == "S":
+            if _task_stat(self.pid, self.pid)[0] == "S":
                 time.sleep(0.1)  # and still asleep a moment later: not a passing block
-                if _task_stat(self.proc.pid, self.proc.pid)[0] == "S":
+                if _task_stat(self.pid, self.pid)[0] == "S":
                     return
             time.sleep(0.01)
         raise AssertionError("shmtf-dump never went to sleep")
 
     def finish(self, within: float = WITHIN_S) -> tuple[int, str, str]:
         """Wait for the child to end by itself; its exit code and the rest of its output."""
-        out, err = self.proc.communicate(timeout=within)
-        return (
-            self.proc.returncode,
-            (self._buf["out"] + out).decode(),
-            (self._buf["err"] + err).decode(),
-        )
-
-    def stop(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-            try:
-                self.proc.communicate(timeout=WITHIN_S)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.communicate()
+        code = self.wait_exit(within)
+        return code, self.rest("out"), self.rest("err")
 
 
 @pytest.fixture
 def child() -> Iterator[Any]:
-    started: list[Child] = []
+    started: list[DumpChild] = []
 
-    def start(*args: str) -> Child:
-        c = Child(*args)
+    def start(*args: str) -> DumpChild:
+        c = DumpChild(*args)
         started.append(c)
         return c
 
-    yield start
-    for c in started:
-        c.stop()
+    try:
+        yield start
+    finally:
+        for c in started:
+            c.stop(signal.SIGINT, WITHIN_S)
 
 
 def _task_stat(pid: int, tid: int) -> tuple[str, int]:

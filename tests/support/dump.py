@@ -19,12 +19,12 @@ import os
 import re
 import struct
 import subprocess
-import sys
 import uuid
 from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
+from support.children import Child, python_module, run_child
 from support.paths import GOLDEN as GOLDEN_DIR
 from support.paths import REPO
 
@@ -161,13 +161,20 @@ def run_dump(
     *args: str, env: dict[str, str] | None = None, timeout: float = 30.0
 ) -> subprocess.CompletedProcess[str]:
     """Run ``python -m shmtf.tools.dump ARGS`` as a real subprocess, pipes for stdout and stderr."""
-    return subprocess.run(
-        [sys.executable, "-m", "shmtf.tools.dump", *args],
-        capture_output=True,
-        text=True,
+    return run_child(
+        python_module("shmtf.tools.dump", *args),
         env=clean_env() if env is None else env,
         timeout=timeout,
-        check=False,
+    )
+
+
+def dump_child(*args: str, env: dict[str, str] | None = None) -> Child:
+    """``python -m shmtf.tools.dump ARGS`` running in the background (``with``: killed after)."""
+    return Child(
+        python_module("shmtf.tools.dump", *args),
+        name="shmtf-dump",
+        env=clean_env() if env is None else env,
+        events=False,
     )
 
 
