@@ -15,6 +15,7 @@ import time
 
 import pytest
 from shmtf.writer import TransformStore
+from support import cdr
 from support.store import S, unique_name
 
 import shmtf
@@ -109,7 +110,9 @@ def test_every_kind_of_change_moves_the_notify_word(store):
         words = [reader.notify_word()]
         store.set_transform("map", "base", S, (1.0, 0.0, 0.0), IDENTITY)
         words.append(reader.notify_word())
-        store.ingest_cdr(_cdr_one("map", "odom", 2 * S), static=False)
+        store.ingest_cdr(
+            cdr.tfmessage([cdr.transform("map", "odom", 2 * S, (1.0, 0.0, 0.0))]), static=False
+        )
         words.append(reader.notify_word())
         store.clear()
         words.append(reader.notify_word())
@@ -168,29 +171,3 @@ def test_a_future_waiting_for_a_transform_that_never_comes_uses_next_to_no_cpu(s
     # every 50 ms) ~20 times
     assert wakes < 100, f"{wakes} wake-ups over 1 s with a future pending"
     assert used < 0.05, f"{used * 1e3:.1f} ms of CPU over 1 s with a future pending"
-
-
-def _cdr_one(parent: str, child: str, stamp_ns: int) -> bytes:
-    """A serialized TFMessage of one transform (little-endian CDR), built by hand."""
-    import struct
-
-    out = bytearray(b"\x00\x01\x00\x00")
-    body = bytearray()
-
-    def align(n: int) -> None:
-        while len(body) % n:
-            body.append(0)
-
-    def string(s: str) -> None:
-        align(4)
-        data = s.encode() + b"\x00"
-        body.extend(struct.pack("<I", len(data)) + data)
-
-    body.extend(struct.pack("<I", 1))
-    sec, nsec = divmod(stamp_ns, 1_000_000_000)
-    body.extend(struct.pack("<iI", sec, nsec))
-    string(parent)
-    string(child)
-    align(8)
-    body.extend(struct.pack("<7d", 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0))
-    return bytes(out + body)

@@ -39,6 +39,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/, for `sup
 import support.fuzz_segment_child as fz
 from shmtf import _core
 from shmtf.errors import MalformedMessageError, SegmentError
+from support import cdr
 
 # BufferError: a second __init__ on a read-only buffer (bytes) is refused by the buffer protocol
 WRITER_ALLOWED = (SegmentError, MalformedMessageError, ValueError, TypeError, BufferError)
@@ -113,33 +114,21 @@ def any_float(rng: random.Random) -> float:
 
 
 def tfmessage(rng: random.Random, lay: fz.Layout) -> bytes:
-    """A serialized TFMessage (little- or big-endian CDR), sometimes damaged."""
+    """A serialized TFMessage (little- or big-endian CDR, ``support.cdr``), sometimes damaged."""
     big = rng.random() < 0.2
-    e = ">" if big else "<"
-    out = bytearray(struct.pack(e + "I", rng.randrange(6)))
-    n = struct.unpack(e + "I", out)[0]
-
-    def pad(k: int) -> None:
-        out.extend(bytes(-len(out) % k))
-
-    def string(s: str) -> None:
-        b = s.encode("utf-8", "surrogatepass") + b"\0"
-        pad(4)
-        out.extend(struct.pack(e + "I", len(b)) + b)
-
-    for _ in range(n):
-        pad(4)
+    transforms = []
+    for _ in range(rng.randrange(6)):
         sec = rng.choice([-(2**31), 2**31 - 1, 0, 1, rng.randrange(-(2**31), 2**31)])
         nsec = rng.choice([0, 999_999_999, 10**9, 2**32 - 1, rng.randrange(2**32)])
-        out.extend(struct.pack(e + "iI", sec, nsec))
-        names = [n for n in (rng.choice(lay.names or ["a"]), f"c{rng.randrange(30)}")]
+        names = [rng.choice(lay.names or ["a"]), f"c{rng.randrange(30)}"]
         rng.shuffle(names)
-        for s in names:
-            string(s if rng.random() < 0.9 else rng.choice(["", "\udcff", "n" * 300]))
-        pad(8)
+        parent, child = (
+            s if rng.random() < 0.9 else rng.choice(["", "\udcff", "n" * 300]) for s in names
+        )
         q = [any_float(rng) for _ in range(4)] if rng.random() < 0.2 else [0, 0, 0, 1]
-        out.extend(struct.pack(e + "7d", *[any_float(rng) for _ in range(3)], *q))
-    data = bytearray(b"\0\0\0\0" if big else b"\0\1\0\0") + out
+        xyz = [any_float(rng) for _ in range(3)]
+        transforms.append((sec, nsec, parent, child, xyz, q))
+    data = bytearray(cdr.tfmessage(transforms, big_endian=big))
     what = rng.random()
     if what < 0.15 and data:
         data = data[: rng.randrange(len(data))]
