@@ -9,13 +9,16 @@ translation, rotation and stamp, the same exception classes and the same message
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
+import os
 import random
 from pathlib import Path
 
 import numpy as np
 import pytest
+from support.children import Child, run_child
 from support.clib import (
     ask,
     bits,
@@ -207,7 +210,7 @@ def test_c_and_cpp_lookups_are_bit_identical_to_python_on_random_trees(probes, c
 
 
 def test_cpp_buffer_without_ros_headers_gives_the_same_answers(probes):
-    with open_store_and_buffer() as (store, buf):
+    with open_store_and_buffer() as (store, _buf):
         store.set_transform("map", "odom", EPOCH, (1.0, 2.0, 3.0), (0.0, 0.0, 0.0, 1.0))
         store.set_transform("map", "odom", EPOCH + S, (2.0, 2.0, 3.0), (0.0, 0.0, 0.6, 0.8))
         seg = store.name
@@ -269,9 +272,7 @@ def test_the_documented_c_example_builds_and_prints_what_the_doc_says(tmp_path, 
                 (0.0, 0.0, 0.0, 1.0),
                 authority="doc",
             )
-        import subprocess
-
-        out = subprocess.run([str(exe), store.name], capture_output=True, text=True, check=True)
+        out = run_child([exe, store.name], check=True)
     shown = doc.split("for a robot driving along x at 1 m/s:\n\n```\n", 1)[1].split("```", 1)[0]
     assert out.stdout == shown
 
@@ -285,15 +286,7 @@ def test_the_documented_cpp_example_is_in_the_doc_and_runs(tmp_path, clib_prefix
     exe = compile_cpp(clib_prefix, PROBES / "example.cpp", tmp_path / "example_cpp")
     with open_store_and_buffer() as (store, buf):
         store.set_transform("map", "base_link", EPOCH, (1.0, 2.0, 0.0), (0.0, 0.0, 0.0, 1.0))
-        import subprocess
-
-        out = subprocess.run(
-            [str(exe)],
-            capture_output=True,
-            text=True,
-            check=True,
-            env={**__import__("os").environ, "SHMTF_SEGMENT": store.name},
-        )
+        out = run_child([exe], check=True, env={**os.environ, "SHMTF_SEGMENT": store.name})
         yaml = buf.all_frames_as_yaml()
     lines = out.stdout.splitlines()
     assert lines[0] == "base_link at (1.000, 2.000) in map"
@@ -314,8 +307,6 @@ def test_cpp_buffer_before_the_writer_is_up_answers_like_an_empty_tf2_buffer(pro
 def test_cpp_transform_pointcloud_matches_python_transform_points(tmp_path, clib_prefix, deskew):
     """PointCloud2 with float32 x y z, an intensity and a float64 field: xyz mapped as Python maps
     them (then rounded to float32), every other byte copied; with deskew a stamp per point."""
-    import subprocess
-
     from support.clib import PROBES, compile_cpp
 
     exe = compile_cpp(clib_prefix, PROBES / "cloud.cpp", tmp_path / "cloud")
@@ -335,7 +326,7 @@ def test_cpp_transform_pointcloud_matches_python_transform_points(tmp_path, clib
         args = [str(exe), store.name, "map", "lidar", str(stamp), str(n)] + (
             ["1"] if deskew else []
         )
-        out = subprocess.run(args, capture_output=True, text=True, check=True).stdout.splitlines()
+        out = run_child(args, check=True).stdout.splitlines()
         pts = np.array(
             [[np.float32(0.5 * i), np.float32(-0.25 * i), np.float32(1.0 + i)] for i in range(n)],
             dtype=np.float64,
@@ -352,22 +343,16 @@ def test_cpp_transform_pointcloud_matches_python_transform_points(tmp_path, clib
 
 def test_c_reader_re_attaches_by_itself_after_a_writer_restart(probes):
     """A restarted writer supersedes the segment; the C reader's next call maps the new one."""
-    import subprocess
-
     from shmtf.writer import TransformStore
 
     name = unique_name()
     first = TransformStore.create(name=name, max_frames=8, ring_capacity=8, name_capacity=16)
     second = None
-    proc = subprocess.Popen(
-        [str(probes[0])], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True
-    )
+    proc = Child([probes[0]], events=False)
 
     def say(line: str) -> str:
-        assert proc.stdin is not None and proc.stdout is not None
-        proc.stdin.write(line + "\n")
-        proc.stdin.flush()
-        return proc.stdout.readline().rstrip("\n")
+        proc.write_line(line)
+        return proc.next_line(timeout=30.0)
 
     try:
         first.set_transform("map", "odom", 5, (1.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))
@@ -380,9 +365,10 @@ def test_c_reader_re_attaches_by_itself_after_a_writer_restart(probes):
         assert reply[:2] == ["ok", "7"] and float.fromhex(reply[2]) == 2.0, reply
         assert say("lookup\tmap\todom\t0").split("\t")[:3] == ["err", "E_LOOKUP", "LookupException"]
     finally:
-        assert proc.stdin is not None
-        proc.stdin.close()
-        proc.wait(timeout=30)
+        proc.close_stdin()
+        with contextlib.suppress(AssertionError):
+            proc.wait_exit(30.0)
+        proc.kill()
         for st in (first, second):
             if st is not None:
                 st.close()

@@ -9,11 +9,11 @@ from __future__ import annotations
 
 import json
 import os
-import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from support.children import Child
 from support.clib import compile_cpp
 from support.paths import C_PROGRAMS, SUPPORT
 from support.store import unique_name
@@ -29,44 +29,27 @@ def torn_reader(tmp_path_factory, clib_prefix):
 
 def _run(torn_reader: Path, seconds: float, readers: int, skew: str = "1") -> list[dict]:
     name = unique_name()
-    writer = subprocess.Popen(
-        [
-            sys.executable,
-            str(SUPPORT / "seqlock_stress.py"),
-            "writer",
-            "--name",
-            name,
-            "--seconds",
-            str(seconds + 2.0),
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    writer = Child(
+        [sys.executable, SUPPORT / "seqlock_stress.py", "writer", "--name", name,
+         "--seconds", str(seconds + 2.0)],
+        name="writer", events=False,
+    )  # fmt: skip
+    procs: list[Child] = []
     try:
-        assert writer.stdout is not None
-        assert writer.stdout.readline().strip() == "ready"
+        writer.wait_line(lambda line: line.strip() == "ready", timeout=60.0)
         procs = [
-            subprocess.Popen(
-                [str(torn_reader), name, str(seconds), str(i), skew],
-                stdout=subprocess.PIPE,
-                stderr=subprocess.PIPE,
-                text=True,
-            )
+            Child([torn_reader, name, str(seconds), str(i), skew], name=f"reader {i}")
             for i in range(readers)
         ]
         reports = []
         for p in procs:
-            out, err = p.communicate(timeout=seconds * 4 + 60)
-            assert p.returncode == 0, err
-            reports.append(json.loads(out.strip().splitlines()[-1]))
-        writer.communicate(timeout=seconds * 4 + 60)
-        assert writer.returncode == 0
+            assert p.wait_exit(seconds * 4 + 60) == 0, p.why("failed")
+            reports.append(json.loads(p.text("out").strip().splitlines()[-1]))
+        assert writer.wait_exit(seconds * 4 + 60) == 0, writer.why("failed")
         return reports
     finally:
-        if writer.poll() is None:
-            writer.kill()
-            writer.wait()
+        for p in [writer, *procs]:
+            p.kill()
         Path("/dev/shm", name).unlink(missing_ok=True)
 
 

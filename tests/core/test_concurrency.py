@@ -19,7 +19,6 @@ import mmap
 import multiprocessing
 import os
 import struct
-import subprocess
 import sys
 import textwrap
 import time
@@ -29,6 +28,7 @@ import numpy as np
 import pytest
 import support.seqlock_stress as stress
 from shmtf.writer import TransformStore
+from support.children import Child
 from support.store import S, unique_name
 
 import shmtf
@@ -331,7 +331,7 @@ def test_reader_waits_out_a_writer_paused_in_the_middle_of_a_write():
             store.set_transform("map", "base", k * S, (k, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))
         buf = shmtf.Buffer(name=name, timeout=0.5)
         assert buf.lookup("map", "base", 2 * S).translation[0] == 2.0
-        holder = subprocess.Popen(
+        holder = Child(
             [
                 sys.executable,
                 "-c",
@@ -345,15 +345,14 @@ def test_reader_waits_out_a_writer_paused_in_the_middle_of_a_write():
                 struct.pack_into('<Q', mem, 4096, seq + 2)      # leave it, nothing changed
             """),
             ],
-            stdout=subprocess.PIPE,
-            text=True,
+            events=False,
         )
-        assert holder.stdout.readline().strip() == "odd"
+        holder.wait_line("odd", timeout=30.0)
         t = buf.lookup("map", "base", 2500 * S // 1000)
         assert t.translation[0] == pytest.approx(2.5)
         buf.close()
     finally:
         if holder is not None:
-            holder.wait(timeout=10)
+            holder.stop(None, grace_s=10.0)  # it ends by itself; killed and reaped if it does not
         store.close()
         store.unlink()

@@ -22,6 +22,7 @@ from pathlib import Path
 
 import pytest
 import support.format_decoder as fd
+from support import children
 from support.fuzz import run_fuzz_child
 from support.paths import GOLDEN, SUPPORT, TESTS
 from support.store import unique_name
@@ -56,12 +57,9 @@ def frame_offset(index: int) -> int:
 def run_child(code: str, timeout: float = 60) -> subprocess.CompletedProcess[str]:
     """Run a snippet in a fresh interpreter (a crash there is a return code, not a dead pytest)."""
     prelude = f"import sys; sys.path.insert(0, {str(TESTS)!r})\n"
-    return subprocess.run(
+    return children.run_child(
         [sys.executable, "-X", "faulthandler", "-c", prelude + textwrap.dedent(code)],
-        capture_output=True,
-        text=True,
         timeout=timeout,
-        check=False,
     )
 
 

@@ -10,13 +10,13 @@ from __future__ import annotations
 import json
 import os
 import random
-import subprocess
 import sys
 from pathlib import Path
 from typing import Any
 
 import pytest
 
+from support.children import run_child
 from support.paths import TESTS
 
 #: ``SHMTF_FUZZ_SECONDS``: how long each fuzz child runs.
@@ -30,9 +30,7 @@ def run_fuzz_child(child: Path, what: str, tmp_path: Path) -> tuple[int, dict[st
     cmd = [sys.executable, str(child), "--seed", str(seed), "--seconds", str(FUZZ_SECONDS),
            "--status", str(status)]  # fmt: skip
     print(f"{what} seed {seed} ({FUZZ_SECONDS:g} s)")
-    proc = subprocess.run(
-        cmd, capture_output=True, text=True, timeout=FUZZ_SECONDS * 4 + 120, check=False
-    )
+    proc = run_child(cmd, timeout=FUZZ_SECONDS * 4 + 120)
     if proc.returncode != 0:
         case = status.read_text().strip() if status.exists() else "?"
         pytest.fail(

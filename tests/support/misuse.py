@@ -7,16 +7,17 @@ the golden segment ``tests/golden/tree.bin`` copied into a fresh page-aligned an
 
 from __future__ import annotations
 
-import os
 import subprocess
 import sys
 import textwrap
 
+from support import children
 from support.paths import GOLDEN, TESTS
 
 PRELUDE = f"""
 import sys, mmap, struct
 sys.path.insert(0, {str(TESTS)!r})
+from support import cdr
 from shmtf import _core
 import shmtf
 GOLDEN = open({str(GOLDEN / "tree.bin")!r}, "rb").read()
@@ -40,23 +41,9 @@ def slot_offset(index, pos):  # ring slot `pos` of frame `index`
     return frame_offset(index) + SAMPLES_OFFSET + 72 * pos
 
 def tfmessage(*transforms):
-    # a serialized tf2_msgs/TFMessage (little-endian CDR) of identity transforms,
-    # each given as (sec, nanosec, parent, child)
-    out = bytearray(struct.pack("<I", len(transforms)))
-    def pad(n):
-        out.extend(bytes(-len(out) % n))
-    def string(s):
-        pad(4)
-        b = s.encode() + b"\\0"
-        out.extend(struct.pack("<I", len(b)) + b)
-    for sec, nanosec, parent, child in transforms:
-        pad(4)
-        out.extend(struct.pack("<iI", sec, nanosec))
-        string(parent)
-        string(child)
-        pad(8)
-        out.extend(struct.pack("<7d", 0, 0, 0, 0, 0, 0, 1))
-    return b"\\0\\1\\0\\0" + bytes(out)
+    # a serialized tf2_msgs/TFMessage (support.cdr) of identity transforms, each given as
+    # (sec, nanosec, parent, child)
+    return cdr.tfmessage((sec, ns, p, c, (0, 0, 0), (0, 0, 0, 1)) for sec, ns, p, c in transforms)
 
 def bump_seq(mem, index):  # as the writer's seqlock would: readers drop their cached copies
     base = frame_offset(index)
@@ -66,14 +53,9 @@ def bump_seq(mem, index):  # as the writer's seqlock would: readers drop their c
 
 def run_child(code: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
     """Run ``code`` (dedented) after the prelude in a fresh interpreter with faulthandler on."""
-    env = dict(os.environ)
-    return subprocess.run(
+    return children.run_child(
         [sys.executable, "-X", "faulthandler", "-c", PRELUDE + textwrap.dedent(code)],
-        capture_output=True,
-        text=True,
         timeout=timeout,
-        check=False,
-        env=env,
     )
 
 

@@ -30,9 +30,7 @@ import contextlib
 import itertools
 import json
 import math
-import os
 import random
-import subprocess
 import sys
 import time
 import uuid
@@ -304,43 +302,31 @@ def run(seconds: float, readers: int = 2, name: str | None = None) -> dict[str, 
     """Run one writer and ``readers`` readers for ``seconds``; return their merged reports."""
     import posix_ipc
 
+    from support.children import Child
+
     name = name or f"shmtf_test_{uuid.uuid4().hex[:16]}"
-    env = dict(os.environ)
     base = [sys.executable, str(HERE)]
 
-    def spawn(*args: str) -> subprocess.Popen[str]:
-        return subprocess.Popen(
-            [*base, *args],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-            env=env,
-        )
+    def spawn(role: str, *args: str) -> Child:
+        return Child([*base, role, *args], name=role, events=False)
 
     writer = spawn("writer", "--name", name, "--seconds", str(seconds + 1.0))
     procs = [writer]
     try:
-        assert writer.stdout is not None
-        line = writer.stdout.readline()
-        if line.strip() != "ready":
-            raise RuntimeError(
-                f"writer did not start: {line!r} {writer.stderr.read() if writer.stderr else ''}"
-            )
+        writer.wait_line(lambda line: line.strip() == "ready", timeout=60.0)
         procs += [
             spawn("reader", "--name", name, "--seconds", str(seconds), "--seed", str(i))
             for i in range(readers)
         ]
         reports = []
         for p in procs:
-            out, err = p.communicate(timeout=seconds * 4 + 60)
-            if p.returncode != 0:
-                raise RuntimeError(f"{p.args[2]} exited with {p.returncode}:\n{err[-3000:]}")
-            reports.append(json.loads(out.strip().splitlines()[-1]))
+            code = p.wait_exit(seconds * 4 + 60)
+            if code != 0:
+                raise RuntimeError(p.why(f"exited with {code}"))
+            reports.append(json.loads(p.text("out").strip().splitlines()[-1]))
     finally:
         for p in procs:
-            if p.poll() is None:
-                p.kill()
-                p.wait()
+            p.kill()
         with contextlib.suppress(posix_ipc.ExistentialError):
             posix_ipc.unlink_shared_memory("/" + name)
     summary: dict[str, Any] = {"seconds": seconds, "writer": reports[0], "readers": reports[1:]}
