@@ -41,12 +41,14 @@ from pathlib import Path
 from typing import Any
 
 HERE = Path(__file__).resolve().parent
-if str(HERE) not in sys.path:
-    sys.path.insert(0, str(HERE))
+for _path in (HERE, HERE.parent / "tests"):  # the bench helpers; the tests' support.cdr
+    if str(_path) not in sys.path:
+        sys.path.insert(0, str(_path))
 
 import _harness as h  # noqa: E402
 from _rclfloor import rcl_floor  # noqa: E402
 from shmtf.tools import procs  # noqa: E402
+from support.cdr import first_child_frame  # noqa: E402
 
 READY_TIMEOUT_S = 60.0
 FRAME = ("base_link", "lat_joint_0")
@@ -137,15 +139,6 @@ def role_poller(segment: str, seconds: float, poll_us: float) -> int:
     return 0
 
 
-def _child_frame(data: bytes) -> bytes:
-    """The first transform's child_frame_id in a serialized TFMessage (little-endian CDR)."""
-    n = struct.unpack_from("<I", data, 4 + 12)[0]  # frame_id's length, after count and stamp
-    at = 4 + 16 + n
-    at += -(at - 4) % 4
-    m = struct.unpack_from("<I", data, at)[0]
-    return data[at + 4 : at + 4 + m - 1]
-
-
 def role_receiver(seconds: float) -> int:
     """rclpy's own delivery: a raw /tf subscriber recording receipt time - stamp of FRAME."""
     import rclpy
@@ -159,7 +152,7 @@ def role_receiver(seconds: float) -> int:
 
     def on_tf(data: bytes) -> None:
         now = time.time_ns()
-        if _child_frame(data) == child:
+        if first_child_frame(data) == child:
             sec, nsec = struct.unpack_from("<iI", data, 8)
             latencies.append((now - (sec * 1_000_000_000 + nsec)) / 1e3)
 
