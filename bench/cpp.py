@@ -271,12 +271,13 @@ def main(argv: list[str] | None = None) -> int:
             "",
             "Both return geometry_msgs::msg::TransformStamped; median [min-max] over repeats"
             + (
-                "; instructions per call (per stamp for lookupMany) counted by callgrind, which load "
-                "does not move. "
+                "; instructions per call (per stamp for lookupMany) counted by callgrind, which "
+                "load does not move. "
                 if instr
                 else ". "
             )
-            + f"The two sides' answers differ by at most {max(diffs.values()) if diffs else float('nan'):.3g} "
+            + "The two sides' answers differ by at most "
+            f"{max(diffs.values()) if diffs else float('nan'):.3g} "
             "(translation and quaternion components).",
             "",
         ]

@@ -422,22 +422,25 @@ def markdown(
         )
     return "\n\n".join(
         [
-            f"# Ingest: one writer, raw CDR path vs generated messages{' (quick)' if quick else ''}",
+            "# Ingest: one writer, raw CDR path vs generated messages"
+            + (" (quick)" if quick else ""),
             f"{meta['date']}, {meta['machine']}, Python {meta['python']}, commit {meta['commit']}. "
             + h.load_line(meta),
             "## In process (no DDS): the paths' own ceilings",
             "Pre-serialized TFMessages from simrobot, fed to a fresh TransformStore; median of "
-            f"{meta['repeats']} runs, variants in turns. 'set_transforms' takes messages deserialized "
-            "beforehand; 'deserialize+set' includes rclpy.serialization.deserialize_message, which the "
-            "writer's generated path pays in its subscription.",
+            f"{meta['repeats']} runs, variants in turns. 'set_transforms' takes messages "
+            "deserialized beforehand; 'deserialize+set' includes "
+            "rclpy.serialization.deserialize_message, which the writer's generated path pays in "
+            "its subscription.",
             t1,
             "## End to end over DDS: the real shmtf-writer under a /tf flood",
             f"{dds[0]['window_s']:.1f} s windows after a 2 s settle. 'offered' is what the "
-            "publishers sent (their own counts), 'stored' the segment header's stored counter, both "
-            "per second over the window. Rings hold 1024 samples, so at these rates old samples are "
-            "overwritten, as they should be. 'rclpy floor' is not a writer: a node with the "
-            "writer's raw /tf subscription whose callback only counts; its 'stored' is what it took, "
-            "in transforms, and its CPU is what rclpy costs before the writer does anything. "
+            "publishers sent (their own counts), 'stored' the segment header's stored counter, "
+            "both per second over the window. Rings hold 1024 samples, so at these rates old "
+            "samples are overwritten, as they should be. 'rclpy floor' is not a writer: a node "
+            "with the writer's raw /tf subscription whose callback only counts; its 'stored' is "
+            "what it took, in transforms, and its CPU is what rclpy costs before the writer does "
+            "anything. "
             "'C floor' is a C program that takes every message over rcl, in the rmw's new-message "
             "callback as the writer does, and does nothing else: what DDS and rcl cost here. "
             "'other procs' is the CPU the rest of the (shared) machine used during the window, "

@@ -269,8 +269,9 @@ def main() -> int:
             ),
             f"p99 store-to-wake: futex {summary['futex'][99]:.1f} µs (target ≤ 50 µs: "
             f"{'met' if summary['futex'][99] <= 50 else 'MISSED'}), polling "
-            f"{summary['poll'][99]:.1f} µs, {ratio:.0f}x; the machine's floor for one process waking "
-            f"another {summary['floor'][99]:.1f} µs (p50 {summary['floor'][50]:.1f} µs): shmtf is "
+            f"{summary['poll'][99]:.1f} µs, {ratio:.0f}x; the machine's floor for one process "
+            f"waking another {summary['floor'][99]:.1f} µs (p50 {summary['floor'][50]:.1f} µs): "
+            "shmtf is "
             f"{over_floor[50]:.2f}x the floor at p50, {over_floor[99]:.2f}x at p99. "
             f"A reader waiting for data that does not "
             f"come: {summary['futex']['idle_cpu_pct']:.3f} % of a core with the futex (a wake-up "

@@ -463,10 +463,10 @@ def main(argv: list[str]) -> int:
     results["steal_pct"] = 100.0 * (steal1 - steal0) / procs.CLK_TCK / wall
 
     def cell(s: dict[str, float], unit: str) -> str:
-        return f"{fmt(s['median'])} {unit} ({fmt(s['min'])}–{fmt(s['max'])})"
+        return f"{fmt(s['median'])} {unit} ({fmt(s['min'])}–{fmt(s['max'])})"  # noqa: RUF001
 
     def rcell(s: dict[str, float]) -> str:
-        return f"{s['median']:.3f}x ({s['min']:.3f}–{s['max']:.3f})"
+        return f"{s['median']:.3f}x ({s['min']:.3f}–{s['max']:.3f})"  # noqa: RUF001
 
     pr = results["point"]
     rows.append(
@@ -475,7 +475,8 @@ def main(argv: list[str]) -> int:
             cell(pr["shmtf transform"], "µs"),
             cell(pr["tf2_ros transform"], "µs") if tf2 is not None else "not measured",
             rcell(results["point_ratio"]) if tf2 is not None else "",
-            f"≤ {TARGET_POINT_US:g} µs: {'met' if pr['shmtf transform']['median'] <= TARGET_POINT_US else 'NOT met'}",
+            f"≤ {TARGET_POINT_US:g} µs: "
+            + ("met" if pr["shmtf transform"]["median"] <= TARGET_POINT_US else "NOT met"),
         ]
     )
     rows.append(
@@ -543,8 +544,9 @@ def main(argv: list[str]) -> int:
             _harness.md_table(["what", "shmtf", "tf2", "shmtf / tf2", "target"], rows),
             *md_cg,
             "",
-            "Median (min–max) over the repeats; ratios per repeat, in the same run, sides timed in turns. "
-            "Every answer was compared between the sides first (cloud bytes identical; point within "
+            "Median (min–max) over the repeats; ratios per repeat, in the same run, sides "  # noqa: RUF001
+            "timed in turns. Every answer was compared between the sides first (cloud bytes "
+            "identical; point within "
             f"{results.get('point_max_diff', float('nan')):.1e}).",
             "",
             _harness.load_line(meta),

@@ -67,7 +67,7 @@ def _setup_py_extension() -> tuple[list[str], list[str]]:
 
 
 def test_setup_py_and_cmake_build_the_core_from_the_same_sources_and_flags():
-    """Python (setup.py) and C (CMakeLists.txt) must compile the core alike: bit-identical answers."""
+    """Python (setup.py) and C (CMakeLists.txt) compile the core alike: bit-identical answers."""
     sources, flags = _setup_py_extension()
     cmake = (ROOT / "CMakeLists.txt").read_text()
     cmake_flags = re.search(r"set\(SHMTF_CORE_FLAGS(.*?)\)", cmake, re.S).group(1).split()

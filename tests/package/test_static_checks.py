@@ -16,5 +16,7 @@ CHECK = DEV_TOOLS / "check.sh"
     reason="ruff and mypy are in the test extra",
 )
 def test_package_is_ruff_clean_and_mypy_strict_clean():
-    done = subprocess.run(["bash", str(CHECK)], capture_output=True, text=True, timeout=600)
+    done = subprocess.run(
+        ["bash", str(CHECK)], capture_output=True, text=True, timeout=600, check=False
+    )
     assert done.returncode == 0, done.stdout[-4000:] + done.stderr[-2000:]

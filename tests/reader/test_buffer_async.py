@@ -48,7 +48,7 @@ def test_lookup_transform_async_returns_the_transform_stamped():
 
 
 def test_close_cancels_futures_still_waiting():
-    with open_store_and_buffer() as (store, buf):
+    with open_store_and_buffer() as (_store, buf):
         future = buf.wait_for_transform_async("map", "nowhere", 1 * S)
         buf.close()
         assert future.cancelled()
