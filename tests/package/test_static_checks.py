@@ -1,4 +1,8 @@
-"""The package passes its own static checks: ruff, and mypy --strict (tools/dev/check.sh)."""
+"""The repository passes its own static checks (tools/dev/check.sh).
+
+ruff lints the package, the tests and the benchmarks and checks the tests' and benchmarks'
+formatting; mypy --strict checks the package.
+"""
 
 from __future__ import annotations
 
@@ -15,7 +19,7 @@ CHECK = DEV_TOOLS / "check.sh"
     importlib.util.find_spec("mypy") is None or importlib.util.find_spec("ruff") is None,
     reason="ruff and mypy are in the test extra",
 )
-def test_package_is_ruff_clean_and_mypy_strict_clean():
+def test_package_tests_and_benches_are_ruff_clean_and_the_package_mypy_strict_clean():
     done = subprocess.run(
         ["bash", str(CHECK)], capture_output=True, text=True, timeout=600, check=False
     )

@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Static checks: ruff (lint) and mypy --strict over the package as it is installed.
+# Static checks: ruff (lint and format) over the package, the tests and the benchmarks, and
+# mypy --strict over the package as it is installed (the tests and benches are not typed).
 # The repo maps writer/ -> shmtf.writer, reader/ -> shmtf.reader and tools/ -> shmtf.tools
 # (pyproject.toml, package-dir); mypy cannot follow that mapping, so it checks a view of the
 # tree with the installed layout, made of symlinks in a temporary directory.
@@ -15,6 +16,8 @@ ln -s "$REPO/reader" "$view/shmtf/reader"
 ln -s "$REPO/tools" "$view/shmtf/tools"
 status=0
 "$PY" -m ruff check "$REPO/shmtf" "$REPO/writer" "$REPO/reader" "$REPO/tools" || status=1
+"$PY" -m ruff check "$REPO/tests" "$REPO/bench" || status=1
+"$PY" -m ruff format --check "$REPO/tests" "$REPO/bench" || status=1
 cd "$view" && "$PY" -m mypy --strict --config-file "$REPO/pyproject.toml" --follow-imports=silent --ignore-missing-imports \
     -p shmtf.reader -p shmtf.writer -p shmtf.ingest -p shmtf.tools.dump -p shmtf.tools.tf2check -m shmtf -m shmtf.errors -m shmtf.segment -m shmtf.naming \
     -m shmtf.stamps -m shmtf.messages -m shmtf.registration -m shmtf.tf2_geometry_msgs \
