@@ -57,31 +57,23 @@ sys.path.insert(0, str(HERE))
 
 import _chain  # noqa: E402
 import _harness  # noqa: E402
+from shmtf.tools.tf2check.locate import PREFIX_ENV  # noqa: E402
 
 _REEXEC = "_SHMTF_BENCH_TF2_ENV"
-PREFIX = os.environ.get("SHMTF_TF2_PREFIX", "")
+PREFIX = os.environ.get(PREFIX_ENV, "")
 POINTS = 100_000
 TARGET_POINT_US = 5.0
 TARGET_CLOUD_MS = 1.0
 
 
-def tf2_env(prefix: Path) -> dict[str, str]:
-    """This environment with the tf2 build's Python packages and libraries first."""
-    v = f"python{sys.version_info.major}.{sys.version_info.minor}"
-    paths = [
-        prefix / "install" / "lib" / v / "site-packages",
-        prefix / "src" / "tf2_ros_py",
-        prefix / "src" / "tf2_geometry_msgs" / "src",
-        prefix / "src" / "tf2_sensor_msgs",
-        prefix / "src" / "sensor_msgs_py",
-    ]
-    env = dict(os.environ)
-    env.pop("_ROS_WHEELS_BOOTSTRAP_COMPLETE", None)
-    env["PYTHONPATH"] = os.pathsep.join([*map(str, paths), env.get("PYTHONPATH", "")])
-    env["LD_LIBRARY_PATH"] = os.pathsep.join(
-        [str(prefix / "install" / "lib"), env.get("LD_LIBRARY_PATH", "")]
-    )
-    env["AMENT_PREFIX_PATH"] = os.pathsep.join([str(prefix / "install"), sys.prefix])
+def tf2_env(prefix: str) -> dict[str, str]:
+    """This environment with the tf2 build's Python packages and libraries first.
+
+    Where the build's pieces are is ``shmtf.tools.tf2check.locate``'s to say.
+    """
+    from shmtf.tools.tf2check.locate import Tf2Build
+
+    env = Tf2Build(Path(prefix).resolve()).child_env()
     env[_REEXEC] = "1"
     return env
 
@@ -299,7 +291,7 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--cg-n", type=int, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if PREFIX and not os.environ.get(_REEXEC):
-        os.execve(sys.executable, [sys.executable, *sys.argv], tf2_env(Path(PREFIX)))
+        os.execve(sys.executable, [sys.executable, *sys.argv], tf2_env(PREFIX))
     if args.cg_child:
         return cg_child(args.cg_child, args.cg_n)
 

@@ -4,55 +4,27 @@ Needs a real tf2 build (``$SHMTF_TF2_PREFIX``, as tools/tf2check uses: ``install
 tf2_py and tf2_msgs, ``src/`` with geometry2's Python packages and sensor_msgs_py); CI has
 none, so there this is skipped and the hand-computed tests (test_tf2_geometry_msgs.py,
 test_tf2_sensor_msgs.py, test_transform_api.py) stand alone. The comparison runs in a child
-process (tests/tf2_oracle_conversions.py) with the build on its paths.
+process (support/tf2_oracle_conversions.py) with the build on its paths (``locate.py``).
 """
 
 from __future__ import annotations
 
 import json
-import os
-import subprocess
 import sys
-from pathlib import Path
 
 import pytest
+from shmtf.tools.tf2check.locate import locate_build, missing_build
+from support.children import run_child
 from support.paths import SUPPORT
 
-PREFIX = os.environ.get("SHMTF_TF2_PREFIX", "")
+NO_TF2 = missing_build()  # where a tf2 build's pieces are is locate.py's to say
 
 
-def tf2_env(prefix: Path) -> dict[str, str]:
-    v = f"python{sys.version_info.major}.{sys.version_info.minor}"
-    paths = [
-        prefix / "install" / "lib" / v / "site-packages",
-        prefix / "src" / "tf2_ros_py",
-        prefix / "src" / "tf2_geometry_msgs" / "src",
-        prefix / "src" / "tf2_sensor_msgs",
-        prefix / "src" / "sensor_msgs_py",
-        SUPPORT,
-    ]
-    env = dict(os.environ)
-    env.pop("_ROS_WHEELS_BOOTSTRAP_COMPLETE", None)  # let the wheels' bootstrap see our paths
-    env["PYTHONPATH"] = os.pathsep.join(map(str, paths))
-    env["LD_LIBRARY_PATH"] = os.pathsep.join(
-        [str(prefix / "install" / "lib"), env.get("LD_LIBRARY_PATH", "")]
-    )
-    venv = Path(sys.prefix)
-    env["AMENT_PREFIX_PATH"] = os.pathsep.join([str(prefix / "install"), str(venv)])
-    return env
-
-
-@pytest.mark.skipif(
-    not PREFIX or not (Path(PREFIX) / "install").is_dir(),
-    reason="no real tf2 build: set SHMTF_TF2_PREFIX (see tools/tf2check)",
-)
+@pytest.mark.skipif(NO_TF2 is not None, reason=f"no real tf2 build: {NO_TF2}")
 def test_conversions_and_transform_match_real_tf2():
-    done = subprocess.run(
-        [sys.executable, str(SUPPORT / "tf2_oracle_conversions.py")],
-        check=False,
-        env=tf2_env(Path(PREFIX)),
-        capture_output=True,
-        text=True,
+    done = run_child(
+        [sys.executable, SUPPORT / "tf2_oracle_conversions.py"],
+        env=locate_build().child_env(extra_paths=[SUPPORT]),
         timeout=600,
     )
     assert done.returncode == 0, done.stderr[-4000:]
