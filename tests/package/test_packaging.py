@@ -1,7 +1,8 @@
 """Packaging: one version, one build definition of the core, and an sdist that builds.
 
 The sdist is built from this tree, a wheel from the sdist, and the wheel installed into a clean
-virtual environment, where a lookup runs (pip's cache serves the build requirements).
+virtual environment, where a lookup runs and the shipped commands start (the tf2 differential,
+shmtf-simrobot) (pip's cache serves the build requirements).
 """
 
 from __future__ import annotations
@@ -15,7 +16,10 @@ import tarfile
 import uuid
 import xml.etree.ElementTree as ET
 import zipfile
+from pathlib import Path
 
+from shmtf.tools.tf2check.locate import PREFIX_ENV
+from support.children import run_child
 from support.paths import REPO as ROOT
 
 import shmtf
@@ -163,3 +167,25 @@ finally:
     assert out[0].startswith(str(clean)), out  # the installed wheel, not this tree
     assert out[1:] == [shmtf.__version__, "[1.0,", "2.0,", "3.0]", "5"]
     assert (clean / "bin" / "shmtf-dump").exists() and (clean / "bin" / "shmtf-writer").exists()
+    _shipped_commands_start_from_the_wheel(clean, tmp_path)
+
+
+def _shipped_commands_start_from_the_wheel(clean: Path, cwd: Path) -> None:
+    """The wheel's commands run there, with no ROS, no tf2 build and no repository.
+
+    The differential loads its reference model from the wheel (``shmtf.tools.tf2check
+    .reference``), not from a path in this tree; ``shmtf-simrobot`` is a console script.
+    """
+    env = {k: v for k, v in PIP_ENV.items() if k not in ("PYTHONPATH", PREFIX_ENV)}
+    py = str(clean / "bin" / "python")
+    assert (clean / "bin" / "shmtf-simrobot").exists(), "shmtf-simrobot is no console script"
+    for cmd, needle in (
+        ([py, "-m", "shmtf.tools.tf2check.differential", "--help"], "--tf2-prefix"),
+        ([str(clean / "bin" / "shmtf-simrobot"), "--help"], "shmtf-simrobot"),
+    ):
+        done = run_child(cmd, env=env, cwd=cwd, timeout=120)
+        assert done.returncode == 0, f"{cmd}:\n{done.stdout[-2000:]}\n{done.stderr[-3000:]}"
+        assert needle in done.stdout, done.stdout
+    where = [py, "-c", "import shmtf.tools.tf2check.reference as r; print(r.__file__)"]
+    done = run_child(where, env=env, cwd=cwd, check=True)
+    assert done.stdout.strip().startswith(str(clean)), done.stdout  # the wheel's, not this tree's
