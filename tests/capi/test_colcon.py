@@ -19,6 +19,7 @@ from pathlib import Path
 
 import pytest
 from shmtf.writer.config import PARAMETERS
+from support.children import run_child
 from support.paths import REPO as ROOT
 from support.paths import TESTS
 from support.store import S, open_store_and_buffer
@@ -43,7 +44,7 @@ def workspace(tmp_path_factory) -> Path:
     ws = tmp_path_factory.mktemp("ws")
     shutil.copytree(TESTS / "capi" / "colcon" / "consumer", ws / "src" / "consumer")
     # --paths: this repository as one package (its .venv holds other package.xml files)
-    res = subprocess.run(
+    res = run_child(
         [
             str(colcon),
             "build",
@@ -56,10 +57,7 @@ def workspace(tmp_path_factory) -> Path:
         ],
         cwd=ws,
         env=_env(),
-        capture_output=True,
-        text=True,
         timeout=900,
-        check=False,
     )
     assert res.returncode == 0, res.stdout[-5000:] + res.stderr[-3000:]
     return ws
@@ -67,14 +65,8 @@ def workspace(tmp_path_factory) -> Path:
 
 def _in_workspace(ws: Path, command: str) -> subprocess.CompletedProcess[str]:
     """Run a shell command with the workspace's install/setup.sh sourced, as a user would."""
-    return subprocess.run(
-        ["bash", "-c", f". {ws}/install/setup.sh && {command}"],
-        cwd=ws,
-        env=_env(),
-        capture_output=True,
-        text=True,
-        timeout=120,
-        check=False,
+    return run_child(
+        ["bash", "-c", f". {ws}/install/setup.sh && {command}"], cwd=ws, env=_env(), timeout=120
     )
 
 

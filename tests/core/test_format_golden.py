@@ -11,13 +11,13 @@ from __future__ import annotations
 import json
 import math
 import mmap
-import subprocess
 import sys
 
 import numpy as np
 import pytest
 import support.format_decoder as fd
 from numpy.testing import assert_allclose
+from support.children import run_child
 from support.paths import GOLDEN
 
 import shmtf
@@ -46,11 +46,7 @@ def core():
 
 
 def test_golden_files_are_regenerated_byte_for_byte(tmp_path):
-    subprocess.run(
-        [sys.executable, str(GOLDEN / "make_golden.py"), str(tmp_path)],
-        check=True,
-        capture_output=True,
-    )
+    run_child([sys.executable, GOLDEN / "make_golden.py", tmp_path], timeout=300, check=True)
     made = sorted(p.name for p in tmp_path.iterdir())
     kept = sorted(p.name for p in GOLDEN.iterdir() if p.suffix in (".bin", ".json"))
     assert made == kept == sorted(f"{c}{ext}" for c in CASES for ext in (".bin", ".json"))

@@ -10,21 +10,17 @@ lengthens the fuzzers; a developer runs ``bash tools/dev/sanitize.sh`` for the l
 from __future__ import annotations
 
 import os
-import subprocess
 
 import pytest
+from support.children import run_child
 from support.paths import DEV_TOOLS
 
 SECONDS = os.environ.get("SHMTF_SANITIZE_SECONDS", "3")
 
 
 def test_misuse_fuzz_and_stress_pass_under_address_and_undefined_behaviour_sanitizers():
-    proc = subprocess.run(
-        ["bash", str(DEV_TOOLS / "sanitize.sh"), "--quick", "--seconds", SECONDS],
-        capture_output=True,
-        text=True,
-        timeout=1200,
-        check=False,
+    proc = run_child(
+        ["bash", DEV_TOOLS / "sanitize.sh", "--quick", "--seconds", SECONDS], timeout=1200
     )
     if proc.returncode == 77:
         pytest.skip(f"the C compiler cannot build with sanitizers: {proc.stderr.strip()[-300:]}")

@@ -2,19 +2,17 @@
 
 from __future__ import annotations
 
-import subprocess
 import sys
 
 import pytest
+from support.children import run_child
 from support.paths import REPO
 
 
 def imported_after(code: str) -> set[str]:
     """Module names loaded in a fresh interpreter after running ``code``."""
     probe = code + "\nimport sys\nprint('\\n'.join(sorted(sys.modules)))\n"
-    done = subprocess.run(
-        [sys.executable, "-c", probe], capture_output=True, text=True, timeout=120, check=True
-    )
+    done = run_child([sys.executable, "-c", probe], timeout=120, check=True)
     return set(done.stdout.split())
 
 

@@ -10,7 +10,6 @@ from __future__ import annotations
 import ast
 import os
 import re
-import subprocess
 import sys
 import tarfile
 import uuid
@@ -28,7 +27,7 @@ PIP_ENV = {**os.environ, "PIP_DISABLE_PIP_VERSION_CHECK": "1", "PYTHONNOUSERSITE
 
 
 def _run(cmd: list[str], **kw) -> str:
-    res = subprocess.run(cmd, capture_output=True, text=True, env=PIP_ENV, check=False, **kw)
+    res = run_child(cmd, env=PIP_ENV, timeout=900, **kw)
     assert res.returncode == 0, f"{cmd}:\n{res.stdout[-3000:]}\n{res.stderr[-3000:]}"
     return res.stdout
 

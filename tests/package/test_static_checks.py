@@ -7,9 +7,9 @@ formatting; mypy --strict checks the package.
 from __future__ import annotations
 
 import importlib.util
-import subprocess
 
 import pytest
+from support.children import run_child
 from support.paths import DEV_TOOLS
 
 CHECK = DEV_TOOLS / "check.sh"
@@ -20,7 +20,5 @@ CHECK = DEV_TOOLS / "check.sh"
     reason="ruff and mypy are in the test extra",
 )
 def test_package_tests_and_benches_are_ruff_clean_and_the_package_mypy_strict_clean():
-    done = subprocess.run(
-        ["bash", str(CHECK)], capture_output=True, text=True, timeout=600, check=False
-    )
+    done = run_child(["bash", CHECK], timeout=600)
     assert done.returncode == 0, done.stdout[-4000:] + done.stderr[-2000:]

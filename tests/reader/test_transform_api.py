@@ -238,15 +238,16 @@ def test_direct_conversion_wins():
 
 def test_importing_shmtf_does_not_register_or_import_conversions():
     # the registrations are made by importing shmtf.tf2_geometry_msgs / tf2_sensor_msgs only
-    import subprocess
     import sys
+
+    from support.children import run_child
 
     code = (
         "import sys, shmtf\n"
         "from shmtf.registration import TransformRegistration\n"
         "print(sorted(m for m in sys.modules if m.startswith(('geometry_msgs', 'rclpy'))))\n"
     )
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    done = run_child([sys.executable, "-c", code], check=True)
     assert done.stdout.strip() == "[]"
 
 

@@ -15,6 +15,7 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
+from support.children import run_child
 from support.paths import C_PROGRAMS, REPO
 
 ROOT = REPO
@@ -36,7 +37,7 @@ SANITIZE = (
 
 
 def _run(cmd: list[str], cwd: Path | None = None) -> None:
-    res = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, check=False)
+    res = run_child(cmd, cwd=cwd, timeout=900)
     if res.returncode != 0:
         raise AssertionError(f"{' '.join(cmd)} failed:\n{res.stdout[-4000:]}\n{res.stderr[-4000:]}")
 

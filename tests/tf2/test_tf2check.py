@@ -10,13 +10,13 @@ from __future__ import annotations
 
 import math
 import os
-import subprocess
 import sys
 import textwrap
 
 import shmtf.tools.tf2check.reference as reference_tf2
 from shmtf.tools.tf2check import compare, scenario, sides, standin
 from shmtf.tools.tf2check.runtests import parse_junit
+from support.children import run_child
 
 OK = ("ok", (1.0, 2.0, 3.0), (0.0, 0.0, 0.6, 0.8), 5, "a", "b")
 
@@ -119,14 +119,7 @@ def test_standins_make_tf2_names_shmtf(tmp_path):
         """
     )
     env = dict(os.environ, PYTHONPATH=str(tmp_path))
-    done = subprocess.run(
-        [sys.executable, "-c", code],
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=120,
-        check=False,
-    )
+    done = run_child([sys.executable, "-c", code], env=env, timeout=120)
     assert done.returncode == 0 and done.stdout.strip().endswith("ok"), done.stderr[-2000:]
 
 
@@ -162,13 +155,8 @@ def test_junit_results_name_each_test_and_its_reason(tmp_path):
 
 def test_differential_without_a_tf2_build_exits_2_saying_how_to_build_it():
     env = {k: v for k, v in os.environ.items() if k != "SHMTF_TF2_PREFIX"}
-    done = subprocess.run(
-        [sys.executable, "-m", "shmtf.tools.tf2check.differential"],
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=120,
-        check=False,
+    done = run_child(
+        [sys.executable, "-m", "shmtf.tools.tf2check.differential"], env=env, timeout=120
     )
     assert done.returncode == 2
     assert "no tf2 build given" in done.stderr and "SHMTF_TF2_PREFIX" in done.stderr

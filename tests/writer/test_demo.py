@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import os
-import subprocess
 import sys
 
 import pytest
+from support.children import run_child
 
 
 def _ros_missing() -> str | None:
@@ -34,12 +34,9 @@ def _processes_mentioning(text: str) -> list[str]:
 @pytest.mark.skipif(_ros_missing() is not None, reason=str(_ros_missing()))
 def test_demo_looks_transforms_up_and_leaves_nothing_running():
     segment = f"/shmtf_test_demo_{os.getpid()}"
-    done = subprocess.run(
+    done = run_child(
         [sys.executable, "-m", "shmtf.tools.demo", "--duration", "5", "--segment", segment],
-        capture_output=True,
-        text=True,
         timeout=120,
-        check=False,
     )
     out = done.stdout
     assert done.returncode == 0, out + done.stderr
