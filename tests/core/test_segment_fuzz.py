@@ -1,8 +1,8 @@
 """Damaged, truncated and foreign segments: readers raise a clean error or answer, never crash.
 
-The random loop runs in a child process (tests/fuzz_segment_child.py) so that a segfault is a test
-failure that names its seed and case instead of killing pytest. ``SHMTF_FUZZ_SECONDS`` sets its
-length (default 12 s) and ``SHMTF_FUZZ_SEED`` fixes its seed (default: a fresh one, printed).
+The random loop runs in a child process (tests/support/fuzz_segment_child.py) so that a segfault is
+a test failure that names its seed and case instead of killing pytest. ``SHMTF_FUZZ_SECONDS`` sets
+its length (default 12 s) and ``SHMTF_FUZZ_SEED`` fixes its seed (default: a fresh one, printed).
 The deterministic cases below pin each damage class by itself, on copies in memory and on real
 segments in /dev/shm opened through ``Buffer``.
 """

@@ -1,6 +1,6 @@
 """One scenario of tf2_py BufferCore calls, run on real tf2 or on shmtf; prints JSON.
 
-The expected values of tests/test_buffer_core_api.py come from real tf2 0.36.4 (Jazzy):
+The expected values of tests/reader/test_buffer_core_api.py come from real tf2 0.36.4 (Jazzy):
 
     source /work/oracle/env.sh     # a tf2_py build (see tools/tf2check)
     python tests/buffer_core_scenario.py fixpoints > tests/tf2_buffer_core_fixpoints.json

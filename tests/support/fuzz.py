@@ -1,4 +1,4 @@
-"""Running a fuzz child process (tests/fuzz_*_child.py) and reading its summary.
+"""Running a fuzz child process (tests/support/fuzz_*_child.py) and reading its summary.
 
 A child draws damaged segments from a seed for a number of seconds and prints a JSON summary
 as its last line. A child that dies (a crash is a signal) fails the test with its seed, the

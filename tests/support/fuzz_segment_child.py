@@ -1,7 +1,7 @@
-"""Fuzz the C reader with damaged segments; run as a child process by tests/test_segment_fuzz.py.
+"""Fuzz the C reader with damaged segments; a child process of tests/core/test_segment_fuzz.py.
 
-    python tests/fuzz_segment_child.py --seed 7 --seconds 10 --status /tmp/s.txt
-    python tests/fuzz_segment_child.py --seed 7 --case 1234        # replay one case
+    python tests/support/fuzz_segment_child.py --seed 7 --seconds 10 --status /tmp/s.txt
+    python tests/support/fuzz_segment_child.py --seed 7 --case 1234        # replay one case
 
 Every case starts from a golden segment (tests/golden/*.bin) copied into a page-aligned anonymous
 mapping and damages it in one of these ways:

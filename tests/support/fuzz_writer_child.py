@@ -1,10 +1,10 @@
-"""Fuzz the C writer on damaged segments; run as a child process by tests/test_writer_fuzz.py.
+"""Fuzz the C writer on damaged segments; a child process of tests/writer/test_writer_fuzz.py.
 
-    python tests/fuzz_writer_child.py --seed 7 --seconds 10 --status /tmp/s.txt
-    python tests/fuzz_writer_child.py --seed 7 --case 1234        # replay one case
+    python tests/support/fuzz_writer_child.py --seed 7 --seconds 10 --status /tmp/s.txt
+    python tests/support/fuzz_writer_child.py --seed 7 --case 1234        # replay one case
 
 Every case copies a golden segment (tests/golden/*.bin) into a writable page-aligned mapping,
-damages it as tests/fuzz_segment_child.py does (header fields, frame records, ring slots, names,
+damages it as fuzz_segment_child.py does (header fields, frame records, ring slots, names,
 authorities, parents; before the writer attaches, or under a writer already attached), often
 with the ring indices (start, count) of a frame put out of range, then
 drives ``_core.Writer`` through its whole surface: ``set_transform`` with stamps drawn from the
@@ -16,7 +16,7 @@ contract names (``SegmentError``, ``MalformedMessageError``, ``ValueError``, ``T
 ``BufferError``);
 anything else is recorded as unexpected, and a crash kills this process (the parent reports the
 seed and the case, written to ``--status`` before each case runs). A reader then opens what the
-writer left and is driven through its surface (tests/fuzz_segment_child.py's ``exercise``).
+writer left and is driven through its surface (tests/support/fuzz_segment_child.py's ``exercise``).
 
 The last line of stdout is a JSON summary.
 """

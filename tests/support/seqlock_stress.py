@@ -1,6 +1,6 @@
 """A writer and readers hammering one segment, each result checked against its own stamp.
 
-Used by tests/test_concurrency.py (seconds) and bench/concurrency.py (minutes)::
+Used by tests/core/test_concurrency.py (seconds) and bench/concurrency.py (minutes)::
 
     python tests/seqlock_stress.py --seconds 60 --readers 2
 

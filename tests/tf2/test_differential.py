@@ -1,6 +1,6 @@
 """Differential test: random operation sequences applied to shmtf and to the tf2 reference model.
 
-The reference (tests/reference_tf2.py) follows tf2 0.36.4's source; tools/tf2check holds it and
+The reference (tools/tf2check/reference.py) follows tf2 0.36.4's source; tools/tf2check holds it and
 shmtf to a real build of tf2 as well. Each example builds random trees of up to 8 frames with
 static and dynamic edges, re-parenting, static<->dynamic switches, several samples at one stamp
 and exact copies of earlier samples, quaternions off unit norm (and zero, and overflowing),

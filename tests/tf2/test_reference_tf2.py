@@ -1,4 +1,4 @@
-"""Self-tests of the tf2 reference model (tests/reference_tf2.py) on hand-computed cases.
+"""Self-tests of the tf2 reference model (tools/tf2check/reference.py) on hand-computed cases.
 
 These run without shmtf: they check the oracle itself before it is used to judge shmtf.
 """

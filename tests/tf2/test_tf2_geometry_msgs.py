@@ -2,7 +2,7 @@
 
 Each expected value below is worked out from tf2_geometry_msgs' rules (the quaternion's
 matrix with the factor 2/|q|², ``R p + t``, ``R v``, ``q_t q_p`` read back with w >= 0, the
-covariance blocks ``R B Rᵀ`` with the unnormalised matrix). tests/test_conversions_vs_tf2.py
+covariance blocks ``R B Rᵀ`` with the unnormalised matrix). tests/tf2/test_conversions_vs_tf2.py
 compares the same functions with the real tf2_geometry_msgs where a tf2 build exists.
 """
 

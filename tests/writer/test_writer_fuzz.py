@@ -1,4 +1,4 @@
-"""A writer attached to a damaged segment stays safe: the random loop of tests/fuzz_writer_child.py.
+"""A writer attached to a damaged segment stays safe: the random loop of fuzz_writer_child.py.
 
 It runs in a child process, so that a segfault is a failure naming its seed and case instead of
 killing pytest. ``SHMTF_FUZZ_SECONDS`` sets its length (default 12 s) and ``SHMTF_FUZZ_SEED``
