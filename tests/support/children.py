@@ -12,8 +12,8 @@ JSON object with an ``"event"`` key is an *event* (the ready line of the tests' 
 stops them all (stdin closed, then ``SIGTERM``, then ``SIGKILL`` to each process group) and
 reaps them, whatever the test did. ``with Child(...) as c:`` does the same for one child.
 
-Children can import ``support.*`` as the tests do: :data:`~support.paths.TESTS` is put first
-on their ``PYTHONPATH``.
+A child script that imports ``support.*`` puts tests/ on its own ``sys.path`` (as the fuzz
+children do): the children's environment is the test's, nothing added.
 """
 
 from __future__ import annotations
@@ -32,20 +32,10 @@ from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import IO, Any
 
-from support.paths import TESTS
-
-__all__ = ["Child", "Children", "child_env", "python_module", "run_child"]
+__all__ = ["Child", "Children", "python_module", "run_child"]
 
 Match = str | re.Pattern[str] | Callable[[str], bool]
 """What a waited-for line must be: a substring, a regular expression (searched) or a predicate."""
-
-
-def child_env(env: dict[str, str] | None = None) -> dict[str, str]:
-    """``env`` (default: this process's) with tests/ first on ``PYTHONPATH``."""
-    out = dict(os.environ if env is None else env)
-    rest = [p for p in out.get("PYTHONPATH", "").split(os.pathsep) if p and p != str(TESTS)]
-    out["PYTHONPATH"] = os.pathsep.join([str(TESTS), *rest])
-    return out
 
 
 def python_module(module: str, *args: str) -> list[str]:
@@ -74,7 +64,7 @@ class Child:
     Args:
         cmd: the command line.
         name: how messages name the child (default: the command's last part).
-        env: its environment (default: this one's), passed through :func:`child_env`.
+        env: its environment (default: this one's).
         cwd: its working directory.
         stdout: ``None`` to read stdout here (the default), or a file descriptor to give it
             instead (a terminal's, for a test that needs one).
@@ -107,7 +97,7 @@ class Child:
         self.started = time.monotonic()
         self.proc = subprocess.Popen(
             self.cmd,
-            env=child_env(env),
+            env=env,
             cwd=cwd,
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE if stdout is None else stdout,
