@@ -105,21 +105,23 @@ class Child:
             text=True,
             start_new_session=True,
         )
-        self._readers = []
+        self._readers: list[threading.Thread] = []
+        self._streams: list[IO[str]] = []
         streams = [("err", self.proc.stderr)]
         if stdout is None:
             streams.insert(0, ("out", self.proc.stdout))
         else:
             self._lines["out"].put(None)
         for which, stream in streams:
+            assert stream is not None
+            self._streams.append(stream)
             thread = threading.Thread(
                 target=self._read, args=(which, stream), daemon=True, name=f"{self.name}-{which}"
             )
             thread.start()
             self._readers.append(thread)
 
-    def _read(self, which: str, stream: IO[str] | None) -> None:
-        assert stream is not None
+    def _read(self, which: str, stream: IO[str]) -> None:
         sink = self.out if which == "out" else self.err
         with contextlib.suppress(ValueError, OSError):  # the pipe closed under us in kill()
             for raw in stream:
@@ -280,12 +282,15 @@ class Child:
         self.signal_group(signal.SIGKILL)
         with contextlib.suppress(subprocess.TimeoutExpired):
             self.proc.wait(10.0)
+        self.close_stdin()
         for thread in self._readers:
             thread.join(2.0)
-        for stream in (self.proc.stdin, self.proc.stdout, self.proc.stderr):
-            with contextlib.suppress(Exception):
-                assert stream is not None
-                stream.close()
+        # a pipe whose reader still reads (a process outside the group holds its other end) is
+        # left to that daemon thread: closing it under the reader would block on its lock
+        for stream, reader in zip(self._streams, self._readers, strict=True):
+            if not reader.is_alive():
+                with contextlib.suppress(Exception):
+                    stream.close()
 
     def stop(self, sig: int | None = _SIGTERM, grace_s: float = 5.0) -> int | None:
         """End the child: stdin closed, ``sig`` (if any), ``grace_s`` to exit, then :meth:`kill`.
