@@ -95,6 +95,7 @@ class Child:
         }
         self._raw: dict[str, list[str]] = {"out": [], "err": []}
         self.started = time.monotonic()
+        """When it was started (``time.monotonic()``)."""
         self.proc = subprocess.Popen(
             self.cmd,
             env=env,
@@ -103,6 +104,7 @@ class Child:
             stdout=subprocess.PIPE if stdout is None else stdout,
             stderr=subprocess.PIPE,
             text=True,
+            errors="replace",  # a child's bad bytes are shown, never a dead reader thread
             start_new_session=True,
         )
         self._readers: list[threading.Thread] = []
