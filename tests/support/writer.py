@@ -62,6 +62,7 @@ class Procs(Children):
         return self.start(writer_command(segment, **params), name=f"writer:{segment}")
 
     def polite(self, child: Child) -> int | None:
+        """SIGTERM for a writer (it closes its segment); roles end when their stdin closes."""
         return signal.SIGTERM if child.name.startswith("writer") else None
 
     def kill_all(self, grace_s: float = 3.0) -> None:
