@@ -41,12 +41,14 @@ from pathlib import Path
 from typing import Any
 
 HERE = Path(__file__).resolve().parent
-if str(HERE) not in sys.path:
-    sys.path.insert(0, str(HERE))
+for _path in (HERE, HERE.parent / "tests"):  # the bench helpers; the tests' support.cdr
+    if str(_path) not in sys.path:
+        sys.path.insert(0, str(_path))
 
 import _harness as h  # noqa: E402
 from _rclfloor import rcl_floor  # noqa: E402
 from shmtf.tools import procs  # noqa: E402
+from support.cdr import first_child_frame  # noqa: E402
 
 READY_TIMEOUT_S = 60.0
 FRAME = ("base_link", "lat_joint_0")
@@ -137,15 +139,6 @@ def role_poller(segment: str, seconds: float, poll_us: float) -> int:
     return 0
 
 
-def _child_frame(data: bytes) -> bytes:
-    """The first transform's child_frame_id in a serialized TFMessage (little-endian CDR)."""
-    n = struct.unpack_from("<I", data, 4 + 12)[0]  # frame_id's length, after count and stamp
-    at = 4 + 16 + n
-    at += -(at - 4) % 4
-    m = struct.unpack_from("<I", data, at)[0]
-    return data[at + 4 : at + 4 + m - 1]
-
-
 def role_receiver(seconds: float) -> int:
     """rclpy's own delivery: a raw /tf subscriber recording receipt time - stamp of FRAME."""
     import rclpy
@@ -159,7 +152,7 @@ def role_receiver(seconds: float) -> int:
 
     def on_tf(data: bytes) -> None:
         now = time.time_ns()
-        if _child_frame(data) == child:
+        if first_child_frame(data) == child:
             sec, nsec = struct.unpack_from("<iI", data, 8)
             latencies.append((now - (sec * 1_000_000_000 + nsec)) / 1e3)
 
@@ -402,19 +395,22 @@ def markdown(meta: dict[str, Any], rows: list[dict[str, Any]], quick: bool) -> s
             f"{meta['date']}, {meta['machine']}, Python {meta['python']}, commit {meta['commit']}. "
             + h.load_line(meta),
             f"{meta['seconds']:g} s per scenario; one frame at 100 msg/s, stamped with the "
-            "publisher's ROS time (system clock) just before serializing and publishing. shmtf rows: "
-            f"the real writer, and a poller process calling Buffer.lookup every ~{meta['poll_us']:g}"
-            " µs (plus the call). 'visible' is the writer's own CLOCK_MONOTONIC at the insert (it "
+            "publisher's ROS time (system clock) just before serializing and publishing. shmtf "
+            "rows: the real writer, and a poller process calling Buffer.lookup every "
+            f"~{meta['poll_us']:g} µs (plus the call). 'visible' is the writer's own "
+            "CLOCK_MONOTONIC at the insert (it "
             "records it in the frame under the seqlock; read back by the poller as soon as it sees "
             "the new stamp, converted to the system clock with an offset measured at start) minus "
             "the stamp: publish to visible, with no poll resolution in it. 'seen by poller' is "
-            "time.time_ns() - stamp when the poll noticed it, which adds up to one poll gap (shown). "
+            "time.time_ns() - stamp when the poll noticed it, which adds up to one poll gap "
+            "(shown). "
             "Floor rows: no writer; a raw rclpy subscription (the writer's QoS) records "
             "time.time_ns() - stamp on entering its callback, which is what a subscriber spun by "
             "rclpy's executor waits before it can do anything (the writer's ingest thread waits on "
-            "its subscriptions itself, without the executor, so it can come in under it); the C floor "
-            "records the same on entering the rmw's new-message callback of a C subscriber over rcl, "
-            "where the writer's C loop takes: what delivery by DDS alone costs here. Loopback DDS "
+            "its subscriptions itself, without the executor, so it can come in under it); the C "
+            "floor records the same on entering the rmw's new-message callback of a C subscriber "
+            "over rcl, where the writer's C loop takes: what delivery by DDS alone costs here. "
+            "Loopback DDS "
             "(ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST). CPU figures over the first half of each "
             "run: the consumer's (writer or subscriber), the rest of the machine's ('other procs', "
             "the poller excluded) and what the hypervisor stole from this VM.",

@@ -57,31 +57,23 @@ sys.path.insert(0, str(HERE))
 
 import _chain  # noqa: E402
 import _harness  # noqa: E402
+from shmtf.tools.tf2check.locate import PREFIX_ENV  # noqa: E402
 
 _REEXEC = "_SHMTF_BENCH_TF2_ENV"
-PREFIX = os.environ.get("SHMTF_TF2_PREFIX", "")
+PREFIX = os.environ.get(PREFIX_ENV, "")
 POINTS = 100_000
 TARGET_POINT_US = 5.0
 TARGET_CLOUD_MS = 1.0
 
 
-def tf2_env(prefix: Path) -> dict[str, str]:
-    """This environment with the tf2 build's Python packages and libraries first."""
-    v = f"python{sys.version_info.major}.{sys.version_info.minor}"
-    paths = [
-        prefix / "install" / "lib" / v / "site-packages",
-        prefix / "src" / "tf2_ros_py",
-        prefix / "src" / "tf2_geometry_msgs" / "src",
-        prefix / "src" / "tf2_sensor_msgs",
-        prefix / "src" / "sensor_msgs_py",
-    ]
-    env = dict(os.environ)
-    env.pop("_ROS_WHEELS_BOOTSTRAP_COMPLETE", None)
-    env["PYTHONPATH"] = os.pathsep.join([*map(str, paths), env.get("PYTHONPATH", "")])
-    env["LD_LIBRARY_PATH"] = os.pathsep.join(
-        [str(prefix / "install" / "lib"), env.get("LD_LIBRARY_PATH", "")]
-    )
-    env["AMENT_PREFIX_PATH"] = os.pathsep.join([str(prefix / "install"), sys.prefix])
+def tf2_env(prefix: str) -> dict[str, str]:
+    """This environment with the tf2 build's Python packages and libraries first.
+
+    Where the build's pieces are is ``shmtf.tools.tf2check.locate``'s to say.
+    """
+    from shmtf.tools.tf2check.locate import Tf2Build
+
+    env = Tf2Build(Path(prefix).resolve()).child_env()
     env[_REEXEC] = "1"
     return env
 
@@ -299,7 +291,7 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--cg-n", type=int, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if PREFIX and not os.environ.get(_REEXEC):
-        os.execve(sys.executable, [sys.executable, *sys.argv], tf2_env(Path(PREFIX)))
+        os.execve(sys.executable, [sys.executable, *sys.argv], tf2_env(PREFIX))
     if args.cg_child:
         return cg_child(args.cg_child, args.cg_n)
 
@@ -463,10 +455,10 @@ def main(argv: list[str]) -> int:
     results["steal_pct"] = 100.0 * (steal1 - steal0) / procs.CLK_TCK / wall
 
     def cell(s: dict[str, float], unit: str) -> str:
-        return f"{fmt(s['median'])} {unit} ({fmt(s['min'])}–{fmt(s['max'])})"
+        return f"{fmt(s['median'])} {unit} ({fmt(s['min'])}–{fmt(s['max'])})"  # noqa: RUF001
 
     def rcell(s: dict[str, float]) -> str:
-        return f"{s['median']:.3f}x ({s['min']:.3f}–{s['max']:.3f})"
+        return f"{s['median']:.3f}x ({s['min']:.3f}–{s['max']:.3f})"  # noqa: RUF001
 
     pr = results["point"]
     rows.append(
@@ -475,7 +467,8 @@ def main(argv: list[str]) -> int:
             cell(pr["shmtf transform"], "µs"),
             cell(pr["tf2_ros transform"], "µs") if tf2 is not None else "not measured",
             rcell(results["point_ratio"]) if tf2 is not None else "",
-            f"≤ {TARGET_POINT_US:g} µs: {'met' if pr['shmtf transform']['median'] <= TARGET_POINT_US else 'NOT met'}",
+            f"≤ {TARGET_POINT_US:g} µs: "
+            + ("met" if pr["shmtf transform"]["median"] <= TARGET_POINT_US else "NOT met"),
         ]
     )
     rows.append(
@@ -543,8 +536,9 @@ def main(argv: list[str]) -> int:
             _harness.md_table(["what", "shmtf", "tf2", "shmtf / tf2", "target"], rows),
             *md_cg,
             "",
-            "Median (min–max) over the repeats; ratios per repeat, in the same run, sides timed in turns. "
-            "Every answer was compared between the sides first (cloud bytes identical; point within "
+            "Median (min–max) over the repeats; ratios per repeat, in the same run, sides "  # noqa: RUF001
+            "timed in turns. Every answer was compared between the sides first (cloud bytes "
+            "identical; point within "
             f"{results.get('point_max_diff', float('nan')):.1e}).",
             "",
             _harness.load_line(meta),

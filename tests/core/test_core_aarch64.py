@@ -21,6 +21,7 @@ import subprocess
 from pathlib import Path
 
 import pytest
+from support.children import run_child
 from support.clib import compile_cpp, compile_probe, ros_include_flags
 from support.paths import C_PROGRAMS, DEV_TOOLS, GOLDEN, REPO
 from support.store import unique_name
@@ -49,7 +50,7 @@ needs_qemu = pytest.mark.skipif(_why_no_run() is not None, reason=str(_why_no_ru
 
 @needs_cross
 def test_core_cross_compiles_for_aarch64_with_acquire_and_release_instructions():
-    out = subprocess.run(["bash", str(SCRIPT)], capture_output=True, text=True, check=True).stdout
+    out = run_child(["bash", SCRIPT], timeout=600, check=True).stdout
     lookup = re.search(r"lookup\.o: (.*)", out).group(1)
     store = re.search(r"store\.o: (.*)", out).group(1)
     # readers: acquire loads of seq and acquire fences; writer: release stores and fences

@@ -1,8 +1,8 @@
 """Damaged, truncated and foreign segments: readers raise a clean error or answer, never crash.
 
-The random loop runs in a child process (tests/fuzz_segment_child.py) so that a segfault is a test
-failure that names its seed and case instead of killing pytest. ``SHMTF_FUZZ_SECONDS`` sets its
-length (default 12 s) and ``SHMTF_FUZZ_SEED`` fixes its seed (default: a fresh one, printed).
+The random loop runs in a child process (tests/support/fuzz_segment_child.py) so that a segfault is
+a test failure that names its seed and case instead of killing pytest. ``SHMTF_FUZZ_SECONDS`` sets
+its length (default 12 s) and ``SHMTF_FUZZ_SEED`` fixes its seed (default: a fresh one, printed).
 The deterministic cases below pin each damage class by itself, on copies in memory and on real
 segments in /dev/shm opened through ``Buffer``.
 """
@@ -22,6 +22,7 @@ from pathlib import Path
 
 import pytest
 import support.format_decoder as fd
+from support import children
 from support.fuzz import run_fuzz_child
 from support.paths import GOLDEN, SUPPORT, TESTS
 from support.store import unique_name
@@ -56,12 +57,9 @@ def frame_offset(index: int) -> int:
 def run_child(code: str, timeout: float = 60) -> subprocess.CompletedProcess[str]:
     """Run a snippet in a fresh interpreter (a crash there is a return code, not a dead pytest)."""
     prelude = f"import sys; sys.path.insert(0, {str(TESTS)!r})\n"
-    return subprocess.run(
+    return children.run_child(
         [sys.executable, "-X", "faulthandler", "-c", prelude + textwrap.dedent(code)],
-        capture_output=True,
-        text=True,
         timeout=timeout,
-        check=False,
     )
 
 

@@ -1,10 +1,10 @@
-"""Fuzz the C writer on damaged segments; run as a child process by tests/test_writer_fuzz.py.
+"""Fuzz the C writer on damaged segments; a child process of tests/writer/test_writer_fuzz.py.
 
-    python tests/fuzz_writer_child.py --seed 7 --seconds 10 --status /tmp/s.txt
-    python tests/fuzz_writer_child.py --seed 7 --case 1234        # replay one case
+    python tests/support/fuzz_writer_child.py --seed 7 --seconds 10 --status /tmp/s.txt
+    python tests/support/fuzz_writer_child.py --seed 7 --case 1234        # replay one case
 
 Every case copies a golden segment (tests/golden/*.bin) into a writable page-aligned mapping,
-damages it as tests/fuzz_segment_child.py does (header fields, frame records, ring slots, names,
+damages it as fuzz_segment_child.py does (header fields, frame records, ring slots, names,
 authorities, parents; before the writer attaches, or under a writer already attached), often
 with the ring indices (start, count) of a frame put out of range, then
 drives ``_core.Writer`` through its whole surface: ``set_transform`` with stamps drawn from the
@@ -16,7 +16,7 @@ contract names (``SegmentError``, ``MalformedMessageError``, ``ValueError``, ``T
 ``BufferError``);
 anything else is recorded as unexpected, and a crash kills this process (the parent reports the
 seed and the case, written to ``--status`` before each case runs). A reader then opens what the
-writer left and is driven through its surface (tests/fuzz_segment_child.py's ``exercise``).
+writer left and is driven through its surface (tests/support/fuzz_segment_child.py's ``exercise``).
 
 The last line of stdout is a JSON summary.
 """
@@ -39,6 +39,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/, for `sup
 import support.fuzz_segment_child as fz
 from shmtf import _core
 from shmtf.errors import MalformedMessageError, SegmentError
+from support import cdr
 
 # BufferError: a second __init__ on a read-only buffer (bytes) is refused by the buffer protocol
 WRITER_ALLOWED = (SegmentError, MalformedMessageError, ValueError, TypeError, BufferError)
@@ -113,33 +114,21 @@ def any_float(rng: random.Random) -> float:
 
 
 def tfmessage(rng: random.Random, lay: fz.Layout) -> bytes:
-    """A serialized TFMessage (little- or big-endian CDR), sometimes damaged."""
+    """A serialized TFMessage (little- or big-endian CDR, ``support.cdr``), sometimes damaged."""
     big = rng.random() < 0.2
-    e = ">" if big else "<"
-    out = bytearray(struct.pack(e + "I", rng.randrange(6)))
-    n = struct.unpack(e + "I", out)[0]
-
-    def pad(k: int) -> None:
-        out.extend(bytes(-len(out) % k))
-
-    def string(s: str) -> None:
-        b = s.encode("utf-8", "surrogatepass") + b"\0"
-        pad(4)
-        out.extend(struct.pack(e + "I", len(b)) + b)
-
-    for _ in range(n):
-        pad(4)
+    transforms = []
+    for _ in range(rng.randrange(6)):
         sec = rng.choice([-(2**31), 2**31 - 1, 0, 1, rng.randrange(-(2**31), 2**31)])
         nsec = rng.choice([0, 999_999_999, 10**9, 2**32 - 1, rng.randrange(2**32)])
-        out.extend(struct.pack(e + "iI", sec, nsec))
-        names = [n for n in (rng.choice(lay.names or ["a"]), f"c{rng.randrange(30)}")]
+        names = [rng.choice(lay.names or ["a"]), f"c{rng.randrange(30)}"]
         rng.shuffle(names)
-        for s in names:
-            string(s if rng.random() < 0.9 else rng.choice(["", "\udcff", "n" * 300]))
-        pad(8)
+        parent, child = (
+            s if rng.random() < 0.9 else rng.choice(["", "\udcff", "n" * 300]) for s in names
+        )
         q = [any_float(rng) for _ in range(4)] if rng.random() < 0.2 else [0, 0, 0, 1]
-        out.extend(struct.pack(e + "7d", *[any_float(rng) for _ in range(3)], *q))
-    data = bytearray(b"\0\0\0\0" if big else b"\0\1\0\0") + out
+        xyz = [any_float(rng) for _ in range(3)]
+        transforms.append((sec, nsec, parent, child, xyz, q))
+    data = bytearray(cdr.tfmessage(transforms, big_endian=big))
     what = rng.random()
     if what < 0.15 and data:
         data = data[: rng.randrange(len(data))]
