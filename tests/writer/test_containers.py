@@ -158,8 +158,8 @@ def test_a_contained_reader_as_another_uid_gets_the_host_readers_answers(procs, 
     wait_alive(segment, writer)
     p = prefix()
     publish_tree(procs, segment, p)
-    host = procs.start("host-reader", reader_cmd(segment))
-    inside = procs.start("contained-reader", contained(reader_cmd(segment)))
+    host = procs.start(reader_cmd(segment), name="host-reader")
+    inside = procs.start(contained(reader_cmd(segment)), name="contained-reader")
     me, them = host.wait_event("ready"), inside.wait_event("ready")
     assert them["uid"] == UID and them["pidns"] != me["pidns"], them
     assert them["pid"] != inside.pid  # it sees itself by another pid than the host does
@@ -175,7 +175,7 @@ def test_a_contained_reader_judges_the_writer_alive_and_stale_though_its_pid_mea
 ):
     writer = procs.writer(segment)
     wait_alive(segment, writer)
-    inside = procs.start("contained-reader", contained(reader_cmd(segment)))
+    inside = procs.start(contained(reader_cmd(segment)), name="contained-reader")
     inside.wait_event("ready")
     alive = wait_status(inside, "alive")
     assert alive["header_pid"] == writer.pid  # the host's pid, which names nothing in there
@@ -196,7 +196,7 @@ def test_a_contained_reader_follows_a_writer_restart(procs, segment):
     first = procs.writer(segment)
     wait_alive(segment, first)
     publish_tree(procs, segment, p)
-    inside = procs.start("contained-reader", contained(reader_cmd(segment)))
+    inside = procs.start(contained(reader_cmd(segment)), name="contained-reader")
     inside.wait_event("ready")
     lookup = {"target": p + "map", "source": p + "base", "time": 0}
     before = inside.call("lookup", **lookup)
@@ -241,7 +241,7 @@ def test_dump_in_a_container_shows_the_writers_health_without_a_misleading_pid(p
 @in_namespaces
 def test_dump_on_the_host_names_a_contained_writer_by_its_host_pid(procs, segment):
     cmd = [sys.executable, "-m", "shmtf.writer.main", "--ros-args", "-p", f"segment:={segment}"]
-    writer = procs.start(f"writer:contained:{segment}", contained(cmd))
+    writer = procs.start(contained(cmd), name=f"writer:contained:{segment}")
     procs.segments.append(segment)
 
     def alive():
@@ -265,7 +265,7 @@ def test_a_second_writer_in_another_pid_namespace_is_refused_with_exit_3(procs, 
     first = procs.writer(segment)
     wait_alive(segment, first)
     cmd = [sys.executable, "-m", "shmtf.writer.main", "--ros-args", "-p", f"segment:={segment}"]
-    second = procs.start("writer2:contained", contained(cmd))
+    second = procs.start(contained(cmd), name="writer2:contained")
     assert second.wait_exit(60.0) == 3, second.output()
     assert "another shmtf writer" in second.output()
     assert wait_alive(segment, first).header["writer_pid"] == first.pid  # untouched
@@ -282,7 +282,7 @@ def test_a_second_writer_in_another_pid_namespace_names_the_owner_as_it_holds_th
     first = procs.writer(segment)
     wait_alive(segment, first)
     cmd = [sys.executable, "-m", "shmtf.writer.main", "--ros-args", "-p", f"segment:={segment}"]
-    second = procs.start("writer2:contained", contained(cmd))
+    second = procs.start(contained(cmd), name="writer2:contained")
     assert second.wait_exit(60.0) == 3, second.output()
     text = second.output()
     assert "pid namespace" in text, text

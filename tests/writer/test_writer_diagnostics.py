@@ -101,7 +101,7 @@ def start(procs: Any, segment: str, *params: str, env: dict[str, str] | None = N
     cmd = [sys.executable, "-m", "shmtf.writer.main", "--ros-args", "-p", f"segment:={segment}"]
     for p in ("diagnostics_hz:=5.0", *params):
         cmd += ["-p", p]
-    writer = procs.start(f"writer:{segment}", cmd, {**procs.env, **(env or {})})
+    writer = procs.start(cmd, name=f"writer:{segment}", env={**procs.env, **(env or {})})
     wait_alive(segment, writer)
     return writer
 

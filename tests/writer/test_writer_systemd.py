@@ -106,7 +106,7 @@ def _writer(procs, segment: str, env: dict[str, str], *params: str):  # type: ig
     cmd = [sys.executable, "-m", "shmtf.writer.main", "--ros-args", "-p", f"segment:={segment}"]
     for p in params:
         cmd += ["-p", p]
-    return procs.start(f"writer:{segment}", cmd, {**procs.env, **env})
+    return procs.start(cmd, name=f"writer:{segment}", env={**procs.env, **env})
 
 
 # ---------------------------------------------------------------------- without ROS
@@ -291,7 +291,7 @@ def test_a_misspelled_parameter_exits_2_naming_the_nearest_and_creates_no_segmen
     default = Path(f"/dev/shm/shmtf_domain_{procs.env['ROS_DOMAIN_ID']}")
     before = default.exists()
     cmd = [sys.executable, "-m", "shmtf.writer.main", "--ros-args", "-p", given]
-    writer = procs.start("writer:typo", cmd, procs.env)
+    writer = procs.start(cmd, name="writer:typo", env=procs.env)
     assert writer.wait_exit(30.0) == 2, writer.output()
     name = given.split(":=")[0]
     wait_until(
