@@ -16,6 +16,7 @@ string(STRIP "${SHMTF_VERSION}" SHMTF_VERSION)
 project(shmtf VERSION ${SHMTF_VERSION} LANGUAGES C CXX)
 
 option(SHMTF_BUILD_PYTHON "Build and install the Python package (shmtf._core and its modules)" ON)
+option(SHMTF_AMENT_INDEX "Register the package in the ament index where ament_cmake is found" ON)
 
 if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
   set(CMAKE_BUILD_TYPE Release)
@@ -51,12 +52,62 @@ set_target_properties(shmtf PROPERTIES
 find_library(SHMTF_LIBRT rt)
 target_link_libraries(shmtf PRIVATE m $<$<BOOL:${SHMTF_LIBRT}>:${SHMTF_LIBRT}>)
 
+# The ROS message types shmtf/buffer.hpp takes and returns where their headers are found
+# (geometry_msgs::msg::TransformStamped, sensor_msgs::msg::PointCloud2): shmtf::shmtf carries
+# their header-only C++ targets, so a consumer that links it needs nothing else. They are looked
+# for only with AMENT_PREFIX_PATH set: the message packages find their type supports through the
+# ament index, which only that variable names, and fail the configure step without it.
+option(SHMTF_ROS_MESSAGES "Carry geometry_msgs' and sensor_msgs' C++ headers in shmtf::shmtf" ON)
+set(SHMTF_MESSAGE_PACKAGES)
+if(SHMTF_ROS_MESSAGES AND DEFINED ENV{AMENT_PREFIX_PATH})
+  foreach(pkg geometry_msgs sensor_msgs)
+    find_package(${pkg} QUIET)
+    if(${pkg}_FOUND AND TARGET ${pkg}::${pkg}__rosidl_generator_cpp)
+      target_link_libraries(shmtf INTERFACE ${pkg}::${pkg}__rosidl_generator_cpp)
+      list(APPEND SHMTF_MESSAGE_PACKAGES ${pkg})
+    endif()
+  endforeach()
+endif()
+if(SHMTF_MESSAGE_PACKAGES)
+  message(STATUS "shmtf: shmtf::shmtf carries the C++ message headers of ${SHMTF_MESSAGE_PACKAGES}")
+elseif(SHMTF_ROS_MESSAGES AND NOT DEFINED ENV{AMENT_PREFIX_PATH})
+  message(STATUS "shmtf: AMENT_PREFIX_PATH is not set: shmtf::shmtf carries no ROS message headers "
+    "(shmtf/buffer.hpp then returns its own shmtf::TransformStamped)")
+endif()
+
+# The include directories of a target and of everything it links, for shmtf.pc's Cflags.
+function(shmtf_collect_includes target out)
+  set(dirs)
+  get_target_property(inc ${target} INTERFACE_INCLUDE_DIRECTORIES)
+  if(inc)
+    list(APPEND dirs ${inc})
+  endif()
+  get_target_property(deps ${target} INTERFACE_LINK_LIBRARIES)
+  foreach(dep IN LISTS deps)
+    if(TARGET ${dep})
+      shmtf_collect_includes(${dep} sub)
+      list(APPEND dirs ${sub})
+    endif()
+  endforeach()
+  list(REMOVE_DUPLICATES dirs)
+  set(${out} ${dirs} PARENT_SCOPE)
+endfunction()
+
 install(TARGETS shmtf EXPORT shmtfTargets
   LIBRARY DESTINATION lib ARCHIVE DESTINATION lib RUNTIME DESTINATION bin
   INCLUDES DESTINATION include/shmtf)
 install(DIRECTORY shmtf/include/ DESTINATION include/shmtf)
 
 set(PKGCONFIG_PREFIX "${CMAKE_INSTALL_PREFIX}")
+set(message_dirs)
+foreach(pkg IN LISTS SHMTF_MESSAGE_PACKAGES)
+  shmtf_collect_includes(${pkg}::${pkg}__rosidl_generator_cpp dirs)
+  list(APPEND message_dirs ${dirs})
+endforeach()
+list(REMOVE_DUPLICATES message_dirs)
+list(FILTER message_dirs EXCLUDE REGEX "^\\$<")  # generator expressions: none in ROS' exports
+list(TRANSFORM message_dirs PREPEND "-I")
+list(JOIN message_dirs " " PKGCONFIG_MESSAGE_CFLAGS)
 configure_file(cmake/shmtf.pc.in ${CMAKE_CURRENT_BINARY_DIR}/shmtf.pc @ONLY)
 install(FILES ${CMAKE_CURRENT_BINARY_DIR}/shmtf.pc DESTINATION lib/pkgconfig)
 
@@ -107,8 +158,13 @@ if(SHMTF_BUILD_PYTHON)
     set_target_properties(shmtf_rclloop PROPERTIES INSTALL_RPATH ${SHMTF_RCL_LIBDIR})
     install(TARGETS shmtf_rclloop LIBRARY DESTINATION ${PYDIR}/shmtf)
     message(STATUS "shmtf: building the C take loop (shmtf._rclloop) against ${SHMTF_LIBRCL}")
+  elseif(DEFINED ENV{SHMTF_NO_RCLLOOP})
+    message(STATUS "shmtf: SHMTF_NO_RCLLOOP is set: no C take loop (the writer takes /tf in Python)")
   else()
-    message(STATUS "shmtf: rcl not found: no C take loop (the writer takes /tf in Python)")
+    message(WARNING "shmtf: rcl not found (rcl/rcl/rcl.h, librcl, librmw, librcutils on "
+      "CMAKE_PREFIX_PATH): shmtf._rclloop, the writer's C take loop, is not built, and the "
+      "writer will take /tf in Python at several times the CPU. With the ROS 2 wheels: "
+      "export AMENT_PREFIX_PATH=$VIRTUAL_ENV CMAKE_PREFIX_PATH=$VIRTUAL_ENV (docs/ros.md).")
   endif()
 
   # the modules, laid out as pyproject.toml's package-dir maps them
@@ -143,12 +199,19 @@ endif()
 install(DIRECTORY launch/ DESTINATION share/shmtf/launch)
 
 # ---------------------------------------------------------------- find_package(shmtf)
-if(ament_cmake_FOUND)
+if(ament_cmake_FOUND AND SHMTF_AMENT_INDEX)
   # ament writes share/shmtf/cmake/shmtfConfig.cmake, which includes the exported targets
   ament_export_targets(shmtfTargets HAS_LIBRARY_TARGET)
+  if(SHMTF_MESSAGE_PACKAGES)  # find_package(shmtf) finds the message packages shmtf::shmtf links
+    ament_export_dependencies(${SHMTF_MESSAGE_PACKAGES})
+  endif()
   ament_package()
 else()
   include(CMakePackageConfigHelpers)
+  set(SHMTF_CONFIG_DEPENDENCIES "")
+  foreach(pkg IN LISTS SHMTF_MESSAGE_PACKAGES)
+    string(APPEND SHMTF_CONFIG_DEPENDENCIES "find_dependency(${pkg})\n")
+  endforeach()
   install(EXPORT shmtfTargets NAMESPACE shmtf:: DESTINATION share/shmtf/cmake)
   configure_package_config_file(cmake/shmtfConfig.cmake.in
     ${CMAKE_CURRENT_BINARY_DIR}/shmtfConfig.cmake INSTALL_DESTINATION share/shmtf/cmake)
