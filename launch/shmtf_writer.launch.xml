@@ -6,7 +6,8 @@
     </include>
 
   Every argument is a writer parameter (the help option of shmtf-writer lists them; docs/writer.md).
-  An empty segment means $SHMTF_SEGMENT, else /shmtf_domain_<ROS_DOMAIN_ID>.
+  An empty segment means $SHMTF_SEGMENT, else /shmtf_domain_<ROS_DOMAIN_ID>: the variable is set
+  for the writer only when the argument is given, so a value set outside launch stays in force.
 -->
 <launch>
   <arg name="segment" default="" description="shared-memory segment name; empty: $SHMTF_SEGMENT or /shmtf_domain_ROS_DOMAIN_ID"/>
@@ -20,14 +21,17 @@
   <arg name="output" default="screen" description="where the writer's log goes"/>
   <arg name="respawn" default="true" description="restart the writer if it dies (readers re-attach by themselves)"/>
 
-  <node pkg="shmtf" exec="shmtf_writer" name="shmtf_writer" output="$(var output)" respawn="$(var respawn)" respawn_delay="1.0">
-    <env name="SHMTF_SEGMENT" value="$(var segment)"/>
-    <param name="max_frames" value="$(var max_frames)"/>
-    <param name="ring_capacity" value="$(var ring_capacity)"/>
-    <param name="name_capacity" value="$(var name_capacity)"/>
-    <param name="cache_time" value="$(var cache_time)"/>
-    <param name="raw" value="$(var raw)"/>
-    <param name="heartbeat_hz" value="$(var heartbeat_hz)"/>
-    <param name="use_sim_time" value="$(var use_sim_time)"/>
-  </node>
+  <group>
+    <!-- scoped to this group: only the writer below gets it -->
+    <set_env name="SHMTF_SEGMENT" value="$(var segment)" if="$(eval '&quot;$(var segment)&quot; != &quot;&quot;')"/>
+    <node pkg="shmtf" exec="shmtf_writer" name="shmtf_writer" output="$(var output)" respawn="$(var respawn)" respawn_delay="1.0">
+      <param name="max_frames" value="$(var max_frames)"/>
+      <param name="ring_capacity" value="$(var ring_capacity)"/>
+      <param name="name_capacity" value="$(var name_capacity)"/>
+      <param name="cache_time" value="$(var cache_time)"/>
+      <param name="raw" value="$(var raw)"/>
+      <param name="heartbeat_hz" value="$(var heartbeat_hz)"/>
+      <param name="use_sim_time" value="$(var use_sim_time)"/>
+    </node>
+  </group>
 </launch>

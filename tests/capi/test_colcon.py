@@ -153,7 +153,7 @@ def test_the_launch_file_starts_installed_executables_with_the_writers_parameter
     root = ET.parse(path).getroot()
     assert root.tag == "launch"
     args = {a.get("name"): a.get("default") for a in root.findall("arg")}
-    nodes = root.findall("node")
+    nodes = list(root.iter("node"))
     assert nodes, "no node in the launch file"
     for node in nodes:
         assert node.get("pkg") == "shmtf"
