@@ -1,8 +1,9 @@
 """shmtf as a ROS 2 package: `colcon build` of a scratch workspace holding this repository.
 
 colcon comes from PyPI and ament_cmake from the ROS 2 wheels in the venv. The workspace also
-holds a small ament_cmake package (tests/colcon/consumer) whose C++ program finds shmtf with
-``find_package(shmtf)``, links ``shmtf::shmtf``, and looks up a transform the Python store wrote.
+holds a small ament_cmake package (tests/capi/colcon/consumer) whose C++ program finds shmtf with
+``find_package(shmtf)``, links ``shmtf::shmtf``, and looks up a transform the Python store wrote;
+it also builds docs/cpp.md's example, which needs geometry_msgs' headers through shmtf::shmtf.
 The launch file must parse and start executables that were installed, with parameters the
 writer declares.
 """
@@ -19,8 +20,8 @@ from pathlib import Path
 
 import pytest
 from shmtf.writer.config import PARAMETERS
+from support.paths import C_PROGRAMS, TESTS
 from support.paths import REPO as ROOT
-from support.paths import TESTS
 from support.store import S, open_store_and_buffer
 
 VENV = Path(sys.prefix)
@@ -42,6 +43,7 @@ def workspace(tmp_path_factory) -> Path:
     )
     ws = tmp_path_factory.mktemp("ws")
     shutil.copytree(TESTS / "capi" / "colcon" / "consumer", ws / "src" / "consumer")
+    shutil.copy(C_PROGRAMS / "example.cpp", ws / "src" / "consumer" / "example.cpp")
     # --paths: this repository as one package (its .venv holds other package.xml files)
     res = subprocess.run(
         [
@@ -144,6 +146,19 @@ def test_an_ament_cmake_consumer_looks_up_what_the_python_store_wrote(workspace)
         assert got[:2] == ["map", "odom"]
         assert [float(v) for v in got[2:5]] == t.translation.tolist()
         assert int(got[5]) * S + int(got[6]) == t.stamp_ns
+
+
+def test_cpp_md_example_builds_in_a_package_that_links_only_shmtf(workspace):
+    exe = workspace / "install" / "shmtf_consumer" / "lib" / "shmtf_consumer" / "example"
+    with open_store_and_buffer() as (store, buf):
+        store.set_transform(
+            "map", "base_link", 1_700_000_000 * S, (1.0, 2.0, 0.0), (0.0, 0.0, 0.0, 1.0)
+        )
+        res = _in_workspace(workspace, f"SHMTF_SEGMENT={store.name} {exe}")
+        yaml = buf.all_frames_as_yaml()
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert res.stdout.splitlines()[0] == "base_link at (1.000, 2.000) in map"
+    assert res.stdout.endswith(yaml)
 
 
 def test_the_launch_file_starts_installed_executables_with_the_writers_parameters(workspace):
