@@ -17,7 +17,9 @@ from pathlib import Path
 
 import pytest
 from support.paths import C_PROGRAMS, REPO
-from support.store import S, open_store_and_buffer
+from support.store import S, open_store_and_buffer, unique_name
+
+from shmtf import Buffer, LookupException
 
 VENV = Path(sys.prefix)
 EPOCH = 1_700_000_000 * S
@@ -158,3 +160,15 @@ def test_a_configure_without_the_exports_warns_that_rcl_is_missing(tmp_path):
     warning = res.stderr[res.stderr.index("CMake Warning") :]
     assert "rcl not found" in warning and "export AMENT_PREFIX_PATH=$VIRTUAL_ENV" in warning
     assert "building the C take loop" not in res.stdout
+
+
+def test_writer_md_says_what_a_buffer_does_before_the_writer_is_up():
+    """docs/writer.md quotes the lookup's message; Buffer() itself does not raise."""
+    text = doc_section("writer.md", "When no writer runs: the fallback")
+    (quoted,) = re.findall(r'``("map" passed to lookupTransform.*?)``', text, flags=re.S)
+    name = unique_name()
+    buf = Buffer(name=name)  # no writer, no segment: no exception
+    with pytest.raises(LookupException) as info:
+        buf.lookup_transform("map", "odom", 0)
+    assert str(info.value) == quoted.replace("/shmtf_domain_0", "/" + name.lstrip("/"))
+    assert "never fails because the writer is not running" in text
