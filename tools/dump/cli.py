@@ -37,6 +37,7 @@ from shmtf.errors import (
     TransformException,
 )
 from shmtf.naming import normalize_segment_name
+from shmtf.segment import _SHM_DIR as DEV_SHM  # the one owner of where segments live
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Sequence
@@ -267,7 +268,16 @@ def _validate(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None
     try:
         args.segment = normalize_segment_name(args.segment)
     except ValueError as exc:
-        parser.error(str(exc))
+        parser.error(str(exc) + _dev_shm_hint(args.segment))
+
+
+def _dev_shm_hint(name: str | None) -> str:
+    """For a path under /dev/shm (what ``ls /dev/shm`` shows): the name to give instead."""
+    prefix = f"{DEV_SHM}/"
+    if name is None or not name.startswith(prefix) or "/" in name[len(prefix) :]:
+        return ""
+    bare = name[len(prefix) :]
+    return f" (a segment is named without {prefix}: --segment {bare})"
 
 
 # ---------------------------------------------------------------------- the snapshot
