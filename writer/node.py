@@ -3,10 +3,12 @@
 It declares the writer's ROS parameters, creates the segment (a new
 incarnation; refused with ``WriterRunningError`` while another writer lives),
 routes shmtf's Python logging into rclpy's logger and attaches a
-:class:`~shmtf.ingest.listener.StoreListener` with an ingest thread: /tf and
-/tf_static are taken by a thread of their own that waits on just them
-(:mod:`shmtf.ingest.loop`), and the executor that spins this node runs only
-the heartbeat timer, ``/clock``, the jump callback and the parameter services.
+:class:`~shmtf.ingest.listener.StoreListener` that takes /tf and /tf_static outside the
+executor: by default in C, in the rmw's new-message callbacks
+(:mod:`shmtf.ingest.rclloop`); else on that C loop's own waiting thread; else on a Python
+thread (:mod:`shmtf.ingest.loop`); the start-up line says which and why. The executor that
+spins this node runs only the heartbeat timer, ``/clock``, the jump callback and the
+parameter services.
 The program around it (argument handling, signals, exit codes) is
 ``shmtf.writer.main``.
 

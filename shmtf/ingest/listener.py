@@ -18,18 +18,28 @@ exactly tf2_ros TransformListener's QoS and apply the same time rules:
   tf2_ros does; the jump is caught by an rclpy clock jump callback the moment
   ``/clock`` jumps, and by comparing successive timer readings otherwise.
 
-Two ways to take the messages:
+How the messages are taken (docs/writer.md, "How messages are taken"; docs/design.md, "The
+take paths"):
 
 * ``thread=False`` (the fallback's): ordinary subscriptions on the node, whose
   executor runs a callback per wake-up; each callback also takes what is
   already queued on its subscription;
-* ``thread=True`` (the writer's): an :class:`~shmtf.ingest.loop.IngestLoop`,
-  subscriptions that no executor sees, taken by a thread of their own that
-  waits on just them; the executor keeps the timer, ``/clock``, the jump
-  callback and the parameter services, and no longer wakes per message. The
-  heartbeat then also stands for that thread: a tick skips the beat while the
-  thread is dead or has not come round for half a second, so readers see the
-  writer stale.
+* ``thread=True`` (the writer's): subscriptions that no executor sees, taken outside the
+  executor by the first of these that can run:
+
+  1. the C take loop (:class:`~shmtf.ingest.rclloop.CTakeLoop`, with ``raw=True``), by
+     default in the rmw's new-message callbacks, on the middleware's own receive thread, with
+     a C supervisor thread that takes nothing;
+  2. the same C take loop's own thread waiting on the subscriptions (``SHMTF_TAKE_LOOP=wait``,
+     or an rmw without those callbacks);
+  3. a Python thread (:class:`~shmtf.ingest.loop.IngestLoop`) waiting with rclpy's wait-set
+     bindings, where the C loop cannot run (:func:`~shmtf.ingest.rclloop.unavailable` says
+     why: not built, an untested rclpy, ``SHMTF_TAKE_LOOP=python``) or with ``raw=False``.
+
+  The executor keeps the timer, ``/clock``, the jump callback and the parameter services,
+  and never wakes per message. The heartbeat then also stands for the take path: a tick
+  skips the beat while it is dead or has not come round for half a second, so readers see
+  the writer stale (on system time the C loop writes the beat itself, watched by the tick).
 
 Either way every store call goes through :class:`TransformStore`, which
 serialises them with its lock (one writer at a time for the seqlocks, whatever

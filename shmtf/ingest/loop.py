@@ -1,4 +1,8 @@
-"""IngestLoop: /tf and /tf_static taken on a thread of their own, outside any executor.
+"""IngestLoop: /tf and /tf_static taken by a Python thread of their own, outside any executor.
+
+The writer's third take path: it runs where the C take loop (:mod:`shmtf.ingest.rclloop`, in the
+rmw's callbacks or on its own C thread) cannot (not built, an untested rclpy, ``raw=False``,
+``SHMTF_TAKE_LOOP=python``). It came first, and is why the C loop looks as it does.
 
 Why: rclpy's executor costs tens of microseconds of Python per wake-up (it rebuilds its wait
 set from every node's entities, makes a task, runs it, and yields), and at 1000 /tf messages a

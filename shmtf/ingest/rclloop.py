@@ -3,10 +3,18 @@
 The C side is ``shmtf._rclloop`` (shmtf/core/rclloop.c).
 
 Why: after the ingest thread (:mod:`shmtf.ingest.loop`) the writer's remaining cost was Python
-per message (rclpy's wait and take, the message info dict, the loop itself). Here the loop is C:
-a pthread that never takes the GIL waits on the two subscriptions, takes each message serialized
-with ``rcl_take_serialized_message``, parses it with the core's CDR parser and stores it with
-``store_set``, then wakes waiting readers. No Python runs per message.
+per message (rclpy's wait and take, the message info dict, the loop itself). Here taking is C,
+which never takes the GIL: each message is taken serialized with
+``rcl_take_serialized_message``, parsed with the core's CDR parser and stored with
+``store_set``, then waiting readers are woken. No Python runs per message. Two modes, the first
+the default:
+
+* **events**: where the rmw supports it (rmw_fastrtps does), messages are taken in the
+  subscriptions' new-message callbacks, on the middleware's own receive thread: no hand-over to
+  a thread of ours per message. A pthread of ours stays as a supervisor that takes nothing (the
+  rmw calls the callback holding its reader's lock; a second taker would cross that lock order);
+* **wait** (``SHMTF_TAKE_LOOP=wait``, or an rmw without those callbacks): the pthread waits on the
+  two subscriptions and a guard condition with ``rcl_wait`` and takes what each wake-up finds.
 
 The subscriptions stay rclpy's: they are created here exactly as :class:`IngestLoop` creates them
 (on the node's rcl handle, so the graph, remappings and QoS are rclpy's), and only their rcl
@@ -18,11 +26,8 @@ Who published: the C loop matches each message's publisher GID against the graph
 of the two topics and stores that node's name as the transforms' authority (see
 docs/writer.md, "Who publishes each frame").
 
-Where the rmw supports it (rmw_fastrtps does), messages are taken in the subscriptions'
-new-message callbacks, on the middleware's own receive thread: no hand-over to a thread of ours
-per message. ``SHMTF_TAKE_LOOP=wait`` (or an rmw without those callbacks) keeps a C thread that
-waits on the subscriptions instead. The C thread also writes the heartbeat on system time
-(:meth:`set_beat`), watched by the Python timer's :meth:`checkin`.
+In either mode the C thread also writes the heartbeat on system time (:meth:`set_beat`),
+watched by the Python timer's :meth:`checkin`.
 
 Health, as :class:`IngestLoop`: :meth:`problem` reports a dead loop, or one that has not come
 round for ``stall_s``; the heartbeat is withheld meanwhile. Refused transforms are collected by
