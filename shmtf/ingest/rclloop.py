@@ -1,4 +1,4 @@
-"""CTakeLoop: /tf and /tf_static taken, parsed and stored by a C thread over rcl.
+"""CTakeLoop: /tf and /tf_static taken, parsed and stored in C over rcl, without the GIL.
 
 The C side is ``shmtf._rclloop`` (shmtf/core/rclloop.c).
 
