@@ -25,7 +25,7 @@ VENV = Path(sys.prefix)
 EPOCH = 1_700_000_000 * S
 NEEDS = ("g++", "cmake", "pkg-config")
 
-pytestmark = pytest.mark.skipif(
+needs_tools = pytest.mark.skipif(
     not all(shutil.which(t) for t in NEEDS), reason=f"needs {', '.join(NEEDS)}"
 )
 
@@ -97,6 +97,7 @@ def check_example_output(out: str, yaml: str) -> None:
     assert out.endswith(yaml)
 
 
+@needs_tools
 @pytest.mark.parametrize("way", ["pkg-config", "cmake"])
 def test_cpp_md_example_builds_and_runs_with_the_docs_commands(tmp_path, venv_libshmtf, way):
     blocks = shell_blocks(doc_section("cpp.md", "Building the example"))
@@ -137,6 +138,7 @@ def configure(tmp: Path, prelude: list[str]) -> subprocess.CompletedProcess[str]
     return run_block("\n".join(cmd), tmp, clean_env())
 
 
+@needs_tools
 @pytest.mark.skipif(
     not (VENV / "include" / "rcl" / "rcl" / "rcl.h").exists(), reason="no rcl headers in the venv"
 )
@@ -150,6 +152,7 @@ def test_ros_md_exports_give_the_c_take_loop_and_the_message_headers(tmp_path):
     assert "CMake Warning" not in res.stderr, res.stderr
 
 
+@needs_tools
 @pytest.mark.skipif(
     not (VENV / "include" / "rcl" / "rcl" / "rcl.h").exists(), reason="no rcl headers in the venv"
 )
@@ -172,3 +175,19 @@ def test_writer_md_says_what_a_buffer_does_before_the_writer_is_up():
         buf.lookup_transform("map", "odom", 0)
     assert str(info.value) == quoted.replace("/shmtf_domain_0", "/" + name.lstrip("/"))
     assert "never fails because the writer is not running" in text
+
+
+DOCS = [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]
+
+
+@pytest.mark.parametrize("doc", DOCS, ids=lambda p: p.name)
+def test_docs_cite_only_files_inside_the_repository(doc):
+    text = doc.read_text()
+    for target in re.findall(r"\]\(([^)\s]+)\)", text):
+        if re.match(r"[a-z]+:", target) or target.startswith("#"):
+            continue  # a web address, or an anchor in the same page
+        path = (doc.parent / target.split("#", 1)[0]).resolve()
+        assert path.is_relative_to(REPO), f"{doc.name} links outside the repository: {target}"
+        assert path.exists(), f"{doc.name} links to a missing file: {target}"
+    outside = re.findall(r"(?<![\w/.-])(?:\.\./)*shared/[\w.-]+", text)
+    assert not outside, f"{doc.name} cites files outside the repository: {outside}"
