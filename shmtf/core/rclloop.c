@@ -26,7 +26,11 @@
  * of the two topics in the ROS graph (rcl_get_publishers_info_by_topic: endpoint GID -> node),
  * and the node's fully qualified name is stored as the transforms' authority, as tf2 records the
  * broadcaster. The table is refreshed when a GID is not in it (then with a backoff while it stays
- * unknown, see authority_of); a message from a GID still unknown gets the empty authority.
+ * unknown, see authority_of); a message from a GID still unknown gets the empty authority. A
+ * static message from such a GID is held instead (a one-shot static is sent once, as its node
+ * starts, before the graph names the node, and would keep the empty authority for good): it is
+ * stored when the GID is named, or after HOLD_NS without a name, from the thread's pass. Static
+ * messages behind a held one are held too, so statics are stored in the order they came.
  *
  * Health: the thread writes the monotonic time of every pass (it comes round at least every
  * wait_ns); Python reads it and withholds the heartbeat when the loop is dead or stuck. In the
@@ -45,6 +49,7 @@
 #include <pthread.h>
 #include <stdatomic.h>
 #include <stdio.h>
+#include <stdlib.h>
 #include <string.h>
 #include <time.h>
 
@@ -65,6 +70,9 @@
 #define RETRY_FIRST_NS 1000000LL    /* an unknown publisher: query the graph again after 1 ms, */
 #define RETRY_MAX_NS 1000000000LL   /* doubling up to 1 s (a publisher with no ROS node) */
 #define NAME_MAX_LEN 128
+#define MAX_HELD 32                 /* static messages held for their publisher's name */
+#define HOLD_NS 1000000000LL        /* ... at most this long */
+#define HELD_PASS_NS 2000000LL      /* the thread's pass while any is held */
 
 typedef struct {
     uint8_t gid[RMW_GID_STORAGE_SIZE];
@@ -77,6 +85,15 @@ typedef struct {
     uint8_t gid[RMW_GID_STORAGE_SIZE];
     int64_t next_ns, delay_ns;
 } unknown_t;
+
+/* A static message held until its publisher's GID has a name in the graph (or HOLD_NS). */
+typedef struct {
+    uint8_t gid[RMW_GID_STORAGE_SIZE];
+    int s;
+    uint8_t *data;
+    size_t len;
+    int64_t until_ns;
+} held_t;
 
 typedef struct {
     int reason;
@@ -133,6 +150,13 @@ typedef struct LoopObject {
     int npubs;
     unknown_t unknown_gids[MAX_UNKNOWN]; /* under auth_mu */
     int nunknown;
+    /* static messages held for their publisher's name, oldest first, under `held_mu` (taken
+     * before the writer's lock, never inside `auth_mu`) */
+    pthread_mutex_t held_mu;
+    held_t held[MAX_HELD];
+    int nheld;
+    _Atomic int held_any;
+    _Atomic uint64_t held_total;
     /* rejections, drained by Python under `mu` */
     reject_rec_t rejects[REJECT_RING];
     int rj_head, rj_count;
@@ -285,21 +309,73 @@ static void on_malformed(LoopObject *L, size_t len, const char *why) {
 
 /* ---------------------------------------------------------------- the thread */
 
-static void handle(LoopObject *L, int s, const rcl_serialized_message_t *msg, const rmw_message_info_t *info) {
-    publisher_t p;
-    authority_into(L, info->publisher_gid.data, &p);
+/* Parse and store one serialized message of subscription s with the authority p. */
+static void store_message(LoopObject *L, int s, const uint8_t *buf, size_t len, const publisher_t *p) {
     store_t *st = L->api->lock(L->writer);
     if (!st) return; /* released: the writer is shutting down */
     const char *why = NULL;
-    long n = L->api->ingest(st, msg->buffer, msg->buffer_length, L->is_static[s], p.len ? p.name : "", p.len,
-                            L->api->mono_ns(), on_reject, L, &why);
+    long n = L->api->ingest(st, buf, len, L->is_static[s], p->len ? p->name : "", p->len, L->api->mono_ns(),
+                            on_reject, L, &why);
     L->api->unlock(L->writer);
     if (n < 0) {
         atomic_fetch_add(&L->malformed, 1);
-        on_malformed(L, msg->buffer_length, why);
+        on_malformed(L, len, why);
     } else {
         atomic_fetch_add(&L->stored, (uint64_t)n);
     }
+}
+
+/* Store the held messages, oldest first, that are due: named by now, past HOLD_NS, or all with
+ * `all` (shutdown, a full hold). Under held_mu. Stops at the first one still waiting, so that the
+ * statics keep their order. */
+static void release_held(LoopObject *L, int all) {
+    int done = 0;
+    int64_t now = (int64_t)now_mono();
+    while (done < L->nheld) {
+        held_t *h = &L->held[done];
+        publisher_t p;
+        authority_into(L, h->gid, &p);
+        if (!p.len && !all && now < h->until_ns) break;
+        store_message(L, h->s, h->data, h->len, &p);
+        free(h->data);
+        done++;
+    }
+    if (done) {
+        memmove(&L->held[0], &L->held[done], (size_t)(L->nheld - done) * sizeof L->held[0]);
+        L->nheld -= done;
+    }
+    atomic_store(&L->held_any, L->nheld > 0);
+}
+
+static void handle(LoopObject *L, int s, const rcl_serialized_message_t *msg, const rmw_message_info_t *info) {
+    publisher_t p;
+    authority_into(L, info->publisher_gid.data, &p);
+    if (!L->is_static[s]) {
+        store_message(L, s, msg->buffer, msg->buffer_length, &p);
+        return;
+    }
+    pthread_mutex_lock(&L->held_mu);
+    if (L->nheld) release_held(L, 0);
+    if (p.len == 0 || L->nheld) { /* no name yet, or behind one that waits for its name: hold it */
+        if (L->nheld == MAX_HELD) release_held(L, 1);
+        uint8_t *copy = malloc(msg->buffer_length ? msg->buffer_length : 1);
+        if (copy) {
+            memcpy(copy, msg->buffer, msg->buffer_length);
+            held_t *h = &L->held[L->nheld++];
+            memcpy(h->gid, info->publisher_gid.data, RMW_GID_STORAGE_SIZE);
+            h->s = s;
+            h->data = copy;
+            h->len = msg->buffer_length;
+            h->until_ns = (int64_t)now_mono() + HOLD_NS;
+            atomic_store(&L->held_any, 1);
+            atomic_fetch_add(&L->held_total, 1);
+            pthread_mutex_unlock(&L->held_mu);
+            return;
+        }
+        release_held(L, 1); /* no memory: keep the order, lose the name */
+    }
+    store_message(L, s, msg->buffer, msg->buffer_length, &p);
+    pthread_mutex_unlock(&L->held_mu);
 }
 
 /* Take and store what is queued on subscription s, at most `limit` messages (<0: all). */
@@ -407,6 +483,11 @@ static void *loop_main(void *arg) {
         atomic_store(&L->last_pass_ns, busy && busy < now ? busy : now);
         atomic_fetch_add(&L->passes, 1);
         maybe_beat(L, &last_beat, now, busy); /* in the wait mode this thread is the taker */
+        if (atomic_load(&L->held_any)) {
+            pthread_mutex_lock(&L->held_mu);
+            release_held(L, 0);
+            pthread_mutex_unlock(&L->held_mu);
+        }
         if (rcl_wait_set_clear(&ws) != RCL_RET_OK) {
             set_error(L, "rcl_wait_set_clear failed");
             break;
@@ -423,6 +504,7 @@ static void *loop_main(void *arg) {
         }
         int64_t timeout = L->wait_ns, beat = atomic_load(&L->beat_ns);
         if (beat > 0 && beat < timeout) timeout = beat;
+        if (atomic_load(&L->held_any) && HELD_PASS_NS < timeout) timeout = HELD_PASS_NS;
         rcl_ret_t rc = rcl_wait(&ws, timeout);
         if (rc == RCL_RET_TIMEOUT) {
             rcl_reset_error();
@@ -440,6 +522,9 @@ static void *loop_main(void *arg) {
 out:
     /* Removing a callback waits for one that is running (the rmw calls it under its own lock). */
     if (events) set_callbacks(L, 0);
+    pthread_mutex_lock(&L->held_mu); /* nothing taken is lost: store what is still held */
+    release_held(L, 1);
+    pthread_mutex_unlock(&L->held_mu);
     if (rcl_wait_set_is_valid(&ws) && rcl_wait_set_fini(&ws) != RCL_RET_OK) rcl_reset_error();
     for (int s = 0; s < L->nsubs; s++) {
         pthread_mutex_lock(&L->sc[s].mu);
@@ -547,6 +632,7 @@ static PyObject *loop_new(PyTypeObject *type, PyObject *args, PyObject *kw) {
     if (L) {
         pthread_mutex_init(&L->mu, NULL);
         pthread_mutex_init(&L->auth_mu, NULL);
+        pthread_mutex_init(&L->held_mu, NULL);
         for (int i = 0; i < MAX_SUBS; i++) pthread_mutex_init(&L->sc[i].mu, NULL);
     }
     return (PyObject *)L;
@@ -581,6 +667,7 @@ static void loop_dealloc(LoopObject *L) {
     Py_XDECREF(L->keep);
     pthread_mutex_destroy(&L->mu);
     pthread_mutex_destroy(&L->auth_mu);
+    pthread_mutex_destroy(&L->held_mu);
     for (int i = 0; i < MAX_SUBS; i++) pthread_mutex_destroy(&L->sc[i].mu);
     Py_TYPE(L)->tp_free((PyObject *)L);
 }
@@ -621,7 +708,7 @@ static PyObject *loop_stats(LoopObject *L, PyObject *unused) {
     PyObject *err = atomic_load(&L->has_error) ? PyUnicode_FromString(L->error) : Py_NewRef(Py_None);
     if (!err) return NULL;
     int mode = atomic_load(&L->mode);
-    return Py_BuildValue("{s:K,s:K,s:K,s:K,s:K,s:K,s:K,s:K,s:O,s:N,s:s,s:K,s:K}", "taken",
+    return Py_BuildValue("{s:K,s:K,s:K,s:K,s:K,s:K,s:K,s:K,s:O,s:N,s:s,s:K,s:K,s:K}", "taken",
                          (unsigned long long)L->taken, "stored", (unsigned long long)L->stored, "malformed",
                          (unsigned long long)L->malformed, "take_errors", (unsigned long long)L->take_errors,
                          "unknown_publisher", (unsigned long long)L->unknown, "graph_refreshes",
@@ -630,7 +717,8 @@ static PyObject *loop_stats(LoopObject *L, PyObject *unused) {
                          atomic_load(&L->running) ? Py_True : Py_False, "error", err, "mode",
                          mode == 1 ? "events" : mode == 2 ? "wait" : "starting", "beats",
                          (unsigned long long)atomic_load(&L->beats), "beats_withheld",
-                         (unsigned long long)atomic_load(&L->withheld));
+                         (unsigned long long)atomic_load(&L->withheld), "statics_held_for_name",
+                         (unsigned long long)atomic_load(&L->held_total));
 }
 
 /* set_beat(period_ns, watchdog_ns): the thread writes the heartbeat every period_ns (system

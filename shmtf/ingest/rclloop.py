@@ -23,8 +23,9 @@ are held "in use" (rclpy's context manager) while the thread runs, so rclpy cann
 under it. The Python node keeps the parameters, the heartbeat, ``/clock`` and the lifecycle.
 
 Who published: the C loop matches each message's publisher GID against the graph's publishers
-of the two topics and stores that node's name as the transforms' authority (see
-docs/writer.md, "Who publishes each frame").
+of the two topics and stores that node's name as the transforms' authority; a ``/tf_static``
+message from a GID the graph does not name yet is held until it does (at most a second), so
+that a one-shot static shows its publisher (see docs/writer.md, "Who publishes each frame").
 
 In either mode the C thread also writes the heartbeat on system time (:meth:`set_beat`),
 watched by the Python timer's :meth:`checkin`.
