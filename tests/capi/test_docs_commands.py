@@ -191,3 +191,16 @@ def test_docs_cite_only_files_inside_the_repository(doc):
         assert path.exists(), f"{doc.name} links to a missing file: {target}"
     outside = re.findall(r"(?<![\w/.-])(?:\.\./)*shared/[\w.-]+", text)
     assert not outside, f"{doc.name} cites files outside the repository: {outside}"
+
+
+#: Paths a doc names that are not in this repository: install layouts, other projects.
+NOT_REPO_PATHS = re.compile(r"^(include|share|lib|install|autoware_launch)/|^shmtf/buffer\.hpp$")
+
+
+@pytest.mark.parametrize("doc", sorted((REPO / "docs").glob("*.md")), ids=lambda p: p.name)
+def test_the_repository_files_a_doc_names_exist(doc):
+    """A path in backticks that starts in one of the repository's folders names a real file."""
+    roots = "tests|tools|shmtf|reader|writer|bench|launch|cmake|docs"
+    named = re.findall(rf"`((?:{roots})/[\w./-]*)`", doc.read_text())
+    missing = [p for p in named if not NOT_REPO_PATHS.search(p) and not (REPO / p).exists()]
+    assert not missing, f"{doc.name} names files that do not exist: {missing}"
