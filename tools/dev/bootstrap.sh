@@ -121,7 +121,10 @@ install_libshmtf() {
                  && cmake --build "$2" -j2 && cmake --install "$2"' \
             _ "$REPO" "$build" "$VENV" >"$log" 2>&1; then
         tail -n 30 "$log" >&2
-        die "building libshmtf with CMake failed (the whole log: $log)"
+        say "warning: building libshmtf with CMake failed (the whole log: $log); the Python"
+        say "side is set up, C and C++ programs cannot use the venv's libshmtf (docs/cpp.md)"
+        rm -rf "$build"
+        return 1
     fi
     rm -rf "$build"
 }
@@ -195,7 +198,7 @@ fi
 # 5. libshmtf for C and C++ programs, with its shmtf.pc and CMake config.
 if have_cxx_tools; then
     say "installing libshmtf, shmtf.pc and find_package(shmtf) into the venv (CMake)"
-    install_libshmtf
+    install_libshmtf || true
 else
     say "no cmake or C++ compiler: libshmtf not installed (C and C++ programs need them)"
 fi
