@@ -20,11 +20,13 @@ transform it then finds. Four readers, each with the writer in a run of its own,
 - ``futex``: ``_core.Reader.wait_notify`` (FUTEX_WAIT on the header's notify word, what Buffer
   waits do);
 - ``poll``: polling the word every millisecond (what they did before);
-- ``floor``: no shmtf at all, the machine's floor for waking another process: the writer puts
-  the stamp in a plain shared page and FUTEX_WAKEs a word there, the reader FUTEX_WAITs on
-  it (both through ctypes, from Python, as the shmtf pair is driven from Python). What the
-  shmtf reader takes beyond this is shmtf's; what the floor takes is the kernel's and the
-  hypervisor's wake-up of an idle process.
+- ``cfloor``: no shmtf and no Python, the machine's floor for waking another process (the
+  targets are judged against it): ``bench/futex_floor.c``, built here with the system's C
+  compiler, a writer that puts the stamp in a plain shared page and FUTEX_WAKEs a word there
+  and a forked reader that FUTEX_WAITs on it. What the floor takes is the kernel's and the
+  hypervisor's wake-up of an idle process;
+- ``floor``: the same pair driven from Python through ctypes, as the shmtf pairs are: what
+  Python's own wake-up adds, apart from shmtf.
 
 Then the writer stops for ``--idle`` seconds and the reader's CPU time while waiting for a
 change that does not come is measured (futex and poll).
@@ -241,8 +243,26 @@ def _pct(values: list[int], q: float) -> float:
     return s[min(len(s) - 1, int(q / 100 * len(s)))] / 1e3
 
 
+def _run_c_floor(n: int) -> dict[str, Any]:
+    """``bench/futex_floor.c``, built in a scratch directory and run: its reader's results."""
+    import subprocess
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        exe = os.path.join(tmp, "futex_floor")
+        cc = os.environ.get("CC", "cc")
+        subprocess.run([cc, "-O2", "-std=c11", "-o", exe, str(HERE / "futex_floor.c")], check=True)
+        done = subprocess.run(
+            [exe, str(n)], capture_output=True, text=True, check=True, timeout=600
+        )
+    lat = [int(line) for line in done.stdout.split()]
+    return {"mode": "cfloor", "latencies_ns": lat, "idle_cpu_pct": float("nan")}
+
+
 def _run_pair(ctx: Any, mode: str, n: int, idle: float) -> dict[str, Any]:
     """One writer and one reader of ``mode``; the reader's results."""
+    if mode == "cfloor":
+        return _run_c_floor(n)
     name = f"/shmtf_notify_{os.getpid()}_{mode}"
     ready, go, done = ctx.Event(), ctx.Event(), ctx.Event()
     out = ctx.Queue()
@@ -279,12 +299,13 @@ def _run_pair(ctx: Any, mode: str, n: int, idle: float) -> dict[str, Any]:
     return res
 
 
-MODES = ("lookup", "floor", "futex", "poll")
+MODES = ("lookup", "cfloor", "floor", "futex", "poll")
 LABELS = {
     "lookup": "shmtf: Buffer.lookup(timeout=) of the next stamp (store to answer)",
     "futex": "shmtf: FUTEX_WAIT on the notify word",
     "poll": "shmtf: poll every 1 ms",
-    "floor": "floor: bare FUTEX_WAKE -> FUTEX_WAIT, no shmtf",
+    "cfloor": "floor: bare FUTEX_WAKE -> FUTEX_WAIT between two C processes, no shmtf",
+    "floor": "the same bare futex pair driven from Python (ctypes), no shmtf",
 }
 
 
@@ -316,17 +337,19 @@ def main() -> int:
                 len(lat),
                 *(f"{summary[mode][q]:.1f}" for q in (50, 90, 99, 99.9)),
                 f"{summary[mode]['max']:.0f}",
-                "-" if mode == "floor" else f"{by[mode]['idle_cpu_pct']:.3f}",
+                "-" if mode in ("floor", "cfloor") else f"{by[mode]['idle_cpu_pct']:.3f}",
             ]
         )
     notes = []
-    if "lookup" in summary and "floor" in summary:
-        lk, fl = summary["lookup"], summary["floor"]
+    base = "cfloor" if "cfloor" in summary else "floor"  # the issue's floor: two C processes
+    if "lookup" in summary and base in summary:
+        lk, fl = summary["lookup"], summary[base]
         p99_ratio, p50_over = lk[99] / max(fl[99], 1e-9), lk[50] - fl[50]
         summary["lookup_vs_floor"] = {"p99_ratio": p99_ratio, "p50_over_us": p50_over}
         ok = lambda met: "met" if met else "MISSED"  # noqa: E731
         notes.append(
-            f"A lookup waiting for a future stamp, against the floor in the same run: p99 "
+            f"A lookup waiting for a future stamp, against the {'C ' if base == 'cfloor' else ''}"
+            "floor in the same run: p99 "
             f"{lk[99]:.1f} µs = {p99_ratio:.2f}x the floor's {fl[99]:.1f} µs (target ≤ 1.5x: "
             f"{ok(p99_ratio <= 1.5)}); p50 {lk[50]:.1f} µs = floor {fl[50]:.1f} µs "
             f"{p50_over:+.1f} µs (target ≤ +25 µs: {ok(p50_over <= 25)}); waiting for a "
@@ -334,9 +357,9 @@ def main() -> int:
             f"{ok(lk['idle_cpu_pct'] <= 1.0)}). {by['lookup']['late']} calls found their stamp "
             "already stored (not counted)."
         )
-    if "futex" in summary and "poll" in summary and "floor" in summary:
+    if "futex" in summary and "poll" in summary and base in summary:
         ratio = summary["poll"][99] / max(summary["futex"][99], 1e-9)
-        over = {q: summary["futex"][q] / max(summary["floor"][q], 1e-9) for q in (50, 99)}
+        over = {q: summary["futex"][q] / max(summary[base][q], 1e-9) for q in (50, 99)}
         notes.append(
             f"Bare wait on the notify word: p99 {summary['futex'][99]:.1f} µs, polling "
             f"{summary['poll'][99]:.1f} µs ({ratio:.0f}x); {over[50]:.2f}x the floor at p50, "

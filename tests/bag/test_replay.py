@@ -50,8 +50,9 @@ def test_replay_fills_the_segment_with_the_bags_clock_and_statics_first(tmp_path
         assert f"replaying bag {tmp_path / 'r'} into segment {name}" in err
         assert "/clock not published" in err
         with shmtf.Buffer(name=name, require_writer=True) as buf:
-            _hb, wt, kind = buf._clock()
-            assert kind == _core.CLOCK_SIM and wt == 100 * S + 49 * S // 10
+            clock = buf._conn.writer_clock()
+            assert clock is not None and clock.clock_kind == _core.CLOCK_SIM
+            assert clock.writer_time_ns == 100 * S + 49 * S // 10
             assert buf.lookup("odom", "lidar", 100 * S).translation[2] == 1.0  # static, first
             assert buf.lookup("odom", "base", 0).stamp_ns == 100 * S + 49 * S // 10
     finally:

@@ -173,7 +173,9 @@ def test_writer_md_says_what_a_buffer_does_before_the_writer_is_up():
     buf = Buffer(name=name)  # no writer, no segment: no exception
     with pytest.raises(LookupException) as info:
         buf.lookup_transform("map", "odom", 0)
-    assert str(info.value) == quoted.replace("/shmtf_domain_0", "/" + name.lstrip("/"))
+    # other segments on this machine (other tests') are listed after the hint: not the doc's
+    got = re.sub(r"; shmtf segments here: .*\)\)$", ")", str(info.value))
+    assert got == quoted.replace("/shmtf_domain_0", "/" + name.lstrip("/"))
     assert "never fails because the writer is not running" in text
 
 

@@ -50,7 +50,7 @@ def test_the_readmes_publisher_moves_base_link_in_the_writers_segment(procs, tmp
     wait_alive(segment, writer)
     script = tmp_path / "publisher.py"
     script.write_text(readme_publisher())
-    pub = procs.start("readme-publisher", [sys.executable, str(script)])
+    pub = procs.start([sys.executable, str(script)], name="readme-publisher")
     with shmtf.Buffer(name=segment, timeout=1.0) as buf:
 
         def moved() -> bool:

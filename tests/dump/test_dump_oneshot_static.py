@@ -80,7 +80,7 @@ def test_one_shot_statics_published_as_their_nodes_start_show_their_publishers(p
     n = 8
     pubs = [
         procs.start(
-            f"one-shot {k}", [sys.executable, str(script), f"one_shot_{k}", f"sensor_{k}", "6"]
+            [sys.executable, str(script), f"one_shot_{k}", f"sensor_{k}", "6"], name=f"one-shot {k}"
         )
         for k in range(n)
     ]

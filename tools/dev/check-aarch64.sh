@@ -58,8 +58,14 @@ build() {
     "$CXX" -std=c++17 -O2 -Wall -Wextra -Werror "$c/cloud.cpp" -I"$inc" ${PROBE_CXXFLAGS:-} \
         "${link[@]}" -o "$out/bin/cloud" &
     local cloud=$!
+    # libshmtf's sources as CMakeLists.txt lists them (the reading core and api.c), and the store
+    local stress_sources=("$CORE/api.c" "$CORE/store.c")
+    local f
+    for f in $(sed -n '/^set(SHMTF_READER_SOURCES/,/)/p' "$REPO/CMakeLists.txt" | grep -o '[a-z_]*\.c'); do
+        stress_sources+=("$CORE/$f")
+    done
     "$CC" -std=c11 "${CORE_FLAGS[@]}" -Werror -pthread -I"$CORE" -I"$REPO/shmtf/include" \
-        "$REPO/tests/core/c/seqlock_threads.c" "$CORE"/{store,names,text,segment,lookup,query,batch,api}.c \
+        "$REPO/tests/core/c/seqlock_threads.c" "${stress_sources[@]}" \
         -lm -o "$out/bin/seqlock_threads"
     wait "$c_probe"
     wait "$cpp_probe"
