@@ -18,8 +18,13 @@ status=0
 "$PY" -m ruff check "$REPO/shmtf" "$REPO/writer" "$REPO/reader" "$REPO/tools" || status=1
 "$PY" -m ruff check "$REPO/tests" "$REPO/bench" || status=1
 "$PY" -m ruff format --check "$REPO/tests" "$REPO/bench" || status=1
+# every module of shmtf/ itself, and every package (a folder with an __init__.py)
+modules=()
+for f in "$REPO"/shmtf/*.py; do
+    m="$(basename "$f" .py)"
+    [[ "$m" == __init__ ]] || modules+=(-m "shmtf.$m")
+done
 cd "$view" && "$PY" -m mypy --strict --config-file "$REPO/pyproject.toml" --follow-imports=silent --ignore-missing-imports \
-    -p shmtf.reader -p shmtf.writer -p shmtf.ingest -p shmtf.bag -p shmtf.tools.dump -p shmtf.tools.tf2check -m shmtf -m shmtf.errors -m shmtf.segment -m shmtf.naming \
-    -m shmtf.stamps -m shmtf.messages -m shmtf.registration -m shmtf.tf2_geometry_msgs \
-    -m shmtf.tf2_sensor_msgs -m shmtf._msgfast -m shmtf._rotation || status=1
+    -m shmtf "${modules[@]}" -p shmtf.reader -p shmtf.writer -p shmtf.ingest -p shmtf.bag \
+    -p shmtf.tools.dump -p shmtf.tools.tf2check || status=1
 exit $status
