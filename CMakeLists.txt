@@ -71,7 +71,10 @@ if(SHMTF_BUILD_PYTHON)
   set(PYDIR lib/python${Python3_VERSION_MAJOR}.${Python3_VERSION_MINOR}/site-packages)
 
   Python3_add_library(shmtf_core MODULE WITH_SOABI
-    ${CORE}/module.c ${SHMTF_READER_SOURCES} ${CORE}/store.c ${CORE}/cdr.c ${CORE}/ingest.c)
+    ${CORE}/module.c ${CORE}/py_args.c ${CORE}/py_transform.c ${CORE}/py_reader.c
+    ${CORE}/py_reader_lookup.c ${CORE}/py_reader_inspect.c ${CORE}/py_overlay.c ${CORE}/py_buffercore.c
+    ${CORE}/py_bufferbase.c ${CORE}/py_writer.c
+    ${SHMTF_READER_SOURCES} ${CORE}/store.c ${CORE}/cdr.c ${CORE}/ingest.c)
   set_target_properties(shmtf_core PROPERTIES OUTPUT_NAME _core C_STANDARD 11 C_EXTENSIONS OFF)
   target_include_directories(shmtf_core PRIVATE ${CORE} shmtf/include ${SHMTF_NUMPY_INCLUDE})
   target_compile_options(shmtf_core PRIVATE ${SHMTF_CORE_FLAGS})

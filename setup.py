@@ -70,9 +70,29 @@ setup(
     ext_modules=[
         Extension(
             "shmtf._core",
-            sources=["shmtf/core/module.c", "shmtf/core/segment.c", "shmtf/core/lookup.c", "shmtf/core/batch.c",
-                     "shmtf/core/names.c", "shmtf/core/text.c", "shmtf/core/query.c",
-                     "shmtf/core/store.c", "shmtf/core/cdr.c", "shmtf/core/ingest.c"],
+            sources=[
+                # the Python face (py_core.h lists the files)
+                "shmtf/core/module.c",
+                "shmtf/core/py_args.c",
+                "shmtf/core/py_transform.c",
+                "shmtf/core/py_reader.c",
+                "shmtf/core/py_reader_lookup.c",
+                "shmtf/core/py_reader_inspect.c",
+                "shmtf/core/py_overlay.c",
+                "shmtf/core/py_buffercore.c",
+                "shmtf/core/py_bufferbase.c",
+                "shmtf/core/py_writer.c",
+                # the core
+                "shmtf/core/segment.c",
+                "shmtf/core/lookup.c",
+                "shmtf/core/batch.c",
+                "shmtf/core/names.c",
+                "shmtf/core/text.c",
+                "shmtf/core/query.c",
+                "shmtf/core/store.c",
+                "shmtf/core/cdr.c",
+                "shmtf/core/ingest.c",
+            ],
             include_dirs=["shmtf/core", "shmtf/include", numpy.get_include()],
             define_macros=[("NPY_NO_DEPRECATED_API", "NPY_1_7_API_VERSION"),
                            ("SHMTF_VERSION_STRING", f'"{VERSION}"')],

@@ -1,0 +1,243 @@
+/*
+ * shmtf._core.BufferBase, the C base of shmtf.Buffer (its lookup fast path), and the
+ * geometry_msgs/TransformStamped built in C that lookup_transform returns.
+ */
+#include "py_core.h"
+
+#include <structmember.h>
+
+#include "timerange.h"
+
+/*
+ * The C base of shmtf.Buffer. Its lookup() answers the common call
+ * (str, str, int time, no timeout) without entering Python code; everything
+ * else (rclpy times, timeouts, a writer restart) goes to the Python method
+ * _lookup_slow, which has the same signature.
+ */
+typedef struct {
+    PyObject_HEAD
+    PyObject *reader; /* a Reader, or None */
+} BufferBaseObject;
+
+static void bufferbase_dealloc(BufferBaseObject *b) {
+    Py_CLEAR(b->reader);
+    Py_TYPE(b)->tp_free((PyObject *)b);
+}
+
+static PyObject *S_nanoseconds;
+
+/* int nanoseconds from an int or an object with an int `nanoseconds` (rclpy Time/Duration); 0 if not. */
+static int fast_ns(PyObject *o, int64_t *out) {
+    if (PyLong_CheckExact(o)) {
+        int overflow;
+        long long v = PyLong_AsLongLongAndOverflow(o, &overflow);
+        if (overflow || (v == -1 && PyErr_Occurred())) {
+            PyErr_Clear();
+            return 0; /* the slow path reports it */
+        }
+        *out = v;
+        return 1;
+    }
+    if (PyLong_Check(o) || PyFloat_Check(o) || PyUnicode_Check(o)) return 0;
+    PyObject *ns = PyObject_GetAttr(o, S_nanoseconds);
+    if (!ns) {
+        PyErr_Clear();
+        return 0;
+    }
+    int ok = fast_ns(ns, out) && PyLong_CheckExact(ns);
+    Py_DECREF(ns);
+    return ok;
+}
+
+static int is_zero_timeout(PyObject *o) {
+    if (o == Py_None) return 1;
+    if (PyFloat_CheckExact(o)) return PyFloat_AS_DOUBLE(o) == 0.0;
+    int64_t ns;
+    return fast_ns(o, &ns) && ns == 0;
+}
+
+/* ---- geometry_msgs/TransformStamped built in C (classes registered from Python) ---- */
+
+enum { M_TS, M_HEADER, M_TIME, M_TF, M_VEC, M_QUAT, M_N };
+static PyObject *MSG[M_N];
+static int MSG_CHECK[M_N]; /* class has a _check_fields slot (Jazzy) */
+static PyObject *S_check_fields, *S_header, *S_child_frame_id, *S_transform, *S_stamp, *S_frame_id, *S_sec,
+    *S_nanosec, *S_translation, *S_rotation, *S_x, *S_y, *S_z, *S_w;
+
+PyObject *mod_set_message_classes(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *c[M_N];
+    if (!PyArg_ParseTuple(args, "O!O!O!O!O!O!", &PyType_Type, &c[0], &PyType_Type, &c[1], &PyType_Type, &c[2],
+                          &PyType_Type, &c[3], &PyType_Type, &c[4], &PyType_Type, &c[5]))
+        return NULL;
+    for (int i = 0; i < M_N; i++) {
+        PyObject *slots = PyObject_GetAttrString(c[i], "__slots__");
+        if (!slots) return NULL;
+        int has = PySequence_Contains(slots, S_check_fields);
+        Py_DECREF(slots);
+        if (has < 0) return NULL;
+        MSG_CHECK[i] = has;
+        Py_XSETREF(MSG[i], Py_NewRef(c[i]));
+    }
+    Py_RETURN_NONE;
+}
+
+/* An instance without running __init__ (its validation would only cost time), fields set after. */
+static PyObject *msg_new(int k) {
+    PyTypeObject *t = (PyTypeObject *)MSG[k];
+    PyObject *o = t->tp_alloc(t, 0);
+    if (o && MSG_CHECK[k] && PyObject_SetAttr(o, S_check_fields, Py_False) < 0) Py_CLEAR(o);
+    return o;
+}
+
+static int set_steal(PyObject *o, PyObject *name, PyObject *v) {
+    if (!v) return -1;
+    int rc = PyObject_SetAttr(o, name, v);
+    Py_DECREF(v);
+    return rc;
+}
+
+static PyObject *message_from(TransformObject *t) {
+    if (!stamp_in_range(t->stamp)) { /* a Transform made by hand: builtin_interfaces/Time's sec is int32 */
+        PyErr_Format(PyExc_ValueError, "stamp_ns %lld is out of range: %s", (long long)t->stamp, STAMP_RANGE_TEXT);
+        return NULL;
+    }
+    PyObject *ts = msg_new(M_TS), *hd = msg_new(M_HEADER), *tm = msg_new(M_TIME), *tf = msg_new(M_TF),
+             *vec = msg_new(M_VEC), *q = msg_new(M_QUAT);
+    PyObject *res = NULL;
+    if (!ts || !hd || !tm || !tf || !vec || !q) goto out;
+    int64_t sec = t->stamp / 1000000000LL, nsec = t->stamp % 1000000000LL;
+    if (nsec < 0) { /* floor division, as divmod */
+        nsec += 1000000000LL;
+        sec -= 1;
+    }
+    if (set_steal(tm, S_sec, PyLong_FromLongLong(sec)) < 0 || set_steal(tm, S_nanosec, PyLong_FromLongLong(nsec)) < 0 ||
+        PyObject_SetAttr(hd, S_stamp, tm) < 0 || PyObject_SetAttr(hd, S_frame_id, t->frame_id) < 0 ||
+        set_steal(vec, S_x, PyFloat_FromDouble(t->t[0])) < 0 || set_steal(vec, S_y, PyFloat_FromDouble(t->t[1])) < 0 ||
+        set_steal(vec, S_z, PyFloat_FromDouble(t->t[2])) < 0 || set_steal(q, S_x, PyFloat_FromDouble(t->q[0])) < 0 ||
+        set_steal(q, S_y, PyFloat_FromDouble(t->q[1])) < 0 || set_steal(q, S_z, PyFloat_FromDouble(t->q[2])) < 0 ||
+        set_steal(q, S_w, PyFloat_FromDouble(t->q[3])) < 0 || PyObject_SetAttr(tf, S_translation, vec) < 0 ||
+        PyObject_SetAttr(tf, S_rotation, q) < 0 || PyObject_SetAttr(ts, S_header, hd) < 0 ||
+        PyObject_SetAttr(ts, S_child_frame_id, t->child_frame_id) < 0 || PyObject_SetAttr(ts, S_transform, tf) < 0)
+        goto out;
+    res = Py_NewRef(ts);
+out:
+    Py_XDECREF(ts);
+    Py_XDECREF(hd);
+    Py_XDECREF(tm);
+    Py_XDECREF(tf);
+    Py_XDECREF(vec);
+    Py_XDECREF(q);
+    return res;
+}
+
+PyObject *transform_to_message(PyObject *self, PyObject *t) {
+    (void)self;
+    if (!Py_IS_TYPE(t, &TransformType)) {
+        PyErr_SetString(PyExc_TypeError, "expected a shmtf.Transform");
+        return NULL;
+    }
+    if (!MSG[0]) {
+        PyErr_SetString(PyExc_RuntimeError, "message classes not registered");
+        return NULL;
+    }
+    return message_from((TransformObject *)t);
+}
+
+/* Forward a call the fast path does not take to the Python method `method` of the same signature. */
+static PyObject *call_slow(BufferBaseObject *b, const char *method, PyObject *const *args, Py_ssize_t nargs,
+                           PyObject *kwnames, const char *usage) {
+    Py_ssize_t nk = kwnames ? PyTuple_GET_SIZE(kwnames) : 0;
+    if (nargs + nk > 4) {
+        PyErr_Format(PyExc_TypeError, "%s: too many arguments", usage);
+        return NULL;
+    }
+    PyObject *name = PyUnicode_FromString(method);
+    if (!name) return NULL;
+    PyObject *stack[5];
+    stack[0] = (PyObject *)b;
+    for (Py_ssize_t i = 0; i < nargs + nk; i++) stack[1 + i] = args[i];
+    PyObject *res = PyObject_VectorcallMethod(name, stack, (size_t)(nargs + 1), kwnames);
+    Py_DECREF(name);
+    return res;
+}
+
+/* Sentinel: the fast path does not take this call (Python's slow path does). */
+#define NOT_HANDLED ((PyObject *)&_Py_NotImplementedStruct)
+
+/* lookup(target, source[, time[, timeout]]) with int/rclpy time and a zero timeout, on a live reader. */
+static PyObject *bufferbase_fast(BufferBaseObject *b, PyObject *const *args, Py_ssize_t nargs, PyObject *kwnames) {
+    PyObject *rd = b->reader;
+    int64_t time = 0;
+    if (kwnames != NULL || nargs < 2 || nargs > 4 || !rd || !Py_IS_TYPE(rd, &ReaderType)) return NOT_HANDLED;
+    if (nargs >= 3 && !fast_ns(args[2], &time)) return NOT_HANDLED;
+    if (nargs == 4 && !is_zero_timeout(args[3])) return NOT_HANDLED;
+    ReaderObject *r = (ReaderObject *)rd;
+    if (!r->has_view || ld32(r->seg.base + H_STATE) == STATE_SUPERSEDED) return NOT_HANDLED;
+    if (r->ov) {
+        int ready = overlay_ready(r);
+        if (ready <= 0) return ready < 0 ? NULL : NOT_HANDLED;
+    }
+    return lookup_at(r, args[0], args[1], time);
+}
+
+static PyObject *bufferbase_lookup_transform(BufferBaseObject *b, PyObject *const *args, size_t nargsf,
+                                             PyObject *kwnames) {
+    Py_ssize_t nargs = PyVectorcall_NARGS(nargsf);
+    if (MSG[0] && nargs >= 3) {
+        PyObject *res = bufferbase_fast(b, args, nargs, kwnames);
+        if (res != NOT_HANDLED) {
+            if (!res) return NULL;
+            PyObject *msg = message_from((TransformObject *)res);
+            Py_DECREF(res);
+            return msg;
+        }
+    }
+    return call_slow(b, "_lookup_transform_slow", args, nargs, kwnames,
+                     "lookup_transform(target_frame, source_frame, time, timeout=None)");
+}
+static PyObject *bufferbase_lookup(BufferBaseObject *b, PyObject *const *args, size_t nargsf, PyObject *kwnames) {
+    Py_ssize_t nargs = PyVectorcall_NARGS(nargsf);
+    PyObject *res = bufferbase_fast(b, args, nargs, kwnames);
+    if (res != NOT_HANDLED) return res;
+    return call_slow(b, "_lookup_slow", args, nargs, kwnames,
+                     "lookup(target_frame, source_frame, time=0, timeout=0.0)");
+}
+
+static PyMethodDef bufferbase_methods[] = {
+    {"lookup", (PyCFunction)(void (*)(void))bufferbase_lookup, METH_FASTCALL | METH_KEYWORDS,
+     "lookup(target_frame, source_frame, time=0, timeout=0.0) -> Transform\n\n"
+     "The transform that maps points in source_frame into target_frame at time\n"
+     "(integer nanoseconds or rclpy Time; 0 = latest common time)."},
+    {"lookup_transform", (PyCFunction)(void (*)(void))bufferbase_lookup_transform, METH_FASTCALL | METH_KEYWORDS,
+     "lookup_transform(target_frame, source_frame, time, timeout=None) -> geometry_msgs/TransformStamped\n\n"
+     "tf2_ros's lookup_transform: the transform from source_frame into target_frame at time."},
+    {NULL}};
+
+static PyMemberDef bufferbase_members[] = {
+    {"_reader", T_OBJECT, offsetof(BufferBaseObject, reader), 0, "the Reader lookups go to"}, {NULL}};
+
+PyTypeObject BufferBaseType = {
+    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "shmtf._core.BufferBase",
+    .tp_basicsize = sizeof(BufferBaseObject),
+    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_BASETYPE,
+    .tp_doc = "C base of shmtf.Buffer: the lookup fast path.",
+    .tp_new = PyType_GenericNew,
+    .tp_dealloc = (destructor)bufferbase_dealloc,
+    .tp_methods = bufferbase_methods,
+    .tp_members = bufferbase_members,
+};
+
+int bufferbase_intern_names(void) {
+    struct {
+        PyObject **slot;
+        const char *text;
+    } names[] = {{&S_nanoseconds, "nanoseconds"}, {&S_check_fields, "_check_fields"}, {&S_header, "_header"},
+                 {&S_child_frame_id, "_child_frame_id"}, {&S_transform, "_transform"}, {&S_stamp, "_stamp"},
+                 {&S_frame_id, "_frame_id"}, {&S_sec, "_sec"}, {&S_nanosec, "_nanosec"},
+                 {&S_translation, "_translation"}, {&S_rotation, "_rotation"}, {&S_x, "_x"}, {&S_y, "_y"},
+                 {&S_z, "_z"}, {&S_w, "_w"}};
+    for (size_t i = 0; i < sizeof names / sizeof names[0]; i++)
+        if (!(*names[i].slot = PyUnicode_InternFromString(names[i].text))) return -1;
+    return 0;
+}
