@@ -101,7 +101,8 @@ if(SHMTF_BUILD_PYTHON)
     # ROS 2 (Humble and later) installs each package's headers in include/<package>/
     file(GLOB SHMTF_RCL_PKG_INCLUDES LIST_DIRECTORIES true "${SHMTF_RCL_INCLUDE_ROOT}/*")
     list(FILTER SHMTF_RCL_PKG_INCLUDES EXCLUDE REGEX "/python[^/]*$")
-    Python3_add_library(shmtf_rclloop MODULE WITH_SOABI ${CORE}/rclloop.c)
+    Python3_add_library(shmtf_rclloop MODULE WITH_SOABI ${CORE}/rclloop.c ${CORE}/rclloop_take.c
+      ${CORE}/rclloop_publishers.c ${CORE}/rclloop_rejects.c)
     set_target_properties(shmtf_rclloop PROPERTIES OUTPUT_NAME _rclloop C_STANDARD 11 C_EXTENSIONS OFF)
     target_include_directories(shmtf_rclloop PRIVATE ${CORE} ${SHMTF_RCL_PKG_INCLUDES})
     target_compile_options(shmtf_rclloop PRIVATE ${SHMTF_CORE_FLAGS} -Wno-unused-parameter)

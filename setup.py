@@ -55,7 +55,12 @@ def _rclloop():
     return [
         Extension(
             "shmtf._rclloop",
-            sources=["shmtf/core/rclloop.c"],
+            sources=[
+                "shmtf/core/rclloop.c",
+                "shmtf/core/rclloop_take.c",
+                "shmtf/core/rclloop_publishers.c",
+                "shmtf/core/rclloop_rejects.c",
+            ],
             include_dirs=["shmtf/core", *pkgs],
             library_dirs=[lib],
             runtime_library_dirs=[lib],
