@@ -3,37 +3,31 @@
 A generated ROS message's constructor imports and builds every nested default and runs
 every setter's checks: a ``PointStamped()`` costs about 3.5 µs here, more than the lookup
 behind ``transform()``. The conversions fill messages whose field values they made
-themselves (Python floats, ints and strs), so they create the instances with ``__new__``
-and set the slots directly, as the C core does for ``TransformStamped``. The messages are
-the generated classes' own instances: equal, printable and serialisable as usual.
+themselves (Python floats, ints and strs), so they create blank instances and set the slots
+directly, as the C core does for ``TransformStamped``. The messages are the generated
+classes' own instances: equal, printable and serialisable as usual.
+
+How a blank instance is made, and the ``_check_fields`` it gets, has one implementation
+(shmtf/core/msgblank.h), which ``shmtf._core`` and ``shmtf._msgkernels`` compile; ``blank``
+and ``check_fields`` here are ``_msgkernels``'.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
+from shmtf import _msgkernels
+
 __all__ = ["blank", "check_fields", "header", "point", "quaternion", "vector3"]
 
-_CHECK_FIELDS: dict[type, Any] = {}
 _NS = 1_000_000_000
 
+blank = _msgkernels.blank
+"""An instance of message class ``cls`` with no slot set but ``_check_fields``."""
 
-def check_fields(cls: Any) -> Any:
-    """The ``_check_fields`` value a default-constructed ``cls`` gets (ROS_PYTHON_CHECK_FIELDS)."""
-    check = _CHECK_FIELDS.get(cls)
-    if check is None:
-        check = _CHECK_FIELDS[cls] = cls()._check_fields
-    return check
-
-
-def blank(cls: Any) -> Any:
-    """An instance of message class ``cls`` with no slot set but ``_check_fields``."""
-    check = _CHECK_FIELDS.get(cls)
-    if check is None:
-        check = check_fields(cls)
-    obj = cls.__new__(cls)
-    obj._check_fields = check
-    return obj
+check_fields = _msgkernels.check_fields
+"""The ``_check_fields`` value ``blank(cls)`` sets: a default-constructed ``cls``'s (rosidl reads
+ROS_PYTHON_CHECK_FIELDS), or None when ``cls`` has no such slot."""
 
 
 def header(cls_header: type, cls_time: type, frame_id: str, stamp_ns: int) -> Any:

@@ -289,13 +289,7 @@ def _fast_pose_stamped(pose: PoseStamped, t: Transform) -> PoseStamped:
     return res
 
 
-_msgkernels.set_point_classes(
-    PointStamped,
-    Header,
-    Time,
-    Point,
-    *(_msgfast.check_fields(c) for c in (PointStamped, Header, Time, Point)),
-)
+_msgkernels.set_point_classes(PointStamped, Header, Time, Point)
 TransformRegistration().add(PointStamped, do_transform_point)
 TransformRegistration().add(Vector3Stamped, do_transform_vector3)
 TransformRegistration().add(PoseStamped, do_transform_pose_stamped)

@@ -4,6 +4,7 @@
  *    data.
  * 2. point_stamped: Buffer.transform()'s PointStamped, built from a shmtf.Transform and a point
  *    (the one call a node makes most).
+ * 3. blank: a message without its __init__ (msgblank.h), for shmtf/_msgfast.py's conversions.
  *
  * transform_xyz:
  * shmtf.tf2_sensor_msgs copies the cloud's bytes, then calls transform_xyz on the copy: every
@@ -23,6 +24,8 @@
 #include <float.h>
 #include <stdint.h>
 #include <string.h>
+
+#include "msgblank.h"
 
 static void swap_bytes(unsigned char *p, int n) {
     for (int i = 0; i < n / 2; i++) {
@@ -158,35 +161,77 @@ static PyObject *transform_xyz(PyObject *self, PyObject *args) {
  * tf2_geometry_msgs' arithmetic: the quaternion's matrix with the factor 2/|q|^2 (identity below
  * DBL_EPSILON in squared norm), then R p + t, every operation in the order of
  * shmtf/_rotation.py and shmtf/tf2_geometry_msgs.py (same doubles, no contraction), so the
- * result is bit for bit that of the Python code. The messages are made without their __init__,
- * as shmtf/_msgfast.py makes them: instances of the classes registered by set_point_classes,
- * their slots set directly. */
+ * result is bit for bit that of the Python code. The messages are made without their __init__
+ * (msgblank.h): instances of the classes registered by set_point_classes, their slots set
+ * directly. */
 
 enum { K_PS, K_HEADER, K_TIME, K_POINT, K_N };
 static PyObject *CLS[K_N];
-static PyObject *CHECK_VALUE[K_N]; /* the class's default _check_fields, or NULL: no such slot */
+static PyObject *CHECK_VALUE[K_N]; /* the class's _check_fields value (msgblank.h), or NULL: no such slot */
 static PyObject *S_check, *S_header, *S_point, *S_stamp, *S_frame_id, *S_sec, *S_nanosec, *S_x, *S_y, *S_z,
     *S_reduce;
+
+/* The _check_fields value of each class blank() has built, by class (NO_SLOT: none). */
+static PyObject *CHECKS, *NO_SLOT;
+
+/* The _check_fields value of `cls` (borrowed; NULL with no error: no such slot), cached. */
+static int cached_check(PyObject *cls, PyObject **check) {
+    PyObject *v = PyDict_GetItemWithError(CHECKS, cls);
+    if (!v) {
+        if (PyErr_Occurred()) return -1;
+        PyObject *found;
+        if (msgblank_check_value(cls, &found) < 0) return -1;
+        int rc = PyDict_SetItem(CHECKS, cls, found ? found : NO_SLOT);
+        Py_XDECREF(found);
+        if (rc < 0) return -1;
+        v = PyDict_GetItemWithError(CHECKS, cls);
+        if (!v) return -1;
+    }
+    *check = v == NO_SLOT ? NULL : v;
+    return 0;
+}
+
+/* blank(cls): an instance of message class cls without running its __init__, every field unset
+ * but _check_fields (msgblank.h). */
+static PyObject *blank(PyObject *self, PyObject *cls) {
+    (void)self;
+    PyObject *check;
+    if (!PyType_Check(cls)) {
+        PyErr_Format(PyExc_TypeError, "blank() takes a message class, not %.100s", Py_TYPE(cls)->tp_name);
+        return NULL;
+    }
+    if (cached_check(cls, &check) < 0) return NULL;
+    return msgblank_new((PyTypeObject *)cls, check, S_check);
+}
+
+/* check_fields(cls): the _check_fields value blank(cls) sets, None when cls has no such slot. */
+static PyObject *check_fields(PyObject *self, PyObject *cls) {
+    (void)self;
+    PyObject *check;
+    if (!PyType_Check(cls)) {
+        PyErr_Format(PyExc_TypeError, "check_fields() takes a message class, not %.100s", Py_TYPE(cls)->tp_name);
+        return NULL;
+    }
+    if (cached_check(cls, &check) < 0) return NULL;
+    return Py_NewRef(check ? check : Py_None);
+}
 
 static PyObject *set_point_classes(PyObject *self, PyObject *args) {
     (void)self;
     PyObject *c[K_N], *check[K_N];
-    if (!PyArg_ParseTuple(args, "O!O!O!O!OOOO:set_point_classes", &PyType_Type, &c[0], &PyType_Type, &c[1],
-                          &PyType_Type, &c[2], &PyType_Type, &c[3], &check[0], &check[1], &check[2], &check[3]))
+    if (!PyArg_ParseTuple(args, "O!O!O!O!:set_point_classes", &PyType_Type, &c[0], &PyType_Type, &c[1],
+                          &PyType_Type, &c[2], &PyType_Type, &c[3]))
         return NULL;
+    for (int i = 0; i < K_N; i++)
+        if (cached_check(c[i], &check[i]) < 0) return NULL;
     for (int i = 0; i < K_N; i++) {
         Py_XSETREF(CLS[i], Py_NewRef(c[i]));
-        Py_XSETREF(CHECK_VALUE[i], check[i] == Py_None ? NULL : Py_NewRef(check[i]));
+        Py_XSETREF(CHECK_VALUE[i], Py_XNewRef(check[i]));
     }
     Py_RETURN_NONE;
 }
 
-static PyObject *msg_new(int k) {
-    PyTypeObject *t = (PyTypeObject *)CLS[k];
-    PyObject *o = t->tp_alloc(t, 0);
-    if (o && CHECK_VALUE[k] && PyObject_SetAttr(o, S_check, CHECK_VALUE[k]) < 0) Py_CLEAR(o);
-    return o;
-}
+static PyObject *msg_new(int k) { return msgblank_new((PyTypeObject *)CLS[k], CHECK_VALUE[k], S_check); }
 
 static int set_steal(PyObject *o, PyObject *name, PyObject *v) {
     if (!v) return -1;
@@ -268,8 +313,11 @@ static PyMethodDef convert_methods[] = {
      "size_z), swap, (r00, r01, r02, r10, r11, r12, r20, r21, r22, tx, ty, tz)): map the points' x, y, z "
      "in place"},
     {"set_point_classes", set_point_classes, METH_VARARGS,
-     "set_point_classes(PointStamped, Header, Time, Point, check_ps, check_header, check_time, check_point): "
-     "the classes point_stamped builds, and each one's _check_fields value (None: no such slot)"},
+     "set_point_classes(PointStamped, Header, Time, Point): the classes point_stamped builds"},
+    {"blank", blank, METH_O,
+     "blank(cls): an instance of message class cls without its __init__, no field set but _check_fields"},
+    {"check_fields", check_fields, METH_O,
+     "check_fields(cls): the _check_fields value blank(cls) sets (a default instance's), None: no such slot"},
     {"point_stamped", point_stamped, METH_VARARGS,
      "point_stamped(transform, x, y, z): PointStamped of transform applied to (x, y, z), with the transform's "
      "frame_id and stamp"},
@@ -292,5 +340,6 @@ PyMODINIT_FUNC PyInit__msgkernels(void) {
         *names[i].slot = PyUnicode_InternFromString(names[i].text);
         if (!*names[i].slot) return NULL;
     }
+    if (!(CHECKS = PyDict_New()) || !(NO_SLOT = PyObject_CallNoArgs((PyObject *)&PyBaseObject_Type))) return NULL;
     return PyModule_Create(&msgkernels_module);
 }

@@ -6,6 +6,7 @@
 
 #include <structmember.h>
 
+#include "msgblank.h"
 #include "timerange.h"
 
 /*
@@ -60,7 +61,7 @@ static int is_zero_timeout(PyObject *o) {
 
 enum { M_TS, M_HEADER, M_TIME, M_TF, M_VEC, M_QUAT, M_N };
 static PyObject *MSG[M_N];
-static int MSG_CHECK[M_N]; /* class has a _check_fields slot (Jazzy) */
+static PyObject *MSG_CHECK[M_N]; /* each class's _check_fields value (msgblank.h), NULL: no such slot */
 static PyObject *S_check_fields, *S_header, *S_child_frame_id, *S_transform, *S_stamp, *S_frame_id, *S_sec,
     *S_nanosec, *S_translation, *S_rotation, *S_x, *S_y, *S_z, *S_w;
 
@@ -70,25 +71,22 @@ PyObject *mod_set_message_classes(PyObject *self, PyObject *args) {
     if (!PyArg_ParseTuple(args, "O!O!O!O!O!O!", &PyType_Type, &c[0], &PyType_Type, &c[1], &PyType_Type, &c[2],
                           &PyType_Type, &c[3], &PyType_Type, &c[4], &PyType_Type, &c[5]))
         return NULL;
+    PyObject *check[M_N];
     for (int i = 0; i < M_N; i++) {
-        PyObject *slots = PyObject_GetAttrString(c[i], "__slots__");
-        if (!slots) return NULL;
-        int has = PySequence_Contains(slots, S_check_fields);
-        Py_DECREF(slots);
-        if (has < 0) return NULL;
-        MSG_CHECK[i] = has;
+        if (msgblank_check_value(c[i], &check[i]) < 0) {
+            while (i--) Py_XDECREF(check[i]);
+            return NULL;
+        }
+    }
+    for (int i = 0; i < M_N; i++) {
+        Py_XSETREF(MSG_CHECK[i], check[i]);
         Py_XSETREF(MSG[i], Py_NewRef(c[i]));
     }
     Py_RETURN_NONE;
 }
 
-/* An instance without running __init__ (its validation would only cost time), fields set after. */
-static PyObject *msg_new(int k) {
-    PyTypeObject *t = (PyTypeObject *)MSG[k];
-    PyObject *o = t->tp_alloc(t, 0);
-    if (o && MSG_CHECK[k] && PyObject_SetAttr(o, S_check_fields, Py_False) < 0) Py_CLEAR(o);
-    return o;
-}
+/* An instance without running __init__ (msgblank.h), fields set after. */
+static PyObject *msg_new(int k) { return msgblank_new((PyTypeObject *)MSG[k], MSG_CHECK[k], S_check_fields); }
 
 static int set_steal(PyObject *o, PyObject *name, PyObject *v) {
     if (!v) return -1;
