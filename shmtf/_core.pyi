@@ -15,6 +15,7 @@ AUTHORITY_CAPACITY: int
 MAX_FRAMES_LIMIT: int
 RING_CAPACITY_LIMIT: int
 NAME_CAPACITY_LIMIT: int
+SEGMENT_NAME_MAX: int
 STAMP_MIN: int  # the stamps a builtin_interfaces/Time carries, in ns
 STAMP_MAX: int
 CACHE_TIME_MAX: int  # the longest builtin_interfaces/Duration, in ns

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import os
 
+from shmtf._core import SEGMENT_NAME_MAX
+
 __all__ = ["default_segment_name", "normalize_segment_name"]
 
 
@@ -24,12 +26,15 @@ def default_segment_name() -> str:
 
 
 def normalize_segment_name(name: str | None) -> str:
-    """Return a POSIX shared-memory name: one leading '/', no other slash."""
+    """Return a POSIX shared-memory name: one leading '/', no other slash.
+
+    The rest is at most ``SEGMENT_NAME_MAX`` bytes of UTF-8 (shmtf.h's SHMTF_SEGMENT_NAME_MAX).
+    """
     if name is None:
         return default_segment_name()
     bare = name.lstrip("/")
-    if not bare or "/" in bare or len(bare) > 250:
+    if not bare or "/" in bare or len(bare.encode("utf-8", "surrogateescape")) > SEGMENT_NAME_MAX:
         raise ValueError(
-            f"invalid segment name {name!r}: one path component of at most 250 characters"
+            f"invalid segment name {name!r}: one path component of at most {SEGMENT_NAME_MAX} bytes"
         )
     return "/" + bare

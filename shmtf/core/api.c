@@ -24,13 +24,12 @@
 #define SHMTF_VERSION_STRING "0.0.0"
 #endif
 
-#define NAME_MAX_LEN 250 /* shmtf.naming: one path component of at most 250 characters */
 #define STALE_NS 1000000000LL /* shmtf.reader.health.STALE_AFTER_S */
 
 #define NAME_CACHE 8 /* a power of two */
 
 struct shmtf_reader {
-    char name[NAME_MAX_LEN + 2];
+    char name[SHMTF_SEGMENT_NAME_MAX + 2];
     /* the last names validated, by the caller's pointer (a node passes the same literals again
      * and again); a hit is confirmed by comparing the text, so a reused buffer is safe */
     const char *nc_ptr[NAME_CACHE];
@@ -129,9 +128,9 @@ static int normalize(const char *name, char *out, size_t size) {
     const char *bare = name;
     while (*bare == '/') bare++;
     size_t n = strlen(bare);
-    if (n == 0 || strchr(bare, '/') || n > NAME_MAX_LEN)
-        return fail(SHMTF_E_USAGE,
-                    "invalid segment name '%s': one path component of at most 250 characters", name);
+    if (n == 0 || strchr(bare, '/') || n > SHMTF_SEGMENT_NAME_MAX)
+        return fail(SHMTF_E_USAGE, "invalid segment name '%s': one path component of at most %d bytes", name,
+                    SHMTF_SEGMENT_NAME_MAX);
     if (n + 2 > size) return fail(SHMTF_E_USAGE, "segment name buffer too small (%zu bytes)", size);
     out[0] = '/';
     memcpy(out + 1, bare, n + 1);
@@ -224,7 +223,7 @@ static int map_segment(const char *full, uint8_t **map_out, size_t *size_out, se
 SHMTF_API int shmtf_attach(const char *name, shmtf_reader **out) {
     if (!out) return fail(SHMTF_E_USAGE, "shmtf_attach: out is NULL");
     *out = NULL;
-    char full[NAME_MAX_LEN + 2];
+    char full[SHMTF_SEGMENT_NAME_MAX + 2];
     int rc = name ? normalize(name, full, sizeof full) : shmtf_default_segment_name(full, sizeof full);
     if (rc != SHMTF_OK) return rc;
     shmtf_reader *r = calloc(1, sizeof *r);

@@ -255,6 +255,7 @@ PyMODINIT_FUNC PyInit__core(void) {
     PyModule_AddIntConstant(m, "MAX_FRAMES_LIMIT", SHMTF_MAX_FRAMES_LIMIT);
     PyModule_AddIntConstant(m, "RING_CAPACITY_LIMIT", SHMTF_MAX_RING_LIMIT);
     PyModule_AddIntConstant(m, "NAME_CAPACITY_LIMIT", SHMTF_MAX_NAME_LIMIT);
+    PyModule_AddIntConstant(m, "SEGMENT_NAME_MAX", SHMTF_SEGMENT_NAME_MAX);
     PyModule_AddObject(m, "STAMP_MIN", PyLong_FromLongLong(SHMTF_STAMP_MIN));
     PyModule_AddObject(m, "STAMP_MAX", PyLong_FromLongLong(SHMTF_STAMP_MAX));
     PyModule_AddObject(m, "CACHE_TIME_MAX", PyLong_FromLongLong(SHMTF_CACHE_TIME_MAX));

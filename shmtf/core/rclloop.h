@@ -40,7 +40,7 @@
 #define MAX_UNKNOWN 16
 #define RETRY_FIRST_NS 1000000LL    /* an unknown publisher: query the graph again after 1 ms, */
 #define RETRY_MAX_NS 1000000000LL   /* doubling up to 1 s (a publisher with no ROS node) */
-#define NAME_MAX_LEN 128
+#define REJECT_NAME_KEEP 128 /* a refused transform's frame names keep this many bytes, NUL included, for the log */
 
 typedef struct {
     uint8_t gid[RMW_GID_STORAGE_SIZE];
@@ -57,7 +57,7 @@ typedef struct {
 typedef struct {
     int reason;
     uint32_t all;
-    char child[NAME_MAX_LEN], parent[NAME_MAX_LEN];
+    char child[REJECT_NAME_KEEP], parent[REJECT_NAME_KEEP];
     size_t child_len, parent_len; /* as received (may exceed what is kept) */
     char why[96];
 } reject_rec_t;

@@ -6,7 +6,7 @@
 #include "rclloop.h"
 
 static void keep_name(char *out, const char *s, size_t n) {
-    size_t k = n < NAME_MAX_LEN - 1 ? n : NAME_MAX_LEN - 1;
+    size_t k = n < REJECT_NAME_KEEP - 1 ? n : REJECT_NAME_KEEP - 1;
     memcpy(out, s, k);
     out[k] = '\0';
 }

@@ -75,6 +75,10 @@ SHMTF_API int shmtf_format_version(void);  /* the segment format version this li
 /* ---- attaching ---- */
 typedef struct shmtf_reader shmtf_reader;
 
+/* The longest segment name, in bytes after its one leading '/': one path component (POSIX shm
+ * names live in one directory, whose entries are at most 255 bytes); shmtf.naming uses it too. */
+#define SHMTF_SEGMENT_NAME_MAX 250
+
 /* The default segment name: $SHMTF_SEGMENT if set, else "/shmtf_domain_<ROS_DOMAIN_ID>"
  * (domain 0 when unset), as shmtf.naming in Python. Writes a NUL-terminated name. */
 SHMTF_API int shmtf_default_segment_name(char *buf, size_t size);
