@@ -13,7 +13,15 @@
  * The C base of shmtf.Buffer. Its lookup() answers the common call
  * (str, str, int time, no timeout) without entering Python code; everything
  * else (rclpy times, timeouts, a writer restart) goes to the Python method
- * _lookup_slow, which has the same signature.
+ * _lookup_slow, which has the same signature (lookup_transform: _lookup_transform_slow).
+ *
+ * Why the slow path is called back by method name (the one place this base does so): what it
+ * does is Python's (waiting with rclpy's clocks and futures, re-attaching after a writer
+ * restart, rclpy times), and it lives in the subclass, which does not exist when this type is
+ * made, so there is no function to hold instead; a method looked up on the instance, as
+ * CPython's own bases look up an overridable hook such as dict's __missing__, is also what
+ * lets a subclass override it. The names are SLOW_NAMES below, interned at import, and a
+ * subclass without the method fails with AttributeError naming it.
  */
 typedef struct {
     PyObject_HEAD
@@ -142,22 +150,23 @@ PyObject *transform_to_message(PyObject *self, PyObject *t) {
     return message_from((TransformObject *)t);
 }
 
-/* Forward a call the fast path does not take to the Python method `method` of the same signature. */
-static PyObject *call_slow(BufferBaseObject *b, const char *method, PyObject *const *args, Py_ssize_t nargs,
+/* The subclass's slow paths (see the top of this file), interned by bufferbase_intern_names. */
+enum { SLOW_LOOKUP, SLOW_LOOKUP_TRANSFORM, SLOW_N };
+static const char *const SLOW_NAMES[SLOW_N] = {"_lookup_slow", "_lookup_transform_slow"};
+static PyObject *S_slow[SLOW_N];
+
+/* Forward a call the fast path does not take to the slow path `which`, of the same signature. */
+static PyObject *call_slow(BufferBaseObject *b, int which, PyObject *const *args, Py_ssize_t nargs,
                            PyObject *kwnames, const char *usage) {
     Py_ssize_t nk = kwnames ? PyTuple_GET_SIZE(kwnames) : 0;
     if (nargs + nk > 4) {
         PyErr_Format(PyExc_TypeError, "%s: too many arguments", usage);
         return NULL;
     }
-    PyObject *name = PyUnicode_FromString(method);
-    if (!name) return NULL;
     PyObject *stack[5];
     stack[0] = (PyObject *)b;
     for (Py_ssize_t i = 0; i < nargs + nk; i++) stack[1 + i] = args[i];
-    PyObject *res = PyObject_VectorcallMethod(name, stack, (size_t)(nargs + 1), kwnames);
-    Py_DECREF(name);
-    return res;
+    return PyObject_VectorcallMethod(S_slow[which], stack, (size_t)(nargs + 1), kwnames);
 }
 
 /* Sentinel: the fast path does not take this call (Python's slow path does). */
@@ -191,14 +200,14 @@ static PyObject *bufferbase_lookup_transform(BufferBaseObject *b, PyObject *cons
             return msg;
         }
     }
-    return call_slow(b, "_lookup_transform_slow", args, nargs, kwnames,
+    return call_slow(b, SLOW_LOOKUP_TRANSFORM, args, nargs, kwnames,
                      "lookup_transform(target_frame, source_frame, time, timeout=None)");
 }
 static PyObject *bufferbase_lookup(BufferBaseObject *b, PyObject *const *args, size_t nargsf, PyObject *kwnames) {
     Py_ssize_t nargs = PyVectorcall_NARGS(nargsf);
     PyObject *res = bufferbase_fast(b, args, nargs, kwnames);
     if (res != NOT_HANDLED) return res;
-    return call_slow(b, "_lookup_slow", args, nargs, kwnames,
+    return call_slow(b, SLOW_LOOKUP, args, nargs, kwnames,
                      "lookup(target_frame, source_frame, time=0, timeout=0.0)");
 }
 
@@ -237,5 +246,7 @@ int bufferbase_intern_names(void) {
                  {&S_z, "_z"}, {&S_w, "_w"}};
     for (size_t i = 0; i < sizeof names / sizeof names[0]; i++)
         if (!(*names[i].slot = PyUnicode_InternFromString(names[i].text))) return -1;
+    for (int i = 0; i < SLOW_N; i++)
+        if (!(S_slow[i] = PyUnicode_InternFromString(SLOW_NAMES[i]))) return -1;
     return 0;
 }
