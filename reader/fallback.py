@@ -64,7 +64,7 @@ def probe_writer(name: str) -> WriterProbe:
     except SegmentError:
         return WriterProbe(False)
     try:
-        if mapping.map[:8] != b"SHMTFSEG":
+        if mapping.map[: len(_core.MAGIC)] != _core.MAGIC:
             return WriterProbe(False)
         reader = _core.Reader(mapping.map)
         try:

@@ -16,6 +16,8 @@ MAX_FRAMES_LIMIT: int
 RING_CAPACITY_LIMIT: int
 NAME_CAPACITY_LIMIT: int
 SEGMENT_NAME_MAX: int
+MAGIC: bytes
+HEADER_OFFSETS: dict[str, int]
 STAMP_MIN: int  # the stamps a builtin_interfaces/Time carries, in ns
 STAMP_MAX: int
 CACHE_TIME_MAX: int  # the longest builtin_interfaces/Duration, in ns

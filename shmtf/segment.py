@@ -41,8 +41,9 @@ __all__ = [
     "unlink_segment",
 ]
 
-HEADER_MAGIC = b"SHMTFSEG"
-_PID_OFFSET = 64
+HEADER_MAGIC: bytes = _core.MAGIC
+_PID_OFFSET = _core.HEADER_OFFSETS["writer_pid"]
+_STATE_END = _core.HEADER_OFFSETS["state"] + 4  # a header that far holds the state word
 
 
 @dataclass(frozen=True)
@@ -137,8 +138,8 @@ def open_segment(name: str | None = None) -> Mapping:
         if size == 0:
             raise SegmentStartingError(f"segment {full!r} is being created by its writer (size 0)")
         mem = mmap.mmap(fd, size, flags=mmap.MAP_SHARED, prot=mmap.PROT_READ)
-        if mem[:8] != HEADER_MAGIC:
-            blank = not any(mem[:4096])
+        if mem[: len(HEADER_MAGIC)] != HEADER_MAGIC:
+            blank = not any(mem[: _core.HEADER_SIZE])
             mem.close()
             if blank:  # sized but not yet formatted: the writer writes the magic last
                 raise SegmentStartingError(f"segment {full!r} is being created by its writer")
@@ -154,8 +155,8 @@ def open_segment(name: str | None = None) -> Mapping:
 
 def _holder_pid(fd: int) -> int:
     with contextlib.suppress(OSError, ValueError):
-        head = os.pread(fd, 72, 0)
-        if head[:8] == HEADER_MAGIC:
+        head = os.pread(fd, _PID_OFFSET + 4, 0)
+        if head[: len(HEADER_MAGIC)] == HEADER_MAGIC:
             return int.from_bytes(head[_PID_OFFSET : _PID_OFFSET + 4], "little")
     return 0
 
@@ -305,7 +306,12 @@ def _link_into_place(full: str, tmp: str, fd: int) -> None:
 
 def _mark_superseded(fd: int) -> None:
     with contextlib.suppress(OSError, ValueError):
-        if os.fstat(fd).st_size >= 72 and os.pread(fd, 8, 0) == HEADER_MAGIC:
-            mem = mmap.mmap(fd, 4096, flags=mmap.MAP_SHARED, prot=mmap.PROT_READ | mmap.PROT_WRITE)
+        if (
+            os.fstat(fd).st_size >= _STATE_END
+            and os.pread(fd, len(HEADER_MAGIC), 0) == HEADER_MAGIC
+        ):
+            mem = mmap.mmap(
+                fd, _core.HEADER_SIZE, flags=mmap.MAP_SHARED, prot=mmap.PROT_READ | mmap.PROT_WRITE
+            )
             _core.set_state(mem, _core.STATE_SUPERSEDED)
             mem.close()

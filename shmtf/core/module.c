@@ -53,6 +53,46 @@ PyObject *header_dict(const uint8_t *b) {
         (unsigned long long)ld64(b + H_AUTHORITY_CHANGES), "rejected", rej);
 }
 
+/* HEADER_OFFSETS: each header field's byte offset (segment.h), by the name header_dict gives it,
+ * for Python code that reads a header before (or without) a Reader: the magic, the pid. */
+static PyObject *header_offsets(void) {
+    static const struct {
+        const char *name;
+        int offset;
+    } f[] = {{"magic", H_MAGIC},
+             {"format_version", H_VERSION},
+             {"header_size", H_HEADER_SIZE},
+             {"segment_size", H_SEGMENT_SIZE},
+             {"max_frames", H_MAX_FRAMES},
+             {"ring_capacity", H_RING_CAPACITY},
+             {"name_capacity", H_NAME_CAPACITY},
+             {"frame_stride", H_FRAME_STRIDE},
+             {"frames_offset", H_FRAMES_OFFSET},
+             {"cache_time_ns", H_CACHE_TIME},
+             {"incarnation", H_INCARNATION},
+             {"writer_pid", H_WRITER_PID},
+             {"state", H_STATE},
+             {"created_realtime_ns", H_CREATED_NS},
+             {"heartbeat_mono_ns", H_HEARTBEAT_NS},
+             {"writer_time_ns", H_WRITER_TIME_NS},
+             {"clock_kind", H_CLOCK_KIND},
+             {"frame_count", H_FRAME_COUNT},
+             {"stored", H_STORED},
+             {"overwritten", H_OVERWRITTEN},
+             {"clears", H_CLEARS},
+             {"messages", H_MESSAGES},
+             {"rejected", H_REJECTED},
+             {"notify", H_NOTIFY},
+             {"authority_changes", H_AUTHORITY_CHANGES}};
+    PyObject *d = PyDict_New();
+    for (size_t i = 0; d && i < sizeof f / sizeof f[0]; i++) {
+        PyObject *v = PyLong_FromLong(f[i].offset);
+        if (!v || PyDict_SetItemString(d, f[i].name, v) < 0) Py_CLEAR(d);
+        Py_XDECREF(v);
+    }
+    return d;
+}
+
 /*
  * A capacity argument: an int in [lo, hi], or ValueError. ("I" would wrap 2^32 + 8 to 8 and
  * make a segment other than the one asked for.)
@@ -249,6 +289,13 @@ PyMODINIT_FUNC PyInit__core(void) {
 #endif
     PyModule_AddStringConstant(m, "VERSION", SHMTF_VERSION_STRING); /* the VERSION file's */
     PyModule_AddIntConstant(m, "FORMAT_VERSION", SHMTF_FORMAT_VERSION);
+    PyModule_AddObject(m, "MAGIC", PyBytes_FromStringAndSize(SHMTF_MAGIC, SHMTF_MAGIC_LEN));
+    PyObject *offsets = header_offsets();
+    if (!offsets || PyModule_AddObject(m, "HEADER_OFFSETS", offsets) < 0) {
+        Py_XDECREF(offsets);
+        Py_DECREF(m);
+        return NULL;
+    }
     PyModule_AddIntConstant(m, "HEADER_SIZE", SHMTF_HEADER_SIZE);
     PyModule_AddIntConstant(m, "SAMPLE_SIZE", SHMTF_SAMPLE_SIZE);
     PyModule_AddIntConstant(m, "AUTHORITY_CAPACITY", SHMTF_AUTHORITY_CAPACITY);
