@@ -89,6 +89,7 @@ setup(
                 "shmtf/core/py_writer.c",
                 # the core
                 "shmtf/core/segment.c",
+                "shmtf/core/liveness.c",
                 "shmtf/core/lookup.c",
                 "shmtf/core/batch.c",
                 "shmtf/core/names.c",

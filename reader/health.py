@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -26,8 +27,9 @@ __all__ = [
     "writer_status",
 ]
 
-#: A writer whose heartbeat is older than this is reported stale (it beats at 20 Hz).
-STALE_AFTER_S = 1.0
+#: A writer whose heartbeat is older than this is reported stale (it beats at 20 Hz); the C
+#: core's limit (SHMTF_WRITER_STALE_NS), which also makes the decision (writer_status).
+STALE_AFTER_S = _core.WRITER_STALE_NS / 1e9
 
 
 class WriterStatus(str, enum.Enum):
@@ -40,15 +42,20 @@ class WriterStatus(str, enum.Enum):
     STARTING = "starting"  # still formatting the segment
 
 
+#: WriterStatus by the C core's liveness code (_core.writer_liveness).
+_BY_CODE = tuple(WriterStatus(name) for name in _core.WRITER_LIVENESS_NAMES)
+
+
 def writer_status(state: int, heartbeat_age_s: float) -> WriterStatus:
-    """The writer's health from the header's state word and the age of its heartbeat."""
-    if state == _core.STATE_SUPERSEDED:
-        return WriterStatus.SUPERSEDED
-    if state == _core.STATE_CLOSED:
-        return WriterStatus.CLOSED
-    if state == _core.STATE_INITIALIZING:
-        return WriterStatus.STARTING
-    return WriterStatus.STALE if heartbeat_age_s > STALE_AFTER_S else WriterStatus.ALIVE
+    """The writer's health from the header's state word and the age of its heartbeat.
+
+    The C core decides (liveness.c, as the C API's shmtf_get_writer_status does).
+    """
+    return _writer_status_ns(state, math.ceil(heartbeat_age_s * 1e9))
+
+
+def _writer_status_ns(state: int, heartbeat_age_ns: int) -> WriterStatus:
+    return _BY_CODE[_core.writer_liveness(state, max(heartbeat_age_ns, 0))]
 
 
 @dataclass(frozen=True)
@@ -115,7 +122,8 @@ class SegmentSnapshot:
     @property
     def status(self) -> WriterStatus:
         """The writer's health as the header tells it."""
-        return writer_status(int(self.header["state"]), self.heartbeat_age_s)
+        age_ns = self.taken_mono_ns - int(self.header["heartbeat_mono_ns"])
+        return _writer_status_ns(int(self.header["state"]), age_ns)
 
     @property
     def writer_time_ns(self) -> int:

@@ -18,6 +18,8 @@ NAME_CAPACITY_LIMIT: int
 SEGMENT_NAME_MAX: int
 MAGIC: bytes
 HEADER_OFFSETS: dict[str, int]
+WRITER_STALE_NS: int
+WRITER_LIVENESS_NAMES: tuple[str, ...]
 STAMP_MIN: int  # the stamps a builtin_interfaces/Time carries, in ns
 STAMP_MAX: int
 CACHE_TIME_MAX: int  # the longest builtin_interfaces/Duration, in ns
@@ -167,6 +169,9 @@ def set_message_classes(
     quaternion: type, /,
 ) -> None: ...
 def to_message(t: Transform, /) -> Any: ...
+def writer_liveness(state: int, heartbeat_age_ns: int, /) -> int:
+    """The writer's liveness, an index into WRITER_LIVENESS_NAMES (the C core decides)."""
+
 def time_text(ns: int, /) -> str:
     """tf2's time text (displayTimePoint): seconds with six decimals, split as durationToSec."""
 

@@ -16,6 +16,7 @@
 #include <unistd.h>
 
 #include "shmtf.h"
+#include "liveness.h"
 #include "query.h"
 #include "timerange.h"
 #include "text.h"
@@ -24,7 +25,6 @@
 #define SHMTF_VERSION_STRING "0.0.0"
 #endif
 
-#define STALE_NS 1000000000LL /* shmtf.reader.health.STALE_AFTER_S */
 
 #define NAME_CACHE 8 /* a power of two */
 
@@ -599,8 +599,7 @@ SHMTF_API int shmtf_all_frames_as_yaml(shmtf_reader *r, char **text) { return te
 /* ---------------------------------------------------------------- the writer */
 
 SHMTF_API const char *shmtf_writer_state_name(int s) {
-    static const char *const n[] = {"alive", "stale", "closed", "superseded", "starting"};
-    return s >= 0 && s <= SHMTF_WRITER_STARTING ? n[s] : "unknown";
+    return s >= 0 && s <= SHMTF_WRITER_STARTING ? WRITER_LIVENESS_NAMES[s] : "unknown";
 }
 
 SHMTF_API int shmtf_get_writer_status(shmtf_reader *r, shmtf_writer_status *out) {
@@ -611,11 +610,7 @@ SHMTF_API int shmtf_get_writer_status(shmtf_reader *r, shmtf_writer_status *out)
     int64_t now = (int64_t)ts.tv_sec * 1000000000LL + ts.tv_nsec;
     int64_t age = now - (int64_t)ld64_acq(b + H_HEARTBEAT_NS);
     if (age < 0) age = 0;
-    uint32_t state = ld32_acq(b + H_STATE);
-    out->state = state == STATE_SUPERSEDED ? SHMTF_WRITER_SUPERSEDED
-                 : state == STATE_CLOSED   ? SHMTF_WRITER_CLOSED
-                 : state == STATE_INITIALIZING ? SHMTF_WRITER_STARTING
-                 : age > STALE_NS ? SHMTF_WRITER_STALE : SHMTF_WRITER_ALIVE;
+    out->state = writer_liveness(ld32_acq(b + H_STATE), age);
     out->pid = ld32(b + H_WRITER_PID);
     out->heartbeat_age_s = (double)age / 1e9;
     out->writer_time_ns = (int64_t)ld64(b + H_WRITER_TIME_NS);

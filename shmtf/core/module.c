@@ -17,6 +17,7 @@
 #include <numpy/arrayobject.h>
 
 #include "ingest.h"
+#include "liveness.h"
 #include "store.h"
 #include "text.h"
 #include "timerange.h"
@@ -169,6 +170,15 @@ static PyObject *mod_set_state(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
+/* writer_liveness(state, heartbeat_age_ns) -> index into WRITER_LIVENESS_NAMES (liveness.h). */
+static PyObject *mod_writer_liveness(PyObject *self, PyObject *args) {
+    (void)self;
+    unsigned int state;
+    long long age;
+    if (!PyArg_ParseTuple(args, "IL", &state, &age)) return NULL;
+    return PyLong_FromLong(writer_liveness(state, age));
+}
+
 /* time_text(ns) -> tf2's displayTimePoint text ("%.6f" seconds), from the core (text.c). */
 static PyObject *mod_time_text(PyObject *self, PyObject *arg) {
     (void)self;
@@ -235,6 +245,8 @@ static PyObject *mod_frames_yaml(PyObject *self, PyObject *arg) {
 /* The module's functions: the one table of them (each file's type has its own). */
 static PyMethodDef module_methods[] = {
     {"set_state", mod_set_state, METH_VARARGS, "set_state(buffer, state)"},
+    {"writer_liveness", mod_writer_liveness, METH_VARARGS,
+     "writer_liveness(state, heartbeat_age_ns) -> int: the writer's liveness, an index into WRITER_LIVENESS_NAMES"},
     {"time_text", mod_time_text, METH_O, "time_text(ns) -> tf2's time text (displayTimePoint, '%.6f' seconds)"},
     {"frames_yaml", mod_frames_yaml, METH_O,
      "frames_yaml(frames) -> tf2's allFramesAsYAML of frame mappings (as Reader.frames() gives)"},
@@ -311,6 +323,11 @@ PyMODINIT_FUNC PyInit__core(void) {
     PyModule_AddIntConstant(m, "STATE_CLOSED", STATE_CLOSED);
     PyModule_AddIntConstant(m, "STATE_SUPERSEDED", STATE_SUPERSEDED);
     PyModule_AddIntConstant(m, "CLOCK_SYSTEM", CLOCK_KIND_SYSTEM);
+    PyModule_AddObject(m, "WRITER_STALE_NS", PyLong_FromLongLong(SHMTF_WRITER_STALE_NS));
+    PyObject *liveness = PyTuple_New(SHMTF_WRITER_STARTING + 1);
+    for (int i = 0; liveness && i <= SHMTF_WRITER_STARTING; i++)
+        PyTuple_SET_ITEM(liveness, i, PyUnicode_FromString(WRITER_LIVENESS_NAMES[i]));
+    if (liveness) PyModule_AddObject(m, "WRITER_LIVENESS_NAMES", liveness);
     PyModule_AddIntConstant(m, "CLOCK_SIM", CLOCK_KIND_SIM);
     PyObject *reasons = PyTuple_New(SHMTF_N_REASONS);
     for (int i = 0; reasons && i < SHMTF_N_REASONS; i++)

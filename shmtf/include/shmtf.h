@@ -165,9 +165,12 @@ SHMTF_API void shmtf_free(void *p);
 SHMTF_API int shmtf_format_time(int64_t ns, char buf[SHMTF_TIME_TEXT_SIZE]);
 
 /* ---- the writer ---- */
+/* A writer whose heartbeat is older than this (it beats at 20 Hz) is stale: crashed or hung. */
+#define SHMTF_WRITER_STALE_NS 1000000000LL
+
 typedef enum shmtf_writer_state {
     SHMTF_WRITER_ALIVE = 0,      /* open, heartbeat fresh */
-    SHMTF_WRITER_STALE = 1,      /* open, no heartbeat for 1 s: crashed or hung */
+    SHMTF_WRITER_STALE = 1,      /* open, no heartbeat for SHMTF_WRITER_STALE_NS: crashed or hung */
     SHMTF_WRITER_CLOSED = 2,     /* shut down cleanly; the data is its last */
     SHMTF_WRITER_SUPERSEDED = 3, /* a newer writer replaced this segment */
     SHMTF_WRITER_STARTING = 4,   /* still formatting the segment */
