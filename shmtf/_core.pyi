@@ -65,9 +65,7 @@ class Reader:
     def can_transform_full(
         self, target: str, target_time: int, source: str, source_time: int, fixed: str, /
     ) -> tuple[bool, str]: ...
-    def lookup_many(
-        self, target: str, source: str, stamps: Any, out_t: Any, out_q: Any, /
-    ) -> bool:
+    def lookup_many(self, target: str, source: str, stamps: Any, out_t: Any, out_q: Any, /) -> bool:
         """Fill out_t (N,3) and out_q (N,4); True when the batch kernel answered (not per stamp)."""
     def transform_points(
         self, target: str, source: str, stamps: Any, points: Any, out: Any, /
@@ -165,8 +163,13 @@ def format(
 def segment_size(max_frames: int, name_capacity: int, ring_capacity: int, /) -> int: ...
 def set_state(buffer: _Buf, state: int, /) -> None: ...
 def set_message_classes(
-    transform_stamped: type, header: type, time: type, transform: type, vector3: type,
-    quaternion: type, /,
+    transform_stamped: type,
+    header: type,
+    time: type,
+    transform: type,
+    vector3: type,
+    quaternion: type,
+    /,
 ) -> None: ...
 def to_message(t: Transform, /) -> Any: ...
 def writer_liveness(state: int, heartbeat_age_ns: int, /) -> int:
