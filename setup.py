@@ -90,6 +90,7 @@ setup(
                 # the core
                 "shmtf/core/segment.c",
                 "shmtf/core/liveness.c",
+                "shmtf/core/wait.c",
                 "shmtf/core/lookup.c",
                 "shmtf/core/batch.c",
                 "shmtf/core/names.c",

@@ -17,6 +17,7 @@
 
 #include "shmtf.h"
 #include "liveness.h"
+#include "wait.h"
 #include "query.h"
 #include "timerange.h"
 #include "text.h"
@@ -624,4 +625,80 @@ SHMTF_API int shmtf_get_writer_status(shmtf_reader *r, shmtf_writer_status *out)
     out->rejected = 0;
     for (int i = 1; i < SHMTF_N_REASONS; i++) out->rejected += ld64(b + H_REJECTED + 8 * i);
     return ok();
+}
+
+/* ---------------------------------------------------------------- waiting for new data */
+
+struct shmtf_waiter {
+    uint8_t *header; /* a mapping of its own of the segment's header page (mremap of r's) */
+};
+
+SHMTF_API int shmtf_waiter_open(const shmtf_reader *r, shmtf_waiter **out) {
+    if (!r || !out) return fail(SHMTF_E_USAGE, "shmtf_waiter_open: a NULL argument");
+    *out = NULL;
+    shmtf_waiter *w = calloc(1, sizeof *w);
+    if (!w) return fail(SHMTF_E_NO_MEMORY, "out of memory");
+    /* old_size 0: a second mapping of the same shared pages, independent of r's (Linux) */
+    void *m = mremap(r->map, 0, SHMTF_HEADER_SIZE, MREMAP_MAYMOVE);
+    if (m == MAP_FAILED) {
+        int e = errno;
+        free(w);
+        return fail(SHMTF_E_SYSTEM, "cannot map the segment's header for waiting: %s", strerror(e));
+    }
+    w->header = m;
+    *out = w;
+    return ok();
+}
+
+SHMTF_API void shmtf_waiter_close(shmtf_waiter *w) {
+    if (!w) return;
+    munmap(w->header, SHMTF_HEADER_SIZE);
+    free(w);
+}
+
+SHMTF_API uint32_t shmtf_waiter_word(const shmtf_waiter *w) { return w ? ld32_acq(w->header + H_NOTIFY) : 0; }
+
+SHMTF_API int shmtf_waiter_superseded(const shmtf_waiter *w) {
+    return w && ld32_acq(w->header + H_STATE) == STATE_SUPERSEDED;
+}
+
+SHMTF_API void shmtf_deadline_start(shmtf_deadline *d, int64_t timeout_ns) {
+    if (d) deadline_start(d, timeout_ns);
+}
+
+SHMTF_API int shmtf_deadline_expired(shmtf_deadline *d, const shmtf_waiter *w) {
+    return !d || deadline_expired(d, w ? w->header : NULL);
+}
+
+SHMTF_API int shmtf_wait(const shmtf_waiter *w, uint32_t last, const shmtf_deadline *d) {
+    int64_t ns = d ? deadline_left_ns(d) : 0;
+    if (!w) {
+        struct timespec ts = {0, ns < 1000000 ? (long)ns : 1000000L};
+        nanosleep(&ts, NULL);
+        return 1;
+    }
+    int rc = notify_wait(w->header, last, ns < WAIT_SLICE_NS ? ns : WAIT_SLICE_NS);
+    return rc == 1;
+}
+
+SHMTF_API int shmtf_wait_for_transform(shmtf_reader *r, const char *target, const char *source, int64_t time,
+                                       int64_t timeout_ns) {
+    int rc = shmtf_can_transform(r, target, source, time);
+    if (rc == SHMTF_OK || timeout_ns <= 0 || rc == SHMTF_E_USAGE) return rc;
+    shmtf_deadline d;
+    deadline_start(&d, timeout_ns);
+    shmtf_waiter *w = NULL;
+    for (;;) {
+        if (!w || shmtf_waiter_superseded(w)) { /* first, or the reader re-attached */
+            shmtf_waiter_close(w);
+            w = NULL;
+            if (shmtf_waiter_open(r, &w) != SHMTF_OK) break;
+        }
+        uint32_t last = shmtf_waiter_word(w);
+        rc = shmtf_can_transform(r, target, source, time);
+        if (rc == SHMTF_OK || rc == SHMTF_E_USAGE || shmtf_deadline_expired(&d, w)) break;
+        shmtf_wait(w, last, &d); /* leaves the failure's text in place */
+    }
+    shmtf_waiter_close(w);
+    return rc;
 }

@@ -7,7 +7,6 @@
 #include <linux/futex.h>
 #include <stdlib.h>
 #include <sys/syscall.h>
-#include <time.h>
 #include <unistd.h>
 
 long ingest_cdr_message(store_t *st, const uint8_t *buf, size_t len, int is_static, const char *authority,
@@ -43,23 +42,4 @@ void notify_bump(uint8_t *base) {
     _Atomic uint32_t *word = (_Atomic uint32_t *)(void *)(base + H_NOTIFY);
     atomic_fetch_add_explicit(word, 1u, memory_order_release);
     notify_wake(base);
-}
-
-int notify_wait(const uint8_t *base, uint32_t last, int64_t timeout_ns) {
-    const _Atomic uint32_t *word = (const _Atomic uint32_t *)(const void *)(base + H_NOTIFY);
-    if (atomic_load_explicit(word, memory_order_acquire) != last) return 0;
-    struct timespec ts, *tp = NULL;
-    if (timeout_ns >= 0) {
-        ts.tv_sec = (time_t)(timeout_ns / 1000000000);
-        ts.tv_nsec = (long)(timeout_ns % 1000000000);
-        tp = &ts;
-    }
-    /* FUTEX_WAIT (not _PRIVATE): the writer is another process. The kernel compares the word
-     * with `last` atomically with going to sleep, so a store between our load and the wait is
-     * never missed. */
-    long rc = syscall(SYS_futex, (const uint32_t *)(const void *)word, FUTEX_WAIT, last, tp, NULL, 0);
-    if (rc == 0) return 0;
-    if (errno == EAGAIN || errno == EINTR) return 0;
-    if (errno == ETIMEDOUT) return 1;
-    return -1;
 }

@@ -32,9 +32,6 @@ void ingest_notify(store_t *st);
  * (the writer's state word; a predecessor marked superseded). */
 void notify_bump(uint8_t *base);
 
-/* A reader's wait for the notify word to move from `last` (FUTEX_WAIT through a read-only
- * mapping works: the kernel only reads the word). Returns 0 when woken or the word already
- * differs, 1 on timeout, -1 on error (errno). `timeout_ns` < 0: no timeout. */
-int notify_wait(const uint8_t *base, uint32_t last, int64_t timeout_ns);
+/* A reader's wait for the word: wait.h (notify_wait). */
 
 #endif

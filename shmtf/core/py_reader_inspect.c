@@ -4,7 +4,7 @@
  */
 #include "py_core.h"
 
-#include "ingest.h"
+#include "wait.h"
 #include "query.h"
 
 /* tf2 allFramesAsString / allFramesAsYAML (text.h) as a new str. */

@@ -191,6 +191,44 @@ SHMTF_API int shmtf_get_writer_status(shmtf_reader *r, shmtf_writer_status *out)
 /* "alive", "stale", "closed", "superseded", "starting" */
 SHMTF_API const char *shmtf_writer_state_name(int state);
 
+/* ---- waiting for new data ----
+ * A lookup with a timeout tries, and while it fails sleeps on the segment's notify word (which
+ * the writer bumps after every change, FUTEX_WAKE), as Python's Buffer does: it wakes within
+ * microseconds of a store and uses no CPU meanwhile. The timeout runs on the writer's ROS time:
+ * its sim clock while it follows /clock and is alive (a paused simulation pauses the timeout),
+ * CLOCK_MONOTONIC otherwise. shmtf_wait_for_transform is the whole loop for one reader; the
+ * pieces below are for a caller that shares a reader between threads (shmtf::Buffer). */
+
+/* Wait up to timeout_ns (on the writer's time) until canTransform(target, source, time) holds;
+ * returns its status then: SHMTF_OK, or the last failure (tf2's error in shmtf_last_error()).
+ * timeout_ns <= 0: one try, as shmtf_can_transform. */
+SHMTF_API int shmtf_wait_for_transform(shmtf_reader *r, const char *target, const char *source, int64_t time,
+                                       int64_t timeout_ns);
+
+/* A waiter: its own read-only mapping of the header of r's segment, so that it may sleep while
+ * other threads use r (or r is re-attached to a new writer's segment). Open it under the
+ * caller's lock of r; use it without. */
+typedef struct shmtf_waiter shmtf_waiter;
+SHMTF_API int shmtf_waiter_open(const shmtf_reader *r, shmtf_waiter **out);
+SHMTF_API void shmtf_waiter_close(shmtf_waiter *w); /* NULL is fine */
+/* The notify word now (0 for NULL): read it before the attempt it is to wake. */
+SHMTF_API uint32_t shmtf_waiter_word(const shmtf_waiter *w);
+/* Whether w's segment was replaced by a newer writer's (open a new waiter then). */
+SHMTF_API int shmtf_waiter_superseded(const shmtf_waiter *w);
+
+/* A timeout on the writer's time (fields private; set by shmtf_deadline_start). */
+typedef struct shmtf_deadline {
+    int64_t timeout_ns, elapsed_ns, mono_ns, sim_ns;
+    int on_sim;
+} shmtf_deadline;
+SHMTF_API void shmtf_deadline_start(shmtf_deadline *d, int64_t timeout_ns);
+/* Account for the time since the last call, on w's writer clock (w NULL: CLOCK_MONOTONIC);
+ * nonzero once the timeout has passed. */
+SHMTF_API int shmtf_deadline_expired(shmtf_deadline *d, const shmtf_waiter *w);
+/* Sleep until w's notify word differs from `last`, or what is left of d passes (at most 50 ms,
+ * after which the caller checks again); w NULL (no segment yet): 1 ms. 0 woken, 1 timed out. */
+SHMTF_API int shmtf_wait(const shmtf_waiter *w, uint32_t last, const shmtf_deadline *d);
+
 #ifdef __cplusplus
 }
 #endif

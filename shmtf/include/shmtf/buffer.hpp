@@ -409,22 +409,37 @@ class Buffer {
     throw_status(rc);
   }
 
+  // Try fn(reader) until it succeeds or `timeout` passes on the writer's time, sleeping on the
+  // segment's notify word in between (shmtf.h, "waiting for new data"): the lock is held for
+  // the tries, not the sleeps, which use a waiter of their own.
   template <class F>
   bool poll(Timeout timeout, std::string *errstr, F &&fn) {
-    const auto deadline = std::chrono::steady_clock::now() + timeout.duration();
+    shmtf_deadline deadline;
+    shmtf_deadline_start(&deadline, timeout.duration().count());
+    shmtf_waiter *waiter = nullptr;
+    struct Closer {
+      shmtf_waiter *&w;
+      ~Closer() { shmtf_waiter_close(w); }
+    } closer{waiter};
     for (;;) {
-      int rc;
+      uint32_t last = 0;
       {
         std::lock_guard<std::mutex> lock(mutex_);
-        rc = attach_status();
+        int rc = attach_status();
+        if (rc == SHMTF_OK && (!waiter || shmtf_waiter_superseded(waiter))) {
+          shmtf_waiter_close(waiter); // none yet, or the reader re-attached to a new writer
+          waiter = nullptr;
+          (void)shmtf_waiter_open(reader_, &waiter); // without one: the 1 ms poll
+        }
+        last = shmtf_waiter_word(waiter); // before the try: a store after it wakes the wait
         if (rc == SHMTF_OK) rc = fn(reader_);
         if (rc == SHMTF_OK) return true;
-        if (std::chrono::steady_clock::now() >= deadline) {
+        if (shmtf_deadline_expired(&deadline, waiter)) {
           if (errstr) *errstr = shmtf_last_error();
           return false;
         }
       }
-      std::this_thread::sleep_for(std::chrono::milliseconds(1));
+      shmtf_wait(waiter, last, &deadline);
     }
   }
 

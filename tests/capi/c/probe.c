@@ -6,6 +6,7 @@
  *   lookup TARGET SOURCE TIME           -> ok STAMP TX TY TZ QX QY QZ QW (hex floats) | err ...
  *   full TARGET TTIME SOURCE STIME FIXED -> as lookup
  *   can TARGET SOURCE TIME              -> ok | err ...
+ *   wait TARGET SOURCE TIME TIMEOUT_NS  -> as can, after waiting up to TIMEOUT_NS for it
  *   many TARGET SOURCE N T1 .. TN       -> ok then N lines "TX .. QW" | err ...
  *   points TARGET SOURCE N T1..TN X1 Y1 Z1 .. (hex floats) -> ok then N lines "X Y Z" | err ...
  *   yaml | string                       -> ok LENGTH then the text's bytes and a newline
@@ -89,6 +90,12 @@ int main(void) {
             char *t = field(&p), *s = field(&p);
             long long time = strtoll(field(&p), NULL, 10);
             rc = shmtf_can_transform(rd, t, s, time);
+            if (rc) err(rc); else puts("ok");
+        } else if (strcmp(cmd, "wait") == 0) {
+            char *t = field(&p), *s = field(&p);
+            long long time = strtoll(field(&p), NULL, 10);
+            long long timeout_ns = strtoll(field(&p), NULL, 10);
+            rc = shmtf_wait_for_transform(rd, t, s, time, timeout_ns);
             if (rc) err(rc); else puts("ok");
         } else if (strcmp(cmd, "many") == 0 || strcmp(cmd, "points") == 0) {
             int pts = cmd[0] == 'p';
