@@ -338,11 +338,15 @@ class Buffer(TransformMixin, BufferCoreMixin, _core.BufferBase):
         while True:
             reader = self._notify_reader()
             last = notify_word(reader)  # before the try: a store after it wakes the wait
+            # a frame left mid-write is waited out for what is left of the timeout, no longer
+            budget = _core.set_contended_budget(max(1, int(deadline.left_s() * 1e9)))
             try:
                 return self._call(fn)
             except TransformException:
                 if deadline.expired(self._clock()):
                     raise
+            finally:
+                _core.set_contended_budget(budget)
             wait_for_change(reader, last, self._wait_bound(deadline))
 
     # ------------------------------------------------------------------ fast path (no ROS types)

@@ -19,6 +19,7 @@ SEGMENT_NAME_MAX: int
 MAGIC: bytes
 HEADER_OFFSETS: dict[str, int]
 WRITER_STALE_NS: int
+CONTENDED_NS: int
 WRITER_LIVENESS_NAMES: tuple[str, ...]
 STAMP_MIN: int  # the stamps a builtin_interfaces/Time carries, in ns
 STAMP_MAX: int
@@ -172,6 +173,9 @@ def set_message_classes(
     /,
 ) -> None: ...
 def to_message(t: Transform, /) -> Any: ...
+def set_contended_budget(budget_ns: int, /) -> int:
+    """Set how long this thread's lookups wait out a frame left mid-write; returns the previous."""
+
 def writer_liveness(state: int, heartbeat_age_ns: int, /) -> int:
     """The writer's liveness, an index into WRITER_LIVENESS_NAMES (the C core decides)."""
 

@@ -226,7 +226,7 @@ static int leg_read(walk_ctx_t *ctx, uint32_t id, int64_t tmin, int64_t tmax, si
     uint8_t *fr = seg_frame(s, id - 1);
     uint32_t parent = 0, n = 0, a = 0, b = 0, count = 0;
     int mixed = 0;
-    for (backoff_t bo = {0, 0};;) {
+    for (backoff_t bo = {0, 0, 0};;) {
         uint64_t seq = seq_read_begin(fr);
         if (seq & 1) {
             if (seg_backoff(&bo) < 0) return LEG_NO;

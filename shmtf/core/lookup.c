@@ -34,7 +34,7 @@ int seg_backoff(backoff_t *b) {
         return 0;
     }
     int64_t t = now_ns();
-    if (b->deadline == 0) b->deadline = t + SHMTF_CONTENDED_NS;
+    if (b->deadline == 0) b->deadline = t + (b->limit_ns > 0 ? b->limit_ns : SHMTF_CONTENDED_NS);
     if (t > b->deadline) return -1;
     struct timespec pause = {0, 20000};
     nanosleep(&pause, NULL);
@@ -116,6 +116,7 @@ void walk_ctx_init(walk_ctx_t *ctx, const seg_t *seg) {
     ctx->ov = NULL;
     ctx->s2c = ctx->l2c = ctx->l2s = NULL;
     ctx->s2c_n = ctx->l2c_n = 0;
+    ctx->contended_ns = 0;
     for (int i = 0; i < SHMTF_NCURSORS; i++) {
         ctx->cur[i].id = 0; /* no frame has id 0 */
         ctx->cur[i].valid = 0;
@@ -209,7 +210,7 @@ __attribute__((noinline)) static int frame_get_read(walk_ctx_t *ctx, int64_t tim
                                                     cursor_t *c, uint8_t *fr) {
     const seg_t *s = ctx->seg;
     c->valid = 0;
-    for (backoff_t b = {0, 0};; ) {
+    for (backoff_t b = {0, 0, ctx->contended_ns};; ) {
         uint64_t seq = seq_read_begin(fr);
         if (seq & 1) {
             if (seg_backoff(&b) < 0) break;
@@ -333,7 +334,7 @@ int frame_latest(walk_ctx_t *ctx, uint32_t id, int64_t *stamp, uint32_t *parent)
 __attribute__((noinline)) static int frame_latest_read(walk_ctx_t *ctx, int64_t *stamp, uint32_t *parent,
                                                        cursor_t *c, uint8_t *fr) {
     const seg_t *s = ctx->seg;
-    for (backoff_t b = {0, 0};; ) {
+    for (backoff_t b = {0, 0, ctx->contended_ns};; ) {
         uint64_t seq = seq_read_begin(fr);
         if (seq & 1) {
             if (seg_backoff(&b) < 0) break;
@@ -647,7 +648,7 @@ int shmtf_lookup(walk_ctx_t *ctx, uint32_t target, uint32_t source, int64_t time
 
 int frame_read_info(const seg_t *s, uint32_t id, frame_info_t *info) {
     uint8_t *fr = seg_frame(s, id - 1);
-    for (backoff_t b = {0, 0};; ) {
+    for (backoff_t b = {0, 0, 0};; ) {
         uint64_t seq = seq_read_begin(fr);
         if (seq & 1) {
             if (seg_backoff(&b) < 0) break;
@@ -702,7 +703,7 @@ int frame_read_info(const seg_t *s, uint32_t id, frame_info_t *info) {
 
 int frame_read_samples(const seg_t *s, uint32_t id, sample_t *out, uint32_t cap) {
     uint8_t *fr = seg_frame(s, id - 1);
-    for (backoff_t b = {0, 0};; ) {
+    for (backoff_t b = {0, 0, 0};; ) {
         uint64_t seq = seq_read_begin(fr);
         if (seq & 1) {
             if (seg_backoff(&b) < 0) break;

@@ -90,6 +90,10 @@ typedef struct walk_ctx {
     const uint32_t *s2c, *l2c;     /* canonical ids, indexed by raw id (0 unused) */
     const uint32_t *l2s;           /* local id -> shared id of the same name (0: none); l2c_n long */
     uint32_t s2c_n, l2c_n;         /* table lengths; a raw id past them maps to itself */
+    /* how long a frame the writer holds (odd seq) is waited out before the walk gives up with
+     * WALK_CONTENDED: 0 is SHMTF_CONTENDED_NS; a binding that holds a lock other threads need
+     * (Python's GIL) sets it short and waits between walks without the lock */
+    int64_t contended_ns;
 } walk_ctx_t;
 
 /* The canonical id of a raw parent id read from the shared (local = 0) or local segment. */
@@ -99,10 +103,12 @@ static inline uint32_t walk_canon(const walk_ctx_t *ctx, int local, uint32_t raw
     return raw < ctx->s2c_n ? ctx->s2c[raw] : raw;
 }
 
-/* Waiting out a frame the writer holds (lookup.c): spin, then sleep-poll up to SHMTF_CONTENDED_NS. */
+/* Waiting out a frame the writer holds (lookup.c): spin, then sleep-poll up to limit_ns
+ * (0: SHMTF_CONTENDED_NS). */
 typedef struct {
     uint32_t spins;
     int64_t deadline;
+    int64_t limit_ns;
 } backoff_t;
 /* Returns 0 to try again, -1 when the frame has been busy for too long. */
 int seg_backoff(backoff_t *b);

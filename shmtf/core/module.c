@@ -170,6 +170,17 @@ static PyObject *mod_set_state(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
+/* set_contended_budget(ns) -> the previous: how long this thread's lookups wait out a frame
+ * left mid-write (py_core.h), e.g. a caller's timeout; SHMTF_CONTENDED_NS by default. */
+static PyObject *mod_set_contended_budget(PyObject *self, PyObject *arg) {
+    (void)self;
+    int64_t ns;
+    if (parse_stamp(arg, &ns, "budget_ns") < 0) return NULL;
+    int64_t prev = contended_budget_ns;
+    contended_budget_ns = ns > 0 ? ns : 0;
+    return PyLong_FromLongLong(prev);
+}
+
 /* writer_liveness(state, heartbeat_age_ns) -> index into WRITER_LIVENESS_NAMES (liveness.h). */
 static PyObject *mod_writer_liveness(PyObject *self, PyObject *args) {
     (void)self;
@@ -245,6 +256,8 @@ static PyObject *mod_frames_yaml(PyObject *self, PyObject *arg) {
 /* The module's functions: the one table of them (each file's type has its own). */
 static PyMethodDef module_methods[] = {
     {"set_state", mod_set_state, METH_VARARGS, "set_state(buffer, state)"},
+    {"set_contended_budget", mod_set_contended_budget, METH_O,
+     "set_contended_budget(ns) -> previous: how long this thread's lookups wait out a frame left mid-write"},
     {"writer_liveness", mod_writer_liveness, METH_VARARGS,
      "writer_liveness(state, heartbeat_age_ns) -> int: the writer's liveness, an index into WRITER_LIVENESS_NAMES"},
     {"time_text", mod_time_text, METH_O, "time_text(ns) -> tf2's time text (displayTimePoint, '%.6f' seconds)"},
@@ -318,6 +331,7 @@ PyMODINIT_FUNC PyInit__core(void) {
     PyModule_AddObject(m, "STAMP_MIN", PyLong_FromLongLong(SHMTF_STAMP_MIN));
     PyModule_AddObject(m, "STAMP_MAX", PyLong_FromLongLong(SHMTF_STAMP_MAX));
     PyModule_AddObject(m, "CACHE_TIME_MAX", PyLong_FromLongLong(SHMTF_CACHE_TIME_MAX));
+    PyModule_AddObject(m, "CONTENDED_NS", PyLong_FromLongLong(SHMTF_CONTENDED_NS));
     PyModule_AddIntConstant(m, "STATE_INITIALIZING", STATE_INITIALIZING);
     PyModule_AddIntConstant(m, "STATE_OPEN", STATE_OPEN);
     PyModule_AddIntConstant(m, "STATE_CLOSED", STATE_CLOSED);

@@ -13,7 +13,24 @@
 static PyObject *E_Transform; /* tf2.TransformException, fetched on first use */
 
 /* get_latest_common_time(target, source) -> int ns, as tf2_py (which wraps it in rclpy Time) */
+static PyObject *latest_common_time_once(ReaderObject *r, PyObject *args);
+static PyObject *velocity_once(ReaderObject *r, PyObject *args);
+
 PyObject *reader_latest_common_time(ReaderObject *r, PyObject *args) {
+    for (int64_t since = 0;;) {
+        PyObject *res = latest_common_time_once(r, args);
+        if (res || !contended_again(r, &since)) return res;
+    }
+}
+
+PyObject *reader_velocity(ReaderObject *r, PyObject *args) {
+    for (int64_t since = 0;;) {
+        PyObject *res = velocity_once(r, args);
+        if (res || !contended_again(r, &since)) return res;
+    }
+}
+
+static PyObject *latest_common_time_once(ReaderObject *r, PyObject *args) {
     PyObject *target, *source;
     if (!PyArg_ParseTuple(args, "OO", &target, &source)) return NULL;
     if (reader_check_state(r) < 0) return NULL;
@@ -87,7 +104,7 @@ static void mat_inverse(const double m[9], double out[9]) {
  * velocity(tracking, observation, reference, (px, py, pz), reference_point_frame, time_ns,
  * interval_ns) -> ((vx, vy, vz), (wx, wy, wz), stamp_ns)
  */
-PyObject *reader_velocity(ReaderObject *r, PyObject *args) {
+static PyObject *velocity_once(ReaderObject *r, PyObject *args) {
     PyObject *tracking, *observation, *reference, *ref_point_frame, *time_o, *interval_o;
     double p[3];
     if (!PyArg_ParseTuple(args, "UUU(ddd)UOO", &tracking, &observation, &reference, &p[0], &p[1], &p[2],

@@ -154,6 +154,23 @@ static inline int reader_check_state(ReaderObject *r) {
     return 0;
 }
 
+/*
+ * A frame left mid-write (its seq stays odd: a writer preempted inside an insert, or one that
+ * died there). A walk waits such a frame out for GIL_CONTENDED_NS only, holding the GIL; the
+ * Reader's methods then sleep without the GIL and try again (contended_again) until this
+ * thread's budget is spent: SHMTF_CONTENDED_NS, or what set_contended_budget gave (a caller's
+ * timeout). canTransform answers (False, why) then; the others raise SegmentContendedError.
+ */
+#define GIL_CONTENDED_NS 1000000LL
+extern _Thread_local int64_t contended_budget_ns;
+/* After a failed call (NULL returned): 1 when it failed on a busy frame and the budget allows
+ * another try (the error cleared, slept without the GIL, the reader checked again); else 0 with
+ * an error set. *since: 0 before the first retry of a call. */
+int contended_again(ReaderObject *r, int64_t *since);
+/* canTransform's answer for a call that failed on a busy frame: (False, the error's text);
+ * NULL (the error left set) for any other error. */
+PyObject *contended_false(void);
+
 /* py_reader_lookup.c: what the tf2_py extras and BufferBase use */
 uint32_t validate_frame(ReaderObject *r, PyObject *name, const char *arg);
 /* tf2 lookupTransformImpl(target, source, time) by name: identity for equal names, else the walk. */

@@ -72,10 +72,12 @@ static void overlay_bind(overlay_t *ov, walk_ctx_t *ctx, walk_ctx_t *lctx) {
 void reader_walk_init(ReaderObject *r, walk_ctx_t *ctx, walk_ctx_t *lctx) {
     if (!r->ov) {
         walk_ctx_init(ctx, &r->seg);
+        ctx->contended_ns = GIL_CONTENDED_NS; /* its callers hold the GIL */
         return;
     }
     walk_ctx_init(ctx, &r->ov->base_seg);
     walk_ctx_init(lctx, &r->seg);
+    ctx->contended_ns = lctx->contended_ns = GIL_CONTENDED_NS;
     overlay_bind(r->ov, ctx, lctx);
 }
 

@@ -4,8 +4,42 @@
  */
 #include "py_core.h"
 
+#include <time.h>
+
 #include "query.h"
 #include "timerange.h"
+
+/* ---- a frame left mid-write (py_core.h) ---- */
+
+_Thread_local int64_t contended_budget_ns = SHMTF_CONTENDED_NS;
+
+int contended_again(ReaderObject *r, int64_t *since) {
+    if (!PyErr_ExceptionMatches(E_Contended)) return 0;
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    int64_t now = (int64_t)ts.tv_sec * 1000000000LL + ts.tv_nsec;
+    if (*since == 0) *since = now - GIL_CONTENDED_NS; /* the walk has waited that long already */
+    int64_t left = contended_budget_ns - (now - *since);
+    if (left <= 0) return 0;
+    PyErr_Clear();
+    struct timespec pause = {0, (long)(left < 1000000 ? left : 1000000)};
+    Py_BEGIN_ALLOW_THREADS; /* nothing of the reader is touched while other threads run */
+    nanosleep(&pause, NULL);
+    Py_END_ALLOW_THREADS;
+    return reader_check_state(r) < 0 ? 0 : 1;
+}
+
+PyObject *contended_false(void) {
+    if (!PyErr_ExceptionMatches(E_Contended)) return NULL;
+    PyObject *type, *value, *tb;
+    PyErr_Fetch(&type, &value, &tb);
+    PyErr_NormalizeException(&type, &value, &tb);
+    PyObject *msg = value ? PyObject_Str(value) : NULL;
+    Py_XDECREF(type);
+    Py_XDECREF(value);
+    Py_XDECREF(tb);
+    return msg ? Py_BuildValue("(ON)", Py_False, msg) : NULL;
+}
 
 /* tf2 BufferCore::validateFrameId; returns the id, or 0 with an exception set */
 uint32_t validate_frame(ReaderObject *r, PyObject *name, const char *arg) {
@@ -112,18 +146,26 @@ int lookup_leg(ReaderObject *r, walk_ctx_t *ctx, PyObject *target, PyObject *sou
     return lookup_one(r, ctx, target, source, time, out, &t_out);
 }
 
+static PyObject *lookup_at_once(ReaderObject *r, PyObject *target, PyObject *source, int64_t time) {
+    if (same_name(target, source)) return identity_result(r, target, time);
+    walk_ctx_refresh(&r->ctx);
+    r->ctx.contended_ns = GIL_CONTENDED_NS;
+    xform_t x;
+    int64_t t_out;
+    if (lookup_one(r, &r->ctx, target, source, time, &x, &t_out) < 0) return NULL;
+    return transform_new_from(&x, t_out, target, source);
+}
+
 /* lookup(target, source, time) once the time is known; the reader's state is checked by the caller. */
 PyObject *lookup_at(ReaderObject *r, PyObject *target, PyObject *source, int64_t time) {
     if (!stamp_in_range(time)) { /* BufferBase's fast path comes straight here */
         raise_time_range("time", time);
         return NULL;
     }
-    if (same_name(target, source)) return identity_result(r, target, time);
-    walk_ctx_refresh(&r->ctx);
-    xform_t x;
-    int64_t t_out;
-    if (lookup_one(r, &r->ctx, target, source, time, &x, &t_out) < 0) return NULL;
-    return transform_new_from(&x, t_out, target, source);
+    for (int64_t since = 0;;) {
+        PyObject *res = lookup_at_once(r, target, source, time);
+        if (res || !contended_again(r, &since)) return res;
+    }
 }
 
 PyObject *reader_lookup(ReaderObject *r, PyObject *const *args, Py_ssize_t nargs) {
@@ -136,8 +178,17 @@ PyObject *reader_lookup(ReaderObject *r, PyObject *const *args, Py_ssize_t nargs
     return lookup_at(r, args[0], args[1], time);
 }
 
+static PyObject *lookup_full_once(ReaderObject *r, PyObject *args);
+
 /* tf2 lookupTransform(target, target_time, source, source_time, fixed) */
 PyObject *reader_lookup_full(ReaderObject *r, PyObject *args) {
+    for (int64_t since = 0;;) {
+        PyObject *res = lookup_full_once(r, args);
+        if (res || !contended_again(r, &since)) return res;
+    }
+}
+
+static PyObject *lookup_full_once(ReaderObject *r, PyObject *args) {
     PyObject *target, *tt_o, *source, *st_o, *fixed;
     if (!PyArg_ParseTuple(args, "OOOOO", &target, &tt_o, &source, &st_o, &fixed)) return NULL;
     int64_t tt, st;
@@ -210,8 +261,26 @@ static PyObject *can_walk(ReaderObject *r, uint32_t tid, uint32_t sid, int64_t t
     return m ? Py_BuildValue("(ON)", Py_False, m) : NULL;
 }
 
+static PyObject *can_transform_once(ReaderObject *r, PyObject *args);
+static PyObject *can_transform_full_once(ReaderObject *r, PyObject *args);
+
 /* tf2 BufferCore::canTransform: (ok, error message) without raising tf2 errors. */
 PyObject *reader_can_transform(ReaderObject *r, PyObject *args) {
+    for (int64_t since = 0;;) {
+        PyObject *res = can_transform_once(r, args);
+        if (res || !contended_again(r, &since)) return res ? res : contended_false();
+    }
+}
+
+/* tf2 BufferCore::canTransform with a fixed frame. */
+PyObject *reader_can_transform_full(ReaderObject *r, PyObject *args) {
+    for (int64_t since = 0;;) {
+        PyObject *res = can_transform_full_once(r, args);
+        if (res || !contended_again(r, &since)) return res ? res : contended_false();
+    }
+}
+
+static PyObject *can_transform_once(ReaderObject *r, PyObject *args) {
     PyObject *target, *source, *time_o;
     if (!PyArg_ParseTuple(args, "UUO", &target, &source, &time_o)) return NULL;
     int64_t time;
@@ -231,8 +300,7 @@ PyObject *reader_can_transform(ReaderObject *r, PyObject *args) {
     return can_walk(r, tid, sid, time);
 }
 
-/* tf2 BufferCore::canTransform with a fixed frame. */
-PyObject *reader_can_transform_full(ReaderObject *r, PyObject *args) {
+static PyObject *can_transform_full_once(ReaderObject *r, PyObject *args) {
     PyObject *target, *tt_o, *source, *st_o, *fixed;
     if (!PyArg_ParseTuple(args, "UOUOU", &target, &tt_o, &source, &st_o, &fixed)) return NULL;
     int64_t tt, st;
@@ -315,8 +383,12 @@ static PyObject *batch(ReaderObject *r, PyObject *args, int mode) {
     if (reader_check_state(r) < 0 || PyObject_GetBuffer(r->view.obj, &hold, PyBUF_SIMPLE) < 0) goto out;
     seg_t seg = r->seg;
     walk_ctx_t ctx, lctx;
-    if (r->ov) reader_walk_init(r, &ctx, &lctx); /* keeps the GIL: the overlay tables are the reader's */
-    else walk_ctx_init(&ctx, &seg);
+    if (r->ov) {
+        reader_walk_init(r, &ctx, &lctx); /* keeps the GIL: the overlay tables are the reader's */
+    } else {
+        walk_ctx_init(&ctx, &seg);
+        ctx.contended_ns = contended_budget_ns; /* without the GIL */
+    }
     walk_err_t err = {.code = WALK_OK};
     ptrdiff_t failed, out_of_range;
     int batched;
@@ -343,5 +415,15 @@ out:
     return result;
 }
 
-PyObject *reader_lookup_many(ReaderObject *r, PyObject *args) { return batch(r, args, 0); }
-PyObject *reader_transform_points(ReaderObject *r, PyObject *args) { return batch(r, args, 1); }
+/* A batch without an overlay runs without the GIL: the walk itself waits out a busy frame for
+ * the thread's whole budget. With one it holds the GIL, and retries as the scalar calls do. */
+static PyObject *batch_retried(ReaderObject *r, PyObject *args, int mode) {
+    if (!r->ov) return batch(r, args, mode);
+    for (int64_t since = 0;;) {
+        PyObject *res = batch(r, args, mode);
+        if (res || !contended_again(r, &since)) return res;
+    }
+}
+
+PyObject *reader_lookup_many(ReaderObject *r, PyObject *args) { return batch_retried(r, args, 0); }
+PyObject *reader_transform_points(ReaderObject *r, PyObject *args) { return batch_retried(r, args, 1); }

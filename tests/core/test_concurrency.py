@@ -280,7 +280,6 @@ def test_reader_raises_contended_within_a_bound_when_a_frame_seq_is_stuck_odd():
         "lookup_many": lambda: reader.lookup_many(
             "root", "f3", np.array([stamp], dtype=np.int64), np.empty((1, 3)), np.empty((1, 4))
         ),
-        "can_transform": lambda: reader.can_transform("root", "f3", stamp),
         "samples": lambda: reader.samples("f3"),
         "frames": reader.frames,
     }
@@ -289,6 +288,11 @@ def test_reader_raises_contended_within_a_bound_when_a_frame_seq_is_stuck_odd():
         with pytest.raises(shmtf.SegmentContendedError, match="f3"):
             call()
         assert time.monotonic() - t0 < 2.0, f"{what} took {time.monotonic() - t0:.2f} s"
+    # canTransform answers what it cannot answer with False and the reason (issue #16)
+    t0 = time.monotonic()
+    ok, why = reader.can_transform("root", "f3", stamp)
+    assert not ok and "f3" in why
+    assert time.monotonic() - t0 < 2.0
     # the other frames stay readable
     assert tuple(reader.lookup("f1", "f2", stamp).translation) == stress.derive(1, stamp)[0]
 
