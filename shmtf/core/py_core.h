@@ -167,6 +167,9 @@ extern _Thread_local int64_t contended_budget_ns;
  * another try (the error cleared, slept without the GIL, the reader checked again); else 0 with
  * an error set. *since: 0 before the first retry of a call. */
 int contended_again(ReaderObject *r, int64_t *since);
+/* The wait itself, no error involved: 1 slept (try again), 0 budget spent, -1 the reader is
+ * unusable now (error set). */
+int contended_wait(ReaderObject *r, int64_t *since);
 /* canTransform's answer for a call that failed on a busy frame: (False, the error's text);
  * NULL (the error left set) for any other error. */
 PyObject *contended_false(void);

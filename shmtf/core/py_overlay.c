@@ -92,6 +92,7 @@ void overlay_free(ReaderObject *r) {
     free(ov->l2s);
     free(ov);
     walk_ctx_init(&r->ctx, &r->seg);
+    r->ctx.contended_ns = GIL_CONTENDED_NS;
 }
 
 static void name_cache_clear(ReaderObject *r) {
@@ -377,6 +378,7 @@ PyObject *reader_set_shared(ReaderObject *r, PyObject *arg) {
     ov->gen = 1; /* != seen_gen: the first sync builds the tables */
     r->ov = ov;
     walk_ctx_init(&r->ctx, &ov->base_seg);
+    r->ctx.contended_ns = GIL_CONTENDED_NS;
     walk_ctx_init(&ov->lctx, &r->seg);
     overlay_bind(ov, &r->ctx, &ov->lctx);
     if (overlay_sync(r) < 0) {

@@ -157,6 +157,7 @@ static void reader_install(ReaderObject *r, Py_buffer *view, const seg_t *seg, P
     r->ids = ids;
     r->cnames = *cnames; /* the reader owns the table now */
     walk_ctx_init(&r->ctx, &r->seg); /* the cursors described the old segment */
+    r->ctx.contended_ns = GIL_CONTENDED_NS; /* the scalar lookups hold the GIL (py_core.h) */
     overlay_free(r);                 /* as did an overlay's translation tables (set_shared again) */
     free(r->born);                   /* and the frames' birth order */
     r->born = NULL;

@@ -15,18 +15,30 @@ _Thread_local int64_t contended_budget_ns = SHMTF_CONTENDED_NS;
 
 int contended_again(ReaderObject *r, int64_t *since) {
     if (!PyErr_ExceptionMatches(E_Contended)) return 0;
+    PyObject *type, *value, *tb;
+    PyErr_Fetch(&type, &value, &tb);
+    int again = contended_wait(r, since);
+    if (again == 0) PyErr_Restore(type, value, tb); /* spent: the busy frame's error stands */
+    else {
+        Py_XDECREF(type);
+        Py_XDECREF(value);
+        Py_XDECREF(tb);
+    }
+    return again > 0;
+}
+
+int contended_wait(ReaderObject *r, int64_t *since) {
     struct timespec ts;
     clock_gettime(CLOCK_MONOTONIC, &ts);
     int64_t now = (int64_t)ts.tv_sec * 1000000000LL + ts.tv_nsec;
     if (*since == 0) *since = now - GIL_CONTENDED_NS; /* the walk has waited that long already */
     int64_t left = contended_budget_ns - (now - *since);
     if (left <= 0) return 0;
-    PyErr_Clear();
     struct timespec pause = {0, (long)(left < 1000000 ? left : 1000000)};
     Py_BEGIN_ALLOW_THREADS; /* nothing of the reader is touched while other threads run */
     nanosleep(&pause, NULL);
     Py_END_ALLOW_THREADS;
-    return reader_check_state(r) < 0 ? 0 : 1;
+    return reader_check_state(r) < 0 ? -1 : 1;
 }
 
 PyObject *contended_false(void) {
@@ -117,6 +129,41 @@ static PyObject *identity_result(ReaderObject *r, PyObject *frame, int64_t time)
     return transform_new_from(&x, stamp, frame, frame);
 }
 
+/* time 0's answer is a stamp read back from the segment: one no writer stores is damage. */
+static int latest_in_range(ReaderObject *r, uint32_t tid, uint32_t sid, int64_t time, int64_t time_out) {
+    if (time != 0 || stamp_in_range(time_out)) return 0;
+    PyErr_Format(E_Corrupt, "corrupt segment: the latest common time of '%s' and '%s' is %lld ns, which a "
+                 "ROS time cannot carry", reader_name(r, tid), reader_name(r, sid), (long long)time_out);
+    return -1;
+}
+
+/* lookup_one on the reader's own context after the walk met a busy frame: sleep without the
+ * GIL and walk again, names validated again, until the budget is spent (py_core.h). */
+__attribute__((noinline)) static int lookup_contended(ReaderObject *r, PyObject *target, PyObject *source,
+                                                      int64_t time, xform_t *out, int64_t *time_out,
+                                                      walk_err_t err, uint32_t tid, uint32_t sid) {
+    for (int64_t since = 0;;) {
+        int again = contended_wait(r, &since);
+        if (again < 0) return -1;
+        if (!again) {
+            raise_walk(r, &err, tid, sid);
+            return -1;
+        }
+        walk_ctx_refresh(&r->ctx);
+        if (!(tid = validate_frame(r, target, "lookupTransform argument target_frame")) ||
+            !(sid = validate_frame(r, source, "lookupTransform argument source_frame")))
+            return -1;
+        if (shmtf_lookup(&r->ctx, tid, sid, time, out, time_out, &err) == WALK_OK)
+            return latest_in_range(r, tid, sid, time, *time_out);
+        if (err.code != WALK_CONTENDED) {
+            raise_walk(r, &err, tid, sid);
+            return -1;
+        }
+    }
+}
+
+/* ctx is the reader's own (r->ctx: a busy frame is waited out here) or a caller's (its
+ * caller retries: the context may be stale after a wait without the GIL). */
 static int lookup_one(ReaderObject *r, walk_ctx_t *ctx, PyObject *target, PyObject *source, int64_t time,
                       xform_t *out, int64_t *time_out) {
     uint32_t tid = validate_frame(r, target, "lookupTransform argument target_frame");
@@ -125,18 +172,14 @@ static int lookup_one(ReaderObject *r, walk_ctx_t *ctx, PyObject *target, PyObje
     if (!sid) return -1;
     walk_err_t err;
     if (shmtf_lookup(ctx, tid, sid, time, out, time_out, &err) != WALK_OK) {
+        if (err.code == WALK_CONTENDED && ctx == &r->ctx)
+            return lookup_contended(r, target, source, time, out, time_out, err, tid, sid);
         raise_walk(r, &err, tid, sid);
         return -1;
     }
-    if (time == 0 && !stamp_in_range(*time_out)) { /* a stamp no writer stores: damage */
-        PyErr_Format(E_Corrupt, "corrupt segment: the latest common time of '%s' and '%s' is %lld ns, which a "
-                     "ROS time cannot carry", reader_name(r, tid), reader_name(r, sid), (long long)*time_out);
-        return -1;
-    }
-    return 0;
+    return latest_in_range(r, tid, sid, time, *time_out);
 }
 
-/* tf2 lookupTransformImpl(target, source, time) by name: identity for equal names, else the walk. */
 int lookup_leg(ReaderObject *r, walk_ctx_t *ctx, PyObject *target, PyObject *source, int64_t time, xform_t *out) {
     int64_t t_out;
     if (same_name(target, source)) {
@@ -146,26 +189,18 @@ int lookup_leg(ReaderObject *r, walk_ctx_t *ctx, PyObject *target, PyObject *sou
     return lookup_one(r, ctx, target, source, time, out, &t_out);
 }
 
-static PyObject *lookup_at_once(ReaderObject *r, PyObject *target, PyObject *source, int64_t time) {
-    if (same_name(target, source)) return identity_result(r, target, time);
-    walk_ctx_refresh(&r->ctx);
-    r->ctx.contended_ns = GIL_CONTENDED_NS;
-    xform_t x;
-    int64_t t_out;
-    if (lookup_one(r, &r->ctx, target, source, time, &x, &t_out) < 0) return NULL;
-    return transform_new_from(&x, t_out, target, source);
-}
-
 /* lookup(target, source, time) once the time is known; the reader's state is checked by the caller. */
 PyObject *lookup_at(ReaderObject *r, PyObject *target, PyObject *source, int64_t time) {
     if (!stamp_in_range(time)) { /* BufferBase's fast path comes straight here */
         raise_time_range("time", time);
         return NULL;
     }
-    for (int64_t since = 0;;) {
-        PyObject *res = lookup_at_once(r, target, source, time);
-        if (res || !contended_again(r, &since)) return res;
-    }
+    if (same_name(target, source)) return identity_result(r, target, time);
+    walk_ctx_refresh(&r->ctx);
+    xform_t x;
+    int64_t t_out;
+    if (lookup_one(r, &r->ctx, target, source, time, &x, &t_out) < 0) return NULL;
+    return transform_new_from(&x, t_out, target, source);
 }
 
 PyObject *reader_lookup(ReaderObject *r, PyObject *const *args, Py_ssize_t nargs) {
