@@ -29,7 +29,7 @@ set(CORE ${CMAKE_CURRENT_SOURCE_DIR}/shmtf/core)
 # The reading core: what libshmtf and the Python extension share (setup.py lists the same).
 set(SHMTF_READER_SOURCES
   ${CORE}/text.c ${CORE}/names.c ${CORE}/query.c ${CORE}/segment.c ${CORE}/lookup.c ${CORE}/batch.c
-  ${CORE}/liveness.c ${CORE}/wait.c)
+  ${CORE}/liveness.c ${CORE}/wait.c ${CORE}/overlay.c)
 # The core's flags: the same as setup.py's (docs/c-api.md says why each is there).
 set(SHMTF_CORE_FLAGS -O3 -Wall -Wextra -Wno-missing-field-initializers
   -fno-math-errno -fno-trapping-math -ffp-contract=off)

@@ -92,6 +92,7 @@ setup(
                 "shmtf/core/liveness.c",
                 "shmtf/core/wait.c",
                 "shmtf/core/lookup.c",
+                "shmtf/core/overlay.c",
                 "shmtf/core/batch.c",
                 "shmtf/core/names.c",
                 "shmtf/core/text.c",

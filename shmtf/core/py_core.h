@@ -25,6 +25,7 @@
 #include "batch.h"
 #include "lookup.h"
 #include "names.h"
+#include "overlay.h"
 #include "text.h"
 #include "tfmath.h"
 
@@ -108,10 +109,9 @@ typedef struct {
     /* Local transforms: set on a reader of a Buffer's private store, the shared segment it is
      * answered together with (py_overlay.c); NULL for a plain reader. */
     struct overlay *ov;
-    /* For a Buffer's private store: born[L] is how many shared frames there were when local
-     * frame L was allocated (note_frames), which orders local frames among the shared ones. */
-    uint32_t *born;
-    uint32_t born_n;
+    /* For a Buffer's private store: when each local frame was allocated (note_frames), which
+     * orders local frames among the shared ones (overlay.h). */
+    ov_born_t born;
 } ReaderObject;
 
 extern PyTypeObject ReaderType;

@@ -159,9 +159,7 @@ static void reader_install(ReaderObject *r, Py_buffer *view, const seg_t *seg, P
     walk_ctx_init(&r->ctx, &r->seg); /* the cursors described the old segment */
     r->ctx.contended_ns = GIL_CONTENDED_NS; /* the scalar lookups hold the GIL (py_core.h) */
     overlay_free(r);                 /* as did an overlay's translation tables (set_shared again) */
-    free(r->born);                   /* and the frames' birth order */
-    r->born = NULL;
-    r->born_n = 0;
+    ov_born_free(&r->born);          /* and the frames' birth order */
     for (int i = 0; i < NAME_CACHE; i++) {  /* and so did the cached ids */
         old_nc[i] = r->nc_name[i];
         r->nc_name[i] = NULL;
@@ -176,7 +174,7 @@ static void reader_install(ReaderObject *r, Py_buffer *view, const seg_t *seg, P
 
 static void reader_dealloc(ReaderObject *r) {
     overlay_free(r);
-    free(r->born);
+    ov_born_free(&r->born);
     for (int i = 0; i < NAME_CACHE; i++) Py_XDECREF(r->nc_name[i]);
     q_plan_free(&r->plan);
     ntab_free(&r->cnames);
