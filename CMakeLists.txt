@@ -30,7 +30,7 @@ set(CORE ${CMAKE_CURRENT_SOURCE_DIR}/shmtf/core)
 # The reading core: what libshmtf and the Python extension share (setup.py lists the same).
 set(SHMTF_READER_SOURCES
   ${CORE}/text.c ${CORE}/names.c ${CORE}/query.c ${CORE}/segment.c ${CORE}/lookup.c ${CORE}/batch.c
-  ${CORE}/trust.c)
+  ${CORE}/liveness.c ${CORE}/wait.c ${CORE}/overlay.c ${CORE}/trust.c)
 # The core's flags: the same as setup.py's (docs/c-api.md says why each is there).
 set(SHMTF_CORE_FLAGS -O3 -Wall -Wextra -Wno-missing-field-initializers
   -fno-math-errno -fno-trapping-math -ffp-contract=off)
@@ -123,8 +123,10 @@ if(SHMTF_BUILD_PYTHON)
   set(PYDIR lib/python${Python3_VERSION_MAJOR}.${Python3_VERSION_MINOR}/site-packages)
 
   Python3_add_library(shmtf_core MODULE WITH_SOABI
-    ${CORE}/module.c ${SHMTF_READER_SOURCES} ${CORE}/store.c ${CORE}/cdr.c ${CORE}/ingest.c
-    ${CORE}/py_trust.c)
+    ${CORE}/module.c ${CORE}/py_args.c ${CORE}/py_transform.c ${CORE}/py_reader.c
+    ${CORE}/py_reader_lookup.c ${CORE}/py_reader_inspect.c ${CORE}/py_overlay.c ${CORE}/py_buffercore.c
+    ${CORE}/py_bufferbase.c ${CORE}/py_writer.c ${CORE}/py_trust.c
+    ${SHMTF_READER_SOURCES} ${CORE}/store.c ${CORE}/cdr.c ${CORE}/ingest.c)
   set_target_properties(shmtf_core PROPERTIES OUTPUT_NAME _core C_STANDARD 11 C_EXTENSIONS OFF)
   target_include_directories(shmtf_core PRIVATE ${CORE} shmtf/include ${SHMTF_NUMPY_INCLUDE})
   target_compile_options(shmtf_core PRIVATE ${SHMTF_CORE_FLAGS})
@@ -158,7 +160,8 @@ if(SHMTF_BUILD_PYTHON)
     # ROS 2 (Humble and later) installs each package's headers in include/<package>/
     file(GLOB SHMTF_RCL_PKG_INCLUDES LIST_DIRECTORIES true "${SHMTF_RCL_INCLUDE_ROOT}/*")
     list(FILTER SHMTF_RCL_PKG_INCLUDES EXCLUDE REGEX "/python[^/]*$")
-    Python3_add_library(shmtf_rclloop MODULE WITH_SOABI ${CORE}/rclloop.c)
+    Python3_add_library(shmtf_rclloop MODULE WITH_SOABI ${CORE}/rclloop.c ${CORE}/rclloop_take.c
+      ${CORE}/rclloop_publishers.c ${CORE}/rclloop_rejects.c)
     set_target_properties(shmtf_rclloop PROPERTIES OUTPUT_NAME _rclloop C_STANDARD 11 C_EXTENSIONS OFF)
     target_include_directories(shmtf_rclloop PRIVATE ${CORE} ${SHMTF_RCL_PKG_INCLUDES})
     target_compile_options(shmtf_rclloop PRIVATE ${SHMTF_CORE_FLAGS} -Wno-unused-parameter)

@@ -233,6 +233,8 @@ class Buffer(TransformMixin, BufferCoreMixin, _core.BufferBase):
         reader = conn.current()
         fresh = True  # reader resolved just now, not carried over a wait
         while True:
+            # a frame left mid-write is waited out for what is left of the timeout, no longer
+            budget = _core.set_contended_budget(max(1, int(deadline.left_s() * 1e9)))
             try:
                 return fn(reader)
             except SegmentSupersededError:  # replaced under us: read the new segment at once
@@ -245,6 +247,8 @@ class Buffer(TransformMixin, BufferCoreMixin, _core.BufferBase):
                 continue
             except TransformException as exc:
                 failed = exc
+            finally:
+                _core.set_contended_budget(budget)
             if deadline.expired(conn.writer_clock()):
                 raise self._noted(failed) from None
             if conn.notify_reader() is not waited_on:  # attached, re-attached, fallback left

@@ -15,6 +15,12 @@ AUTHORITY_CAPACITY: int
 MAX_FRAMES_LIMIT: int
 RING_CAPACITY_LIMIT: int
 NAME_CAPACITY_LIMIT: int
+SEGMENT_NAME_MAX: int
+MAGIC: bytes
+HEADER_OFFSETS: dict[str, int]
+WRITER_STALE_NS: int
+CONTENDED_NS: int
+WRITER_LIVENESS_NAMES: tuple[str, ...]
 STAMP_MIN: int  # the stamps a builtin_interfaces/Time carries, in ns
 STAMP_MAX: int
 CACHE_TIME_MAX: int  # the longest builtin_interfaces/Duration, in ns
@@ -60,9 +66,7 @@ class Reader:
     def can_transform_full(
         self, target: str, target_time: int, source: str, source_time: int, fixed: str, /
     ) -> tuple[bool, str]: ...
-    def lookup_many(
-        self, target: str, source: str, stamps: Any, out_t: Any, out_q: Any, /
-    ) -> bool:
+    def lookup_many(self, target: str, source: str, stamps: Any, out_t: Any, out_q: Any, /) -> bool:
         """Fill out_t (N,3) and out_q (N,4); True when the batch kernel answered (not per stamp)."""
     def transform_points(
         self, target: str, source: str, stamps: Any, points: Any, out: Any, /
@@ -160,10 +164,21 @@ def format(
 def segment_size(max_frames: int, name_capacity: int, ring_capacity: int, /) -> int: ...
 def set_state(buffer: _Buf, state: int, /) -> None: ...
 def set_message_classes(
-    transform_stamped: type, header: type, time: type, transform: type, vector3: type,
-    quaternion: type, /,
+    transform_stamped: type,
+    header: type,
+    time: type,
+    transform: type,
+    vector3: type,
+    quaternion: type,
+    /,
 ) -> None: ...
 def to_message(t: Transform, /) -> Any: ...
+def set_contended_budget(budget_ns: int, /) -> int:
+    """Set how long this thread's lookups wait out a frame left mid-write; returns the previous."""
+
+def writer_liveness(state: int, heartbeat_age_ns: int, /) -> int:
+    """The writer's liveness, an index into WRITER_LIVENESS_NAMES (the C core decides)."""
+
 def time_text(ns: int, /) -> str:
     """tf2's time text (displayTimePoint): seconds with six decimals, split as durationToSec."""
 

@@ -57,11 +57,12 @@ __all__ = [
 
 log = logging.getLogger("shmtf.writer")
 
-HEADER_MAGIC = b"SHMTFSEG"
+HEADER_MAGIC: bytes = _core.MAGIC
 _SHM_DIR: str = _core.SHM_DIR
 _CREATING = ".creating-"  # a new incarnation's name until it is complete and renamed into place
 _SEGMENT_MODE = 0o644  # readable by every account, writable by the writer's only
 _LOCK_MODE = 0o600  # the lock file: the writer's account alone may open it
+_STATE_END = _core.HEADER_OFFSETS["state"] + 4  # a header that far holds the state word
 
 
 @dataclass(frozen=True)
@@ -246,8 +247,8 @@ def open_segment(name: str | None = None) -> Mapping:
         if size == 0:
             raise SegmentStartingError(f"segment {full!r} is being created by its writer (size 0)")
         mem = _map(fd, size, full, writable=False)
-        if mem[:8] != HEADER_MAGIC:
-            blank = not any(mem[:4096])
+        if mem[: len(HEADER_MAGIC)] != HEADER_MAGIC:
+            blank = not any(mem[: _core.HEADER_SIZE])
             mem.close()
             if blank:  # sized but not yet formatted: the writer writes the magic last
                 raise SegmentStartingError(f"segment {full!r} is being created by its writer")
@@ -655,7 +656,12 @@ def _put_in_place(full: str, tmp: str) -> None:
 
 def _mark_superseded(fd: int) -> None:
     with contextlib.suppress(OSError, ValueError):
-        if os.fstat(fd).st_size >= 72 and os.pread(fd, 8, 0) == HEADER_MAGIC:
-            mem = mmap.mmap(fd, 4096, flags=mmap.MAP_SHARED, prot=mmap.PROT_READ | mmap.PROT_WRITE)
+        if (
+            os.fstat(fd).st_size >= _STATE_END
+            and os.pread(fd, len(HEADER_MAGIC), 0) == HEADER_MAGIC
+        ):
+            mem = mmap.mmap(
+                fd, _core.HEADER_SIZE, flags=mmap.MAP_SHARED, prot=mmap.PROT_READ | mmap.PROT_WRITE
+            )
             _core.set_state(mem, _core.STATE_SUPERSEDED)
             mem.close()

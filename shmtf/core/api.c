@@ -16,6 +16,8 @@
 #include <unistd.h>
 
 #include "shmtf.h"
+#include "liveness.h"
+#include "wait.h"
 #include "query.h"
 #include "timerange.h"
 #include "text.h"
@@ -25,13 +27,11 @@
 #define SHMTF_VERSION_STRING "0.0.0"
 #endif
 
-#define NAME_MAX_LEN 250 /* shmtf.naming: one path component of at most 250 characters */
-#define STALE_NS 1000000000LL /* shmtf.reader.health.STALE_AFTER_S */
 
 #define NAME_CACHE 8 /* a power of two */
 
 struct shmtf_reader {
-    char name[NAME_MAX_LEN + 2];
+    char name[SHMTF_SEGMENT_NAME_MAX + 2];
     /* the last names validated, by the caller's pointer (a node passes the same literals again
      * and again); a hit is confirmed by comparing the text, so a reused buffer is safe */
     const char *nc_ptr[NAME_CACHE];
@@ -130,9 +130,9 @@ static int normalize(const char *name, char *out, size_t size) {
     const char *bare = name;
     while (*bare == '/') bare++;
     size_t n = strlen(bare);
-    if (n == 0 || strchr(bare, '/') || n > NAME_MAX_LEN)
-        return fail(SHMTF_E_USAGE,
-                    "invalid segment name '%s': one path component of at most 250 characters", name);
+    if (n == 0 || strchr(bare, '/') || n > SHMTF_SEGMENT_NAME_MAX)
+        return fail(SHMTF_E_USAGE, "invalid segment name '%s': one path component of at most %d bytes", name,
+                    SHMTF_SEGMENT_NAME_MAX);
     if (n + 2 > size) return fail(SHMTF_E_USAGE, "segment name buffer too small (%zu bytes)", size);
     out[0] = '/';
     memcpy(out + 1, bare, n + 1);
@@ -226,7 +226,7 @@ static int map_segment(const char *full, uint8_t **map_out, size_t *size_out, se
 SHMTF_API int shmtf_attach(const char *name, shmtf_reader **out) {
     if (!out) return fail(SHMTF_E_USAGE, "shmtf_attach: out is NULL");
     *out = NULL;
-    char full[NAME_MAX_LEN + 2];
+    char full[SHMTF_SEGMENT_NAME_MAX + 2];
     int rc = name ? normalize(name, full, sizeof full) : shmtf_default_segment_name(full, sizeof full);
     if (rc != SHMTF_OK) return rc;
     shmtf_reader *r = calloc(1, sizeof *r);
@@ -602,8 +602,7 @@ SHMTF_API int shmtf_all_frames_as_yaml(shmtf_reader *r, char **text) { return te
 /* ---------------------------------------------------------------- the writer */
 
 SHMTF_API const char *shmtf_writer_state_name(int s) {
-    static const char *const n[] = {"alive", "stale", "closed", "superseded", "starting"};
-    return s >= 0 && s <= SHMTF_WRITER_STARTING ? n[s] : "unknown";
+    return s >= 0 && s <= SHMTF_WRITER_STARTING ? WRITER_LIVENESS_NAMES[s] : "unknown";
 }
 
 SHMTF_API int shmtf_get_writer_status(shmtf_reader *r, shmtf_writer_status *out) {
@@ -614,11 +613,7 @@ SHMTF_API int shmtf_get_writer_status(shmtf_reader *r, shmtf_writer_status *out)
     int64_t now = (int64_t)ts.tv_sec * 1000000000LL + ts.tv_nsec;
     int64_t age = now - (int64_t)ld64_acq(b + H_HEARTBEAT_NS);
     if (age < 0) age = 0;
-    uint32_t state = ld32_acq(b + H_STATE);
-    out->state = state == STATE_SUPERSEDED ? SHMTF_WRITER_SUPERSEDED
-                 : state == STATE_CLOSED   ? SHMTF_WRITER_CLOSED
-                 : state == STATE_INITIALIZING ? SHMTF_WRITER_STARTING
-                 : age > STALE_NS ? SHMTF_WRITER_STALE : SHMTF_WRITER_ALIVE;
+    out->state = writer_liveness(ld32_acq(b + H_STATE), age);
     out->pid = ld32(b + H_WRITER_PID);
     out->heartbeat_age_s = (double)age / 1e9;
     out->writer_time_ns = (int64_t)ld64(b + H_WRITER_TIME_NS);
@@ -632,4 +627,80 @@ SHMTF_API int shmtf_get_writer_status(shmtf_reader *r, shmtf_writer_status *out)
     out->rejected = 0;
     for (int i = 1; i < SHMTF_N_REASONS; i++) out->rejected += ld64(b + H_REJECTED + 8 * i);
     return ok();
+}
+
+/* ---------------------------------------------------------------- waiting for new data */
+
+struct shmtf_waiter {
+    uint8_t *header; /* a mapping of its own of the segment's header page (mremap of r's) */
+};
+
+SHMTF_API int shmtf_waiter_open(const shmtf_reader *r, shmtf_waiter **out) {
+    if (!r || !out) return fail(SHMTF_E_USAGE, "shmtf_waiter_open: a NULL argument");
+    *out = NULL;
+    shmtf_waiter *w = calloc(1, sizeof *w);
+    if (!w) return fail(SHMTF_E_NO_MEMORY, "out of memory");
+    /* old_size 0: a second mapping of the same shared pages, independent of r's (Linux) */
+    void *m = mremap(r->map, 0, SHMTF_HEADER_SIZE, MREMAP_MAYMOVE);
+    if (m == MAP_FAILED) {
+        int e = errno;
+        free(w);
+        return fail(SHMTF_E_SYSTEM, "cannot map the segment's header for waiting: %s", strerror(e));
+    }
+    w->header = m;
+    *out = w;
+    return ok();
+}
+
+SHMTF_API void shmtf_waiter_close(shmtf_waiter *w) {
+    if (!w) return;
+    munmap(w->header, SHMTF_HEADER_SIZE);
+    free(w);
+}
+
+SHMTF_API uint32_t shmtf_waiter_word(const shmtf_waiter *w) { return w ? ld32_acq(w->header + H_NOTIFY) : 0; }
+
+SHMTF_API int shmtf_waiter_superseded(const shmtf_waiter *w) {
+    return w && ld32_acq(w->header + H_STATE) == STATE_SUPERSEDED;
+}
+
+SHMTF_API void shmtf_deadline_start(shmtf_deadline *d, int64_t timeout_ns) {
+    if (d) deadline_start(d, timeout_ns);
+}
+
+SHMTF_API int shmtf_deadline_expired(shmtf_deadline *d, const shmtf_waiter *w) {
+    return !d || deadline_expired(d, w ? w->header : NULL);
+}
+
+SHMTF_API int shmtf_wait(const shmtf_waiter *w, uint32_t last, const shmtf_deadline *d) {
+    int64_t ns = d ? deadline_left_ns(d) : 0;
+    if (!w) {
+        struct timespec ts = {0, ns < 1000000 ? (long)ns : 1000000L};
+        nanosleep(&ts, NULL);
+        return 1;
+    }
+    int rc = notify_wait(w->header, last, ns < WAIT_SLICE_NS ? ns : WAIT_SLICE_NS);
+    return rc == 1;
+}
+
+SHMTF_API int shmtf_wait_for_transform(shmtf_reader *r, const char *target, const char *source, int64_t time,
+                                       int64_t timeout_ns) {
+    int rc = shmtf_can_transform(r, target, source, time);
+    if (rc == SHMTF_OK || timeout_ns <= 0 || rc == SHMTF_E_USAGE) return rc;
+    shmtf_deadline d;
+    deadline_start(&d, timeout_ns);
+    shmtf_waiter *w = NULL;
+    for (;;) {
+        if (!w || shmtf_waiter_superseded(w)) { /* first, or the reader re-attached */
+            shmtf_waiter_close(w);
+            w = NULL;
+            if (shmtf_waiter_open(r, &w) != SHMTF_OK) break;
+        }
+        uint32_t last = shmtf_waiter_word(w);
+        rc = shmtf_can_transform(r, target, source, time);
+        if (rc == SHMTF_OK || rc == SHMTF_E_USAGE || shmtf_deadline_expired(&d, w)) break;
+        shmtf_wait(w, last, &d); /* leaves the failure's text in place */
+    }
+    shmtf_waiter_close(w);
+    return rc;
 }
