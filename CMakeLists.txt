@@ -85,10 +85,11 @@ if(SHMTF_BUILD_PYTHON)
   target_compile_options(shmtf_msgkernels PRIVATE -O3 -Wall -Wextra -ffp-contract=off)
   install(TARGETS shmtf_msgkernels LIBRARY DESTINATION ${PYDIR}/shmtf)
 
-  # the first pass over a recording (shmtf.bag): setup.py's shmtf._bagscan
-  Python3_add_library(shmtf_bagscan MODULE WITH_SOABI ${CORE}/bagscan.c ${CORE}/cdr.c)
+  # loading a recording (shmtf.bag): setup.py's shmtf._bagscan
+  Python3_add_library(shmtf_bagscan MODULE WITH_SOABI ${CORE}/bagscan.c ${CORE}/bagload.c
+    ${CORE}/cdr.c ${CORE}/store.c ${CORE}/names.c ${CORE}/segment.c ${CORE}/ingest.c)
   set_target_properties(shmtf_bagscan PROPERTIES OUTPUT_NAME _bagscan C_STANDARD 11 C_EXTENSIONS OFF)
-  target_include_directories(shmtf_bagscan PRIVATE ${CORE})
+  target_include_directories(shmtf_bagscan PRIVATE ${CORE} ${CMAKE_CURRENT_SOURCE_DIR}/shmtf/include)
   target_compile_options(shmtf_bagscan PRIVATE ${SHMTF_CORE_FLAGS})
   install(TARGETS shmtf_bagscan LIBRARY DESTINATION ${PYDIR}/shmtf)
 

@@ -84,9 +84,11 @@ setup(
             extra_compile_args=["-std=c11", "-O3", "-Wall", "-Wextra", "-ffp-contract=off"],
         ),
         Extension(
-            "shmtf._bagscan",  # the first pass over a recording (shmtf.bag)
-            sources=["shmtf/core/bagscan.c", "shmtf/core/cdr.c"],
-            include_dirs=["shmtf/core"],
+            "shmtf._bagscan",  # loading a recording (shmtf.bag)
+            sources=["shmtf/core/bagscan.c", "shmtf/core/bagload.c", "shmtf/core/cdr.c",
+                     "shmtf/core/store.c", "shmtf/core/names.c", "shmtf/core/segment.c",
+                     "shmtf/core/ingest.c"],
+            include_dirs=["shmtf/core", "shmtf/include"],
             extra_compile_args=CFLAGS,
         ),
         *_rclloop(),

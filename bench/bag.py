@@ -12,8 +12,8 @@ built as CDR here, byte for byte what rclpy would serialize, so that writing the
 
 Figures, each beside its anchor from the same run:
 
-1. **load**: ``Buffer.from_bag`` of the whole bag (both passes: the counting pass and the
-   ingest into the segment), transforms per second; anchor: rosbags deserializing each message
+1. **load**: ``Buffer.from_bag`` of the whole bag (its one pass over the bag and the write of
+   the segment), transforms per second; anchor: rosbags deserializing each message
    plus a tf2_py ``BufferCore.set_transform`` per transform, over the first
    ``--anchor-seconds`` of the same bag (the whole hour would take tf2 minutes);
 2. **memory per stored sample**: the segment's memory (the blocks /dev/shm holds for it) over
@@ -217,8 +217,9 @@ def shmtf_side(path: Path, seconds: int, rng: random.Random, lookups: int) -> di
             "refused": rep.refused,
             "load_s": load_s,
             "load_cpu_s": load_cpu,
-            "first_pass_s": rep.first_pass_s,
-            "second_pass_s": rep.second_pass_s,
+            "read_s": rep.read_s,
+            "write_s": rep.write_s,
+            "passes": rep.passes,
             "rosbags_read_s": read_s,
             "transforms_per_s": rep.stored / load_s,
             "transforms_per_cpu_s": rep.stored / load_cpu,
@@ -308,17 +309,17 @@ def main(argv: list[str] | None = None) -> int:
             f"{meta['date']}, {meta['machine']}, Python {meta['python']}, commit {meta['commit']}. "
             + h.load_line(meta),
             f"Recording: mcap, {args.seconds} s at 100 Hz x 30 frames = {total} transforms "
-            f"({bag_bytes / 1e6:.0f} MB). shmtf loads all of it (both passes); tf2's anchor loads "
+            f"({bag_bytes / 1e6:.0f} MB). shmtf loads all of it; tf2's anchor loads "
             f"its first {min(args.anchor_seconds, args.seconds)} s ({tf['transforms']} transforms) "
             "and answers over that shorter history. Segment: "
             f"{sh['segment_bytes'] / 1e6:.0f} MB held of {sh['segment_size'] / 1e6:.0f} MB of "
             f"address space; {sh['overwritten']} overwritten, refused: {sh['refused'] or 'none'}.",
             h.md_table(["figure", "shmtf", "tf2 (anchor)", "ratio", "target"], rows),
-            f"Where shmtf's load goes: first pass (rosbags read + C count) "
-            f"{sh['first_pass_s']:.2f} s, second pass (rosbags read + C ingest) "
-            f"{sh['second_pass_s']:.2f} s; one rosbags read of the bag alone takes "
-            f"{sh['rosbags_read_s']:.2f} s. Wall times are from a shared machine (load average "
-            "above).",
+            f"Where shmtf's load goes: {sh['passes']} pass(es) over the bag (rosbags read + C "
+            f"parse and tf2's insert rules into per-frame histories) {sh['read_s']:.2f} s, "
+            f"creating and writing the segment {sh['write_s']:.2f} s; one rosbags read of the "
+            f"bag alone (through shmtf.bag's record iterator) takes {sh['rosbags_read_s']:.2f} s. "
+            "Wall times are from a shared machine (load average above).",
         ]
     )
     name = "bag" if args.seconds >= 3600 else f"bag-{args.seconds}s"

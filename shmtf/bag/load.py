@@ -1,10 +1,11 @@
-"""Loading a whole recording into a segment: the first pass sizes it, the second fills it.
+"""Loading a whole recording into a segment: one pass builds it, one write stores it.
 
-The first pass parses every transform message with the writer's C parser (``shmtf._bagscan``)
-and counts samples per frame; :func:`shmtf.bag.sizing.size_for` turns the counts into capacities
-under which nothing is pruned or overwritten. The second pass feeds the same bytes, in bag order,
-to the writer's ingest path (:meth:`shmtf.ingest.TransformStore.ingest_cdr`): tf2's insert rules,
-refusals counted in the segment's header by reason and logged as the writer logs them.
+One pass over the bag feeds every transform message, in bag order, to ``shmtf._bagscan.Loader``
+(shmtf/core/bagload.c): the writer's C parser, store_set's checks and frame numbering, and tf2's
+insert rules applied to each frame's history in process memory. :func:`shmtf.bag.sizing.size_for`
+turns what it built into capacities under which nothing is pruned or overwritten; the segment is
+created with them and written at once, one frame at a time. Refusals are counted in the
+segment's header by reason, as the writer counts them, and the first of each reason is logged.
 """
 
 from __future__ import annotations
@@ -15,17 +16,19 @@ import secrets
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from shmtf import _bagscan, _core
-from shmtf.bag.sizing import size_for
+from shmtf.bag.sizing import default_cache_time, keeps_everything, size_for
 from shmtf.bag.source import DEFAULT_STATIC_TOPIC, DEFAULT_TF_TOPIC, BagSource
-from shmtf.ingest.store import TransformStore
+from shmtf.ingest.store import REJECTION_REASONS, TransformStore
 from shmtf.naming import normalize_segment_name
 from shmtf.segment import Capacities, unlink_segment
 
 __all__ = ["DEFAULT_AUTHORITY", "LoadReport", "LoadedBag", "load_bag", "segment_name_for"]
 
 log = logging.getLogger("shmtf.bag")
+writer_log = logging.getLogger("shmtf.writer")  # refusals are logged as the writer logs them
 
 #: The authority recorded for every sample of a recording (the "broadcaster" in the YAML dump).
 DEFAULT_AUTHORITY = "bag"
@@ -54,8 +57,9 @@ class LoadReport:
     last_stamp_ns: int = 0
     last_bag_time_ns: int = 0
     seconds: float = 0.0
-    first_pass_s: float = 0.0
-    second_pass_s: float = 0.0
+    read_s: float = 0.0
+    write_s: float = 0.0
+    passes: int = 1
 
     def summary(self) -> str:
         """One line: messages per topic, transforms stored, refusals by reason."""
@@ -139,9 +143,14 @@ def load_bag(
         raise TypeError("cache_time_ns must be integer nanoseconds")
     started = time.perf_counter()
     with BagSource.open(path, tf_topic=tf_topic, static_topic=static_topic) as src:
-        scan, problems = _first_pass(src)
-        first_pass_s = time.perf_counter() - started
-        sizing = size_for(scan, cache_time_ns)
+        loader, passes = _read(src, cache_time_ns), 1
+        result = loader.result()
+        if cache_time_ns is None and not keeps_everything(result, default_cache_time(result)):
+            # stamps spanning more than the longest cache: read again with tf2's pruning on
+            loader, passes = _read(src, default_cache_time(result)), 2
+            result = loader.result()
+        read_s = time.perf_counter() - started
+        sizing = size_for(result, cache_time_ns)
         kept = segment is not None
         name = (
             segment_name_for(segment)
@@ -149,6 +158,7 @@ def load_bag(
             else f"/shmtf_bag_{os.getpid()}_{secrets.token_hex(6)}"
         )
         caps = sizing.capacities
+        write_started = time.perf_counter()
         store = TransformStore.create(
             name,
             max_frames=caps.max_frames,
@@ -158,22 +168,22 @@ def load_bag(
             heartbeat_hz=0,
         )
         try:
-            report = LoadReport(str(path), caps, messages=dict(src.counts))
+            report = LoadReport(str(path), caps, messages=dict(src.counts), passes=passes)
             report.problems.extend(src.skipped)
             report.problems.extend(sizing.notes)
-            report.problems.extend(problems)
-            second_started = time.perf_counter()
-            last_bag_time = _second_pass(src, store, authority)
-            report.second_pass_s = time.perf_counter() - second_started
-            report.first_pass_s = first_pass_s
+            report.problems.extend(_listed(src, result))
+            firsts = loader.write(store.core_writer, authority)
+            del loader  # the histories' memory, now in the segment
             if src.read_error:
                 report.problems.append(src.read_error)
-            _finish(report, store, scan, last_bag_time)
+            _finish(report, store, result)
+            report.read_s, report.write_s = read_s, time.perf_counter() - write_started
         except BaseException:
             store.close()
             store.unlink()
             raise
         store.close()
+    _log_refusals(firsts)
     report.seconds = time.perf_counter() - started
     for line in report.problems:
         log.warning("bag %s: %s", path, line)
@@ -181,56 +191,50 @@ def load_bag(
     return LoadedBag(name, report, kept)
 
 
-def _first_pass(src: BagSource) -> tuple[dict[str, object], list[str]]:
-    scan = _bagscan.Scan()
-    problems: list[str] = []
-    refused = 0
-    for rec in src.records():
-        why = (
-            rec.why or "not converted to CDR" if rec.cdr is None else scan.add(rec.cdr, rec.static)
+def _read(src: BagSource, cache_time_ns: int | None) -> _bagscan.Loader:
+    loader = _bagscan.Loader(cache_time_ns=cache_time_ns or 0, listed=_MAX_LISTED)
+    src.feed(loader)
+    return loader
+
+
+def _listed(src: BagSource, result: dict[str, Any]) -> list[str]:
+    """One line per message refused whole (the first ``_MAX_LISTED``), then a count."""
+    lines = [
+        f"message on {src.static_topic if static else src.tf_topic} at bag time "
+        f"{_core.time_text(bag_time)} refused (TF_MALFORMED_MESSAGE): {why}"
+        for static, bag_time, why in result["problems"]
+    ]
+    more = int(result["malformed"]) - len(lines)
+    if more > 0:
+        lines.append(f"{more} more messages refused (TF_MALFORMED_MESSAGE)")
+    return lines
+
+
+def _log_refusals(firsts: list[tuple[int, bytes, bytes, int, int]]) -> None:
+    """The first refused transform of each reason, as the writer words it, and how many more."""
+    for reason, child, parent, every, count in firsts:
+        name = REJECTION_REASONS[reason]
+        tags = [REJECTION_REASONS[r] for r in range(1, len(REJECTION_REASONS)) if every & (1 << r)]
+        more = f" ({count - 1} more like it in this bag)" if count > 1 else ""
+        level = logging.DEBUG if name == "TF_RING_FULL" else logging.ERROR
+        writer_log.log(
+            level,
+            "%s: ignoring transform from %r to %r (authority from the bag)%s",
+            ", ".join(tags or [name]),
+            parent.decode("utf-8", "backslashreplace"),
+            child.decode("utf-8", "backslashreplace"),
+            more,
         )
-        if isinstance(why, str):
-            refused += 1
-            if refused <= _MAX_LISTED:
-                topic = src.static_topic if rec.static else src.tf_topic
-                problems.append(
-                    f"message on {topic} at bag time {_core.time_text(rec.bag_time_ns)} refused "
-                    f"(TF_MALFORMED_MESSAGE): {why}"
-                )
-    if refused > _MAX_LISTED:
-        problems.append(f"{refused - _MAX_LISTED} more messages refused (TF_MALFORMED_MESSAGE)")
-    return scan.result(), problems
 
 
-def _second_pass(src: BagSource, store: TransformStore, authority: str) -> int:
-    """Feed every message to the store in bag order; return the last bag time read."""
-    ingest = store.ingest_cdr
-    writer = store.core_writer
-    malformed = _core.REASONS.index("TF_MALFORMED_MESSAGE")
-    last = 0
-    for rec in src.records():
-        last = rec.bag_time_ns
-        if rec.cdr is None:  # a ROS 1 message that did not convert: counted as the writer does
-            writer.count_message()
-            writer.reject(malformed)
-            continue
-        ingest(rec.cdr, static=rec.static, authority=authority)
-    return last
-
-
-def _finish(
-    report: LoadReport,
-    store: TransformStore,
-    scan: dict[str, object],
-    last_bag_time: int,
-) -> None:
+def _finish(report: LoadReport, store: TransformStore, result: dict[str, Any]) -> None:
     counters = store.counters()
-    report.transforms = int(scan["transforms"])  # type: ignore[call-overload]
+    report.transforms = int(result["transforms"])
     report.stored = counters["stored"]
     report.overwritten = counters["overwritten"]
     report.refused = {r: counters[r] for r in _core.REASONS[1:] if counters.get(r)}
-    report.first_stamp_ns = int(scan["min_stamp_ns"])  # type: ignore[call-overload]
-    report.last_stamp_ns = int(scan["max_stamp_ns"])  # type: ignore[call-overload]
-    report.last_bag_time_ns = last_bag_time
+    report.first_stamp_ns = int(result["min_stamp_ns"])
+    report.last_stamp_ns = int(result["max_stamp_ns"])
+    report.last_bag_time_ns = int(result["last_bag_time_ns"])
     # The segment's clock is the recording's: a Buffer's now_ns() is the last receive time.
-    store.set_clock(last_bag_time, sim=True)
+    store.set_clock(report.last_bag_time_ns, sim=True)

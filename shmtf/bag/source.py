@@ -49,8 +49,8 @@ class TfRecord:
 class BagSource:
     """An open recording, read for its transform topics.
 
-    Use :meth:`open` (a context manager). :meth:`records` may be called more than once (the
-    loader makes two passes). A bag that ends early (truncated, damaged at the tail) yields what
+    Use :meth:`open` (a context manager). :meth:`records` and :meth:`feed` may be called more
+    than once. A bag that ends early (truncated, damaged at the tail) yields what
     precedes the damage; :attr:`read_error` then says what went wrong.
     """
 
@@ -149,6 +149,30 @@ class BagSource:
         for conns in passes:
             if conns:
                 yield from self._read(conns)
+
+    def feed(self, loader: Any) -> None:
+        """Every transform message, in bag order, into ``loader`` (a ``shmtf._bagscan.Loader``).
+
+        A rosbag2 bag's messages go from rosbags' generator to the loader's C loop with no
+        Python step per message; a ROS 1 bag's are converted to CDR here first. Reading stops at
+        damage in the bag, as :meth:`records` does (:attr:`read_error` says why).
+        """
+        if self.is_ros1:
+            for rec in self.records():
+                if rec.cdr is None:
+                    loader.refuse(rec.static, rec.bag_time_ns, rec.why)
+                else:
+                    loader.add(rec.cdr, rec.static, rec.bag_time_ns)
+            return
+        self.read_error = None
+        statics = tuple(c for c in self.connections if c.topic == self.static_topic)
+        try:
+            loader.feed(self.reader.messages(connections=self.connections), statics)
+        except MemoryError:
+            raise
+        except Exception as exc:  # a truncated or damaged bag: keep what was read
+            n = loader.result()["messages"]
+            self.read_error = f"bag ends early after {n} transform messages: {_why(exc)}"
 
     def _read(self, conns: list[Any]) -> Iterator[TfRecord]:
         static_topic = self.static_topic

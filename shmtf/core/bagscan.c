@@ -15,7 +15,8 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "store.h"
+#include "bagload.h"
+#include "writer_api.h"
 
 typedef struct {
     char *name; /* NULL: empty slot */
@@ -193,18 +194,261 @@ static PyTypeObject ScanType = {
     .tp_methods = Scan_methods,
 };
 
+/* ================================================================ Loader: the one-pass load
+ *
+ * Loader.feed iterates rosbags' message generator itself (no Python object per message besides
+ * rosbags' own), bagload.c builds every frame's history, and Loader.write fills the segment of a
+ * _core.Writer (through the API _core lends, writer_api.h) in one go. */
+
+typedef struct {
+    PyObject_HEAD bagload_t bl;
+    int ready;
+    PyObject *problems; /* [(static, bag_time_ns, why)], the first `listed` messages refused whole */
+    Py_ssize_t listed;
+    int64_t last_bag_time;
+} LoaderObject;
+
+static int Loader_init(LoaderObject *self, PyObject *args, PyObject *kw) {
+    static char *kwlist[] = {"cache_time_ns", "listed", NULL};
+    long long cache = 0;
+    Py_ssize_t listed = 20;
+    if (!PyArg_ParseTupleAndKeywords(args, kw, "|Ln:Loader", kwlist, &cache, &listed)) return -1;
+    if (self->ready) {
+        PyErr_SetString(PyExc_RuntimeError, "Loader.__init__ called twice");
+        return -1;
+    }
+    self->problems = PyList_New(0);
+    if (!self->problems) return -1;
+    if (bl_init(&self->bl, (int64_t)cache) < 0) {
+        PyErr_NoMemory();
+        return -1;
+    }
+    self->listed = listed;
+    self->ready = 1;
+    return 0;
+}
+
+static void Loader_dealloc(LoaderObject *self) {
+    if (self->ready) bl_free(&self->bl);
+    Py_XDECREF(self->problems);
+    Py_TYPE(self)->tp_free((PyObject *)self);
+}
+
+static int loader_ready(LoaderObject *self) {
+    if (self->ready) return 1;
+    PyErr_SetString(PyExc_ValueError, "Loader is not initialised or has been written");
+    return 0;
+}
+
+static int note_problem(LoaderObject *self, int is_static, int64_t bag_time, const char *why) {
+    if (PyList_GET_SIZE(self->problems) >= self->listed) return 0;
+    PyObject *item = Py_BuildValue("(OLs)", is_static ? Py_True : Py_False, (long long)bag_time,
+                                   why ? why : "malformed");
+    if (!item) return -1;
+    int rc = PyList_Append(self->problems, item);
+    Py_DECREF(item);
+    return rc;
+}
+
+/* One message's bytes into the load; -1 with an exception set. */
+static int loader_add(LoaderObject *self, PyObject *data, int is_static, int64_t bag_time) {
+    Py_buffer view;
+    if (PyObject_GetBuffer(data, &view, PyBUF_SIMPLE) < 0) return -1;
+    const char *why = NULL;
+    long n = bl_add(&self->bl, view.buf, (size_t)view.len, is_static, &why);
+    PyBuffer_Release(&view);
+    self->last_bag_time = bag_time;
+    if (n == -2) {
+        PyErr_NoMemory();
+        return -1;
+    }
+    if (n == -1) return note_problem(self, is_static, bag_time, why);
+    return 0;
+}
+
+static PyObject *Loader_feed(LoaderObject *self, PyObject *args) {
+    PyObject *messages, *statics;
+    if (!PyArg_ParseTuple(args, "OO!:feed", &messages, &PyTuple_Type, &statics)) return NULL;
+    if (!loader_ready(self)) return NULL;
+    PyObject *it = PyObject_GetIter(messages);
+    if (!it) return NULL;
+    PyObject *item;
+    Py_ssize_t n_static = PyTuple_GET_SIZE(statics);
+    while ((item = PyIter_Next(it))) {
+        if (!PyTuple_Check(item) || PyTuple_GET_SIZE(item) != 3) {
+            Py_DECREF(item);
+            Py_DECREF(it);
+            PyErr_SetString(PyExc_TypeError, "feed: messages must be (connection, bag_time_ns, data)");
+            return NULL;
+        }
+        PyObject *conn = PyTuple_GET_ITEM(item, 0);
+        int is_static = 0;
+        for (Py_ssize_t i = 0; i < n_static; i++)
+            if (PyTuple_GET_ITEM(statics, i) == conn) is_static = 1;
+        long long stamp = PyLong_AsLongLong(PyTuple_GET_ITEM(item, 1));
+        int rc = stamp == -1 && PyErr_Occurred() ? -1
+                                                 : loader_add(self, PyTuple_GET_ITEM(item, 2), is_static,
+                                                              (int64_t)stamp);
+        Py_DECREF(item);
+        if (rc < 0) {
+            Py_DECREF(it);
+            return NULL;
+        }
+    }
+    Py_DECREF(it);
+    if (PyErr_Occurred()) return NULL; /* the generator raised: what came before is kept */
+    Py_RETURN_NONE;
+}
+
+static PyObject *Loader_add(LoaderObject *self, PyObject *args) {
+    PyObject *data;
+    int is_static;
+    long long bag_time;
+    if (!PyArg_ParseTuple(args, "OpL:add", &data, &is_static, &bag_time)) return NULL;
+    if (!loader_ready(self) || loader_add(self, data, is_static, (int64_t)bag_time) < 0) return NULL;
+    Py_RETURN_NONE;
+}
+
+static PyObject *Loader_refuse(LoaderObject *self, PyObject *args) {
+    int is_static;
+    long long bag_time;
+    const char *why;
+    if (!PyArg_ParseTuple(args, "pLs:refuse", &is_static, &bag_time, &why)) return NULL;
+    if (!loader_ready(self)) return NULL;
+    bl_refuse_message(&self->bl);
+    self->last_bag_time = (int64_t)bag_time;
+    if (note_problem(self, is_static, (int64_t)bag_time, why) < 0) return NULL;
+    Py_RETURN_NONE;
+}
+
+static PyObject *Loader_result(LoaderObject *self, PyObject *Py_UNUSED(ignored)) {
+    if (!loader_ready(self)) return NULL;
+    const bagload_t *bl = &self->bl;
+    int any = bl->transforms > 0;
+    const char *largest = bl->ring_needed ? bl->names[bl->largest].name : "";
+    size_t largest_len = bl->ring_needed ? bl->names[bl->largest].len : 0;
+    PyObject *rejected = PyDict_New();
+    if (!rejected) return NULL;
+    for (int r = 1; r < SHMTF_N_REASONS; r++) {
+        PyObject *v = PyLong_FromUnsignedLongLong(bl->rejected[r]);
+        if (!v || PyDict_SetItem(rejected, PyLong_FromLong(r), v) < 0) { /* small ints: cached */
+            Py_XDECREF(v);
+            Py_DECREF(rejected);
+            return NULL;
+        }
+        Py_DECREF(v);
+    }
+    return Py_BuildValue(
+        "{s:K,s:K,s:K,s:K,s:K,s:N,s:I,s:I,s:N,s:n,s:L,s:L,s:L,s:O}", "messages",
+        (unsigned long long)bl->messages, "malformed", (unsigned long long)bl->malformed, "transforms",
+        (unsigned long long)bl->transforms, "stored", (unsigned long long)bl->stored, "overwritten",
+        (unsigned long long)bl->overwritten, "rejected", rejected, "frames", (unsigned)bl->n_frames,
+        "ring_needed", (unsigned)bl->ring_needed, "largest_frame",
+        PyUnicode_DecodeUTF8(largest, (Py_ssize_t)largest_len, "backslashreplace"), "max_name_bytes",
+        (Py_ssize_t)bl->max_name, "min_stamp_ns", (long long)(any ? bl->min_stamp : 0), "max_stamp_ns",
+        (long long)(any ? bl->max_stamp : 0), "last_bag_time_ns", (long long)self->last_bag_time,
+        "problems", self->problems);
+}
+
+static const shmtf_writer_api_t *writer_api(void) {
+    static const shmtf_writer_api_t *api;
+    if (!api) {
+        api = PyCapsule_Import(SHMTF_WRITER_API_CAPSULE, 0);
+        if (api && api->version != SHMTF_WRITER_API_VERSION) {
+            PyErr_Format(PyExc_ImportError, "shmtf._core lends writer API version %u, not %u",
+                         api->version, SHMTF_WRITER_API_VERSION);
+            api = NULL;
+        }
+    }
+    return api;
+}
+
+static PyObject *Loader_write(LoaderObject *self, PyObject *args) {
+    PyObject *writer;
+    const char *auth;
+    Py_ssize_t auth_len;
+    if (!PyArg_ParseTuple(args, "Os#:write", &writer, &auth, &auth_len)) return NULL;
+    if (!loader_ready(self)) return NULL;
+    const shmtf_writer_api_t *api = writer_api();
+    if (!api) return NULL;
+    store_t *st = api->lock(writer);
+    if (!st) {
+        PyErr_SetString(PyExc_ValueError, "the writer has been released");
+        return NULL;
+    }
+    const char *why = bl_write(&self->bl, st, auth, (size_t)auth_len, api->mono_ns());
+    api->unlock(writer);
+    if (why) {
+        PyErr_SetString(PyExc_ValueError, why);
+        return NULL;
+    }
+    PyObject *out = PyList_New(0);
+    if (!out) return NULL;
+    for (int r = 1; r < SHMTF_N_REASONS; r++) {
+        const bl_refusal_t *f = &self->bl.first[r];
+        if (!f->count) continue;
+        PyObject *item = Py_BuildValue("(iy#y#IK)", r, f->child ? f->child : "", (Py_ssize_t)f->child_len,
+                                       f->parent ? f->parent : "", (Py_ssize_t)f->parent_len,
+                                       (unsigned)f->all_reasons, (unsigned long long)f->count);
+        if (!item || PyList_Append(out, item) < 0) {
+            Py_XDECREF(item);
+            Py_DECREF(out);
+            return NULL;
+        }
+        Py_DECREF(item);
+    }
+    return out;
+}
+
+static PyMethodDef Loader_methods[] = {
+    {"feed", (PyCFunction)Loader_feed, METH_VARARGS,
+     "feed(messages, static_connections): load every (connection, bag_time_ns, data) of an "
+     "iterator (rosbags' messages()); a message of a connection in the tuple is static. An "
+     "exception of the iterator propagates; what it yielded before stays loaded."},
+    {"add", (PyCFunction)Loader_add, METH_VARARGS,
+     "add(data, static, bag_time_ns): load one serialized TFMessage."},
+    {"refuse", (PyCFunction)Loader_refuse, METH_VARARGS,
+     "refuse(static, bag_time_ns, why): count a message refused whole before parsing."},
+    {"result", (PyCFunction)Loader_result, METH_NOARGS,
+     "result() -> dict: messages, malformed, transforms, stored, overwritten, rejected {reason: n}, "
+     "frames, ring_needed, largest_frame, max_name_bytes, min_stamp_ns, max_stamp_ns, "
+     "last_bag_time_ns, problems [(static, bag_time_ns, why)]."},
+    {"write", (PyCFunction)Loader_write, METH_VARARGS,
+     "write(writer, authority) -> [(reason, child, parent, all_reasons, count)]: fill a fresh "
+     "segment's _core.Writer; the first refusal of each reason, for the log."},
+    {NULL, NULL, 0, NULL},
+};
+
+static PyTypeObject LoaderType = {
+    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "shmtf._bagscan.Loader",
+    .tp_basicsize = sizeof(LoaderObject),
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_doc = "A recording's transforms, loaded in one pass with tf2's rules, then written to a "
+              "segment at once (shmtf.bag).",
+    .tp_new = PyType_GenericNew,
+    .tp_init = (initproc)Loader_init,
+    .tp_dealloc = (destructor)Loader_dealloc,
+    .tp_methods = Loader_methods,
+};
+
 static struct PyModuleDef bagscan_module = {
     PyModuleDef_HEAD_INIT, "shmtf._bagscan",
     "The first pass over a recording's TFMessages (counts for sizing a segment).", -1, NULL,
 };
 
 PyMODINIT_FUNC PyInit__bagscan(void) {
-    if (PyType_Ready(&ScanType) < 0) return NULL;
+    if (PyType_Ready(&ScanType) < 0 || PyType_Ready(&LoaderType) < 0) return NULL;
     PyObject *m = PyModule_Create(&bagscan_module);
     if (!m) return NULL;
     Py_INCREF(&ScanType);
     if (PyModule_AddObject(m, "Scan", (PyObject *)&ScanType) < 0) {
         Py_DECREF(&ScanType);
+        Py_DECREF(m);
+        return NULL;
+    }
+    Py_INCREF(&LoaderType);
+    if (PyModule_AddObject(m, "Loader", (PyObject *)&LoaderType) < 0) {
+        Py_DECREF(&LoaderType);
         Py_DECREF(m);
         return NULL;
     }

@@ -360,3 +360,63 @@ void store_clear(store_t *st) {
     counter_add(st->seg.base + H_CLEARS, 1);
     seg_notify(st->seg.base);
 }
+
+/* ================================================================ bulk load (shmtf.bag)
+ *
+ * A recording is loaded into a fresh segment by shmtf/core/bagload.c, which applies tf2's
+ * insert rules to each frame's history in process memory and then writes every frame once.
+ * These three functions are its only ways into the segment; they reuse the helpers above, so a
+ * transform is judged, named and stored as store_set judges, names and stores it. */
+
+int store_check(const tf_in_t *in_raw, tf_in_t *out, uint32_t name_capacity, uint32_t *all_reasons) {
+    *out = *in_raw;
+    rotation_round_trip(in_raw->q, out->q);
+    strip_slash(&out->child, &out->child_len);
+    strip_slash(&out->parent, &out->parent_len);
+    uint32_t bad = validate(out);
+    if (all_reasons) *all_reasons = bad;
+    if (bad) {
+        for (int r = R_SELF_TRANSFORM; r <= R_DENORMALIZED_QUATERNION; r++)
+            if (bad & (1u << r)) return r;
+    }
+    if (!stamp_in_range(out->stamp)) return R_MALFORMED_MESSAGE;
+    if (out->child_len > name_capacity || out->parent_len > name_capacity) return R_NAME_TOO_LONG;
+    if (!shmtf_utf8_valid(out->child, out->child_len) || !shmtf_utf8_valid(out->parent, out->parent_len))
+        return R_INVALID_NAME;
+    return R_STORED;
+}
+
+uint32_t store_load_frame(store_t *st, const char *name, size_t len, uint32_t kind, const sample_t *v,
+                          uint32_t n, const char *authority, size_t auth_len, uint64_t inserts,
+                          uint64_t now_ns) {
+    if (len > st->seg.name_capacity || st->frame_count >= st->seg.max_frames || store_find(st, name, len))
+        return 0;
+    if (n > (kind == KIND_STATIC ? 1u : kind == KIND_DYNAMIC ? st->seg.ring_capacity : 0u)) return 0;
+    uint32_t id = frame_allocate(st, name, len);
+    uint8_t *fr = seg_frame(&st->seg, id - 1);
+    uint64_t odd = seq_write_begin(fr);
+    st32(fr + F_KIND, kind);
+    for (uint32_t i = 0; i < n; i++) sample_store(seg_slot(&st->seg, fr, i), &v[i]);
+    st32(fr + F_START, 0);
+    st32(fr + F_COUNT, n);
+    if (authority) write_authority(st, fr, authority, auth_len);
+    if (inserts) {
+        st64(fr + F_INSERTS, inserts);
+        st64(fr + F_LAST_INSERT_NS, now_ns);
+    }
+    seq_write_end(fr, odd);
+    seg_notify(st->seg.base);
+    return id;
+}
+
+void store_load_counts(store_t *st, uint64_t messages, uint64_t stored, uint64_t overwritten,
+                       const uint64_t rejected[SHMTF_N_REASONS]) {
+    uint8_t *b = st->seg.base;
+    counter_add(b + H_MESSAGES, messages);
+    counter_add(b + H_STORED, stored);
+    counter_add(b + H_OVERWRITTEN, overwritten);
+    for (int r = 1; r < SHMTF_N_REASONS; r++) counter_add(b + H_REJECTED + 8 * r, rejected[r]);
+    seg_notify(b);
+}
+
+int store_sample_equal(const sample_t *a, const sample_t *b) { return sample_equal(a, b); }

@@ -51,4 +51,26 @@ uint32_t store_find(const store_t *st, const char *name, size_t len);
  * on a malformed buffer returns -1 and sets *why. */
 long cdr_parse_tfmessage(const uint8_t *buf, size_t len, tf_in_t **out, const char **why);
 
+/* ---- bulk load (shmtf.bag: shmtf/core/bagload.c) ---- */
+
+/* store_set's judgement of one transform, with no segment: `out` is the transform as stored
+ * (rotation read back as tf2 does, one leading '/' stripped from each name); returns R_STORED or
+ * the first reason store_set would refuse it for, short of the frame capacity (the caller's). */
+int store_check(const tf_in_t *in, tf_in_t *out, uint32_t name_capacity, uint32_t *all_reasons);
+
+/* Append frame `name` (new to the segment) with its whole history: kind (KIND_*), the samples
+ * oldest first (at most one for a static frame, ring_capacity for a dynamic one), the authority
+ * (NULL: none, the frame never stored), its insert count. One seqlock section. Returns the frame
+ * id, or 0 (nothing written) if the name is known, too long, or the segment is full. */
+uint32_t store_load_frame(store_t *st, const char *name, size_t len, uint32_t kind, const sample_t *v,
+                          uint32_t n, const char *authority, size_t auth_len, uint64_t inserts,
+                          uint64_t now_ns);
+
+/* Add a load's totals to the header's counters (messages, stored, overwritten, rejected[reason]). */
+void store_load_counts(store_t *st, uint64_t messages, uint64_t stored, uint64_t overwritten,
+                       const uint64_t rejected[SHMTF_N_REASONS]);
+
+/* tf2's TransformStorage::operator== (the exact copy insert drops), for the bulk load. */
+int store_sample_equal(const sample_t *a, const sample_t *b);
+
 #endif
