@@ -1,19 +1,9 @@
-"""Type stubs for shmtf._bagscan (shmtf/core/bagscan.c): the first pass over a recording."""
+"""Type stubs for shmtf._bagscan (shmtf/core/bagscan.c): loading a recording in one pass."""
 
 from collections.abc import Iterable
 from typing import Any
 
 from typing_extensions import Buffer as _Buf
-
-class Scan:
-    """Counts of a recording's TFMessages, per frame (one leading '/' stripped)."""
-
-    def __init__(self) -> None: ...
-    def add(self, data: _Buf, static: bool, /) -> int | str:
-        """Count one serialized TFMessage: its transform count, or why it does not parse."""
-    def result(self) -> dict[str, Any]:
-        """frames {name: (dynamic, static)}, messages, transforms, malformed, max_name_bytes,
-        min_stamp_ns, max_stamp_ns."""
 
 class Loader:
     """A recording's transforms loaded in one pass with tf2's rules (shmtf/core/bagload.c), then
