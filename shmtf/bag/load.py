@@ -183,7 +183,7 @@ def load_bag(
             store.unlink()
             raise
         store.close()
-    _log_refusals(firsts)
+    _log_refusals(firsts, authority)
     report.seconds = time.perf_counter() - started
     for line in report.problems:
         log.warning("bag %s: %s", path, line)
@@ -192,7 +192,13 @@ def load_bag(
 
 
 def _read(src: BagSource, cache_time_ns: int | None) -> _bagscan.Loader:
-    loader = _bagscan.Loader(cache_time_ns=cache_time_ns or 0, listed=_MAX_LISTED)
+    """One pass over the bag into a new Loader (no cache time: keep everything).
+
+    A cache time out of range is clamped here and refused, as the writer refuses it, when the
+    segment is created.
+    """
+    cache = 0 if cache_time_ns is None else max(0, min(int(cache_time_ns), _core.CACHE_TIME_MAX))
+    loader = _bagscan.Loader(cache_time_ns=cache, listed=_MAX_LISTED)
     src.feed(loader)
     return loader
 
@@ -210,7 +216,7 @@ def _listed(src: BagSource, result: dict[str, Any]) -> list[str]:
     return lines
 
 
-def _log_refusals(firsts: list[tuple[int, bytes, bytes, int, int]]) -> None:
+def _log_refusals(firsts: list[tuple[int, bytes, bytes, int, int]], authority: str) -> None:
     """The first refused transform of each reason, as the writer words it, and how many more."""
     for reason, child, parent, every, count in firsts:
         name = REJECTION_REASONS[reason]
@@ -219,10 +225,11 @@ def _log_refusals(firsts: list[tuple[int, bytes, bytes, int, int]]) -> None:
         level = logging.DEBUG if name == "TF_RING_FULL" else logging.ERROR
         writer_log.log(
             level,
-            "%s: ignoring transform from %r to %r (authority from the bag)%s",
+            "%s: ignoring transform from %r to %r (authority %r)%s",
             ", ".join(tags or [name]),
             parent.decode("utf-8", "backslashreplace"),
             child.decode("utf-8", "backslashreplace"),
+            authority,
             more,
         )
 

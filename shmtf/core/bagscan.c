@@ -24,6 +24,7 @@
 typedef struct {
     PyObject_HEAD bagload_t bl;
     int ready;
+    int written; /* the histories went into a segment (and their memory with them) */
     PyObject *problems; /* [(static, bag_time_ns, why)], the first `listed` messages refused whole */
     Py_ssize_t listed;
     int64_t last_bag_time;
@@ -56,9 +57,21 @@ static void Loader_dealloc(LoaderObject *self) {
 }
 
 static int loader_ready(LoaderObject *self) {
-    if (self->ready) return 1;
-    PyErr_SetString(PyExc_ValueError, "Loader is not initialised or has been written");
-    return 0;
+    if (!self->ready) {
+        PyErr_SetString(PyExc_ValueError, "Loader is not initialised");
+        return 0;
+    }
+    return 1;
+}
+
+/* Ready, and its histories not yet written (a written Loader holds none). */
+static int loader_open(LoaderObject *self) {
+    if (!loader_ready(self)) return 0;
+    if (self->written) {
+        PyErr_SetString(PyExc_ValueError, "Loader has been written to a segment: make a new one");
+        return 0;
+    }
+    return 1;
 }
 
 static int note_problem(LoaderObject *self, int is_static, int64_t bag_time, const char *why) {
@@ -90,7 +103,7 @@ static int loader_add(LoaderObject *self, PyObject *data, int is_static, int64_t
 static PyObject *Loader_feed(LoaderObject *self, PyObject *args) {
     PyObject *messages, *statics;
     if (!PyArg_ParseTuple(args, "OO!:feed", &messages, &PyTuple_Type, &statics)) return NULL;
-    if (!loader_ready(self)) return NULL;
+    if (!loader_open(self)) return NULL;
     PyObject *it = PyObject_GetIter(messages);
     if (!it) return NULL;
     PyObject *item;
@@ -126,7 +139,7 @@ static PyObject *Loader_add(LoaderObject *self, PyObject *args) {
     int is_static;
     long long bag_time;
     if (!PyArg_ParseTuple(args, "OpL:add", &data, &is_static, &bag_time)) return NULL;
-    if (!loader_ready(self) || loader_add(self, data, is_static, (int64_t)bag_time) < 0) return NULL;
+    if (!loader_open(self) || loader_add(self, data, is_static, (int64_t)bag_time) < 0) return NULL;
     Py_RETURN_NONE;
 }
 
@@ -135,7 +148,7 @@ static PyObject *Loader_refuse(LoaderObject *self, PyObject *args) {
     long long bag_time;
     const char *why;
     if (!PyArg_ParseTuple(args, "pLs:refuse", &is_static, &bag_time, &why)) return NULL;
-    if (!loader_ready(self)) return NULL;
+    if (!loader_open(self)) return NULL;
     bl_refuse_message(&self->bl);
     self->last_bag_time = (int64_t)bag_time;
     if (note_problem(self, is_static, (int64_t)bag_time, why) < 0) return NULL;
@@ -189,7 +202,7 @@ static PyObject *Loader_write(LoaderObject *self, PyObject *args) {
     const char *auth;
     Py_ssize_t auth_len;
     if (!PyArg_ParseTuple(args, "Os#:write", &writer, &auth, &auth_len)) return NULL;
-    if (!loader_ready(self)) return NULL;
+    if (!loader_open(self)) return NULL;
     const shmtf_writer_api_t *api = writer_api();
     if (!api) return NULL;
     store_t *st = api->lock(writer);
@@ -199,6 +212,7 @@ static PyObject *Loader_write(LoaderObject *self, PyObject *args) {
     }
     const char *why = bl_write(&self->bl, st, auth, (size_t)auth_len, api->mono_ns());
     api->unlock(writer);
+    self->written = 1; /* even a failed write may have freed histories */
     if (why) {
         PyErr_SetString(PyExc_ValueError, why);
         return NULL;

@@ -9,6 +9,7 @@ insert counts, authorities) and the same counters, refusals included.
 
 from __future__ import annotations
 
+import logging
 import math
 import struct
 
@@ -171,3 +172,39 @@ def test_the_bulk_load_writes_the_segment_store_set_writes(tmp_path, cache_time_
     finally:
         unlink_segment(bulk)
         unlink_segment(slow)
+
+
+def test_each_reason_refused_is_logged_once_as_the_writer_words_it(tmp_path, caplog):
+    recs = [("/tf", 1 + i, [_tf("a", "a", T0 + i)]) for i in range(5)]
+    recs.append(("/tf", 9, [_tf("a", "b", T0, math.nan)]))
+    path = write_bag(tmp_path / "refusals", recs, "mcap")
+    with caplog.at_level(logging.ERROR, logger="shmtf.writer"):
+        loaded = load_bag(path, authority="rec")
+        loaded.forget()
+    lines = [r.getMessage() for r in caplog.records if r.name == "shmtf.writer"]
+    assert lines == [
+        "TF_SELF_TRANSFORM: ignoring transform from 'a' to 'a' (authority 'rec') "
+        "(4 more like it in this bag)",
+        "TF_NAN_INPUT: ignoring transform from 'a' to 'b' (authority 'rec')",
+    ]
+    assert loaded.report.refused == {"TF_SELF_TRANSFORM": 5, "TF_NAN_INPUT": 1}
+
+
+def test_a_loader_written_to_a_segment_takes_nothing_more(tmp_path):
+    from shmtf import _bagscan
+
+    path = write_bag(tmp_path / "one", [("/tf", 1, [_tf("a", "b", T0)])], "mcap")
+    loader = _bagscan.Loader()
+    with BagSource.open(path) as src:
+        src.feed(loader)
+    store = TransformStore.create("/" + unique_name(), max_frames=4, heartbeat_hz=0)
+    try:
+        assert loader.write(store.core_writer, "bag") == []
+        with pytest.raises(ValueError, match="has been written"):
+            loader.write(store.core_writer, "bag")
+        with pytest.raises(ValueError, match="has been written"):
+            loader.add(b"", False, 0)
+        assert store.counters()["stored"] == 1
+    finally:
+        store.close()
+        store.unlink()
