@@ -187,9 +187,11 @@ def shmtf_side(path: Path, seconds: int, rng: random.Random, lookups: int) -> di
             pass
         read_s = time.perf_counter() - t0
     gc.collect()
+    rss0 = _rss()
     t0, c0 = time.perf_counter(), time.process_time()
     buf = shmtf.Buffer.from_bag(path, segment=name)
     load_s, load_cpu = time.perf_counter() - t0, time.process_time() - c0
+    peak_rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024  # KiB on Linux
     try:
         rep = buf.report  # type: ignore[attr-defined]
         st = os.stat("/dev/shm" + name)
@@ -224,6 +226,8 @@ def shmtf_side(path: Path, seconds: int, rng: random.Random, lookups: int) -> di
             "transforms_per_s": rep.stored / load_s,
             "transforms_per_cpu_s": rep.stored / load_cpu,
             "segment_bytes": seg_bytes,
+            "rss_before_load_bytes": rss0,
+            "peak_rss_bytes": peak_rss,
             "segment_size": rep.capacities.segment_size(),
             "bytes_per_sample": seg_bytes / rep.stored,
             "lookup_us": per_lookup * 1e6,
@@ -319,6 +323,9 @@ def main(argv: list[str] | None = None) -> int:
             f"parse and tf2's insert rules into per-frame histories) {sh['read_s']:.2f} s, "
             f"creating and writing the segment {sh['write_s']:.2f} s; one rosbags read of the "
             f"bag alone (through shmtf.bag's record iterator) takes {sh['rosbags_read_s']:.2f} s. "
+            "The process's peak RSS during the load (its histories in process memory, then the "
+            f"segment's pages as they are written) was {sh['peak_rss_bytes'] / 1e6:.0f} MB, from "
+            f"{sh['rss_before_load_bytes'] / 1e6:.0f} MB before it. "
             "Wall times are from a shared machine (load average above).",
         ]
     )
