@@ -11,7 +11,10 @@
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
+#include <pthread.h>
 #include <stdint.h>
+#include <stdlib.h>
+
 #include "bagload.h"
 #include "writer_api.h"
 
@@ -100,37 +103,185 @@ static int loader_add(LoaderObject *self, PyObject *data, int is_static, int64_t
     return 0;
 }
 
+/*
+ * Loader.feed runs in two threads: this one takes messages from the Python iterator (rosbags,
+ * which needs the GIL) while a worker parses and applies the previous batch with bagload.c (no
+ * Python at all), so on a machine with a core to spare the two halves of the load overlap. The
+ * batches are applied one after another, in bag order; the worker touches nothing but the
+ * bagload_t and the batch it was handed, and the exporting objects of a batch's buffers stay
+ * alive (their Py_buffer holds them) until this thread has seen it done.
+ */
+#define FEED_BATCH 256
+
+typedef struct {
+    Py_buffer view;
+    int is_static;
+    int64_t bag_time;
+    long n;          /* bl_add's result */
+    const char *why; /* for a malformed message (a static string of the parser) */
+} feed_job_t;
+
+typedef struct {
+    feed_job_t jobs[FEED_BATCH];
+    int n;
+} feed_batch_t;
+
+typedef struct {
+    bagload_t *bl;
+    pthread_mutex_t mu;
+    pthread_cond_t cv;
+    feed_batch_t *pending; /* handed to the worker, not yet applied */
+    int quit;
+    int out_of_memory;
+} feed_worker_t;
+
+static void apply_batch(bagload_t *bl, feed_batch_t *b, int *out_of_memory) {
+    for (int i = 0; i < b->n; i++) {
+        feed_job_t *j = &b->jobs[i];
+        j->why = NULL;
+        j->n = *out_of_memory ? -2 : bl_add(bl, j->view.buf, (size_t)j->view.len, j->is_static, &j->why);
+        if (j->n == -2) *out_of_memory = 1;
+    }
+}
+
+static void *feed_worker(void *arg) {
+    feed_worker_t *w = arg;
+    pthread_mutex_lock(&w->mu);
+    for (;;) {
+        while (!w->pending && !w->quit) pthread_cond_wait(&w->cv, &w->mu);
+        if (!w->pending) break; /* quit, with nothing left */
+        feed_batch_t *b = w->pending;
+        pthread_mutex_unlock(&w->mu);
+        apply_batch(w->bl, b, &w->out_of_memory);
+        pthread_mutex_lock(&w->mu);
+        w->pending = NULL;
+        pthread_cond_broadcast(&w->cv);
+    }
+    pthread_mutex_unlock(&w->mu);
+    return NULL;
+}
+
+/* Wait (without the GIL) until the worker has applied what it was handed. */
+static void feed_wait_idle(feed_worker_t *w) {
+    Py_BEGIN_ALLOW_THREADS
+    pthread_mutex_lock(&w->mu);
+    while (w->pending) pthread_cond_wait(&w->cv, &w->mu);
+    pthread_mutex_unlock(&w->mu);
+    Py_END_ALLOW_THREADS
+}
+
+static void feed_submit(feed_worker_t *w, feed_batch_t *b) {
+    pthread_mutex_lock(&w->mu);
+    w->pending = b;
+    pthread_cond_broadcast(&w->cv);
+    pthread_mutex_unlock(&w->mu);
+}
+
+/* After the worker applied b: note its refused messages, let go of its buffers. -1: an error. */
+static int feed_settle(LoaderObject *self, feed_batch_t *b) {
+    int rc = 0;
+    for (int i = 0; i < b->n; i++) {
+        feed_job_t *j = &b->jobs[i];
+        if (j->n == -1 && rc == 0 && note_problem(self, j->is_static, j->bag_time, j->why) < 0) rc = -1;
+        if (j->n != -2) self->last_bag_time = j->bag_time;
+        PyBuffer_Release(&j->view);
+    }
+    b->n = 0;
+    return rc;
+}
+
+/* Fill b from the iterator: 1 full, 0 the iterator ended (b may hold some), -1 an error (b holds
+ * what came before it). */
+static int feed_fill(PyObject *it, PyObject *statics, feed_batch_t *b) {
+    Py_ssize_t n_static = PyTuple_GET_SIZE(statics);
+    while (b->n < FEED_BATCH) {
+        PyObject *item = PyIter_Next(it);
+        if (!item) return PyErr_Occurred() ? -1 : 0;
+        if (!PyTuple_Check(item) || PyTuple_GET_SIZE(item) != 3) {
+            Py_DECREF(item);
+            PyErr_SetString(PyExc_TypeError, "feed: messages must be (connection, bag_time_ns, data)");
+            return -1;
+        }
+        feed_job_t *j = &b->jobs[b->n];
+        PyObject *conn = PyTuple_GET_ITEM(item, 0);
+        j->is_static = 0;
+        for (Py_ssize_t i = 0; i < n_static; i++)
+            if (PyTuple_GET_ITEM(statics, i) == conn) j->is_static = 1;
+        long long stamp = PyLong_AsLongLong(PyTuple_GET_ITEM(item, 1));
+        int bad = (stamp == -1 && PyErr_Occurred()) ||
+                  PyObject_GetBuffer(PyTuple_GET_ITEM(item, 2), &j->view, PyBUF_SIMPLE) < 0;
+        Py_DECREF(item);
+        if (bad) return -1;
+        j->bag_time = (int64_t)stamp;
+        b->n++;
+    }
+    return 1;
+}
+
 static PyObject *Loader_feed(LoaderObject *self, PyObject *args) {
     PyObject *messages, *statics;
     if (!PyArg_ParseTuple(args, "OO!:feed", &messages, &PyTuple_Type, &statics)) return NULL;
     if (!loader_open(self)) return NULL;
     PyObject *it = PyObject_GetIter(messages);
     if (!it) return NULL;
-    PyObject *item;
-    Py_ssize_t n_static = PyTuple_GET_SIZE(statics);
-    while ((item = PyIter_Next(it))) {
-        if (!PyTuple_Check(item) || PyTuple_GET_SIZE(item) != 3) {
-            Py_DECREF(item);
-            Py_DECREF(it);
-            PyErr_SetString(PyExc_TypeError, "feed: messages must be (connection, bag_time_ns, data)");
-            return NULL;
+    feed_batch_t *batches = calloc(2, sizeof *batches);
+    feed_worker_t w = {.bl = &self->bl};
+    pthread_t thread;
+    int threaded = 0;
+    if (batches && pthread_mutex_init(&w.mu, NULL) == 0) {
+        if (pthread_cond_init(&w.cv, NULL) == 0) {
+            threaded = pthread_create(&thread, NULL, feed_worker, &w) == 0;
+            if (!threaded) pthread_cond_destroy(&w.cv);
         }
-        PyObject *conn = PyTuple_GET_ITEM(item, 0);
-        int is_static = 0;
-        for (Py_ssize_t i = 0; i < n_static; i++)
-            if (PyTuple_GET_ITEM(statics, i) == conn) is_static = 1;
-        long long stamp = PyLong_AsLongLong(PyTuple_GET_ITEM(item, 1));
-        int rc = stamp == -1 && PyErr_Occurred() ? -1
-                                                 : loader_add(self, PyTuple_GET_ITEM(item, 2), is_static,
-                                                              (int64_t)stamp);
-        Py_DECREF(item);
-        if (rc < 0) {
-            Py_DECREF(it);
-            return NULL;
-        }
+        if (!threaded) pthread_mutex_destroy(&w.mu);
     }
+    if (!batches) {
+        Py_DECREF(it);
+        return PyErr_NoMemory();
+    }
+    feed_batch_t *cur = &batches[0], *prev = NULL;
+    PyObject *etype = NULL, *evalue = NULL, *etb = NULL; /* the iterator's error, held to the end */
+    int rc, failed = 0;
+    do {
+        rc = feed_fill(it, statics, cur);
+        if (rc < 0) PyErr_Fetch(&etype, &evalue, &etb); /* what came before it still loads */
+        if (!threaded) {
+            apply_batch(&self->bl, cur, &w.out_of_memory);
+        } else {
+            feed_wait_idle(&w); /* the previous batch is applied; its results are visible */
+            if (prev && feed_settle(self, prev) < 0) failed = 1;
+            prev = NULL;
+            if (cur->n) {
+                feed_submit(&w, cur);
+                prev = cur;
+                cur = cur == &batches[0] ? &batches[1] : &batches[0];
+            }
+        }
+        if (cur->n && feed_settle(self, cur) < 0) failed = 1; /* unthreaded: applied above */
+        if (w.out_of_memory) failed = 1; /* read after feed_wait_idle, or in this thread */
+    } while (rc == 1 && !failed);
+    if (threaded) {
+        feed_wait_idle(&w);
+        if (prev && feed_settle(self, prev) < 0) failed = 1;
+        pthread_mutex_lock(&w.mu);
+        w.quit = 1;
+        pthread_cond_broadcast(&w.cv);
+        pthread_mutex_unlock(&w.mu);
+        Py_BEGIN_ALLOW_THREADS
+        pthread_join(thread, NULL);
+        Py_END_ALLOW_THREADS
+        pthread_cond_destroy(&w.cv);
+        pthread_mutex_destroy(&w.mu);
+    }
+    free(batches);
     Py_DECREF(it);
-    if (PyErr_Occurred()) return NULL; /* the generator raised: what came before is kept */
+    if (etype) {
+        PyErr_Clear();
+        PyErr_Restore(etype, evalue, etb);
+        return NULL;
+    }
+    if (w.out_of_memory) return PyErr_NoMemory();
+    if (failed) return NULL;
     Py_RETURN_NONE;
 }
 
