@@ -111,7 +111,7 @@ static int loader_add(LoaderObject *self, PyObject *data, int is_static, int64_t
  * bagload_t and the batch it was handed, and the exporting objects of a batch's buffers stay
  * alive (their Py_buffer holds them) until this thread has seen it done.
  */
-#define FEED_BATCH 256
+#define FEED_BATCH 1024
 
 typedef struct {
     Py_buffer view;
