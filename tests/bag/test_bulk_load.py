@@ -29,6 +29,7 @@ from shmtf.segment import open_segment, unlink_segment
 S = 1_000_000_000
 ID = (0.0, 0.0, 0.0, 1.0)
 T0 = 1_000 * S
+MS = S // 1000
 
 
 def _tf(parent, child, stamp, x=0.0, q=ID):
@@ -208,3 +209,32 @@ def test_a_loader_written_to_a_segment_takes_nothing_more(tmp_path):
     finally:
         store.close()
         store.unlink()
+
+
+def test_a_long_bag_read_in_many_batches_keeps_bag_order_and_lists_refusals_in_it(tmp_path):
+    """Loader.feed hands batches of messages to a worker thread: order and listing hold across."""
+    recs: list = []
+    for i in range(5000):  # several of feed's batches
+        if i % 97 == 5:
+            recs.append(("/tf", (1 + i) * MS, b"\x00\x01\x00\x00\xff\xff\xff\x7f"))  # bad
+        else:  # the same stamp twice with other values: the later one must win a lookup
+            recs.append(("/tf", (1 + i) * MS, [_tf("map", "odom", T0 + (i // 2) * S, float(i))]))
+    path = write_bag(tmp_path / "long", recs, "mcap")
+    loaded = load_bag(path)
+    try:
+        rep = loaded.report
+        bad = [i for i in range(5000) if i % 97 == 5]
+        assert rep.refused == {"TF_MALFORMED_MESSAGE": len(bad)}
+        assert rep.stored == 5000 - len(bad)
+        assert rep.last_bag_time_ns == 5000 * MS
+        listed = [p for p in rep.problems if p.startswith("message on /tf")]
+        assert len(listed) == 20
+        for line, i in zip(listed, bad, strict=False):
+            assert f"at bag time {(1 + i) / 1000:.6f} refused" in line, (line, i)
+        assert rep.problems[-1] == f"{len(bad) - 20} more messages refused (TF_MALFORMED_MESSAGE)"
+        frames, _ = _frames_and_counters(loaded.name)
+        odom = next(f for f in frames if f["name"] == "odom")
+        xs = [s["translation"][0] for s in odom["samples"]]
+        assert xs == [float(i) for i in range(5000) if i % 97 != 5]  # bag order within a stamp
+    finally:
+        unlink_segment(loaded.name)
