@@ -12,6 +12,7 @@
  */
 #include "bagload.h"
 
+#include <pthread.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -269,17 +270,59 @@ void bl_refuse_message(bagload_t *bl) {
     bl->rejected[R_MALFORMED_MESSAGE]++;
 }
 
+/* The samples of some frames into the segment, histories freed as they go (one thread's share). */
+typedef struct {
+    bagload_t *bl;
+    store_t *st;
+    const uint8_t *share; /* share[id - 1]: which thread writes frame id */
+    uint8_t who;
+} bl_writer_t;
+
+static void *write_share(void *arg) {
+    bl_writer_t *w = arg;
+    for (uint32_t id = 1; id <= w->bl->n_frames; id++) {
+        if (w->share[id - 1] != w->who) continue;
+        bl_frame_t *f = &w->bl->names[w->bl->order[id - 1]];
+        (void)store_load_samples(w->st, id, f->v + f->head, f->count); /* checked by bl_write */
+        free(f->v);
+        f->v = NULL;
+        f->cap = 0;
+    }
+    return NULL;
+}
+
 const char *bl_write(bagload_t *bl, store_t *st, const char *authority, size_t auth_len, uint64_t now_ns) {
     if (st->frame_count != 0) return "the segment already has frames";
+    if (bl->n_frames > st->seg.max_frames) return "the segment's capacities do not hold the recording";
+    uint8_t *share = calloc(bl->n_frames ? bl->n_frames : 1, 1);
+    if (!share) return "out of memory";
+    /* Two shares of about equal samples: the samples are most of the segment's bytes, and its
+     * pages are faulted in as they are first written, which two threads do faster than one. */
+    uint64_t load[2] = {0, 0};
     for (uint32_t id = 1; id <= bl->n_frames; id++) {
+        const bl_frame_t *f = &bl->names[bl->order[id - 1]];
+        uint32_t cap = f->kind == KIND_STATIC ? 1u : f->kind == KIND_DYNAMIC ? st->seg.ring_capacity : 0u;
+        if (f->count > cap || f->len > st->seg.name_capacity) {
+            free(share);
+            return "the segment's capacities do not hold the recording";
+        }
+        share[id - 1] = load[1] < load[0];
+        load[share[id - 1]] += f->count;
+    }
+    bl_writer_t mine = {bl, st, share, 0}, theirs = {bl, st, share, 1};
+    pthread_t thread;
+    int threaded = load[1] > 0 && pthread_create(&thread, NULL, write_share, &theirs) == 0;
+    write_share(&mine);
+    if (threaded) pthread_join(thread, NULL);
+    else write_share(&theirs);
+    free(share);
+    for (uint32_t id = 1; id <= bl->n_frames; id++) { /* publish, in id order */
         bl_frame_t *f = &bl->names[bl->order[id - 1]];
         const char *auth = f->authored ? authority : NULL;
-        if (store_load_frame(st, f->name, f->len, f->kind, f->v + f->head, f->count, auth, auth_len,
-                             f->inserts, now_ns) != id)
+        if (store_load_frame(st, f->name, f->len, f->kind, NULL, f->count, auth, auth_len, f->inserts,
+                             now_ns) != id)
             return "the segment's capacities do not hold the recording";
-        free(f->v); /* written: give the memory back as we go */
-        f->v = NULL;
-        f->head = f->count = f->cap = 0;
+        f->head = f->count = 0;
     }
     store_load_counts(st, bl->messages, bl->stored, bl->overwritten, bl->rejected);
     ingest_notify(st);

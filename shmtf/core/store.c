@@ -396,7 +396,8 @@ uint32_t store_load_frame(store_t *st, const char *name, size_t len, uint32_t ki
     uint8_t *fr = seg_frame(&st->seg, id - 1);
     uint64_t odd = seq_write_begin(fr);
     st32(fr + F_KIND, kind);
-    for (uint32_t i = 0; i < n; i++) sample_store(seg_slot(&st->seg, fr, i), &v[i]);
+    if (v) /* NULL: store_load_samples put them in place before the frame was published */
+        for (uint32_t i = 0; i < n; i++) sample_store(seg_slot(&st->seg, fr, i), &v[i]);
     st32(fr + F_START, 0);
     st32(fr + F_COUNT, n);
     if (authority) write_authority(st, fr, authority, auth_len);
@@ -407,6 +408,13 @@ uint32_t store_load_frame(store_t *st, const char *name, size_t len, uint32_t ki
     seq_write_end(fr, odd);
     seg_notify(st->seg.base);
     return id;
+}
+
+int store_load_samples(const store_t *st, uint32_t id, const sample_t *v, uint32_t n) {
+    if (id <= st->frame_count || id > st->seg.max_frames || n > st->seg.ring_capacity) return -1;
+    uint8_t *fr = seg_frame(&st->seg, id - 1);
+    for (uint32_t i = 0; i < n; i++) sample_store(seg_slot(&st->seg, fr, i), &v[i]);
+    return 0;
 }
 
 void store_load_counts(store_t *st, uint64_t messages, uint64_t stored, uint64_t overwritten,

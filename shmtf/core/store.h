@@ -59,12 +59,18 @@ long cdr_parse_tfmessage(const uint8_t *buf, size_t len, tf_in_t **out, const ch
 int store_check(const tf_in_t *in, tf_in_t *out, uint32_t name_capacity, uint32_t *all_reasons);
 
 /* Append frame `name` (new to the segment) with its whole history: kind (KIND_*), the samples
- * oldest first (at most one for a static frame, ring_capacity for a dynamic one), the authority
+ * oldest first (at most one for a static frame, ring_capacity for a dynamic one; `v` NULL: the
+ * n samples are in its slots already, from store_load_samples), the authority
  * (NULL: none, the frame never stored), its insert count. One seqlock section. Returns the frame
  * id, or 0 (nothing written) if the name is known, too long, or the segment is full. */
 uint32_t store_load_frame(store_t *st, const char *name, size_t len, uint32_t kind, const sample_t *v,
                           uint32_t n, const char *authority, size_t auth_len, uint64_t inserts,
                           uint64_t now_ns);
+
+/* Write n samples into the slots of frame `id` before it is published (id > frame_count, so no
+ * reader looks at them yet): loads write frames' samples in parallel, then publish each frame
+ * with store_load_frame(..., NULL, n, ...). Returns 0, or -1 (nothing written) out of range. */
+int store_load_samples(const store_t *st, uint32_t id, const sample_t *v, uint32_t n);
 
 /* Add a load's totals to the header's counters (messages, stored, overwritten, rejected[reason]). */
 void store_load_counts(store_t *st, uint64_t messages, uint64_t stored, uint64_t overwritten,
