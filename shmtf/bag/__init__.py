@@ -6,8 +6,9 @@
 >>> buf.report.summary()                                 # doctest: +SKIP
 
 rosbag2 bags (sqlite3 and mcap storage) and ROS 1 bags are read through rosbags
-(``pip install shmtf[bag]``); the serialized messages go to the writer's C parser. The segment
-is sized from a first pass so that nothing is pruned or overwritten (docs/bags.md).
+(``pip install shmtf[bag]``); the serialized messages go to the writer's C parser, in one pass
+that builds every frame's history with tf2's rules; the segment is then sized from it, so that
+nothing is pruned or overwritten, and written at once (docs/bags.md).
 """
 
 from __future__ import annotations
