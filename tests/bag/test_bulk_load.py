@@ -238,3 +238,28 @@ def test_a_long_bag_read_in_many_batches_keeps_bag_order_and_lists_refusals_in_i
         assert xs == [float(i) for i in range(5000) if i % 97 != 5]  # bag order within a stamp
     finally:
         unlink_segment(loaded.name)
+
+
+def test_stamps_spanning_more_than_the_longest_cache_are_read_again_with_it(tmp_path):
+    """The default cache is the stamps' span plus 1 s, at most the longest a segment takes: past
+    that, tf2 would prune, so the load reads the bag again with that cache applied."""
+    lo, hi = -(2**31) * S + S, (2**31 - 10) * S
+    recs = [
+        ("/tf", 1, [_tf("map", "odom", lo, 1.0), _tf("map", "base", lo, 1.0)]),
+        ("/tf", 2, [_tf("map", "odom", hi, 2.0)]),
+        ("/tf", 3, [_tf("map", "odom", lo + S, 3.0)]),  # older than the window: refused
+    ]
+    path = write_bag(tmp_path / "span", recs, "mcap")
+    bulk = "/" + unique_name()
+    loaded = load_bag(path, segment=bulk)
+    slow = _ingest_one_by_one(path, loaded.report.capacities, "bag")
+    try:
+        assert loaded.report.passes == 2
+        assert loaded.report.refused == {"TF_OLD_DATA": 1}
+        assert _frames_and_counters(bulk) == _frames_and_counters(slow)
+        frames, _ = _frames_and_counters(bulk)
+        odom = next(f for f in frames if f["name"] == "odom")
+        assert [s["stamp_ns"] for s in odom["samples"]] == [hi]  # the first one pruned
+    finally:
+        unlink_segment(bulk)
+        unlink_segment(slow)
