@@ -187,18 +187,43 @@ static void refuse(bagload_t *bl, int reason, uint32_t all, const tf_in_t *raw) 
     }
 }
 
-/* store_set for one transform, into process memory. Returns 0, or -1 out of memory. */
-static int apply(bagload_t *bl, const tf_in_t *raw, int is_static) {
+/* One leading '/' off, as store_check (and tf2) strip it. */
+static void stripped(const char **s, size_t *n) {
+    if (*n > 0 && (*s)[0] == '/') (*s)++, (*n)--;
+}
+
+/* Whether frame index+1 `slot` is numbered and named s[0..n). */
+static int slot_names(const bagload_t *bl, uint32_t slot, const char *s, size_t n) {
+    if (!slot) return 0;
+    const bl_frame_t *f = &bl->names[slot - 1];
+    return f->id && f->len == n && memcmp(f->name, s, n) == 0;
+}
+
+/* store_set for the transform at position `at` of its message, into process memory. Returns 0,
+ * or -1 out of memory. */
+static int apply(bagload_t *bl, const tf_in_t *raw, int is_static, long at) {
+    const char *cn = raw->child, *pn = raw->parent;
+    size_t cl = raw->child_len, pl = raw->parent_len;
+    stripped(&cn, &cl);
+    stripped(&pn, &pl);
+    int known = at < BL_SLOTS && slot_names(bl, bl->slot_child[at], cn, cl) &&
+                slot_names(bl, bl->slot_parent[at], pn, pl);
     tf_in_t in;
     uint32_t all = 0;
-    int reason = store_check(raw, &in, SHMTF_MAX_NAME_LIMIT, &all);
+    int reason = store_check(raw, &in, SHMTF_MAX_NAME_LIMIT, &all, !known);
     if (reason != R_STORED) {
         refuse(bl, reason, all, raw);
         return 0;
     }
-    long ci = intern(bl, in.child, in.child_len);
-    long pi = ci < 0 ? -1 : intern(bl, in.parent, in.parent_len);
-    if (pi < 0) return -1;
+    long ci, pi;
+    if (known) {
+        ci = (long)bl->slot_child[at] - 1;
+        pi = (long)bl->slot_parent[at] - 1;
+    } else {
+        ci = intern(bl, in.child, in.child_len);
+        pi = ci < 0 ? -1 : intern(bl, in.parent, in.parent_len);
+        if (pi < 0) return -1;
+    }
     bl_frame_t *c = &bl->names[ci], *p = &bl->names[pi];
     uint32_t need = (c->id == 0) + (p->id == 0);
     if ((uint64_t)bl->n_frames + need > SHMTF_MAX_FRAMES_LIMIT) {
@@ -207,6 +232,10 @@ static int apply(bagload_t *bl, const tf_in_t *raw, int is_static) {
     }
     if (!c->id && number(bl, c, (uint32_t)ci) < 0) return -1; /* tf2 numbers the child first */
     if (!p->id && number(bl, p, (uint32_t)pi) < 0) return -1;
+    if (at < BL_SLOTS) {
+        bl->slot_child[at] = (uint32_t)ci + 1;
+        bl->slot_parent[at] = (uint32_t)pi + 1;
+    }
     sample_t smp;
     memset(&smp, 0, sizeof smp);
     smp.stamp = in.stamp;
@@ -254,7 +283,7 @@ long bl_add(bagload_t *bl, const uint8_t *buf, size_t len, int is_static, const 
     for (long i = 0; i < n; i++) {
         if (tfs[i].stamp < bl->min_stamp) bl->min_stamp = tfs[i].stamp;
         if (tfs[i].stamp > bl->max_stamp) bl->max_stamp = tfs[i].stamp;
-        if (apply(bl, &tfs[i], is_static) < 0) {
+        if (apply(bl, &tfs[i], is_static, i) < 0) {
             free(tfs);
             return -2;
         }

@@ -11,6 +11,8 @@
 
 #include "store.h"
 
+#define BL_SLOTS 64 /* positions in a message whose names are remembered */
+
 /* A name of the recording and, once it is a frame, its history. */
 typedef struct {
     char *name; /* one leading '/' stripped */
@@ -47,6 +49,10 @@ typedef struct {
     uint32_t ring_needed;         /* the largest history any frame reached */
     uint32_t largest;             /* index into names of a frame that reached it (if any) */
     size_t max_name;              /* the longest frame name */
+    /* The frames the transform at each position of the last message named (index into names + 1;
+     * 0 none): a recording's messages mostly repeat their names in the same order, so a name
+     * equal to its slot's is found with one compare, and it was judged valid when numbered. */
+    uint32_t slot_child[BL_SLOTS], slot_parent[BL_SLOTS];
 } bagload_t;
 
 /* Returns 0, or -1 out of memory. `cache_ns` <= 0: keep everything. */

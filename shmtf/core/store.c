@@ -368,7 +368,8 @@ void store_clear(store_t *st) {
  * These three functions are its only ways into the segment; they reuse the helpers above, so a
  * transform is judged, named and stored as store_set judges, names and stores it. */
 
-int store_check(const tf_in_t *in_raw, tf_in_t *out, uint32_t name_capacity, uint32_t *all_reasons) {
+int store_check(const tf_in_t *in_raw, tf_in_t *out, uint32_t name_capacity, uint32_t *all_reasons,
+                int check_utf8) {
     *out = *in_raw;
     rotation_round_trip(in_raw->q, out->q);
     strip_slash(&out->child, &out->child_len);
@@ -381,7 +382,8 @@ int store_check(const tf_in_t *in_raw, tf_in_t *out, uint32_t name_capacity, uin
     }
     if (!stamp_in_range(out->stamp)) return R_MALFORMED_MESSAGE;
     if (out->child_len > name_capacity || out->parent_len > name_capacity) return R_NAME_TOO_LONG;
-    if (!shmtf_utf8_valid(out->child, out->child_len) || !shmtf_utf8_valid(out->parent, out->parent_len))
+    if (check_utf8 &&
+        (!shmtf_utf8_valid(out->child, out->child_len) || !shmtf_utf8_valid(out->parent, out->parent_len)))
         return R_INVALID_NAME;
     return R_STORED;
 }

@@ -55,8 +55,10 @@ long cdr_parse_tfmessage(const uint8_t *buf, size_t len, tf_in_t **out, const ch
 
 /* store_set's judgement of one transform, with no segment: `out` is the transform as stored
  * (rotation read back as tf2 does, one leading '/' stripped from each name); returns R_STORED or
- * the first reason store_set would refuse it for, short of the frame capacity (the caller's). */
-int store_check(const tf_in_t *in, tf_in_t *out, uint32_t name_capacity, uint32_t *all_reasons);
+ * the first reason store_set would refuse it for, short of the frame capacity (the caller's).
+ * `check_utf8` 0: the caller knows both names (stripped) passed this check before. */
+int store_check(const tf_in_t *in, tf_in_t *out, uint32_t name_capacity, uint32_t *all_reasons,
+                int check_utf8);
 
 /* Append frame `name` (new to the segment) with its whole history: kind (KIND_*), the samples
  * oldest first (at most one for a static frame, ring_capacity for a dynamic one; `v` NULL: the
