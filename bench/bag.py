@@ -5,6 +5,9 @@ Run with the interpreter of the tf2 build's environment (the anchors are real tf
     SHMTF_TF2_PREFIX=<dir> LD_LIBRARY_PATH=<dir>/install/lib \\
         <dir>/venv/bin/python bench/bag.py [--seconds 3600] [--anchor-seconds 60]
 
+(with this checkout first on ``PYTHONPATH`` if that environment has another shmtf installed:
+the script's directory, not the working directory, heads ``sys.path``).
+
 The recording is an mcap bag (rosbags' writer) of ``--seconds`` at 100 Hz, one TFMessage per
 tick with 30 transforms (``map -> odom -> base_link`` and 28 sensor and joint frames under
 ``base_link``, all dynamic), so 3000 transforms per second of recording. Its messages are
