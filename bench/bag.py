@@ -5,6 +5,9 @@ Run with the interpreter of the tf2 build's environment (the anchors are real tf
     SHMTF_TF2_PREFIX=<dir> LD_LIBRARY_PATH=<dir>/install/lib \\
         <dir>/venv/bin/python bench/bag.py [--seconds 3600] [--anchor-seconds 60]
 
+(with this checkout first on ``PYTHONPATH`` if that environment has another shmtf installed:
+the script's directory, not the working directory, heads ``sys.path``).
+
 The recording is an mcap bag (rosbags' writer) of ``--seconds`` at 100 Hz, one TFMessage per
 tick with 30 transforms (``map -> odom -> base_link`` and 28 sensor and joint frames under
 ``base_link``, all dynamic), so 3000 transforms per second of recording. Its messages are
@@ -12,8 +15,8 @@ built as CDR here, byte for byte what rclpy would serialize, so that writing the
 
 Figures, each beside its anchor from the same run:
 
-1. **load**: ``Buffer.from_bag`` of the whole bag (both passes: the counting pass and the
-   ingest into the segment), transforms per second; anchor: rosbags deserializing each message
+1. **load**: ``Buffer.from_bag`` of the whole bag (its one pass over the bag and the write of
+   the segment), transforms per second; anchor: rosbags deserializing each message
    plus a tf2_py ``BufferCore.set_transform`` per transform, over the first
    ``--anchor-seconds`` of the same bag (the whole hour would take tf2 minutes);
 2. **memory per stored sample**: the segment's memory (the blocks /dev/shm holds for it) over
@@ -187,9 +190,11 @@ def shmtf_side(path: Path, seconds: int, rng: random.Random, lookups: int) -> di
             pass
         read_s = time.perf_counter() - t0
     gc.collect()
+    rss0 = _rss()
     t0, c0 = time.perf_counter(), time.process_time()
     buf = shmtf.Buffer.from_bag(path, segment=name)
     load_s, load_cpu = time.perf_counter() - t0, time.process_time() - c0
+    peak_rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024  # KiB on Linux
     try:
         rep = buf.report  # type: ignore[attr-defined]
         st = os.stat("/dev/shm" + name)
@@ -217,12 +222,15 @@ def shmtf_side(path: Path, seconds: int, rng: random.Random, lookups: int) -> di
             "refused": rep.refused,
             "load_s": load_s,
             "load_cpu_s": load_cpu,
-            "first_pass_s": rep.first_pass_s,
-            "second_pass_s": rep.second_pass_s,
+            "read_s": rep.read_s,
+            "write_s": rep.write_s,
+            "passes": rep.passes,
             "rosbags_read_s": read_s,
             "transforms_per_s": rep.stored / load_s,
             "transforms_per_cpu_s": rep.stored / load_cpu,
             "segment_bytes": seg_bytes,
+            "rss_before_load_bytes": rss0,
+            "peak_rss_bytes": peak_rss,
             "segment_size": rep.capacities.segment_size(),
             "bytes_per_sample": seg_bytes / rep.stored,
             "lookup_us": per_lookup * 1e6,
@@ -308,17 +316,20 @@ def main(argv: list[str] | None = None) -> int:
             f"{meta['date']}, {meta['machine']}, Python {meta['python']}, commit {meta['commit']}. "
             + h.load_line(meta),
             f"Recording: mcap, {args.seconds} s at 100 Hz x 30 frames = {total} transforms "
-            f"({bag_bytes / 1e6:.0f} MB). shmtf loads all of it (both passes); tf2's anchor loads "
+            f"({bag_bytes / 1e6:.0f} MB). shmtf loads all of it; tf2's anchor loads "
             f"its first {min(args.anchor_seconds, args.seconds)} s ({tf['transforms']} transforms) "
             "and answers over that shorter history. Segment: "
             f"{sh['segment_bytes'] / 1e6:.0f} MB held of {sh['segment_size'] / 1e6:.0f} MB of "
             f"address space; {sh['overwritten']} overwritten, refused: {sh['refused'] or 'none'}.",
             h.md_table(["figure", "shmtf", "tf2 (anchor)", "ratio", "target"], rows),
-            f"Where shmtf's load goes: first pass (rosbags read + C count) "
-            f"{sh['first_pass_s']:.2f} s, second pass (rosbags read + C ingest) "
-            f"{sh['second_pass_s']:.2f} s; one rosbags read of the bag alone takes "
-            f"{sh['rosbags_read_s']:.2f} s. Wall times are from a shared machine (load average "
-            "above).",
+            f"Where shmtf's load goes: {sh['passes']} pass(es) over the bag (rosbags read + C "
+            f"parse and tf2's insert rules into per-frame histories) {sh['read_s']:.2f} s, "
+            f"creating and writing the segment {sh['write_s']:.2f} s; one rosbags read of the "
+            f"bag alone (through shmtf.bag's record iterator) takes {sh['rosbags_read_s']:.2f} s. "
+            "The process's peak RSS during the load (its histories in process memory, then the "
+            f"segment's pages as they are written) was {sh['peak_rss_bytes'] / 1e6:.0f} MB, from "
+            f"{sh['rss_before_load_bytes'] / 1e6:.0f} MB before it. "
+            "Wall times are from a shared machine (load average above).",
         ]
     )
     name = "bag" if args.seconds >= 3600 else f"bag-{args.seconds}s"
