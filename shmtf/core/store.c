@@ -276,34 +276,11 @@ done:
 
 int store_set(store_t *st, const tf_in_t *in_raw, int is_static, const char *authority, size_t auth_len,
               uint64_t now_ns, uint32_t *all_reasons) {
-    tf_in_t in = *in_raw;
-    rotation_round_trip(in_raw->q, in.q);
-    strip_slash(&in.child, &in.child_len);
-    strip_slash(&in.parent, &in.parent_len);
-    uint32_t bad = validate(&in);
-    if (all_reasons) *all_reasons = bad;
-    int reason = R_STORED;
-    if (bad) {
-        for (int r = R_SELF_TRANSFORM; r <= R_DENORMALIZED_QUATERNION; r++)
-            if (bad & (1u << r)) {
-                reason = r;
-                break;
-            }
+    tf_in_t in;
+    int reason = store_check(in_raw, &in, st->seg.name_capacity, all_reasons, 1);
+    if (reason != R_STORED) {
         store_count(st, reason);
         return reason;
-    }
-    if (!stamp_in_range(in.stamp)) { /* from CDR: a nanosec field past 10^9 at 2^31 - 1 s */
-        store_count(st, R_MALFORMED_MESSAGE);
-        return R_MALFORMED_MESSAGE;
-    }
-    if (in.child_len > st->seg.name_capacity || in.parent_len > st->seg.name_capacity) {
-        store_count(st, R_NAME_TOO_LONG);
-        return R_NAME_TOO_LONG;
-    }
-    if (!shmtf_utf8_valid(in.child, in.child_len) || !shmtf_utf8_valid(in.parent, in.parent_len) ||
-        memchr(in.child, 0, in.child_len) || memchr(in.parent, 0, in.parent_len)) { /* one rule, both paths */
-        store_count(st, R_INVALID_NAME);
-        return R_INVALID_NAME;
     }
     uint32_t child = store_find(st, in.child, in.child_len);
     uint32_t parent = store_find(st, in.parent, in.parent_len);
@@ -367,7 +344,8 @@ void store_clear(store_t *st) {
  * A recording is loaded into a fresh segment by shmtf/core/bagload.c, which applies tf2's
  * insert rules to each frame's history in process memory and then writes every frame once.
  * These three functions are its only ways into the segment; they reuse the helpers above, so a
- * transform is judged, named and stored as store_set judges, names and stores it. */
+ * transform is judged, named and stored as store_set judges, names and stores it (store_set
+ * judges through store_check too: one set of checks). */
 
 int store_check(const tf_in_t *in_raw, tf_in_t *out, uint32_t name_capacity, uint32_t *all_reasons,
                 int check_utf8) {
@@ -383,8 +361,9 @@ int store_check(const tf_in_t *in_raw, tf_in_t *out, uint32_t name_capacity, uin
     }
     if (!stamp_in_range(out->stamp)) return R_MALFORMED_MESSAGE;
     if (out->child_len > name_capacity || out->parent_len > name_capacity) return R_NAME_TOO_LONG;
-    if (check_utf8 &&
-        (!shmtf_utf8_valid(out->child, out->child_len) || !shmtf_utf8_valid(out->parent, out->parent_len)))
+    if (check_utf8 && /* one rule for every path: valid UTF-8 and no embedded NUL */
+        (!shmtf_utf8_valid(out->child, out->child_len) || !shmtf_utf8_valid(out->parent, out->parent_len) ||
+         memchr(out->child, 0, out->child_len) || memchr(out->parent, 0, out->parent_len)))
         return R_INVALID_NAME;
     return R_STORED;
 }
