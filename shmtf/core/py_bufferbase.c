@@ -5,6 +5,7 @@
 #include "py_core.h"
 
 #include <structmember.h>
+#include <time.h>
 
 #include "msgblank.h"
 #include "timerange.h"
@@ -169,6 +170,22 @@ static PyObject *call_slow(BufferBaseObject *b, int which, PyObject *const *args
     return PyObject_VectorcallMethod(S_slow[which], stack, (size_t)(nargs + 1), kwnames);
 }
 
+/* Whether the fast path must leave this call to Python because the segment's writer may be gone:
+ * replaced (superseded), or open with a stale heartbeat (crashed or hung). Python then decides
+ * what to read (reader/connection.py: a name that now points at another file is re-attached, at
+ * most once a second); the writer of a closed segment stopped cleanly, and a live one beats. The
+ * clock is the coarse monotonic one (no TSC read on the hot path): staleness is a matter of a
+ * second, its few milliseconds of resolution do not count. */
+static int writer_may_be_gone(const ReaderObject *r) {
+    uint32_t state = ld32(r->seg.base + H_STATE);
+    if (state == STATE_SUPERSEDED) return 1;
+    if (state != STATE_OPEN) return 0;
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC_COARSE, &ts);
+    int64_t now = (int64_t)ts.tv_sec * 1000000000LL + ts.tv_nsec;
+    return now - (int64_t)ld64(r->seg.base + H_HEARTBEAT_NS) > SHMTF_WRITER_STALE_NS;
+}
+
 /* Sentinel: the fast path does not take this call (Python's slow path does). */
 #define NOT_HANDLED ((PyObject *)&_Py_NotImplementedStruct)
 
@@ -180,7 +197,7 @@ static PyObject *bufferbase_fast(BufferBaseObject *b, PyObject *const *args, Py_
     if (nargs >= 3 && !fast_ns(args[2], &time)) return NOT_HANDLED;
     if (nargs == 4 && !is_zero_timeout(args[3])) return NOT_HANDLED;
     ReaderObject *r = (ReaderObject *)rd;
-    if (!r->has_view || ld32(r->seg.base + H_STATE) == STATE_SUPERSEDED) return NOT_HANDLED;
+    if (!r->has_view || writer_may_be_gone(r)) return NOT_HANDLED;
     if (r->ov) {
         int ready = overlay_ready(r);
         if (ready <= 0) return ready < 0 ? NULL : NOT_HANDLED;

@@ -104,3 +104,22 @@ def test_a_live_writer_whose_name_was_removed_keeps_its_readers_and_a_second_wri
         _stale_by_now(time.monotonic())
         assert buf.writer_status() is WriterStatus.ALIVE
         assert buf.lookup("map", "base", 0).translation[0] == 3.0  # its own writer's
+
+
+def test_plain_lookups_alone_follow_a_new_writer_after_the_name_was_removed_under_a_dead_one(
+    stores,
+):
+    """No writer_status(), no timeout: the C fast path itself leaves a call to Python once the
+    writer's heartbeat is stale, and Python finds the name's new file."""
+    name = unique_name()
+    first = stores(name, heartbeat_hz=0)
+    born = time.monotonic()
+    first.set_transform("map", "base", S, (1.0, 0.0, 0.0), IDENTITY)
+    with shmtf.Buffer(name=name, timeout=1.0) as buf:
+        assert buf.lookup("map", "base", 0).translation[0] == 1.0
+        _crash(first)
+        first.unlink()
+        second = stores(name)
+        second.set_transform("map", "base", 5 * S, (5.0, 0.0, 0.0), IDENTITY)
+        _stale_by_now(born)
+        assert buf.lookup("map", "base", 0).translation[0] == 5.0
