@@ -6,8 +6,8 @@ Run from the repository root::
     .venv/bin/python bench/fanout.py --quick   # K = 1, 8, shorter windows, ~2 min
 
 For every /tf rate R (messages a second from ``shmtf.tools.simrobot``, with its 27 static
-frames; 5 transforms a message at 200 msg/s and 1 at 1000 msg/s, the loads ROS-WHEELS.md
-measured listeners under, unless ``--per-msg`` is given) and every K, two configurations are
+frames; 5 transforms a message at 200 msg/s and 1 at 1000 msg/s, the loads tf2_ros listeners were
+first measured under on this machine, unless ``--per-msg`` is given) and every K, two configurations are
 measured one after the other, the order alternating:
 
 * **shmtf**: one ``shmtf-writer`` (raw CDR path) and K reader processes, plain Python without
@@ -20,7 +20,7 @@ measured one after the other, the order alternating:
   two lookups (latest common time, interpolated, composed) at 20 Hz. tf2_ros is not installable
   here; this stand-in does the work its TransformListener does (the Python side of it:
   deserializing and storing; tf2's C++ insert is cheaper than this dict insert, and
-  ROS-WHEELS.md measured rclpy's take-and-deserialize as most of a listener's cost).
+  rclpy's take-and-deserialize is most of a listener's cost: bench/ingest.py's rclpy floor).
 
 Over a window of ``--window`` seconds, after every process has done a successful lookup and
 the graph has settled, it reads ``/proc/<pid>/stat`` (utime + stime), ``/proc/<pid>/status``

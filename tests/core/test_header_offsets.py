@@ -1,7 +1,7 @@
 """The header offsets and magic the C core exports (``_core.HEADER_OFFSETS``, ``_core.MAGIC``).
 
-Python code that reads a header before or without a Reader (shmtf.segment: the magic, the
-writer's pid, the state word) takes them from the core, which owns the layout (segment.h).
+Python code that reads a header before or without a Reader (shmtf.segment: the magic and the
+state word) takes them from the core, which owns the layout (segment.h).
 They must be the specification's: here against the spec decoder's own struct layout, written
 from docs/format.md independently of the core.
 """
@@ -35,9 +35,8 @@ def test_the_core_exports_the_specification_header_offsets_and_magic():
     assert _core.MAGIC == b"SHMTFSEG"
 
 
-def test_segment_reads_the_pid_and_state_where_the_core_puts_them():
+def test_segment_reads_the_magic_and_state_where_the_core_puts_them():
     from shmtf import segment
 
     assert segment.HEADER_MAGIC == _core.MAGIC
-    assert segment._PID_OFFSET == _core.HEADER_OFFSETS["writer_pid"] == 64
     assert segment._STATE_END == _core.HEADER_OFFSETS["state"] + 4 == 72

@@ -31,9 +31,9 @@ __all__ = ["PREFIX_ENV", "Tf2Build", "locate_build", "missing_build"]
 PREFIX_ENV = "SHMTF_TF2_PREFIX"
 
 _HOW = (
-    "build real tf2 0.36.4 (ros2/geometry2, branch jazzy) outside the repository as the README "
-    'says ("Checking against real tf2", which points at shared/ROS-WHEELS.md), then pass its '
-    f"directory with --tf2-prefix or ${PREFIX_ENV} (it holds install/ and src/)"
+    "build real tf2 0.36.4 (ros2/geometry2, branch jazzy) outside the repository as "
+    "docs/tf2-oracle.md says, then pass its directory with --tf2-prefix or "
+    f"${PREFIX_ENV} (it holds install/ and src/)"
 )
 
 
