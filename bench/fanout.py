@@ -6,9 +6,9 @@ Run from the repository root::
     .venv/bin/python bench/fanout.py --quick   # K = 1, 8, shorter windows, ~2 min
 
 For every /tf rate R (messages a second from ``shmtf.tools.simrobot``, with its 27 static
-frames; 5 transforms a message at 200 msg/s and 1 at 1000 msg/s, the loads tf2_ros listeners were
-first measured under on this machine, unless ``--per-msg`` is given) and every K, two configurations are
-measured one after the other, the order alternating:
+frames; 5 transforms a message at 200 msg/s and 1 at 1000 msg/s, the loads tf2_ros listeners
+were first measured under on this machine, unless ``--per-msg`` is given) and every K, two
+configurations are measured one after the other, the order alternating:
 
 * **shmtf**: one ``shmtf-writer`` (raw CDR path) and K reader processes, plain Python without
   rclpy, each doing ``Buffer.lookup("map", "base_link")`` and ``Buffer.lookup("map",

@@ -7,11 +7,10 @@ import re
 import signal
 import sys
 import uuid
-from collections.abc import Iterator
 
 import pytest
 from support.paths import REPO
-from support.writer import Procs, module_domain, ros_missing, wait_alive, wait_until
+from support.writer import ros_missing, wait_alive, wait_until
 
 pytestmark = pytest.mark.skipif(ros_missing() is not None, reason=str(ros_missing()))
 
@@ -22,24 +21,6 @@ def readme_publisher() -> str:
     blocks = [b for b in re.findall(r"```python\n(.*?)```", text, flags=re.S) if '"/tf"' in b]
     assert len(blocks) == 1, "README: one /tf publisher snippet"
     return blocks[0]
-
-
-@pytest.fixture
-def procs() -> Iterator[Procs]:
-    env = dict(os.environ)
-    env.pop("_ROS_WHEELS_BOOTSTRAP_COMPLETE", None)
-    env.pop("SHMTF_SEGMENT", None)
-    env["ROS_DOMAIN_ID"] = str(module_domain(__name__))
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    env["PYTHONUNBUFFERED"] = "1"
-    p = Procs(env)
-    try:
-        yield p
-    finally:
-        p.kill_all()
-        from shmtf.tools.shmclean import remove_unused
-
-        remove_unused(min_age_s=0.5)
 
 
 def test_the_readmes_publisher_moves_base_link_in_the_writers_segment(procs, tmp_path):

@@ -15,10 +15,9 @@ import subprocess
 import sys
 import textwrap
 import uuid
-from collections.abc import Iterator
 
 import pytest
-from support.writer import Procs, module_domain, ros_missing, wait_alive, wait_until
+from support.writer import ros_missing, wait_alive, wait_until
 
 pytestmark = pytest.mark.skipif(ros_missing() is not None, reason=str(ros_missing()))
 
@@ -40,24 +39,6 @@ ONE_SHOT = textwrap.dedent(
     time.sleep(float(sys.argv[3]))
     """
 )
-
-
-@pytest.fixture
-def procs() -> Iterator[Procs]:
-    env = dict(os.environ)
-    env.pop("_ROS_WHEELS_BOOTSTRAP_COMPLETE", None)
-    env.pop("SHMTF_SEGMENT", None)
-    env["ROS_DOMAIN_ID"] = str(module_domain(__name__))
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    env["PYTHONUNBUFFERED"] = "1"
-    p = Procs(env)
-    try:
-        yield p
-    finally:
-        p.kill_all()
-        from shmtf.tools.shmclean import remove_unused
-
-        remove_unused(min_age_s=0.5)
 
 
 def dump_frames(segment: str) -> dict[str, dict[str, object]]:
