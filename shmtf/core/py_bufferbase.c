@@ -170,16 +170,21 @@ static PyObject *call_slow(BufferBaseObject *b, int which, PyObject *const *args
     return PyObject_VectorcallMethod(S_slow[which], stack, (size_t)(nargs + 1), kwnames);
 }
 
+/* How often the fast path looks at an open segment's heartbeat: once every this many calls. */
+#define GONE_CHECK_EVERY 64u
+
 /* Whether the fast path must leave this call to Python because the segment's writer may be gone:
- * replaced (superseded), or open with a stale heartbeat (crashed or hung). Python then decides
- * what to read (reader/connection.py: a name that now points at another file is re-attached, at
- * most once a second); the writer of a closed segment stopped cleanly, and a live one beats. The
- * clock is the coarse monotonic one (no TSC read on the hot path): staleness is a matter of a
- * second, its few milliseconds of resolution do not count. */
-static int writer_may_be_gone(const ReaderObject *r) {
+ * replaced (superseded: every call), or open with a stale heartbeat (crashed or hung: looked at
+ * once every GONE_CHECK_EVERY calls, so the clock stays off the hot path, and the calls between
+ * still answer from the segment). Python then decides what to read (reader/connection.py: a name
+ * that now points at another file is re-attached, at most once a second); the writer of a closed
+ * segment stopped cleanly, and a live one beats. The clock is the coarse monotonic one:
+ * staleness is a matter of a second, its few milliseconds of resolution do not count. */
+static int writer_may_be_gone(ReaderObject *r) {
     uint32_t state = ld32(r->seg.base + H_STATE);
     if (state == STATE_SUPERSEDED) return 1;
-    if (state != STATE_OPEN) return 0;
+    if (state != STATE_OPEN || ++r->gone_check < GONE_CHECK_EVERY) return 0;
+    r->gone_check = 0;
     struct timespec ts;
     clock_gettime(CLOCK_MONOTONIC_COARSE, &ts);
     int64_t now = (int64_t)ts.tv_sec * 1000000000LL + ts.tv_nsec;

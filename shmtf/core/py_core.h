@@ -112,6 +112,9 @@ typedef struct {
     /* For a Buffer's private store: when each local frame was allocated (note_frames), which
      * orders local frames among the shared ones (overlay.h). */
     ov_born_t born;
+    /* BufferBase's fast path looks at the writer's heartbeat once every GONE_CHECK_EVERY calls
+     * (py_bufferbase.c); the calls since it last did (under the GIL). */
+    uint32_t gone_check;
 } ReaderObject;
 
 extern PyTypeObject ReaderType;

@@ -110,7 +110,8 @@ def test_plain_lookups_alone_follow_a_new_writer_after_the_name_was_removed_unde
     stores,
 ):
     """No writer_status(), no timeout: the C fast path itself leaves a call to Python once the
-    writer's heartbeat is stale, and Python finds the name's new file."""
+    writer's heartbeat is stale (it looks once every 64 calls), and Python finds the name's new
+    file."""
     name = unique_name()
     first = stores(name, heartbeat_hz=0)
     born = time.monotonic()
@@ -122,4 +123,5 @@ def test_plain_lookups_alone_follow_a_new_writer_after_the_name_was_removed_unde
         second = stores(name)
         second.set_transform("map", "base", 5 * S, (5.0, 0.0, 0.0), IDENTITY)
         _stale_by_now(born)
-        assert buf.lookup("map", "base", 0).translation[0] == 5.0
+        seen = [buf.lookup("map", "base", 0).translation[0] for _ in range(65)]
+        assert seen[-1] == 5.0, seen
