@@ -94,11 +94,26 @@ class Tf2Build:
         return env
 
     def activate(self) -> None:
-        """Put the build's Python directories first on ``sys.path`` (idempotent)."""
+        """Put the build's Python directories first on ``sys.path`` and load its C++ libraries
+        (idempotent). They have no RPATH and this process's ``LD_LIBRARY_PATH`` was fixed when
+        it started, so ``libtf2.so`` is loaded by path: ``_tf2_py`` then finds it loaded."""
         for path in reversed(self.python_paths()):
             text = str(path)
             if text not in sys.path:
                 sys.path.insert(0, text)
+        import ctypes
+
+        pending = sorted(self.lib.glob("libtf2*.so"))
+        while pending:  # in rounds: a library loads once those it needs are loaded
+            failed = []
+            for lib in pending:
+                try:
+                    ctypes.CDLL(str(lib), mode=ctypes.RTLD_GLOBAL)
+                except OSError:
+                    failed.append(lib)
+            if len(failed) == len(pending):
+                break  # what is left needs what this build does not have: its import says so
+            pending = failed
 
 
 def missing_build(prefix: str | None = None) -> str | None:
