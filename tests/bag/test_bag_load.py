@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import logging
 import os
 
@@ -199,6 +200,8 @@ def test_dump_shows_a_bag_with_no_writer(tmp_path, view, expect):
     assert cli.run(args, out, err) == 0, err.getvalue()
     assert expect in out.getvalue()
     assert "401 of 401 transforms stored" in err.getvalue()
+    if "--json" in view:  # the document's exit code is the process's
+        assert json.loads(out.getvalue())["exit_code"] == 0
 
 
 @pytest.mark.parametrize("storage", ["mcap", "ros1"])

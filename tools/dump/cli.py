@@ -395,9 +395,16 @@ def _is_bag(snap: SegmentSnapshot) -> bool:
     return snap.name.startswith("/shmtf_dump_bag_")
 
 
+def _exit_code(snap: SegmentSnapshot) -> ExitCode:
+    """The view's exit code (and its JSON's): the writer's health, or OK for a loaded ``--bag``,
+    whose segment is closed by design (no writer ever ran on it)."""
+    code = health_code(snap)
+    return ExitCode.OK if code is ExitCode.CLOSED and _is_bag(snap) else code
+
+
 def _show_table(args: argparse.Namespace, snap: SegmentSnapshot, out: _Out) -> ExitCode:
     """The default view: summary and frame table (or its JSON)."""
-    code = health_code(snap)
+    code = _exit_code(snap)
     use, rows = usage(snap), frame_rows(snap, args.sort)
     warnings = (_health_warnings(snap) + views.tree_warnings(build_tree(snap.frames))
                 + views.publisher_warnings(rows))
@@ -413,7 +420,7 @@ def _show_table(args: argparse.Namespace, snap: SegmentSnapshot, out: _Out) -> E
 
 def _show_tree(args: argparse.Namespace, snap: SegmentSnapshot, out: _Out) -> ExitCode:
     """``tree``: one tree per root, warnings for several roots and loops (or its JSON)."""
-    code = health_code(snap)
+    code = _exit_code(snap)
     tree = build_tree(snap.frames)
     rows = frame_rows(snap)
     lines, tree_warn = views.tree_lines(tree, rows, out.term)
@@ -437,7 +444,7 @@ def _show_yaml(args: argparse.Namespace, snap: SegmentSnapshot, out: _Out) -> Ex
     out.stdout.flush()
     for w in _health_warnings(snap):
         out.warn(w)
-    return health_code(snap)
+    return _exit_code(snap)
 
 
 def _show_dot(args: argparse.Namespace, snap: SegmentSnapshot, out: _Out) -> ExitCode:
@@ -451,7 +458,7 @@ def _show_dot(args: argparse.Namespace, snap: SegmentSnapshot, out: _Out) -> Exi
         out.stdout.flush()
     for w in _health_warnings(snap):
         out.warn(w)
-    return health_code(snap)
+    return _exit_code(snap)
 
 
 def _echo_wait_s(args: argparse.Namespace) -> float:
@@ -546,7 +553,7 @@ def _show_echo(args: argparse.Namespace, snap: SegmentSnapshot, out: _Out) -> Ex
                     gave_up = error is not None  # --timeout passed: a --rate echo ends too
                     snap = take_snapshot(snap.name, now_mono_ns=args.now_mono)  # health now
                     next_at = time.monotonic()  # the --rate schedule starts with the transform
-                code = ExitCode.NO_TRANSFORM if error is not None else health_code(snap)
+                code = ExitCode.NO_TRANSFORM if error is not None else _exit_code(snap)
                 warnings = _health_warnings(snap)
                 if args.json:
                     doc = formats.echo_doc(args.target, args.source, args.time, result,
@@ -599,7 +606,7 @@ def _watch(args: argparse.Namespace, out: _Out) -> ExitCode:
                     lines = [f"refresh {refresh}: {printable(exc.message)}",
                              "waiting... (Ctrl-C to stop)"]
             else:
-                code = health_code(snap)
+                code = _exit_code(snap)
                 rows = frame_rows(snap, args.sort)
                 state.update(snap, rows, time.monotonic_ns())
                 if args.json:
@@ -666,8 +673,7 @@ def _run_on_bag(args: argparse.Namespace, out: _Out) -> ExitCode:
         for line in loaded.report.problems:
             out.warn(printable(line))
         args.segment, args.explicit = name, True
-        code = _run_view(args, out)
-        return ExitCode.OK if code is ExitCode.CLOSED else code
+        return _run_view(args, out)
     finally:
         unlink_segment(name)
 # --- end of the recording part ---
