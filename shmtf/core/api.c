@@ -465,6 +465,7 @@ static int can_walk(shmtf_reader *r, uint32_t tid, uint32_t sid, int64_t time) {
     if (tid == sid) return ok();
     walk_ctx_t ctx;
     walk_ctx_init(&ctx, &r->seg);
+    ctx.contended_ns = r->ctx.contended_ns; /* a waiting call's bound (shmtf_wait_for_transform) */
     xform_t x;
     int64_t t_out;
     walk_err_t err;
@@ -685,10 +686,16 @@ SHMTF_API int shmtf_wait(const shmtf_waiter *w, uint32_t last, const shmtf_deadl
 
 SHMTF_API int shmtf_wait_for_transform(shmtf_reader *r, const char *target, const char *source, int64_t time,
                                        int64_t timeout_ns) {
-    int rc = shmtf_can_transform(r, target, source, time);
-    if (rc == SHMTF_OK || timeout_ns <= 0 || rc == SHMTF_E_USAGE) return rc;
+    if (timeout_ns <= 0) return shmtf_can_transform(r, target, source, time);
     shmtf_deadline d;
     deadline_start(&d, timeout_ns);
+    int64_t contended = r->ctx.contended_ns; /* a frame left mid-write: waited out within the timeout */
+    r->ctx.contended_ns = timeout_ns < SHMTF_CONTENDED_NS ? timeout_ns : SHMTF_CONTENDED_NS;
+    int rc = shmtf_can_transform(r, target, source, time);
+    if (rc == SHMTF_OK || rc == SHMTF_E_USAGE) {
+        r->ctx.contended_ns = contended;
+        return rc;
+    }
     shmtf_waiter *w = NULL;
     for (;;) {
         if (!w || shmtf_waiter_superseded(w)) { /* first, or the reader re-attached */
@@ -697,10 +704,13 @@ SHMTF_API int shmtf_wait_for_transform(shmtf_reader *r, const char *target, cons
             if (shmtf_waiter_open(r, &w) != SHMTF_OK) break;
         }
         uint32_t last = shmtf_waiter_word(w);
+        int64_t left = deadline_left_ns(&d);
+        r->ctx.contended_ns = left > 0 && left < SHMTF_CONTENDED_NS ? left : SHMTF_CONTENDED_NS;
         rc = shmtf_can_transform(r, target, source, time);
         if (rc == SHMTF_OK || rc == SHMTF_E_USAGE || shmtf_deadline_expired(&d, w)) break;
         shmtf_wait(w, last, &d); /* leaves the failure's text in place */
     }
+    r->ctx.contended_ns = contended;
     shmtf_waiter_close(w);
     return rc;
 }

@@ -14,7 +14,7 @@ import time
 
 import pytest
 from support.clib import PROBES, ask, compile_cpp, compile_probe
-from support.store import S, open_store_and_buffer
+from support.store import S, odd_frame, open_store_and_buffer
 
 IDENTITY = (0.0, 0.0, 0.0, 1.0)
 
@@ -84,3 +84,27 @@ def test_the_c_apis_wait_for_transform_returns_when_the_transform_is_stored(tmp_
     assert rep[1].ok, rep[1].fields
     assert 0.35 < waited < 5.0
     assert not gone[1].ok and gone[1].exception == "LookupException"
+
+
+def test_the_c_apis_wait_gives_up_on_a_frame_left_mid_write_within_its_timeout(
+    tmp_path, clib_prefix
+):
+    """A frame whose seq stays odd (its writer died mid-insert) is waited out for what is left of
+    the caller's timeout, not for the whole SHMTF_CONTENDED_NS (500 ms) of each try: the wait
+    takes as long as one for a frame that does not exist."""
+    probe = compile_probe(clib_prefix, tmp_path / "probe_c", "c")
+
+    def timed_wait(name: str, source: str) -> tuple[bool, float]:
+        t0 = time.monotonic()
+        rep = ask(probe, [f"attach\t{name}", f"wait\tmap\t{source}\t0\t{S // 10}"])
+        return rep[1].ok, time.monotonic() - t0
+
+    with open_store_and_buffer() as (store, _buf):
+        store.set_transform("map", "odom", 1 * S, (1.0, 0.0, 0.0), IDENTITY)
+        store.set_transform("odom", "base", 1 * S, (0.0, 1.0, 0.0), IDENTITY)
+        found, missing_s = timed_wait(store.name, "nowhere")
+        assert not found
+        with odd_frame(store.name, "odom"):
+            found, busy_s = timed_wait(store.name, "base")
+    assert not found
+    assert busy_s < missing_s + 0.25, f"{busy_s:.3f} s against {missing_s:.3f} s"

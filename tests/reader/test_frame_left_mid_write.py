@@ -9,46 +9,15 @@ one in /dev/shm, its frame's seq forced odd through a writable mapping of its ow
 
 from __future__ import annotations
 
-import contextlib
-import mmap
-import os
-import struct
 import threading
 import time
-from collections.abc import Iterator
 
 import pytest
-from support.store import S, open_store_and_buffer
+from support.store import S, odd_frame, open_store_and_buffer
 
 import shmtf
-from shmtf import _core
 
 IDENTITY = (0.0, 0.0, 0.0, 1.0)
-
-
-@contextlib.contextmanager
-def _odd_frame(name: str, frame: str) -> Iterator[None]:
-    """Hold `frame`'s seqlock odd (a write begun, never ended) while inside."""
-    fd = os.open(f"/dev/shm/{name}", os.O_RDWR)
-    try:
-        mem = mmap.mmap(fd, 0)
-    finally:
-        os.close(fd)
-    try:
-        reader = _core.Reader(mem)
-        head = reader.header()
-        frame_id = reader.frame_names().index(frame) + 1
-        reader.release()
-        (frames_at,) = struct.unpack_from("<Q", mem, _core.HEADER_OFFSETS["frames_offset"])
-        at = frames_at + (frame_id - 1) * head["frame_stride"]  # the frame's seq is its first word
-        (seq,) = struct.unpack_from("<Q", mem, at)
-        struct.pack_into("<Q", mem, at, seq + 1)
-        try:
-            yield
-        finally:
-            struct.pack_into("<Q", mem, at, seq + 2)  # the write "ends"
-    finally:
-        mem.close()
 
 
 @pytest.fixture
@@ -58,7 +27,7 @@ def stuck():
         store.set_transform("map", "odom", 1 * S, (1.0, 0.0, 0.0), IDENTITY)
         store.set_transform("odom", "base", 1 * S, (0.0, 1.0, 0.0), IDENTITY)
         assert buf.lookup("map", "base").translation.tolist() == [1.0, 1.0, 0.0]
-        with _odd_frame(store.name, "odom"):
+        with odd_frame(store.name, "odom"):
             yield buf
 
 
