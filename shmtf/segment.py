@@ -509,6 +509,31 @@ def _remove_unheld_lock(full: str) -> None:
     os.close(fd)
 
 
+def remove_orphaned_locks() -> list[str]:
+    """Remove the lock files whose segment's name is gone and that no writer holds.
+
+    A writer's clean close removes its lock file, and :func:`unlink_segment` removes an unheld
+    one with its segment; a writer killed after its segment's name was removed by other means
+    leaves its lock file behind. Only this account's files are touched. Returns the lock files'
+    names removed (tests and tools call this to leave nothing behind).
+    """
+    removed = []
+    try:
+        entries = os.listdir(_SHM_DIR)
+    except OSError:
+        return removed
+    for entry in entries:
+        if not (entry.startswith(".") and entry.endswith(".lock")):
+            continue
+        full = "/" + entry[1 : -len(".lock")]
+        if os.path.lexists(_shm_path(full)):
+            continue  # its segment is there: unlink_segment decides about both
+        _remove_unheld_lock(full)
+        if not os.path.lexists(_shm_path(entry)):
+            removed.append(entry)
+    return removed
+
+
 # ------------------------------------------------------------------------------ creating
 
 

@@ -88,12 +88,16 @@ def clib_prefix(tmp_path_factory):
 
 
 def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
-    """Leave nothing in /dev/shm: Fast DDS files of this run's (killed or ended) participants."""
+    """Leave nothing in /dev/shm: Fast DDS files of this run's (killed or ended) participants,
+    and the lock files of writers killed after their segment was removed."""
     try:
         from shmtf.tools.shmclean import remove_unused
+
+        from shmtf.segment import remove_orphaned_locks
     except ImportError:
         return
     remove_unused(min_age_s=0.5)
+    remove_orphaned_locks()
 
 
 # ---------------------------------------------------------------- ROS processes (every room)

@@ -20,6 +20,7 @@ import sys
 import textwrap
 import time
 from collections.abc import Iterator
+from pathlib import Path
 
 import pytest
 from shmtf.reader.health import snapshot
@@ -462,3 +463,21 @@ def test_a_second_writer_names_a_writer_in_another_pid_namespace_by_that_namespa
     finally:
         holder.kill()
         holder.wait()
+
+
+def test_orphaned_lock_files_are_removed_and_held_or_paired_ones_are_kept():
+    from shmtf.segment import Capacities, create_segment, remove_orphaned_locks
+
+    live, gone = unique_name(), unique_name()
+    mapping, _writer = create_segment(live, Capacities(max_frames=4, ring_capacity=4))
+    try:
+        orphan = Path("/dev/shm", f".{gone}.lock")
+        orphan.write_bytes(b"")
+        orphan.chmod(0o600)
+        os.unlink(f"/dev/shm/{live}")  # its name removed while its writer holds the lock
+        removed = remove_orphaned_locks()
+        assert f".{gone}.lock" in removed and not orphan.exists()
+        assert Path("/dev/shm", f".{live}.lock").exists()  # held: kept
+    finally:
+        mapping.close()
+    assert not Path("/dev/shm", f".{live}.lock").exists()
