@@ -517,7 +517,7 @@ def remove_orphaned_locks() -> list[str]:
     leaves its lock file behind. Only this account's files are touched. Returns the lock files'
     names removed (tests and tools call this to leave nothing behind).
     """
-    removed = []
+    removed: list[str] = []
     try:
         entries = os.listdir(_SHM_DIR)
     except OSError:
