@@ -165,17 +165,21 @@ def test_a_configure_without_the_exports_warns_that_rcl_is_missing(tmp_path):
     assert "building the C take loop" not in res.stdout
 
 
-def test_writer_md_says_what_a_buffer_does_before_the_writer_is_up():
-    """docs/writer.md quotes the lookup's message; Buffer() itself does not raise."""
+def test_writer_md_says_what_a_buffer_does_before_the_writer_is_up(monkeypatch):
+    """docs/writer.md quotes the lookup's message on a host (not in a container, no other
+    segment: the variants are shmtf.visibility's, tested in tests/core/test_visibility.py and
+    tests/writer/test_containers.py); Buffer() itself does not raise."""
+    from shmtf import visibility
+
+    monkeypatch.setattr(visibility, "_own_evidence", lambda: ())
+    monkeypatch.setattr(visibility, "_recent_segments", lambda: [])
     text = doc_section("writer.md", "When no writer runs: the fallback")
     (quoted,) = re.findall(r'``("map" passed to lookupTransform.*?)``', text, flags=re.S)
     name = unique_name()
     buf = Buffer(name=name)  # no writer, no segment: no exception
     with pytest.raises(LookupException) as info:
         buf.lookup_transform("map", "odom", 0)
-    # other segments on this machine (other tests') are listed after the hint: not the doc's
-    got = re.sub(r"; shmtf segments here: .*\)\)$", ")", str(info.value))
-    assert got == quoted.replace("/shmtf_domain_0", "/" + name.lstrip("/"))
+    assert str(info.value) == quoted.replace("/shmtf_domain_0", "/" + name.lstrip("/"))
     assert "never fails because the writer is not running" in text
 
 
