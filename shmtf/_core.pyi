@@ -179,6 +179,9 @@ def set_contended_budget(budget_ns: int, /) -> int:
 def writer_liveness(state: int, heartbeat_age_ns: int, /) -> int:
     """The writer's liveness, an index into WRITER_LIVENESS_NAMES (the C core decides)."""
 
+def rotation_read_back(
+    x: float, y: float, z: float, w: float, /
+) -> tuple[float, float, float, float]: ...
 def time_text(ns: int, /) -> str:
     """tf2's time text (displayTimePoint): seconds with six decimals, split as durationToSec."""
 

@@ -23,7 +23,6 @@ counted there whether or not it is logged.
 from __future__ import annotations
 
 import logging
-import math
 from collections.abc import Sequence
 
 from shmtf import _core
@@ -47,29 +46,6 @@ _TF2_ERRORS_URL = "http://wiki.ros.org/tf/Errors%20explained"
 def _strip(frame_id: str) -> str:
     """tf2's ``stripSlash``: one leading '/' goes."""
     return frame_id[1:] if frame_id.startswith("/") else frame_id
-
-
-def _read_back(q: Sequence[float]) -> tuple[float, float, float, float]:
-    """The rotation tf2 prints: ``Matrix3x3::getRotation`` of the matrix of ``q``.
-
-    That is ``q / |q|`` with the sign ``getRotation`` gives it (w >= 0 when the matrix's trace
-    is positive, else the component of the largest diagonal entry positive), and NaN for a
-    quaternion with a NaN or of norm zero (tf2's factor ``2 / |q|²`` is then NaN or infinite).
-    Only the printed numbers depend on it (six decimals); the check itself is the C core's.
-    """
-    x, y, z, w = (float(v) for v in q)
-    n2 = w * w + x * x + y * y + z * z
-    if math.isinf(n2) and all(math.isfinite(v) for v in (x, y, z, w)):
-        return (0.0, 0.0, 0.0, 1.0)  # the squared norm overflows: factor 0, the identity
-    if not math.isfinite(n2) or n2 == 0.0:
-        return (math.nan,) * 4
-    n = math.sqrt(n2)
-    x, y, z, w = x / n, y / n, z / n, w / n
-    diag = (1 - 2 * (y * y + z * z), 1 - 2 * (x * x + z * z), 1 - 2 * (x * x + y * y))
-    pivot = w if sum(diag) > 0 else (x, y, z)[max(range(3), key=lambda i: diag[i])]
-    if pivot < 0:
-        x, y, z, w = -x, -y, -z, -w
-    return (x + 0.0, y + 0.0, z + 0.0, w + 0.0)  # getRotation gives +0.0, never -0.0
 
 
 def refusal_lines(
@@ -116,13 +92,13 @@ def refusal_lines(
             values = ""
             if translation is not None and rotation is not None:
                 tx, ty, tz = (float(v) for v in translation)
-                qx, qy, qz, qw = _read_back(rotation)
+                qx, qy, qz, qw = _core.rotation_read_back(*(float(v) for v in rotation))
                 values = f" ({tx:f} {ty:f} {tz:f}) ({qx:f} {qy:f} {qz:f} {qw:f})"
             text = f"{head} because of a nan value in the transform{values}"
         elif name == "TF_DENORMALIZED_QUATERNION":
             values = ""
             if rotation is not None:
-                qx, qy, qz, qw = _read_back(rotation)
+                qx, qy, qz, qw = _core.rotation_read_back(*(float(v) for v in rotation))
                 values = f" ({qx:f} {qy:f} {qz:f} {qw:f})"
             text = f"{head} because of an invalid quaternion in the transform{values}"
         elif tag == _OLD_DATA:

@@ -182,6 +182,15 @@ static PyObject *mod_set_contended_budget(PyObject *self, PyObject *arg) {
     return PyLong_FromLongLong(prev);
 }
 
+/* rotation_read_back(x, y, z, w) -> (x, y, z, w): the rotation tf2 stores and prints (store.h). */
+static PyObject *mod_rotation_read_back(PyObject *self, PyObject *args) {
+    (void)self;
+    double q[4], out[4];
+    if (!PyArg_ParseTuple(args, "dddd", &q[0], &q[1], &q[2], &q[3])) return NULL;
+    store_rotation_read_back(q, out);
+    return Py_BuildValue("(dddd)", out[0], out[1], out[2], out[3]);
+}
+
 /* writer_liveness(state, heartbeat_age_ns) -> index into WRITER_LIVENESS_NAMES (liveness.h). */
 static PyObject *mod_writer_liveness(PyObject *self, PyObject *args) {
     (void)self;
@@ -259,6 +268,8 @@ static PyMethodDef module_methods[] = {
     {"set_state", mod_set_state, METH_VARARGS, "set_state(buffer, state)"},
     {"set_contended_budget", mod_set_contended_budget, METH_O,
      "set_contended_budget(ns) -> previous: how long this thread's lookups wait out a frame left mid-write"},
+    {"rotation_read_back", mod_rotation_read_back, METH_VARARGS,
+     "rotation_read_back(x, y, z, w) -> (x, y, z, w): the rotation tf2 stores and prints"},
     {"writer_liveness", mod_writer_liveness, METH_VARARGS,
      "writer_liveness(state, heartbeat_age_ns) -> int: the writer's liveness, an index into WRITER_LIVENESS_NAMES"},
     {"time_text", mod_time_text, METH_O, "time_text(ns) -> tf2's time text (displayTimePoint, '%.6f' seconds)"},

@@ -130,7 +130,7 @@ static void strip_slash(const char **s, size_t *n) {
  * finite non-zero quaternion becomes a unit one; zero gives NaN (both checks fail); a squared
  * norm that overflows gives the factor 0, the identity matrix, and the identity quaternion.
  */
-static void rotation_round_trip(const double q_in[4], double q_out[4]) {
+void store_rotation_read_back(const double q_in[4], double q_out[4]) {
     double m[9];
     matrix_from_quat(q_in, m);
     quat_from_matrix(m, q_out);
@@ -350,7 +350,7 @@ void store_clear(store_t *st) {
 int store_check(const tf_in_t *in_raw, tf_in_t *out, uint32_t name_capacity, uint32_t *all_reasons,
                 int check_utf8) {
     *out = *in_raw;
-    rotation_round_trip(in_raw->q, out->q);
+    store_rotation_read_back(in_raw->q, out->q);
     strip_slash(&out->child, &out->child_len);
     strip_slash(&out->parent, &out->parent_len);
     uint32_t bad = validate(out);

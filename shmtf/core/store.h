@@ -40,6 +40,9 @@ int store_set(store_t *st, const tf_in_t *in, int is_static, const char *authori
 
 /* tf2 BufferCore::clear: drop every dynamic frame's samples; static frames keep theirs. */
 void store_clear(store_t *st);
+/* The rotation tf2 stores, checks and prints for q_in (x, y, z, w): Matrix3x3::getRotation of
+ * setRotation's matrix (store.c says what that does to zero, NaN and huge quaternions). */
+void store_rotation_read_back(const double q_in[4], double q_out[4]);
 
 void store_count(store_t *st, int reason);
 
