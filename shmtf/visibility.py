@@ -29,6 +29,8 @@ import threading
 import time
 from collections.abc import Mapping, Sequence
 
+from shmtf import _core
+
 __all__ = [
     "FALLBACK_PREFIX",
     "SHARE_HINT",
@@ -128,9 +130,7 @@ def _evidence(root: str, environ: Mapping[str, str]) -> tuple[str, ...]:
 
 
 def _shm_dir() -> str:
-    from shmtf.segment import _SHM_DIR  # (imported here: shmtf.segment imports this module)
-
-    return _SHM_DIR
+    return str(_core.SHM_DIR)
 
 
 def _is_segment(path: str) -> bool:

@@ -33,7 +33,7 @@ writer_log = logging.getLogger("shmtf.writer")  # refusals are logged as the wri
 #: The authority recorded for every sample of a recording (the "broadcaster" in the YAML dump).
 DEFAULT_AUTHORITY = "bag"
 _MAX_LISTED = 20  # messages refused whole that the report lists one by one
-_SHM_DIR = "/dev/shm/"
+_SHM_DIR = _core.SHM_DIR + "/"  # where shared-memory names live (the core owns it)
 
 
 @dataclass

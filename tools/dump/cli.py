@@ -29,6 +29,7 @@ from shmtf.tools.dump.pace import Pacer, SegmentChanges
 from shmtf.tools.dump.term import Terminal, detect, printable
 from shmtf.tools.dump.watch import WatchState
 
+from shmtf import _core
 from shmtf.errors import (
     SegmentCorruptError,
     SegmentNotFoundError,
@@ -37,7 +38,6 @@ from shmtf.errors import (
     TransformException,
 )
 from shmtf.naming import normalize_segment_name
-from shmtf.segment import _SHM_DIR as DEV_SHM  # the one owner of where segments live
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Sequence
@@ -285,7 +285,7 @@ def _validate(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None
 
 def _dev_shm_hint(name: str | None) -> str:
     """For a path under /dev/shm (what ``ls /dev/shm`` shows): the name to give instead."""
-    prefix = f"{DEV_SHM}/"
+    prefix = f"{_core.SHM_DIR}/"
     if name is None or not name.startswith(prefix) or "/" in name[len(prefix) :]:
         return ""
     bare = name[len(prefix) :]
